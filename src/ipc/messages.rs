@@ -1,0 +1,124 @@
+//! The payloads exchanged over iceoryx2 (DESIGN.md, "IPC contract").
+//!
+//! `SensorSample` and `ActuatorCommand` are the contract a foreign controller implements;
+//! their layout and iceoryx2 type names are fixed. `TruthSample`, `ControllerTelemetry` and
+//! `PlantStatus` are levsim's own and documented in the README.
+use iceoryx2::prelude::*;
+
+/// `flags` bit 0: the disk touches an electrode plate.
+pub const FLAG_TOUCHDOWN: u32 = 1 << 0;
+/// `flags` bit 1: the command for the previous tick was missing; the plant held the last one.
+pub const FLAG_COMMAND_HELD: u32 = 1 << 1;
+/// `flags` bit 2: the plant fell back to the trim command (`--on-missing trim`).
+pub const FLAG_TRIM_FALLBACK: u32 = 1 << 2;
+/// `flags` bit 3: the last command contained a non-finite or out-of-range value and was clamped.
+pub const FLAG_COMMAND_CLAMPED: u32 = 1 << 3;
+/// `flags` bit 4: an overrun happened before this tick (ticks were skipped or caught up).
+pub const FLAG_OVERRUN: u32 = 1 << 4;
+/// `flags` bit 5: this is the last sample of the run (the plant is stopping).
+pub const FLAG_END_OF_RUN: u32 = 1 << 5;
+
+/// ζ1–ζ6 as the DSP samples them, offsets included (V). Published every tick.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("SensorSample")]
+#[repr(C)]
+pub struct SensorSample {
+    /// Tick index k.
+    pub seq: u64,
+    /// Simulated time of the sample since the run started (ns).
+    pub t_ns: u64,
+    /// Baseband measurements ζ1–ζ6 (V).
+    pub zeta: [f64; 6],
+    /// `FLAG_*` bits.
+    pub flags: u32,
+}
+
+/// u1–u4: total DAC voltages (trim offset included, V), answering `SensorSample::seq`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("ActuatorCommand")]
+#[repr(C)]
+pub struct ActuatorCommand {
+    /// The `SensorSample::seq` this command answers.
+    pub seq: u64,
+    /// DAC voltages u1–u4 (V), trim included.
+    pub u: [f64; 4],
+}
+
+/// What no DSP can see: the disk's state and the electrode drive. Published every tick.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("TruthSample")]
+#[repr(C)]
+pub struct TruthSample {
+    pub seq: u64,
+    pub t_ns: u64,
+    /// q = [x, y, z, θ, φ] (m, m, m, rad, rad).
+    pub q: [f64; 5],
+    /// q̇ (m/s, rad/s).
+    pub q_dot: [f64; 5],
+    /// Carrier amplitudes of the electrode voltages, [E1, E11, E2, E12, E3, E13, E4, E14] (V).
+    pub electrode_amplitude_v: [f64; 8],
+    /// Mean net vertical force of each primary pair, ΔF_k = F_k − F_1k (N).
+    pub pair_force_n: [f64; 4],
+    /// The command actually applied over this tick (V, trim included).
+    pub u_applied_v: [f64; 4],
+    /// `FLAG_*` bits (same meaning as in `SensorSample`).
+    pub flags: u32,
+}
+
+/// The reference controller's internals. Published every tick.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("ControllerTelemetry")]
+#[repr(C)]
+pub struct ControllerTelemetry {
+    pub seq: u64,
+    pub t_ns: u64,
+    /// Decoupled outputs after offset and feedthrough removal, [v_z, v_φ, v_θ, v_x, v_y] (V).
+    pub v: [f64; 5],
+    /// Feedthrough estimate removed from M·(ζ − ζ_trim), [z, φ, θ, x, y] (V).
+    pub feedthrough_v: [f64; 5],
+    /// Loop outputs [u_z, u_φ, u_θ] before the disturbance is added (V).
+    pub loop_out_v: [f64; 3],
+    /// References [r_z, r_φ, r_θ, r_x, r_y] (V).
+    pub reference_v: [f64; 5],
+    /// Injected disturbance [d_z, d_φ, d_θ] (V).
+    pub disturbance_v: [f64; 3],
+    /// The command sent, trim included (V).
+    pub u_v: [f64; 4],
+    /// Bit 0: a DAC channel saturated at ±10 V.
+    pub flags: u32,
+}
+
+/// Plant timing and health, 10 Hz.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("PlantStatus")]
+#[repr(C)]
+pub struct PlantStatus {
+    /// Tick count so far.
+    pub tick: u64,
+    pub t_ns: u64,
+    /// 0 sampled, 1 averaged, 2 carrier.
+    pub engine: u32,
+    /// 1 when the plant runs in lockstep.
+    pub lockstep: u32,
+    /// Commands that missed their deadline (previous command held).
+    pub missed_commands: u64,
+    /// Integrations that ended after the next tick boundary.
+    pub overruns: u64,
+    /// Ticks skipped after overruns (skip policy) or run back to back (catch-up).
+    pub skipped_ticks: u64,
+    /// Commands rejected (non-finite or out of range) or stale/duplicate seq.
+    pub rejected_commands: u64,
+    /// Round-trip ζ publish → u received, percentiles over the last status interval (ns).
+    pub rtt_p50_ns: u64,
+    pub rtt_p99_ns: u64,
+    pub rtt_p999_ns: u64,
+    pub rtt_max_ns: u64,
+    /// Wake-up lateness of the tick versus its absolute deadline (ns), p99 and max.
+    pub lateness_p99_ns: u64,
+    pub lateness_max_ns: u64,
+    /// Engine step cost over one tick (ns), p50 and max.
+    pub step_p50_ns: u64,
+    pub step_max_ns: u64,
+    /// `FLAG_*` bits of the latest sample.
+    pub flags: u32,
+}

@@ -1,0 +1,2 @@
+//! The IPC contract: payloads, service names, the periodic clock.
+pub mod messages;
