@@ -1,1 +1,7 @@
+//! The physical model of the levitated disk (paper Sec. IV, MODEL-SPEC.md).
+pub mod electrical;
+pub mod filters;
+pub mod geometry;
+pub mod mechanics;
 pub mod params;
+pub mod setup;
