@@ -2,6 +2,8 @@
 pub mod electrical;
 pub mod filters;
 pub mod geometry;
+pub mod linearize;
 pub mod mechanics;
 pub mod params;
 pub mod setup;
+pub mod system;
