@@ -1,4 +1,5 @@
 //! levsim: hardware-in-the-loop simulator of an electrostatically levitated disk.
+pub mod control;
 pub mod ipc;
 pub mod model;
 pub mod numerics;

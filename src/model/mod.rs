@@ -1,4 +1,5 @@
 //! The physical model of the levitated disk (paper Sec. IV, MODEL-SPEC.md).
+pub mod analysis;
 pub mod electrical;
 pub mod filters;
 pub mod geometry;

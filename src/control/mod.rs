@@ -1,0 +1,5 @@
+//! The controller side: LTI blocks, decoupling, feedthrough cancellation, the loops.
+pub mod closed_loop;
+pub mod config;
+pub mod decoupling;
+pub mod lti;
