@@ -51,7 +51,10 @@ pub fn zoh(a: &DMatrix<f64>, b: &DMatrix<f64>, t: f64) -> (DMatrix<f64>, DMatrix
     aug.view_mut((0, 0), (n, n)).copy_from(&(a * t));
     aug.view_mut((0, n), (n, m)).copy_from(&(b * t));
     let e = aug.exp();
-    (e.view((0, 0), (n, n)).into_owned(), e.view((0, n), (n, m)).into_owned())
+    (
+        e.view((0, 0), (n, n)).into_owned(),
+        e.view((0, n), (n, m)).into_owned(),
+    )
 }
 
 /// Eigenvalues of a real square matrix.
@@ -64,7 +67,12 @@ pub fn eigenvector(a: &DMatrix<f64>, mu: Complex<f64>) -> DVector<Complex<f64>> 
     let n = a.nrows();
     let shift = mu + Complex::new(1e-10 * (1.0 + mu.norm()), 1e-10 * (1.0 + mu.norm()));
     let m = DMatrix::from_fn(n, n, |i, j| {
-        Complex::new(a[(i, j)], 0.0) - if i == j { shift } else { Complex::new(0.0, 0.0) }
+        Complex::new(a[(i, j)], 0.0)
+            - if i == j {
+                shift
+            } else {
+                Complex::new(0.0, 0.0)
+            }
     });
     let lu = m.lu();
     let mut v = DVector::from_fn(n, |i, _| Complex::new(1.0 + (i as f64 * 0.37).sin(), 0.0));
@@ -105,7 +113,10 @@ pub fn discrete_response(
         (if i == j { z } else { Complex::new(0.0, 0.0) }) - Complex::new(phi[(i, j)], 0.0)
     });
     let g = gamma.map(|v| Complex::new(v, 0.0));
-    let x = m.lu().solve(&g).unwrap_or_else(|| DMatrix::zeros(n, gamma.ncols()));
+    let x = m
+        .lu()
+        .solve(&g)
+        .unwrap_or_else(|| DMatrix::zeros(n, gamma.ncols()));
     c.map(|v| Complex::new(v, 0.0)) * x
 }
 
@@ -119,7 +130,11 @@ mod tests {
         let e = magnus4_step(&a, &a, 0.1);
         let d = &e - (&a * 0.1).exp();
         assert!(d.norm() < 1e-14);
-        let (phi, gam) = zoh(&DMatrix::from_element(1, 1, -2.0), &DMatrix::from_element(1, 1, 1.0), 0.5);
+        let (phi, gam) = zoh(
+            &DMatrix::from_element(1, 1, -2.0),
+            &DMatrix::from_element(1, 1, 1.0),
+            0.5,
+        );
         assert!((phi[(0, 0)] - (-1.0f64).exp()).abs() < 1e-14);
         assert!((gam[(0, 0)] - (1.0 - (-1.0f64).exp()) / 2.0).abs() < 1e-14);
     }

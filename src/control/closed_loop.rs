@@ -49,12 +49,21 @@ impl MimoController {
             0.0, -1.0, 0.0, -loops.g_x, 0.0,
             0.0, 0.0, -1.0, 0.0, -loops.g_y,
         ]);
-        Self { b: b3 * &e, d: d3 * &e, a, c }
+        Self {
+            b: b3 * &e,
+            d: d3 * &e,
+            a,
+            c,
+        }
     }
 }
 
 /// The closed-loop transition matrix on [δ, δ_f, x_k].
-pub fn closed_loop_matrix(plant: &SampledModel, ft: &SampledModel, k: &MimoController) -> DMatrix<f64> {
+pub fn closed_loop_matrix(
+    plant: &SampledModel,
+    ft: &SampledModel,
+    k: &MimoController,
+) -> DMatrix<f64> {
     let (np, nf, nk) = (plant.n(), ft.n(), k.a.nrows());
     let m = m_matrix();
     let nm = n_matrix();
@@ -136,7 +145,12 @@ pub fn nominal_gain(loops: &Loops, kind: GainKind) -> f64 {
 /// asymptotically stable, containing the nominal value; `None` if the nominal is unstable.
 /// Edges are located by a log scan over ×1e-3..×1e3 and refined by bisection to 0.1 %;
 /// an edge at the scan limit is reported as that limit.
-pub fn gain_interval(plant: &SampledModel, ft: &SampledModel, loops: &Loops, kind: GainKind) -> Option<[f64; 2]> {
+pub fn gain_interval(
+    plant: &SampledModel,
+    ft: &SampledModel,
+    loops: &Loops,
+    kind: GainKind,
+) -> Option<[f64; 2]> {
     let k0 = nominal_gain(loops, kind);
     let stable = |k: f64| closed_loop_radius(plant, ft, &with_gain(loops, kind, k)) < 1.0;
     if !stable(k0) {

@@ -8,7 +8,10 @@ use std::path::Path;
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
     #[error("cannot read {path}: {source}")]
-    Read { path: String, source: std::io::Error },
+    Read {
+        path: String,
+        source: std::io::Error,
+    },
     #[error("{path}: {message}")]
     Parse { path: String, message: String },
     #[error("invalid controller setting `{field}`: {reason}")]
@@ -36,16 +39,31 @@ pub fn tilt_compensator(k: f64) -> TransferFunction {
     TransferFunction {
         gain: k,
         factors: vec![
-            Factor { num: vec![14.0 * PI], den: vec![1.0, 14.0 * PI] },
-            Factor { num: vec![1.0, 0.2 * wn, wn * wn], den: vec![1.0, 2.0 * wn, wn * wn] },
-            Factor { num: vec![1.0, 3.0], den: vec![1.0, -3.0] },
+            Factor {
+                num: vec![14.0 * PI],
+                den: vec![1.0, 14.0 * PI],
+            },
+            Factor {
+                num: vec![1.0, 0.2 * wn, wn * wn],
+                den: vec![1.0, 2.0 * wn, wn * wn],
+            },
+            Factor {
+                num: vec![1.0, 3.0],
+                den: vec![1.0, -3.0],
+            },
         ],
     }
 }
 
 /// The paper's vertical compensator (eq. 14) with gain k.
 pub fn vertical_compensator(k: f64) -> TransferFunction {
-    TransferFunction { gain: k, factors: vec![Factor { num: vec![200.0 * PI], den: vec![1.0, 200.0 * PI] }] }
+    TransferFunction {
+        gain: k,
+        factors: vec![Factor {
+            num: vec![200.0 * PI],
+            den: vec![1.0, 200.0 * PI],
+        }],
+    }
 }
 
 impl Default for Loops {
@@ -99,7 +117,11 @@ impl Default for Disturbance {
 impl Disturbance {
     /// No pulses.
     pub fn none() -> Self {
-        Self { start_s: vec![], channel: vec![], ..Self::default() }
+        Self {
+            start_s: vec![],
+            channel: vec![],
+            ..Self::default()
+        }
     }
 
     /// [d_z, d_φ, d_θ] at time t (V).
@@ -138,7 +160,10 @@ pub struct Feedthrough {
 
 impl Default for Feedthrough {
     fn default() -> Self {
-        Self { taps_file: None, model_taps: 40 }
+        Self {
+            taps_file: None,
+            model_taps: 40,
+        }
     }
 }
 
@@ -168,8 +193,10 @@ impl Default for ControllerConfig {
 
 impl ControllerConfig {
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ConfigError> {
-        let c: ControllerConfig = toml::from_str(text)
-            .map_err(|e| ConfigError::Parse { path: origin.into(), message: e.message().to_string() })?;
+        let c: ControllerConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: origin.into(),
+            message: e.message().to_string(),
+        })?;
         c.validate()?;
         Ok(c)
     }
@@ -178,16 +205,25 @@ impl ControllerConfig {
         match path {
             None => Ok(Self::default()),
             Some(p) => {
-                let text = std::fs::read_to_string(p)
-                    .map_err(|source| ConfigError::Read { path: p.display().to_string(), source })?;
+                let text = std::fs::read_to_string(p).map_err(|source| ConfigError::Read {
+                    path: p.display().to_string(),
+                    source,
+                })?;
                 Self::from_toml_str(&text, &p.display().to_string())
             }
         }
     }
 
     pub fn validate(&self) -> Result<(), ConfigError> {
-        let inv = |field: &str, reason: String| ConfigError::Invalid { field: field.into(), reason };
-        for (name, tf) in [("loops.g_z", &self.loops.g_z), ("loops.g_phi", &self.loops.g_phi), ("loops.g_theta", &self.loops.g_theta)] {
+        let inv = |field: &str, reason: String| ConfigError::Invalid {
+            field: field.into(),
+            reason,
+        };
+        for (name, tf) in [
+            ("loops.g_z", &self.loops.g_z),
+            ("loops.g_phi", &self.loops.g_phi),
+            ("loops.g_theta", &self.loops.g_theta),
+        ] {
             tf.validate(name).map_err(|e| inv(name, e.to_string()))?;
         }
         for (name, v) in [
@@ -209,10 +245,21 @@ impl ControllerConfig {
             return Err(inv("disturbance.width_s", "must be ≥ 0".into()));
         }
         if self.disturbance.start_s.len() != self.disturbance.channel.len() {
-            return Err(inv("disturbance.channel", "needs one channel per start time".into()));
+            return Err(inv(
+                "disturbance.channel",
+                "needs one channel per start time".into(),
+            ));
         }
-        if let Some(bad) = self.disturbance.channel.iter().find(|c| channel_index(c).is_none()) {
-            return Err(inv("disturbance.channel", format!("unknown channel {bad:?} (z, phi, theta)")));
+        if let Some(bad) = self
+            .disturbance
+            .channel
+            .iter()
+            .find(|c| channel_index(c).is_none())
+        {
+            return Err(inv(
+                "disturbance.channel",
+                format!("unknown channel {bad:?} (z, phi, theta)"),
+            ));
         }
         Ok(())
     }
@@ -240,7 +287,8 @@ mod tests {
 
     #[test]
     fn bad_settings_are_named() {
-        let e = ControllerConfig::from_toml_str("[disturbance]\nchannel=[\"q\",\"z\",\"z\"]", "c").unwrap_err();
+        let e = ControllerConfig::from_toml_str("[disturbance]\nchannel=[\"q\",\"z\",\"z\"]", "c")
+            .unwrap_err();
         assert!(e.to_string().contains("disturbance.channel"), "{e}");
         let e = ControllerConfig::from_toml_str("dac_limit_v = -1.0", "c").unwrap_err();
         assert!(e.to_string().contains("dac_limit_v"), "{e}");

@@ -10,7 +10,12 @@ pub const M: [[f64; 6]; 5] = [
 ];
 
 /// N (4×3): u = [u_z+u_φ, u_z−u_θ, u_z−u_φ, u_z+u_θ].
-pub const N: [[f64; 3]; 4] = [[1.0, 1.0, 0.0], [1.0, 0.0, -1.0], [1.0, -1.0, 0.0], [1.0, 0.0, 1.0]];
+pub const N: [[f64; 3]; 4] = [
+    [1.0, 1.0, 0.0],
+    [1.0, 0.0, -1.0],
+    [1.0, -1.0, 0.0],
+    [1.0, 0.0, 1.0],
+];
 
 /// Names of the decoupled outputs and inputs.
 pub const V_NAMES: [&str; 5] = ["z", "phi", "theta", "x", "y"];

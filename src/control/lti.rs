@@ -48,7 +48,10 @@ fn poly_eval(p: &[f64], s: Complex<f64>) -> Complex<f64> {
 impl TransferFunction {
     /// A pure gain.
     pub fn gain(k: f64) -> Self {
-        Self { gain: k, factors: vec![] }
+        Self {
+            gain: k,
+            factors: vec![],
+        }
     }
 
     /// Numerator and denominator polynomials of the product.
@@ -114,7 +117,12 @@ impl TransferFunction {
             }
             b[(n - 1, 0)] = 1.0;
         }
-        ContinuousSs { a, b, c, d: DMatrix::from_element(1, 1, d) }
+        ContinuousSs {
+            a,
+            b,
+            c,
+            d: DMatrix::from_element(1, 1, d),
+        }
     }
 }
 
@@ -132,7 +140,9 @@ impl ContinuousSs {
     pub fn tustin(&self, ts: f64) -> DiscreteSs {
         let n = self.a.nrows();
         let i = DMatrix::<f64>::identity(n, n);
-        let m = (&i - &self.a * (ts / 2.0)).try_inverse().unwrap_or_else(|| i.clone());
+        let m = (&i - &self.a * (ts / 2.0))
+            .try_inverse()
+            .unwrap_or_else(|| i.clone());
         let a = &m * (&i + &self.a * (ts / 2.0));
         let b = &m * &self.b * ts;
         let c = &self.c * &m;
@@ -154,7 +164,13 @@ pub struct DiscreteSs {
 impl DiscreteSs {
     pub fn new(a: DMatrix<f64>, b: DMatrix<f64>, c: DMatrix<f64>, d: DMatrix<f64>) -> Self {
         let n = a.nrows();
-        Self { a, b, c, d, x: DVector::zeros(n) }
+        Self {
+            a,
+            b,
+            c,
+            d,
+            x: DVector::zeros(n),
+        }
     }
 
     /// One sample of a SISO system: y[k] = C x + D u, then x ← A x + B u.
@@ -200,9 +216,18 @@ mod tests {
         TransferFunction {
             gain: 5.0,
             factors: vec![
-                Factor { num: vec![14.0 * PI], den: vec![1.0, 14.0 * PI] },
-                Factor { num: vec![1.0, 0.2 * wn, wn * wn], den: vec![1.0, 2.0 * wn, wn * wn] },
-                Factor { num: vec![1.0, 3.0], den: vec![1.0, -3.0] },
+                Factor {
+                    num: vec![14.0 * PI],
+                    den: vec![1.0, 14.0 * PI],
+                },
+                Factor {
+                    num: vec![1.0, 0.2 * wn, wn * wn],
+                    den: vec![1.0, 2.0 * wn, wn * wn],
+                },
+                Factor {
+                    num: vec![1.0, 3.0],
+                    den: vec![1.0, -3.0],
+                },
             ],
         }
     }
@@ -219,7 +244,10 @@ mod tests {
             });
             let x = m.lu().solve(&ss.b.map(|v| Complex::new(v, 0.0))).unwrap();
             let h = (ss.c.map(|v| Complex::new(v, 0.0)) * x)[(0, 0)] + ss.d[(0, 0)];
-            assert!((h - g.response(s)).norm() < 1e-9 * g.response(s).norm(), "w={w}");
+            assert!(
+                (h - g.response(s)).norm() < 1e-9 * g.response(s).norm(),
+                "w={w}"
+            );
         }
     }
 
@@ -232,13 +260,22 @@ mod tests {
             let z = Complex::from_polar(1.0, w * ts);
             let s = (z - 1.0) / (z + 1.0) * (2.0 / ts);
             let expect = g.response(s);
-            assert!((d.response(w, ts) - expect).norm() < 1e-9 * expect.norm(), "w={w}");
+            assert!(
+                (d.response(w, ts) - expect).norm() < 1e-9 * expect.norm(),
+                "w={w}"
+            );
         }
     }
 
     #[test]
     fn step_of_first_order_lag_converges_to_dc_gain() {
-        let g = TransferFunction { gain: 4.0, factors: vec![Factor { num: vec![200.0 * PI], den: vec![1.0, 200.0 * PI] }] };
+        let g = TransferFunction {
+            gain: 4.0,
+            factors: vec![Factor {
+                num: vec![200.0 * PI],
+                den: vec![1.0, 200.0 * PI],
+            }],
+        };
         let mut d = g.state_space().tustin(200e-6);
         let mut y = 0.0;
         for _ in 0..5000 {
@@ -249,9 +286,21 @@ mod tests {
 
     #[test]
     fn invalid_transfer_functions_are_rejected() {
-        let bad = TransferFunction { gain: 1.0, factors: vec![Factor { num: vec![1.0, 0.0, 0.0], den: vec![1.0, 1.0] }] };
+        let bad = TransferFunction {
+            gain: 1.0,
+            factors: vec![Factor {
+                num: vec![1.0, 0.0, 0.0],
+                den: vec![1.0, 1.0],
+            }],
+        };
         assert_eq!(bad.validate("g"), Err(LtiError::Improper("g".into())));
-        let bad = TransferFunction { gain: 1.0, factors: vec![Factor { num: vec![1.0], den: vec![0.0, 1.0] }] };
+        let bad = TransferFunction {
+            gain: 1.0,
+            factors: vec![Factor {
+                num: vec![1.0],
+                den: vec![0.0, 1.0],
+            }],
+        };
         assert_eq!(bad.validate("g"), Err(LtiError::BadDenominator("g".into())));
     }
 }

@@ -37,7 +37,10 @@ impl Eigen {
 /// modes, the coordinates) that dominate its eigenvector in scaled units.
 pub fn labelled_eigenvalues(model: &SampledModel, sys: &CoupledSystem) -> Vec<Eigen> {
     let sc = &sys.params.signal_chain;
-    let (sz, sl) = (sc.sense_scale_primary_m_per_v, sc.sense_scale_lateral_m_per_v);
+    let (sz, sl) = (
+        sc.sense_scale_primary_m_per_v,
+        sc.sense_scale_lateral_m_per_v,
+    );
     let st = sz / sys.geo.r0_m;
     let sense_unit = [sl, sl, sz, st, st];
     let phi = model.scaled_phi();
@@ -51,7 +54,12 @@ pub fn labelled_eigenvalues(model: &SampledModel, sys: &CoupledSystem) -> Vec<Ei
             } else {
                 ("fast".to_string(), "fast".to_string())
             };
-            Eigen { re: lam.re, im: lam.im, label, block }
+            Eigen {
+                re: lam.re,
+                im: lam.im,
+                label,
+                block,
+            }
         })
         .collect();
     out.sort_by(|a, b| b.re.total_cmp(&a.re).then(b.im.total_cmp(&a.im)));
@@ -62,7 +70,12 @@ pub fn labelled_eigenvalues(model: &SampledModel, sys: &CoupledSystem) -> Vec<Ei
 /// faster than 100 Hz, so below it those states only follow the disk quasi-statically.
 const SLOW_MODE_RAD_S: f64 = 2.0 * PI * 20.0;
 
-fn label_vector(model: &SampledModel, v: &nalgebra::DVector<Complex<f64>>, sense_unit: &[f64; 5], slow: bool) -> (String, String) {
+fn label_vector(
+    model: &SampledModel,
+    v: &nalgebra::DVector<Complex<f64>>,
+    sense_unit: &[f64; 5],
+    slow: bool,
+) -> (String, String) {
     let averaged = model.formulation == super::linearize::Formulation::Averaged;
     // Mechanical positions in volts of their decoupled measurement (q / scale factor),
     // every other state in its scaled unit; mechanical rates are derived and not compared.
@@ -87,7 +100,11 @@ fn label_vector(model: &SampledModel, v: &nalgebra::DVector<Complex<f64>>, sense
         return (names.join("+"), "mechanical".to_string());
     }
     let block = block_of(model.indices[other.0], averaged).to_string();
-    let name = model.labels[other.0].split('.').next().unwrap_or("").to_string();
+    let name = model.labels[other.0]
+        .split('.')
+        .next()
+        .unwrap_or("")
+        .to_string();
     (name, block)
 }
 
@@ -100,7 +117,11 @@ pub fn decoupled_response(model: &SampledModel, omega: f64) -> DMatrix<Complex<f
 }
 
 /// P̃ = M P N − M P_ft N at ω (5×3).
-pub fn decoupled_plant(plant: &SampledModel, ft: &SampledModel, omega: f64) -> DMatrix<Complex<f64>> {
+pub fn decoupled_plant(
+    plant: &SampledModel,
+    ft: &SampledModel,
+    omega: f64,
+) -> DMatrix<Complex<f64>> {
     decoupled_response(plant, omega) - decoupled_response(ft, omega)
 }
 
@@ -218,7 +239,9 @@ pub const DECOUPLED_PATTERN: [(usize, usize); 5] = [(0, 0), (1, 1), (2, 2), (3, 
 pub fn off_pattern_ratio(pt: &DMatrix<Complex<f64>>) -> f64 {
     let mut worst: f64 = 0.0;
     for r in 0..pt.nrows() {
-        let row_max = (0..pt.ncols()).map(|c| pt[(r, c)].norm()).fold(0.0, f64::max);
+        let row_max = (0..pt.ncols())
+            .map(|c| pt[(r, c)].norm())
+            .fold(0.0, f64::max);
         for c in 0..pt.ncols() {
             if !DECOUPLED_PATTERN.contains(&(r, c)) {
                 worst = worst.max(pt[(r, c)].norm() / row_max);
@@ -236,7 +259,9 @@ pub struct Analysis {
 }
 
 fn rows(m: &DMatrix<f64>) -> Vec<Vec<f64>> {
-    (0..m.nrows()).map(|r| m.row(r).iter().copied().collect()).collect()
+    (0..m.nrows())
+        .map(|r| m.row(r).iter().copied().collect())
+        .collect()
 }
 
 /// Build the carrier-level sampled plant and P_ft and analyse them with the loops.
@@ -249,13 +274,22 @@ pub fn analyse(sys: &CoupledSystem, loops: &Loops, with_gain_intervals: bool) ->
     let unstable: Vec<&Eigen> = eig.iter().filter(|e| e.re > 0.0).collect();
     let lightly_damped = eig
         .iter()
-        .filter(|e| e.block == "mechanical" && e.im > 0.0 && e.damping() < 0.2 && e.freq_hz() < 10.0)
-        .map(|e| LightlyDamped { freq_hz: e.freq_hz(), damping: e.damping(), label: e.label.clone() })
+        .filter(|e| {
+            e.block == "mechanical" && e.im > 0.0 && e.damping() < 0.2 && e.freq_hz() < 10.0
+        })
+        .map(|e| LightlyDamped {
+            freq_hz: e.freq_hz(),
+            damping: e.damping(),
+            label: e.label.clone(),
+        })
         .collect();
     let ft_dc = dc_gain(&ft);
     let pt1 = decoupled_plant(&plant, &ft, 2.0 * PI);
     let lo = [0.005, 0.01];
-    let m_lo: Vec<f64> = lo.iter().map(|f| decoupled_plant(&plant, &ft, 2.0 * PI * f)[(1, 1)].norm()).collect();
+    let m_lo: Vec<f64> = lo
+        .iter()
+        .map(|f| decoupled_plant(&plant, &ft, 2.0 * PI * f)[(1, 1)].norm())
+        .collect();
     let slope = (m_lo[1] / m_lo[0]).ln() / (lo[1] / lo[0] as f64).ln();
     let feedthrough_db_vs_hz = [0.01, 0.1, 1.0, 10.0, 100.0, 1000.0, 2500.0]
         .iter()
@@ -266,10 +300,26 @@ pub fn analyse(sys: &CoupledSystem, loops: &Loops, with_gain_intervals: bool) ->
         .collect();
     let taps = markov_parameters(&ft, 4);
     let radius = closed_loop_radius(&plant, &ft, loops);
-    let gi = |k| if with_gain_intervals { gain_interval(&plant, &ft, loops, k) } else { None };
-    let gain_intervals = GainIntervals { k_z: gi(GainKind::Vertical), k_tilt: gi(GainKind::Tilt), lateral: gi(GainKind::Lateral) };
+    let gi = |k| {
+        if with_gain_intervals {
+            gain_interval(&plant, &ft, loops, k)
+        } else {
+            None
+        }
+    };
+    let gain_intervals = GainIntervals {
+        k_z: gi(GainKind::Vertical),
+        k_tilt: gi(GainKind::Tilt),
+        lateral: gi(GainKind::Lateral),
+    };
     let report = ModelReport {
-        states: StateCounts { total: plant.n(), mechanical: 10, smoothing: 16, electrical: 24, anti_alias: 24 },
+        states: StateCounts {
+            total: plant.n(),
+            mechanical: 10,
+            smoothing: 16,
+            electrical: 24,
+            anti_alias: 24,
+        },
         u_bar_v: su.u_bar_v,
         c_null_pf: sys.geo.c_null_f() * 1e12,
         i_src_ma: su.i_src.map(|c| [c.re * 1e3, c.im * 1e3]),

@@ -39,17 +39,8 @@ impl GroupCircuit {
         let l1 = t.l_half_h;
         let ls = 4.0 * l1 / (t.turns_ratio * t.turns_ratio);
         let ms = t.k_secondary * (l1 * ls).sqrt();
-        let lt = SMatrix::<f64, 3, 3>::new(
-            l1,
-            t.k_halves * l1,
-            ms,
-            t.k_halves * l1,
-            l1,
-            ms,
-            ms,
-            ms,
-            ls,
-        );
+        let lt =
+            SMatrix::<f64, 3, 3>::new(l1, t.k_halves * l1, ms, t.k_halves * l1, l1, ms, ms, ms, ls);
         let rt = SMatrix::<f64, 3, 3>::from_diagonal(&SVector::<f64, 3>::new(
             t.r_half_ohm,
             t.r_half_ohm,
@@ -69,11 +60,17 @@ impl GroupCircuit {
             0.0, 0.0, 0.0, 0.0, 1.0,
         );
         let ec = Vec5::new(1.0, 1.0, 0.0, 0.0, 0.0);
-        let m_e = ea.transpose() * lt * ea + eb.transpose() * lt * eb + ec * ec.transpose() * t.l_coupling_h;
-        let mut d = ea.transpose() * rt * ea + eb.transpose() * rt * eb + ec * ec.transpose() * t.r_coupling_ohm;
+        let m_e = ea.transpose() * lt * ea
+            + eb.transpose() * lt * eb
+            + ec * ec.transpose() * t.l_coupling_h;
+        let mut d = ea.transpose() * rt * ea
+            + eb.transpose() * rt * eb
+            + ec * ec.transpose() * t.r_coupling_ohm;
         d[(3, 3)] += t.r_control_ohm;
         d[(4, 4)] += t.r_control_ohm;
-        let m_inv = m_e.try_inverse().expect("M_e is positive definite for couplings < 1");
+        let m_inv = m_e
+            .try_inverse()
+            .expect("M_e is positive definite for couplings < 1");
         Self {
             m_e,
             m_inv,
@@ -88,12 +85,22 @@ impl GroupCircuit {
     pub fn stiffness_times(s: &[f64; 4], x: &[f64]) -> [f64; 3] {
         let qb = -(x[0] + x[1] + x[2]);
         // Tᵀ diag(S) T x = [S1 x1, S2 x2, S3 x3] − S4·Q_bot,b·(−1)… written via the charges:
-        [s[0] * x[0] - s[3] * qb, s[1] * x[1] - s[3] * qb, s[2] * x[2] - s[3] * qb]
+        [
+            s[0] * x[0] - s[3] * qb,
+            s[1] * x[1] - s[3] * qb,
+            s[2] * x[2] - s[3] * qb,
+        ]
     }
 
     // eq. (5) in first-order form: ė for state e, elastances S, control voltages v_c and
     // the source-current derivative di_src/dt.
-    pub fn derivative(&self, e: &[f64], s: &[f64; 4], v_c: [f64; 2], di_src: f64) -> [f64; GROUP_STATES] {
+    pub fn derivative(
+        &self,
+        e: &[f64],
+        s: &[f64; 4],
+        v_c: [f64; 2],
+        di_src: f64,
+    ) -> [f64; GROUP_STATES] {
         let kx = Self::stiffness_times(s, e);
         let w = Vec5::new(e[3], e[4], e[5], e[6], e[7]);
         let mut rhs = -(self.d * w);
@@ -113,7 +120,10 @@ impl GroupCircuit {
 
     /// Sense voltages v_s = v_c − R_c σ̇ of the two secondaries (V).
     pub fn sense_voltages(&self, e: &[f64], v_c: [f64; 2]) -> [f64; 2] {
-        [v_c[0] - self.r_control_ohm * e[6], v_c[1] - self.r_control_ohm * e[7]]
+        [
+            v_c[0] - self.r_control_ohm * e[6],
+            v_c[1] - self.r_control_ohm * e[7],
+        ]
     }
 
     /// Full 5×5 stiffness K(S) (charges block only).
@@ -131,20 +141,39 @@ impl GroupCircuit {
     pub fn impedance(&self, s: &[f64; 4]) -> CMat5 {
         let w = self.omega0;
         let k = Self::stiffness_matrix(s);
-        CMat5::from_fn(|i, j| Complex::new(-w * w * self.m_e[(i, j)] + k[(i, j)], w * self.d[(i, j)]))
+        CMat5::from_fn(|i, j| {
+            Complex::new(-w * w * self.m_e[(i, j)] + k[(i, j)], w * self.d[(i, j)])
+        })
     }
 
     /// Phasor steady state X̂ for control phasors v̂_c and source phasor Î_src (exact at frozen q).
-    pub fn phasor_response(&self, s: &[f64; 4], v_c: [Complex<f64>; 2], i_src: Complex<f64>) -> CVec5 {
+    pub fn phasor_response(
+        &self,
+        s: &[f64; 4],
+        v_c: [Complex<f64>; 2],
+        i_src: Complex<f64>,
+    ) -> CVec5 {
         let jw = Complex::new(0.0, self.omega0);
         let src = -jw * i_src * self.mutual_coupling_h;
         let rhs = CVec5::new(src, src, Complex::new(0.0, 0.0), v_c[0], v_c[1]);
-        self.impedance(s).lu().solve(&rhs).expect("the circuit impedance is regular")
+        self.impedance(s)
+            .lu()
+            .solve(&rhs)
+            .expect("the circuit impedance is regular")
     }
 
     /// The first-order phasor state ê = [X̂1..3, jω0 X̂] of a coordinate phasor.
     pub fn state_phasor(&self, x: &CVec5) -> [Complex<f64>; GROUP_STATES] {
         let jw = Complex::new(0.0, self.omega0);
-        [x[0], x[1], x[2], jw * x[0], jw * x[1], jw * x[2], jw * x[3], jw * x[4]]
+        [
+            x[0],
+            x[1],
+            x[2],
+            jw * x[0],
+            jw * x[1],
+            jw * x[2],
+            jw * x[3],
+            jw * x[4],
+        ]
     }
 }

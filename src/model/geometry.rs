@@ -79,7 +79,8 @@ impl Geometry {
     pub fn lateral_elastances(&self, q: &[f64; 5]) -> [f64; 4] {
         let h = self.gap_m;
         let r = self.radius_m;
-        let s = |zl: f64, overlap: f64| (h * h - zl * zl) / (2.0 * h * self.eps_w_lateral * overlap);
+        let s =
+            |zl: f64, overlap: f64| (h * h - zl * zl) / (2.0 * h * self.eps_w_lateral * overlap);
         let a = self.overlap_m;
         [
             s(self.local_height_m(q, r, 0.0), a + q[X]),

@@ -44,7 +44,9 @@ impl SampledModel {
     /// Φ in scaled units, S⁻¹ Φ S.
     pub fn scaled_phi(&self) -> DMatrix<f64> {
         let s = &self.scales;
-        DMatrix::from_fn(self.phi.nrows(), self.phi.ncols(), |i, j| self.phi[(i, j)] * s[j] / s[i])
+        DMatrix::from_fn(self.phi.nrows(), self.phi.ncols(), |i, j| {
+            self.phi[(i, j)] * s[j] / s[i]
+        })
     }
 
     /// Number of states.
@@ -68,7 +70,11 @@ fn output_matrix(sys_aa: usize, indices: &[usize]) -> DMatrix<f64> {
     c
 }
 
-fn unscale(phi_s: &DMatrix<f64>, gamma_s: &DMatrix<f64>, scales: &[f64]) -> (DMatrix<f64>, DMatrix<f64>) {
+fn unscale(
+    phi_s: &DMatrix<f64>,
+    gamma_s: &DMatrix<f64>,
+    scales: &[f64],
+) -> (DMatrix<f64>, DMatrix<f64>) {
     let n = phi_s.nrows();
     let phi = DMatrix::from_fn(n, n, |i, j| phi_s[(i, j)] * scales[i] / scales[j]);
     let gamma = DMatrix::from_fn(n, gamma_s.ncols(), |i, j| gamma_s[(i, j)] * scales[i]);
@@ -76,7 +82,12 @@ fn unscale(phi_s: &DMatrix<f64>, gamma_s: &DMatrix<f64>, scales: &[f64]) -> (DMa
 }
 
 /// Scaled Jacobian [[A, B], [0, 0]] of the carrier-level system at time t on the orbit.
-fn carrier_jacobian(sys: &CoupledSystem, t: f64, indices: &[usize], scales: &[f64]) -> DMatrix<f64> {
+fn carrier_jacobian(
+    sys: &CoupledSystem,
+    t: f64,
+    indices: &[usize],
+    scales: &[f64],
+) -> DMatrix<f64> {
     let base = sys.orbit_state(t);
     let n = indices.len();
     let mut x0: Vec<f64> = indices.iter().map(|&i| base[i]).collect();
@@ -136,7 +147,11 @@ pub fn carrier_sampled(sys: &CoupledSystem, steps: usize, frozen_disk: bool) -> 
 }
 
 /// The averaged twin's continuous-time linearization (A, B) in scaled units.
-pub fn averaged_continuous(sys: &CoupledSystem, indices: &[usize], scales: &[f64]) -> (DMatrix<f64>, DMatrix<f64>) {
+pub fn averaged_continuous(
+    sys: &CoupledSystem,
+    indices: &[usize],
+    scales: &[f64],
+) -> (DMatrix<f64>, DMatrix<f64>) {
     let base = sys.averaged_equilibrium();
     let n = indices.len();
     let mut x0: Vec<f64> = indices.iter().map(|&i| base[i]).collect();
@@ -155,7 +170,10 @@ pub fn averaged_continuous(sys: &CoupledSystem, indices: &[usize], scales: &[f64
         out[n..].fill(0.0);
     };
     let j = scaled_jacobian(&mut f, &x0, scales, FD_STEP);
-    (j.view((0, 0), (n, n)).into_owned(), j.view((0, n), (n, 4)).into_owned())
+    (
+        j.view((0, 0), (n, n)).into_owned(),
+        j.view((0, n), (n, 4)).into_owned(),
+    )
 }
 
 /// The averaged twin's sampled model (exact ZOH of its LTI linearization).

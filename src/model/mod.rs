@@ -6,5 +6,6 @@ pub mod geometry;
 pub mod linearize;
 pub mod mechanics;
 pub mod params;
+pub mod report;
 pub mod setup;
 pub mod system;

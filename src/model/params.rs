@@ -403,7 +403,10 @@ mod tests {
         for (text, field) in [
             ("[electrodes]\ngap_m = -1e-6", "electrodes.gap_m"),
             ("[disk]\ndensity_kg_m3 = 0.0", "disk.density_kg_m3"),
-            ("[transformers]\nk_coupling = 1.0", "transformers.k_coupling"),
+            (
+                "[transformers]\nk_coupling = 1.0",
+                "transformers.k_coupling",
+            ),
             ("[transformers]\nk_halves = 1.2", "transformers.k_halves"),
         ] {
             let e = Params::from_toml_str(text, "x.toml").unwrap_err();

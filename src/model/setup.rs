@@ -72,7 +72,11 @@ impl Setup {
                 unit_v[g][side] = x_unit;
                 let qs = charges(&src);
                 let qu = charges(&x_unit);
-                let wk = mean_force_slope((qs[2 * side], qs[2 * side + 1]), (qu[2 * side], qu[2 * side + 1]), geo.eps_a);
+                let wk = mean_force_slope(
+                    (qs[2 * side], qs[2 * side + 1]),
+                    (qu[2 * side], qu[2 * side + 1]),
+                    geo.eps_a,
+                );
                 let k = 2 * g + side;
                 phi_u[k] = -wk.arg();
                 force_slope[k] = wk.norm();
@@ -113,7 +117,11 @@ impl Setup {
             // ∂X̂ = −Z⁻¹ (∂K) X̂
             let dk = GroupCircuit::stiffness_matrix(&ds);
             let dkx: CVec5 = dk.map(|v| C64::new(v, 0.0)) * x_trim[g];
-            let dx = circuit.impedance(&s0[g]).lu().solve(&(-dkx)).expect("regular impedance");
+            let dx = circuit
+                .impedance(&s0[g])
+                .lu()
+                .solve(&(-dkx))
+                .expect("regular impedance");
             let dv = -jw * dx[3 + side] * circuit.r_control_ohm;
             phi_s[k] = dv.arg();
             slope[k] = dv.norm();
@@ -125,7 +133,11 @@ impl Setup {
         for k in 0..6 {
             let g = k / 2;
             let side = k % 2;
-            let vc = if g < 2 { C64::from_polar(u_bar, phi_u[k]) } else { ZERO };
+            let vc = if g < 2 {
+                C64::from_polar(u_bar, phi_u[k])
+            } else {
+                ZERO
+            };
             let vs = vc - jw * x_trim[g][3 + side] * circuit.r_control_ohm;
             vs_amp[k] = vs.norm();
             zeta_trim[k] = gains[k] * (vs * C64::from_polar(1.0, -phi_s[k])).re / 2.0;

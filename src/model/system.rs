@@ -170,8 +170,14 @@ impl CoupledSystem {
         let mut v_s = [0.0; 6];
         for g in 0..3 {
             let e = &s[EL + 8 * g..EL + 8 * g + 8];
-            let vc = if g < 2 { [v_c[2 * g], v_c[2 * g + 1]] } else { [0.0, 0.0] };
-            let de = self.circuit.derivative(e, &sel[g], vc, self.source_rate(g, t));
+            let vc = if g < 2 {
+                [v_c[2 * g], v_c[2 * g + 1]]
+            } else {
+                [0.0, 0.0]
+            };
+            let de = self
+                .circuit
+                .derivative(e, &sel[g], vc, self.source_rate(g, t));
             ds[EL + 8 * g..EL + 8 * g + 8].copy_from_slice(&de);
             let vs = self.circuit.sense_voltages(e, vc);
             v_s[2 * g] = vs[0];
@@ -219,7 +225,8 @@ impl CoupledSystem {
             }
         }
         for k in 0..6 {
-            s[AA + 4 * k..AA + 4 * k + 4].copy_from_slice(&Butterworth4::steady_state(su.zeta_trim_v[k]));
+            s[AA + 4 * k..AA + 4 * k + 4]
+                .copy_from_slice(&Butterworth4::steady_state(su.zeta_trim_v[k]));
         }
         s
     }
@@ -252,7 +259,10 @@ impl CoupledSystem {
             let base = AVG_EL + 16 * g;
             let (er, ei) = (&s[base..base + 8], &s[base + 8..base + 16]);
             let (vr, vi) = if g < 2 {
-                ([vc_re[2 * g], vc_re[2 * g + 1]], [vc_im[2 * g], vc_im[2 * g + 1]])
+                (
+                    [vc_re[2 * g], vc_re[2 * g + 1]],
+                    [vc_im[2 * g], vc_im[2 * g + 1]],
+                )
             } else {
                 ([0.0; 2], [0.0; 2])
             };
@@ -278,7 +288,8 @@ impl CoupledSystem {
                 let sq = |n: usize| qr[n] * qr[n] + qi[n] * qi[n];
                 for side in 0..2 {
                     let k = 2 * g + side;
-                    out.pair_force_n[k] = (sq(2 * side) - sq(2 * side + 1)) / (4.0 * self.geo.eps_a);
+                    out.pair_force_n[k] =
+                        (sq(2 * side) - sq(2 * side + 1)) / (4.0 * self.geo.eps_a);
                     out.electrode_v[2 * k] = sq(2 * side).sqrt() * sel[g][2 * side];
                     out.electrode_v[2 * k + 1] = sq(2 * side + 1).sqrt() * sel[g][2 * side + 1];
                 }
@@ -289,7 +300,8 @@ impl CoupledSystem {
         ds[5..10].copy_from_slice(&acc);
         for k in 0..6 {
             let x = &s[AVG_AA + 4 * k..AVG_AA + 4 * k + 4];
-            ds[AVG_AA + 4 * k..AVG_AA + 4 * k + 4].copy_from_slice(&self.anti_alias.derivative(x, a_s[k]));
+            ds[AVG_AA + 4 * k..AVG_AA + 4 * k + 4]
+                .copy_from_slice(&self.anti_alias.derivative(x, a_s[k]));
         }
         out
     }

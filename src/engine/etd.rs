@@ -1,0 +1,242 @@
+//! Exponential time differencing (Cox–Matthews ETDRK4) with a block-diagonal stiff linear
+//! part: ṡ = L s + N(t, s). L holds the constant electrical dynamics at q = 0 (the stiff
+//! modes near −1.3e7 s⁻¹), integrated exactly; N (carrier sources, modulation, the
+//! q-dependent elastance change, forces, mechanics, filters) is treated explicitly.
+use nalgebra::DMatrix;
+
+/// φ-function weights of one stiff block for step h.
+#[derive(Debug, Clone)]
+struct Block {
+    offset: usize,
+    l: DMatrix<f64>,
+    e: DMatrix<f64>,
+    e2: DMatrix<f64>,
+    q: DMatrix<f64>,
+    f1: DMatrix<f64>,
+    f2: DMatrix<f64>,
+    f3: DMatrix<f64>,
+}
+
+/// [φ0, φ1, φ2, φ3](A) from one augmented exponential.
+fn phi_functions(a: &DMatrix<f64>) -> [DMatrix<f64>; 4] {
+    let n = a.nrows();
+    let mut aug = DMatrix::zeros(4 * n, 4 * n);
+    aug.view_mut((0, 0), (n, n)).copy_from(a);
+    for k in 0..3 {
+        aug.view_mut((k * n, (k + 1) * n), (n, n))
+            .fill_with_identity();
+    }
+    let e = aug.exp();
+    std::array::from_fn(|k| e.view((0, k * n), (n, n)).into_owned())
+}
+
+/// The ETDRK4 integrator for a fixed step h.
+#[derive(Debug, Clone)]
+pub struct Etdrk4 {
+    h: f64,
+    blocks: Vec<Block>,
+    n: usize,
+    /// Scratch vectors.
+    nu: Vec<f64>,
+    na: Vec<f64>,
+    nb: Vec<f64>,
+    nc: Vec<f64>,
+    a: Vec<f64>,
+    b: Vec<f64>,
+    c: Vec<f64>,
+}
+
+impl Etdrk4 {
+    /// `blocks`: (offset, L_block) pairs; states outside every block have L = 0.
+    pub fn new(n: usize, h: f64, blocks: &[(usize, DMatrix<f64>)]) -> Self {
+        let blocks = blocks
+            .iter()
+            .map(|(offset, l)| {
+                let [e, p1, p2, p3] = phi_functions(&(l * h));
+                let [e2, q1, _, _] = phi_functions(&(l * (h / 2.0)));
+                Block {
+                    offset: *offset,
+                    l: l.clone(),
+                    e,
+                    e2,
+                    q: q1 * (h / 2.0),
+                    f1: (&p1 - &p2 * 3.0 + &p3 * 4.0) * h,
+                    // 2 f2: it multiplies N_a + N_b
+                    f2: (&p2 - &p3 * 2.0) * (2.0 * h),
+                    f3: (&p3 * 4.0 - &p2) * h,
+                }
+            })
+            .collect();
+        let z = vec![0.0; n];
+        Self {
+            h,
+            blocks,
+            n,
+            nu: z.clone(),
+            na: z.clone(),
+            nb: z.clone(),
+            nc: z.clone(),
+            a: z.clone(),
+            b: z.clone(),
+            c: z,
+        }
+    }
+
+    pub fn step_size(&self) -> f64 {
+        self.h
+    }
+
+    /// N(t, s) = f(t, s) − L s, written into `out`.
+    fn nonlinear(
+        &self,
+        f: &mut dyn FnMut(f64, &[f64], &mut [f64]),
+        t: f64,
+        s: &[f64],
+        out: &mut [f64],
+    ) {
+        f(t, s, out);
+        for b in &self.blocks {
+            let k = b.l.nrows();
+            for i in 0..k {
+                let mut acc = 0.0;
+                for j in 0..k {
+                    acc += b.l[(i, j)] * s[b.offset + j];
+                }
+                out[b.offset + i] -= acc;
+            }
+        }
+    }
+
+    /// Advance s from t to t + h; `f` is the full right-hand side.
+    pub fn step(&mut self, f: &mut dyn FnMut(f64, &[f64], &mut [f64]), t: f64, s: &mut [f64]) {
+        let h = self.h;
+        let n = self.n;
+        let mut nu = std::mem::take(&mut self.nu);
+        let mut na = std::mem::take(&mut self.na);
+        let mut nb = std::mem::take(&mut self.nb);
+        let mut nc = std::mem::take(&mut self.nc);
+        let mut a = std::mem::take(&mut self.a);
+        let mut b = std::mem::take(&mut self.b);
+        let mut c = std::mem::take(&mut self.c);
+        self.nonlinear(f, t, s, &mut nu);
+        // a = E2 u + Q Nu
+        self.combine(&mut a, s, &[(&nu, Weight::Q)], Weight::E2, h / 2.0, &[1.0]);
+        self.nonlinear(f, t + h / 2.0, &a, &mut na);
+        self.combine(&mut b, s, &[(&na, Weight::Q)], Weight::E2, h / 2.0, &[1.0]);
+        self.nonlinear(f, t + h / 2.0, &b, &mut nb);
+        for i in 0..n {
+            nc[i] = 2.0 * nb[i] - nu[i];
+        }
+        self.combine(&mut c, &a, &[(&nc, Weight::Q)], Weight::E2, h / 2.0, &[1.0]);
+        self.nonlinear(f, t + h, &c, &mut nc);
+        // u_{n+1} = E u + f1 Nu + 2 f2 (Na + Nb) + f3 Nc
+        for i in 0..n {
+            na[i] += nb[i];
+        }
+        let u0 = s.to_vec();
+        self.combine(
+            s,
+            &u0,
+            &[(&nu, Weight::F1), (&na, Weight::F2), (&nc, Weight::F3)],
+            Weight::E,
+            h,
+            &[1.0 / 6.0, 1.0 / 3.0, 1.0 / 6.0],
+        );
+        self.nu = nu;
+        self.na = na;
+        self.nb = nb;
+        self.nc = nc;
+        self.a = a;
+        self.b = b;
+        self.c = c;
+    }
+
+    /// out = W_lin u + Σ W_k N_k, with blocks using their matrices and the other states
+    /// the scalar limits (W_lin = 1, W_k = scalar_k · hs).
+    fn combine(
+        &self,
+        out: &mut [f64],
+        u: &[f64],
+        terms: &[(&Vec<f64>, Weight)],
+        lin: Weight,
+        hs: f64,
+        scalar: &[f64],
+    ) {
+        for i in 0..self.n {
+            let mut v = u[i];
+            for (k, (nk, _)) in terms.iter().enumerate() {
+                v += scalar[k.min(scalar.len() - 1)] * hs * nk[i];
+            }
+            out[i] = v;
+        }
+        for blk in &self.blocks {
+            let k = blk.l.nrows();
+            let o = blk.offset;
+            let lm = lin.of(blk);
+            for i in 0..k {
+                let mut v = 0.0;
+                for j in 0..k {
+                    v += lm[(i, j)] * u[o + j];
+                }
+                for (nk, w) in terms {
+                    let wm = w.of(blk);
+                    for j in 0..k {
+                        v += wm[(i, j)] * nk[o + j];
+                    }
+                }
+                out[o + i] = v;
+            }
+        }
+    }
+}
+
+#[derive(Clone, Copy)]
+enum Weight {
+    E,
+    E2,
+    Q,
+    F1,
+    F2,
+    F3,
+}
+
+impl Weight {
+    fn of(self, b: &Block) -> &DMatrix<f64> {
+        match self {
+            Weight::E => &b.e,
+            Weight::E2 => &b.e2,
+            Weight::Q => &b.q,
+            Weight::F1 => &b.f1,
+            Weight::F2 => &b.f2,
+            Weight::F3 => &b.f3,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stiff_linear_part_with_sinusoidal_forcing_is_accurate() {
+        // ẋ = −1e7 (x − cos t) + … : the solution tracks cos t quasi-statically.
+        let lam = -1e7;
+        let l = DMatrix::from_element(1, 1, lam);
+        let mut etd = Etdrk4::new(2, 0.01, &[(0, l)]);
+        let mut f = |t: f64, s: &[f64], out: &mut [f64]| {
+            out[0] = lam * (s[0] - t.cos());
+            out[1] = -s[1] + t.sin(); // non-stiff state, RK4 limit
+        };
+        let mut s = vec![1.0, 0.0];
+        let mut t = 0.0;
+        for _ in 0..100 {
+            etd.step(&mut f, t, &mut s);
+            t += 0.01;
+        }
+        let expect0 = t.cos() - t.sin() / 1e7;
+        assert!((s[0] - expect0).abs() < 1e-8, "{} vs {}", s[0], expect0);
+        // ẏ = −y + sin t, y(0) = 0: y = (sin t − cos t + e^{−t})/2
+        let expect1 = (t.sin() - t.cos() + (-t).exp()) / 2.0;
+        assert!((s[1] - expect1).abs() < 1e-9, "{} vs {}", s[1], expect1);
+    }
+}

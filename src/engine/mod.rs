@@ -1,0 +1,150 @@
+//! Plant engines behind one trait (DESIGN.md "Plant engines"): `sampled` (Φ, Γ, C),
+//! `averaged` (the dynamic-phasor nonlinear twin) and `carrier` (the nonlinear coupled
+//! system at sub-carrier resolution). Every engine produces ζ exactly as the DSP samples
+//! it, measurement offsets included, plus the truth a DSP cannot see.
+pub mod etd;
+pub mod nonlinear;
+pub mod sampled;
+
+use crate::model::geometry::COORD_NAMES;
+use crate::model::linearize::SampledModel;
+use crate::model::system::CoupledSystem;
+
+/// The engine choice of `--engine`.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "lowercase")]
+pub enum EngineKind {
+    Sampled,
+    Averaged,
+    Carrier,
+}
+
+impl EngineKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            EngineKind::Sampled => "sampled",
+            EngineKind::Averaged => "averaged",
+            EngineKind::Carrier => "carrier",
+        }
+    }
+    /// The code published in `PlantStatus::engine`.
+    pub fn code(self) -> u32 {
+        self as u32
+    }
+}
+
+/// What an engine reports after each step.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PlantOutput {
+    /// ζ1–ζ6 as sampled by the DSP, offsets included (V).
+    pub zeta: [f64; 6],
+    /// q = [x, y, z, θ, φ] (m, rad).
+    pub q: [f64; 5],
+    /// q̇ (m/s, rad/s).
+    pub q_dot: [f64; 5],
+    /// Carrier amplitude of each primary electrode's voltage [E1, E11, …, E14] (V).
+    pub electrode_amplitude_v: [f64; 8],
+    /// Mean ΔF_k of each primary pair over the last period (N).
+    pub pair_force_n: [f64; 4],
+    /// The disk touches a plate.
+    pub touchdown: bool,
+}
+
+/// One plant engine: advances one DSP period with the command held (zero-order hold).
+pub trait Engine: Send {
+    fn kind(&self) -> EngineKind;
+    /// Advance [t_k, t_{k+1}] with the DAC voltages `u_c` = ū + u held (V).
+    fn step(&mut self, u_c: &[f64; 4]);
+    /// The output at the current sample time.
+    fn output(&self) -> PlantOutput;
+    /// Simulated time since the start (s).
+    fn time_s(&self) -> f64;
+}
+
+/// The initial disk state: offsets of q (and q̇) from the equilibrium.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Initial {
+    pub q: [f64; 5],
+    pub q_dot: [f64; 5],
+}
+
+impl std::str::FromStr for Initial {
+    type Err = String;
+    /// `z=2e-6,phi=1e-5` (m, rad); rates as `dz=…`.
+    fn from_str(text: &str) -> Result<Self, String> {
+        let mut init = Initial::default();
+        for item in text.split(',').map(str::trim).filter(|s| !s.is_empty()) {
+            let (key, value) = item
+                .split_once('=')
+                .ok_or_else(|| format!("--initial: expected name=value, got {item:?}"))?;
+            let v: f64 = value
+                .trim()
+                .parse()
+                .map_err(|_| format!("--initial: {key} = {value:?} is not a number"))?;
+            if !v.is_finite() {
+                return Err(format!("--initial: {key} must be finite"));
+            }
+            let key = key.trim();
+            let (name, rate) = match key.strip_prefix('d') {
+                Some(rest) if COORD_NAMES.contains(&rest) => (rest, true),
+                _ => (key, false),
+            };
+            let i = COORD_NAMES.iter().position(|n| *n == name).ok_or_else(|| {
+                format!("--initial: unknown coordinate {key:?} (x, y, z, theta, phi, dx, …)")
+            })?;
+            if rate {
+                init.q_dot[i] = v;
+            } else {
+                init.q[i] = v;
+            }
+        }
+        Ok(init)
+    }
+}
+
+/// Build an engine. The sampled engine needs the sampled model.
+pub fn build(
+    kind: EngineKind,
+    sys: &CoupledSystem,
+    sampled: Option<&SampledModel>,
+    initial: &Initial,
+) -> Box<dyn Engine> {
+    match kind {
+        EngineKind::Sampled => {
+            let model = sampled.cloned().unwrap_or_else(|| {
+                crate::model::linearize::carrier_sampled(
+                    sys,
+                    sys.params.numerics.magnus_steps_per_carrier as usize,
+                    false,
+                )
+            });
+            Box::new(sampled::SampledEngine::new(sys, model, initial))
+        }
+        EngineKind::Averaged => Box::new(nonlinear::NonlinearEngine::averaged(sys, initial)),
+        EngineKind::Carrier => Box::new(nonlinear::NonlinearEngine::carrier(sys, initial)),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn initial_parses_and_rejects() {
+        let i: Initial = "z=2e-6, phi=1e-5,dx=1e-4".parse().unwrap();
+        assert_eq!(i.q[2], 2e-6);
+        assert_eq!(i.q[4], 1e-5);
+        assert_eq!(i.q_dot[0], 1e-4);
+        assert!("w=1"
+            .parse::<Initial>()
+            .unwrap_err()
+            .contains("unknown coordinate"));
+        assert!("z=abc"
+            .parse::<Initial>()
+            .unwrap_err()
+            .contains("not a number"));
+        assert!("z".parse::<Initial>().is_err());
+    }
+}
