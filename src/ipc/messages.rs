@@ -3,7 +3,12 @@
 //! `SensorSample` and `ActuatorCommand` are the contract a foreign controller implements;
 //! their layout and iceoryx2 type names are fixed. `TruthSample`, `ControllerTelemetry` and
 //! `PlantStatus` are levsim's own and documented in the README.
+//!
+//! All payloads derive serde `Serialize`/`Deserialize` so the recorder can write them as JSON
+//! (field names = struct field names). JSON has no NaN/∞: serde_json writes non-finite floats
+//! as `null`, and the `f64` arrays read `null` back as NaN (see [`nullable_f64_array`]).
 use iceoryx2::prelude::*;
+use serde::{Deserialize, Deserializer, Serialize};
 
 /// `flags` bit 0: the disk touches an electrode plate.
 pub const FLAG_TOUCHDOWN: u32 = 1 << 0;
@@ -19,7 +24,7 @@ pub const FLAG_OVERRUN: u32 = 1 << 4;
 pub const FLAG_END_OF_RUN: u32 = 1 << 5;
 
 /// ζ1–ζ6 as the DSP samples them, offsets included (V). Published every tick.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[type_name("SensorSample")]
 #[repr(C)]
 pub struct SensorSample {
@@ -28,68 +33,81 @@ pub struct SensorSample {
     /// Simulated time of the sample since the run started (ns).
     pub t_ns: u64,
     /// Baseband measurements ζ1–ζ6 (V).
+    #[serde(deserialize_with = "nullable_f64_array")]
     pub zeta: [f64; 6],
     /// `FLAG_*` bits.
     pub flags: u32,
 }
 
 /// u1–u4: total DAC voltages (trim offset included, V), answering `SensorSample::seq`.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[type_name("ActuatorCommand")]
 #[repr(C)]
 pub struct ActuatorCommand {
     /// The `SensorSample::seq` this command answers.
     pub seq: u64,
     /// DAC voltages u1–u4 (V), trim included.
+    #[serde(deserialize_with = "nullable_f64_array")]
     pub u: [f64; 4],
 }
 
 /// What no DSP can see: the disk's state and the electrode drive. Published every tick.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[type_name("TruthSample")]
 #[repr(C)]
 pub struct TruthSample {
     pub seq: u64,
     pub t_ns: u64,
     /// q = [x, y, z, θ, φ] (m, m, m, rad, rad).
+    #[serde(deserialize_with = "nullable_f64_array")]
     pub q: [f64; 5],
     /// q̇ (m/s, rad/s).
+    #[serde(deserialize_with = "nullable_f64_array")]
     pub q_dot: [f64; 5],
     /// Carrier amplitudes of the electrode voltages, [E1, E11, E2, E12, E3, E13, E4, E14] (V).
+    #[serde(deserialize_with = "nullable_f64_array")]
     pub electrode_amplitude_v: [f64; 8],
     /// Mean net vertical force of each primary pair, ΔF_k = F_k − F_1k (N).
+    #[serde(deserialize_with = "nullable_f64_array")]
     pub pair_force_n: [f64; 4],
     /// The command actually applied over this tick (V, trim included).
+    #[serde(deserialize_with = "nullable_f64_array")]
     pub u_applied_v: [f64; 4],
     /// `FLAG_*` bits (same meaning as in `SensorSample`).
     pub flags: u32,
 }
 
 /// The reference controller's internals. Published every tick.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[type_name("ControllerTelemetry")]
 #[repr(C)]
 pub struct ControllerTelemetry {
     pub seq: u64,
     pub t_ns: u64,
     /// Decoupled outputs after offset and feedthrough removal, [v_z, v_φ, v_θ, v_x, v_y] (V).
+    #[serde(deserialize_with = "nullable_f64_array")]
     pub v: [f64; 5],
     /// Feedthrough estimate removed from M·(ζ − ζ_trim), [z, φ, θ, x, y] (V).
+    #[serde(deserialize_with = "nullable_f64_array")]
     pub feedthrough_v: [f64; 5],
     /// Loop outputs [u_z, u_φ, u_θ] before the disturbance is added (V).
+    #[serde(deserialize_with = "nullable_f64_array")]
     pub loop_out_v: [f64; 3],
     /// References [r_z, r_φ, r_θ, r_x, r_y] (V).
+    #[serde(deserialize_with = "nullable_f64_array")]
     pub reference_v: [f64; 5],
     /// Injected disturbance [d_z, d_φ, d_θ] (V).
+    #[serde(deserialize_with = "nullable_f64_array")]
     pub disturbance_v: [f64; 3],
     /// The command sent, trim included (V).
+    #[serde(deserialize_with = "nullable_f64_array")]
     pub u_v: [f64; 4],
     /// Bit 0: a DAC channel saturated at ±10 V.
     pub flags: u32,
 }
 
 /// Plant timing and health, 10 Hz.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[type_name("PlantStatus")]
 #[repr(C)]
 pub struct PlantStatus {
@@ -121,4 +139,42 @@ pub struct PlantStatus {
     pub step_max_ns: u64,
     /// `FLAG_*` bits of the latest sample.
     pub flags: u32,
+}
+
+/// A fault or event announcement (fault injection, mode change, …). Published when it happens.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
+#[type_name("EventRecord")]
+#[repr(C)]
+pub struct EventRecord {
+    /// Running count of events from this publisher (0, 1, 2, …).
+    pub seq: u64,
+    /// Simulated time of the event since the run started (ns).
+    pub t_ns: u64,
+    /// What happened; the publisher defines and documents the codes.
+    pub kind: u32,
+    /// Which channel it concerns (electrode, loop, …), publisher-defined.
+    pub channel: u32,
+    /// Event parameters (units depend on `kind`).
+    #[serde(deserialize_with = "nullable_f64_array")]
+    pub value: [f64; 2],
+}
+
+/// Deserializes a fixed-size `f64` array in which `null` stands for a non-finite value
+/// (serde_json writes NaN and ±∞ as `null`); `null` reads back as NaN.
+pub fn nullable_f64_array<'de, D: Deserializer<'de>, const N: usize>(
+    d: D,
+) -> Result<[f64; N], D::Error> {
+    let v: Vec<Option<f64>> = Vec::deserialize(d)?;
+    if v.len() != N {
+        let expected = format!("{N} numbers");
+        return Err(serde::de::Error::invalid_length(
+            v.len(),
+            &expected.as_str(),
+        ));
+    }
+    let mut out = [0.0; N];
+    for (o, x) in out.iter_mut().zip(v) {
+        *o = x.unwrap_or(f64::NAN);
+    }
+    Ok(out)
 }

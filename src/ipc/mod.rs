@@ -1,2 +1,3 @@
 //! The IPC contract: payloads, service names, the periodic clock.
 pub mod messages;
+pub mod services;
