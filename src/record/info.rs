@@ -1,0 +1,227 @@
+//! [`summarize`]: what `levsim info FILE` prints — duration, topics with counts, rates and gaps,
+//! the run's metadata and configuration, and a truncation notice. Streams the file; memory
+//! does not grow with its length.
+use std::collections::BTreeMap;
+use std::fmt;
+use std::path::Path;
+
+use super::scan::{scan, Item};
+use super::{RecordError, CH_STATUS, META_END, META_START};
+
+/// One channel's statistics.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct TopicInfo {
+    /// Messages in the file.
+    pub messages: u64,
+    /// Smallest and largest `log_time` (simulated ns since run start).
+    pub first_log_time: u64,
+    pub last_log_time: u64,
+    /// Samples missing between consecutive MCAP `sequence` numbers (u32, wrap-aware); 0 for
+    /// `/status` and `/viz/*`, which are not contiguous by design.
+    pub gaps: u64,
+    last_sequence: Option<u32>,
+}
+
+impl TopicInfo {
+    /// Mean message rate over the topic's time span (Hz); `None` with fewer than 2 messages.
+    pub fn rate_hz(&self) -> Option<f64> {
+        let span = self.last_log_time.saturating_sub(self.first_log_time);
+        (self.messages >= 2 && span > 0).then(|| (self.messages - 1) as f64 * 1e9 / span as f64)
+    }
+
+    fn observe(&mut self, topic: &str, sequence: u32, log_time: u64) {
+        if self.messages == 0 {
+            self.first_log_time = log_time;
+            self.last_log_time = log_time;
+        }
+        self.first_log_time = self.first_log_time.min(log_time);
+        self.last_log_time = self.last_log_time.max(log_time);
+        self.messages += 1;
+        let contiguous = topic != CH_STATUS && !topic.starts_with("/viz/");
+        if let (true, Some(last)) = (contiguous, self.last_sequence) {
+            let d = sequence.wrapping_sub(last);
+            if (1..1 << 31).contains(&d) {
+                self.gaps += u64::from(d - 1);
+            }
+        }
+        self.last_sequence = Some(sequence);
+    }
+}
+
+/// An attachment's name, media type and size.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct AttachmentInfo {
+    pub name: String,
+    pub media_type: String,
+    /// Size (bytes).
+    pub bytes: usize,
+    /// Number of `key = value` lines (for TOML configuration), a rough size of the config.
+    pub entries: usize,
+}
+
+/// Summary of a recording.
+#[derive(Debug, Clone, Default)]
+pub struct Info {
+    /// The file shown.
+    pub path: String,
+    /// File size (bytes).
+    pub file_bytes: u64,
+    /// Per channel topic.
+    pub topics: BTreeMap<String, TopicInfo>,
+    /// Metadata records by name.
+    pub metadata: BTreeMap<String, BTreeMap<String, String>>,
+    /// Attachments.
+    pub attachments: Vec<AttachmentInfo>,
+    /// The file was cut short (see [`super::reader::Recording::truncated`]).
+    pub truncated: bool,
+    /// Why reading stopped early.
+    pub truncation_cause: Option<String>,
+}
+
+impl Info {
+    /// Total messages.
+    pub fn total_messages(&self) -> u64 {
+        self.topics.values().map(|t| t.messages).sum()
+    }
+
+    /// Simulated time covered by all messages (s).
+    pub fn duration_s(&self) -> Option<f64> {
+        let first = self.topics.values().map(|t| t.first_log_time).min()?;
+        let last = self.topics.values().map(|t| t.last_log_time).max()?;
+        Some(last.saturating_sub(first) as f64 * 1e-9)
+    }
+
+    /// Total gaps over all topics.
+    pub fn total_gaps(&self) -> u64 {
+        self.topics.values().map(|t| t.gaps).sum()
+    }
+}
+
+/// Reads `path` and summarizes it. A truncated file is summarized as far as it goes.
+pub fn summarize(path: &Path) -> Result<Info, RecordError> {
+    let mut info = Info {
+        path: path.display().to_string(),
+        file_bytes: std::fs::metadata(path).map(|m| m.len()).unwrap_or(0),
+        ..Info::default()
+    };
+    let end = scan(path, |item| {
+        match item {
+            Item::Message {
+                topic,
+                sequence,
+                log_time,
+                ..
+            } => info
+                .topics
+                .entry(topic.to_string())
+                .or_default()
+                .observe(topic, sequence, log_time),
+            Item::Metadata { name, map } => {
+                info.metadata.insert(name, map);
+            }
+            Item::Attachment {
+                name,
+                media_type,
+                data,
+            } => {
+                let entries = std::str::from_utf8(data)
+                    .map(|s| {
+                        s.lines()
+                            .filter(|l| !l.trim_start().starts_with('#') && l.contains('='))
+                            .count()
+                    })
+                    .unwrap_or(0);
+                info.attachments.push(AttachmentInfo {
+                    name,
+                    media_type,
+                    bytes: data.len(),
+                    entries,
+                });
+            }
+        }
+        Ok(())
+    })?;
+    info.truncated = end.truncated;
+    info.truncation_cause = end.cause;
+    Ok(info)
+}
+
+impl fmt::Display for Info {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(f, "file:      {} ({} bytes)", self.path, self.file_bytes)?;
+        if self.truncated {
+            writeln!(
+                f,
+                "state:     TRUNCATED: recovered {} messages ({})",
+                self.total_messages(),
+                self.truncation_cause.as_deref().unwrap_or("no data end")
+            )?;
+        } else {
+            writeln!(f, "state:     complete")?;
+        }
+        match self.duration_s() {
+            Some(d) => writeln!(f, "duration:  {d:.3} s (simulated)")?,
+            None => writeln!(f, "duration:  - (no messages)")?,
+        }
+        writeln!(f, "topics:")?;
+        for (topic, t) in &self.topics {
+            let rate = t
+                .rate_hz()
+                .map_or_else(|| "-".to_string(), |r| format!("{r:.1} Hz"));
+            writeln!(
+                f,
+                "  {topic:<14} {:>10} msgs  {rate:>12}  gaps {}",
+                t.messages, t.gaps
+            )?;
+        }
+        writeln!(f, "gaps:      {} total", self.total_gaps())?;
+        if let Some(m) = self.metadata.get(META_START) {
+            let get = |k: &str| m.get(k).map_or("?", String::as_str);
+            writeln!(
+                f,
+                "run:       levsim {}, instance {}, engine {}, started {}",
+                get("levsim_version"),
+                get("instance"),
+                get("engine"),
+                get("start_time")
+            )?;
+            for (k, v) in m {
+                if !matches!(
+                    k.as_str(),
+                    "levsim_version" | "instance" | "engine" | "start_time"
+                ) {
+                    writeln!(f, "  {k} = {v}")?;
+                }
+            }
+        }
+        match self.metadata.get(META_END) {
+            Some(m) => {
+                let keys = [
+                    "stop_reason",
+                    "status.missed_commands",
+                    "status.overruns",
+                    "status.skipped_ticks",
+                    "status.rejected_commands",
+                    "gaps_total",
+                ];
+                let shown: Vec<String> = keys
+                    .iter()
+                    .filter_map(|k| m.get(*k).map(|v| format!("{k}={v}")))
+                    .collect();
+                writeln!(f, "end:       {}", shown.join(" "))?;
+            }
+            None => writeln!(f, "end:       no end record (recorder did not finish)")?,
+        }
+        if self.attachments.is_empty() {
+            writeln!(f, "config:    no configuration attached")?;
+        }
+        for a in &self.attachments {
+            writeln!(
+                f,
+                "config:    {} ({}, {} bytes, {} entries)",
+                a.name, a.media_type, a.bytes, a.entries
+            )?;
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,149 @@
+//! MCAP recordings: writing ([`writer`], [`recorder`]), reading back ([`reader`]) and
+//! summarizing ([`info`]).
+//!
+//! File layout (see also the README, "Recordings"):
+//! - one channel per topic: `/zeta`, `/u`, `/truth`, `/controller`, `/status`, `/events`, and
+//!   optionally the decimated `/viz/zeta`, `/viz/truth`;
+//! - message encoding `json`, schema encoding `jsonschema` (schemas in [`schema`]);
+//! - **time convention:** `log_time` = `publish_time` = the sample's simulated time `t_ns`
+//!   since the run started (ns), *not* wall-clock time. `/u` has no `t_ns`; it gets the `t_ns`
+//!   of the ζ sample it answers (same `seq`), or the latest ζ time if that is unknown;
+//! - `sequence` = the payload's `seq` truncated to u32 (wraps after 2³² ticks ≈ 9.9 days at
+//!   5 kHz; the full u64 is in the JSON). `/status` uses `tick`;
+//! - metadata `levsim` at the start (version, instance, engine, start time, caller's
+//!   `--meta`), metadata `levsim.end` at a clean end (counts, gaps, timing counts);
+//! - attachments with the plant and controller configuration given to the recorder.
+pub mod info;
+pub mod reader;
+pub mod recorder;
+mod scan;
+pub mod schema;
+pub mod writer;
+
+/// Recorded topic names (MCAP channel topics).
+pub const CH_ZETA: &str = "/zeta";
+pub const CH_U: &str = "/u";
+pub const CH_TRUTH: &str = "/truth";
+pub const CH_CONTROLLER: &str = "/controller";
+pub const CH_STATUS: &str = "/status";
+pub const CH_EVENTS: &str = "/events";
+/// Decimated visualization channels (`--viz-rate-hz`).
+pub const CH_VIZ_ZETA: &str = "/viz/zeta";
+pub const CH_VIZ_TRUTH: &str = "/viz/truth";
+
+/// Name of the metadata record written at the start.
+pub const META_START: &str = "levsim";
+/// Name of the metadata record written at a clean end.
+pub const META_END: &str = "levsim.end";
+/// Attachment name of the plant configuration.
+pub const ATTACH_PLANT_CONFIG: &str = "plant-config.toml";
+/// Attachment name of the controller configuration.
+pub const ATTACH_CONTROLLER_CONFIG: &str = "controller-config.toml";
+
+/// A recording failure, one line, naming the file.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    #[error("{path}: {cause}")]
+    Io { path: String, cause: String },
+    #[error("{path}: MCAP error: {cause}")]
+    Mcap { path: String, cause: String },
+    #[error("{path}: not an MCAP file or unreadable start: {cause}")]
+    NotMcap { path: String, cause: String },
+    #[error("{path}: bad JSON on {topic} (message {index}): {cause}")]
+    Json {
+        path: String,
+        topic: String,
+        index: u64,
+        cause: String,
+    },
+    #[error(transparent)]
+    Ipc(#[from] crate::ipc::services::IpcError),
+    #[error("{0}")]
+    Invalid(String),
+}
+
+/// Per-topic sequence tracking: counts the samples missing between consecutive `seq`s.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SeqTracker {
+    /// The last `seq` seen.
+    pub last: Option<u64>,
+    /// The first `seq` seen.
+    pub first: Option<u64>,
+    /// Samples missing between consecutive `seq`s (sum of jumps − 1).
+    pub gaps: u64,
+    /// Times `seq` did not increase (restart, duplicate or reorder).
+    pub non_increasing: u64,
+}
+
+impl SeqTracker {
+    /// Accounts for one sample with sequence number `seq`.
+    pub fn observe(&mut self, seq: u64) {
+        if let Some(last) = self.last {
+            if seq > last {
+                self.gaps += seq - last - 1;
+            } else {
+                self.non_increasing += 1;
+            }
+        } else {
+            self.first = Some(seq);
+        }
+        self.last = Some(seq);
+    }
+}
+
+/// Formats a unix time (ns) as RFC 3339 UTC, e.g. `2026-12-13T07:41:37.123Z`.
+pub fn rfc3339_utc(unix_ns: u128) -> String {
+    let secs = (unix_ns / 1_000_000_000) as i64;
+    let millis = (unix_ns / 1_000_000 % 1000) as u32;
+    let days = secs.div_euclid(86_400);
+    let sod = secs.rem_euclid(86_400);
+    // Civil from days (H. Hinnant's algorithm).
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!(
+        "{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}.{millis:03}Z",
+        sod / 3600,
+        sod / 60 % 60,
+        sod % 60
+    )
+}
+
+/// Unix time now (ns).
+pub fn unix_now_ns() -> u128 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos())
+        .unwrap_or(0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn seq_tracker_counts_gaps() {
+        let mut t = SeqTracker::default();
+        for s in [5, 6, 7, 10, 11, 11, 12] {
+            t.observe(s);
+        }
+        assert_eq!(t.gaps, 2);
+        assert_eq!(t.non_increasing, 1);
+        assert_eq!(t.first, Some(5));
+    }
+
+    #[test]
+    fn rfc3339() {
+        assert_eq!(rfc3339_utc(0), "1970-01-01T00:00:00.000Z");
+        assert_eq!(
+            rfc3339_utc(1_700_000_000_123_000_000),
+            "2023-11-14T22:13:20.123Z"
+        );
+    }
+}

@@ -1,0 +1,122 @@
+//! [`read_recording`]: an MCAP recording back into typed payloads, also from a truncated file.
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use serde::de::DeserializeOwned;
+
+use super::scan::{scan, Item};
+use super::writer::AttachmentData;
+use super::{RecordError, CH_CONTROLLER, CH_EVENTS, CH_STATUS, CH_TRUTH, CH_U, CH_ZETA};
+use crate::ipc::messages::{
+    ActuatorCommand, ControllerTelemetry, EventRecord, PlantStatus, SensorSample, TruthSample,
+};
+
+/// A recording read into memory. Viz channels are counted but not decoded.
+#[derive(Debug, Clone, Default)]
+pub struct Recording {
+    /// `/zeta`, in file order.
+    pub zeta: Vec<SensorSample>,
+    /// `/u`, in file order.
+    pub u: Vec<ActuatorCommand>,
+    /// `/truth`, in file order.
+    pub truth: Vec<TruthSample>,
+    /// `/controller`, in file order.
+    pub controller: Vec<ControllerTelemetry>,
+    /// `/status`, in file order.
+    pub status: Vec<PlantStatus>,
+    /// `/events`, in file order.
+    pub events: Vec<EventRecord>,
+    /// Messages per channel topic, all channels included.
+    pub message_counts: BTreeMap<String, u64>,
+    /// Metadata records by name (`levsim`, `levsim.end`, …).
+    pub metadata: BTreeMap<String, BTreeMap<String, String>>,
+    /// Attachments (plant and controller configuration, …).
+    pub attachments: Vec<AttachmentData>,
+    /// The file was cut short (recorder killed); everything up to the last complete chunk is
+    /// here.
+    pub truncated: bool,
+    /// Why reading stopped early, if it did.
+    pub truncation_cause: Option<String>,
+}
+
+impl Recording {
+    /// The attachment called `name`.
+    pub fn attachment(&self, name: &str) -> Option<&AttachmentData> {
+        self.attachments.iter().find(|a| a.name == name)
+    }
+
+    /// The attachment called `name` as UTF-8 text.
+    pub fn attachment_text(&self, name: &str) -> Option<&str> {
+        self.attachment(name)
+            .and_then(|a| std::str::from_utf8(&a.data).ok())
+    }
+
+    /// Total messages in the file.
+    pub fn total_messages(&self) -> u64 {
+        self.message_counts.values().sum()
+    }
+
+    /// `"truncated: recovered N messages"` for a truncated file, else `None`.
+    pub fn truncation_notice(&self) -> Option<String> {
+        self.truncated
+            .then(|| format!("truncated: recovered {} messages", self.total_messages()))
+    }
+}
+
+fn decode<T: DeserializeOwned>(
+    path: &Path,
+    topic: &str,
+    index: u64,
+    data: &[u8],
+    out: &mut Vec<T>,
+) -> Result<(), RecordError> {
+    let v = serde_json::from_slice(data).map_err(|e| RecordError::Json {
+        path: path.display().to_string(),
+        topic: topic.into(),
+        index,
+        cause: e.to_string(),
+    })?;
+    out.push(v);
+    Ok(())
+}
+
+/// Reads a recording made by `levsim-recorder`. A truncated file is not an error: the result
+/// has `truncated = true` and every message of the complete chunks. A file that is not MCAP,
+/// or a message whose JSON does not match its payload, is an error.
+pub fn read_recording(path: &Path) -> Result<Recording, RecordError> {
+    let mut rec = Recording::default();
+    let end = scan(path, |item| {
+        match item {
+            Item::Message { topic, data, .. } => {
+                let count = rec.message_counts.entry(topic.to_string()).or_insert(0);
+                let i = *count;
+                *count += 1;
+                match topic {
+                    CH_ZETA => decode(path, topic, i, data, &mut rec.zeta)?,
+                    CH_U => decode(path, topic, i, data, &mut rec.u)?,
+                    CH_TRUTH => decode(path, topic, i, data, &mut rec.truth)?,
+                    CH_CONTROLLER => decode(path, topic, i, data, &mut rec.controller)?,
+                    CH_STATUS => decode(path, topic, i, data, &mut rec.status)?,
+                    CH_EVENTS => decode(path, topic, i, data, &mut rec.events)?,
+                    _ => {}
+                }
+            }
+            Item::Metadata { name, map } => {
+                rec.metadata.insert(name, map);
+            }
+            Item::Attachment {
+                name,
+                media_type,
+                data,
+            } => rec.attachments.push(AttachmentData {
+                name,
+                media_type,
+                data: data.to_vec(),
+            }),
+        }
+        Ok(())
+    })?;
+    rec.truncated = end.truncated;
+    rec.truncation_cause = end.cause;
+    Ok(rec)
+}

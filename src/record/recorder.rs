@@ -1,0 +1,255 @@
+//! The recorder loop: subscribe to every topic of an instance and write MCAP until stopped.
+//!
+//! The loop blocks in an iceoryx2 `WaitSet` on the listeners of all topics (100 ms timeout),
+//! then drains every subscriber. After a wake-up with data it sleeps [`RecorderConfig::batch`]
+//! (default 2 ms) so that at 5 kHz it wakes ~500 times a second and writes ~10 samples per
+//! topic each time; the 1024-sample buffers (~200 ms) leave ample margin. It stops when `stop`
+//! is set (Ctrl-C/SIGTERM in the binary) or, after a ζ with `FLAG_END_OF_RUN`, once no data
+//! has arrived for [`RecorderConfig::end_grace`]; either way the file is finished properly.
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use iceoryx2::prelude::*;
+
+use super::writer::{AttachmentData, RecordWriter, WriteSummary, WriterOptions};
+use super::{rfc3339_utc, unix_now_ns, RecordError};
+use crate::ipc::messages::FLAG_END_OF_RUN;
+use crate::ipc::services::{Controller, Events, Ipc, Status, Sub, Truth, Zeta, U};
+
+/// What to record and how.
+#[derive(Debug, Clone)]
+pub struct RecorderConfig {
+    /// The instance whose topics are recorded.
+    pub instance: String,
+    /// The MCAP file written (created or truncated).
+    pub output: PathBuf,
+    /// File options (viz rate, chunk size, flush interval).
+    pub writer: WriterOptions,
+    /// Extra `key=value` entries for the `levsim` start metadata (e.g. `engine=carrier`).
+    pub meta: BTreeMap<String, String>,
+    /// Files to attach (plant and controller configuration).
+    pub attachments: Vec<AttachmentData>,
+    /// iceoryx2 config file; `None`: the default global config.
+    pub iceoryx_config: Option<PathBuf>,
+    /// After `FLAG_END_OF_RUN`, stop once nothing arrived for this long (wall time).
+    pub end_grace: Duration,
+    /// Sleep after a wake-up with data, to batch samples (wall time).
+    pub batch: Duration,
+}
+
+impl RecorderConfig {
+    /// Defaults for `instance` writing `output`.
+    pub fn new(instance: &str, output: PathBuf) -> Self {
+        RecorderConfig {
+            instance: instance.into(),
+            output,
+            writer: WriterOptions::default(),
+            meta: BTreeMap::new(),
+            attachments: Vec::new(),
+            iceoryx_config: None,
+            end_grace: Duration::from_millis(300),
+            batch: Duration::from_millis(2),
+        }
+    }
+}
+
+/// Why the recorder stopped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StopReason {
+    /// `stop` was set (signal).
+    Signal,
+    /// The plant published `FLAG_END_OF_RUN`.
+    EndOfRun,
+}
+
+impl StopReason {
+    fn as_str(self) -> &'static str {
+        match self {
+            StopReason::Signal => "signal",
+            StopReason::EndOfRun => "end-of-run",
+        }
+    }
+}
+
+/// The outcome of a recording.
+#[derive(Debug, Clone)]
+pub struct RecorderReport {
+    /// Counts and gaps per topic.
+    pub summary: WriteSummary,
+    /// Why it stopped.
+    pub stop_reason: StopReason,
+    /// Wall time recorded.
+    pub wall: Duration,
+}
+
+struct Subs {
+    zeta: Sub<Zeta>,
+    u: Sub<U>,
+    truth: Sub<Truth>,
+    controller: Sub<Controller>,
+    status: Sub<Status>,
+    events: Sub<Events>,
+}
+
+impl Subs {
+    fn open(ipc: &Ipc) -> Result<Self, RecordError> {
+        Ok(Subs {
+            zeta: ipc.subscriber::<Zeta>()?,
+            u: ipc.subscriber::<U>()?,
+            truth: ipc.subscriber::<Truth>()?,
+            controller: ipc.subscriber::<Controller>()?,
+            status: ipc.subscriber::<Status>()?,
+            events: ipc.subscriber::<Events>()?,
+        })
+    }
+
+    fn clear_notifications(&self) -> Result<(), RecordError> {
+        self.zeta.clear_notifications()?;
+        self.u.clear_notifications()?;
+        self.truth.clear_notifications()?;
+        self.controller.clear_notifications()?;
+        self.status.clear_notifications()?;
+        self.events.clear_notifications()?;
+        Ok(())
+    }
+}
+
+/// Drains every subscriber into `w`. `/u` is taken before `/zeta` and written after it, so
+/// the ζ a command answers is always written first (see the writer's time convention).
+/// Returns (samples drained, whether an end-of-run ζ was seen).
+fn drain_all(
+    s: &Subs,
+    w: &mut RecordWriter,
+    u_buf: &mut Vec<crate::ipc::messages::ActuatorCommand>,
+) -> Result<(usize, bool), RecordError> {
+    u_buf.clear();
+    let mut n = s.u.drain_into(u_buf)?;
+    let mut end = false;
+    while let Some(z) = s.zeta.try_recv()? {
+        end |= z.flags & FLAG_END_OF_RUN != 0;
+        w.write_zeta(&z)?;
+        n += 1;
+    }
+    for c in u_buf.iter() {
+        w.write_u(c)?;
+    }
+    while let Some(v) = s.truth.try_recv()? {
+        w.write_truth(&v)?;
+        n += 1;
+    }
+    while let Some(v) = s.controller.try_recv()? {
+        w.write_controller(&v)?;
+        n += 1;
+    }
+    while let Some(v) = s.status.try_recv()? {
+        w.write_status(&v)?;
+        n += 1;
+    }
+    while let Some(v) = s.events.try_recv()? {
+        w.write_event(&v)?;
+        n += 1;
+    }
+    Ok((n, end))
+}
+
+fn start_meta(cfg: &RecorderConfig, start_ns: u128) -> BTreeMap<String, String> {
+    let mut m = BTreeMap::new();
+    m.insert("levsim_version".into(), env!("CARGO_PKG_VERSION").into());
+    m.insert("iceoryx2_version".into(), "0.10.0".into());
+    m.insert("instance".into(), cfg.instance.clone());
+    m.insert("engine".into(), "unknown".into());
+    m.insert("start_time".into(), rfc3339_utc(start_ns));
+    m.insert("start_unix_ns".into(), start_ns.to_string());
+    m.insert(
+        "time_convention".into(),
+        "log_time = publish_time = simulated t_ns since run start; /u uses the t_ns of the zeta it answers".into(),
+    );
+    m.insert(
+        "sequence_convention".into(),
+        "sequence = seq truncated to u32; /status uses tick".into(),
+    );
+    if let Some(hz) = cfg.writer.viz_rate_hz {
+        m.insert("viz_rate_hz".into(), hz.to_string());
+    }
+    m.extend(cfg.meta.clone()); // the caller's entries win (e.g. engine=carrier)
+    m
+}
+
+/// Records `cfg.instance` into `cfg.output` until `stop` is set or the run ends.
+pub fn run(cfg: &RecorderConfig, stop: &AtomicBool) -> Result<RecorderReport, RecordError> {
+    let ipc = Ipc::with_config(
+        &cfg.instance,
+        "levsim-recorder",
+        cfg.iceoryx_config.as_deref(),
+    )?;
+    let subs = Subs::open(&ipc)?;
+    let start_ns = unix_now_ns();
+    let started = Instant::now();
+    let mut w = RecordWriter::create(
+        &cfg.output,
+        &cfg.writer,
+        &start_meta(cfg, start_ns),
+        &cfg.attachments,
+    )?;
+    let ws_err = |e: &dyn std::fmt::Display| {
+        RecordError::Invalid(format!(
+            "cannot wait on the services of instance {}: {e}",
+            cfg.instance
+        ))
+    };
+    let waitset = WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| ws_err(&e))?;
+    let listeners = [
+        subs.zeta.listener(),
+        subs.u.listener(),
+        subs.truth.listener(),
+        subs.controller.listener(),
+        subs.status.listener(),
+        subs.events.listener(),
+    ];
+    let mut guards = Vec::with_capacity(listeners.len());
+    for l in listeners {
+        guards.push(waitset.attach_notification(l).map_err(|e| ws_err(&e))?);
+    }
+    let mut u_buf = Vec::new();
+    let mut end_seen = false;
+    let mut last_data = Instant::now();
+    let timeout = Duration::from_millis(100).min(cfg.end_grace.max(Duration::from_millis(1)));
+    let reason = loop {
+        if stop.load(Ordering::Relaxed) {
+            break StopReason::Signal;
+        }
+        waitset
+            .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout)
+            .map_err(|e| ws_err(&e))?;
+        subs.clear_notifications()?;
+        let (n, end) = drain_all(&subs, &mut w, &mut u_buf)?;
+        end_seen |= end;
+        w.maybe_flush()?;
+        if n > 0 {
+            last_data = Instant::now();
+            std::thread::sleep(cfg.batch);
+        } else if end_seen && last_data.elapsed() >= cfg.end_grace {
+            break StopReason::EndOfRun;
+        }
+    };
+    drop(guards);
+    drain_all(&subs, &mut w, &mut u_buf)?;
+    let mut end_meta = BTreeMap::new();
+    end_meta.insert("stop_reason".into(), reason.as_str().into());
+    end_meta.insert("end_time".into(), rfc3339_utc(unix_now_ns()));
+    end_meta.insert(
+        "wall_duration_ms".into(),
+        started.elapsed().as_millis().to_string(),
+    );
+    let summary = w.finish(end_meta)?;
+    Ok(RecorderReport {
+        summary,
+        stop_reason: reason,
+        wall: started.elapsed(),
+    })
+}

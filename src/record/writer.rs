@@ -1,0 +1,498 @@
+//! [`RecordWriter`]: payloads → MCAP (JSON messages, JSON Schema, zstd chunks).
+//!
+//! Time convention: `log_time` = `publish_time` = the payload's simulated `t_ns` since the
+//! run started (ns) — the run's clock, identical in real-time and lockstep runs, so two
+//! lockstep runs give identical messages. `/u` takes the `t_ns` of the ζ with the same `seq`
+//! (from a ring of the last [`U_TIME_RING`] ζ samples), else the latest ζ `t_ns`.
+//! `sequence` = `seq as u32` (truncated; the full value is in the JSON).
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::{BufWriter, Seek, Write};
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use mcap::records::{MessageHeader, Metadata};
+use mcap::{Attachment, Compression, WriteOptions, Writer};
+use serde::Serialize;
+
+use super::schema::{self, PayloadSchema};
+use super::{RecordError, SeqTracker};
+use super::{
+    CH_CONTROLLER, CH_EVENTS, CH_STATUS, CH_TRUTH, CH_U, CH_VIZ_TRUTH, CH_VIZ_ZETA, CH_ZETA,
+};
+use crate::ipc::messages::{
+    ActuatorCommand, ControllerTelemetry, EventRecord, PlantStatus, SensorSample, TruthSample,
+};
+
+/// ζ samples remembered to timestamp `/u` by `seq`.
+pub const U_TIME_RING: usize = 4096;
+
+/// How the file is written.
+#[derive(Debug, Clone)]
+pub struct WriterOptions {
+    /// Rate of the decimated `/viz/zeta` and `/viz/truth` channels (Hz of simulated time);
+    /// `None`: no viz channels.
+    pub viz_rate_hz: Option<f64>,
+    /// Uncompressed chunk size target (bytes).
+    pub chunk_size: u64,
+    /// A chunk is closed and the file flushed at least this often (wall time).
+    pub flush_interval: Duration,
+}
+
+impl Default for WriterOptions {
+    fn default() -> Self {
+        WriterOptions {
+            viz_rate_hz: None,
+            chunk_size: 1024 * 1024,
+            flush_interval: Duration::from_millis(500),
+        }
+    }
+}
+
+/// A file attached to the recording (e.g. the plant configuration).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct AttachmentData {
+    /// Attachment name, e.g. `plant-config.toml`.
+    pub name: String,
+    /// Media type, e.g. `application/toml`.
+    pub media_type: String,
+    /// Content.
+    pub data: Vec<u8>,
+}
+
+/// Counts of one recorded topic.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct TopicCounts {
+    /// Messages written.
+    pub messages: u64,
+    /// Sequence tracking (gaps = samples missed).
+    pub seq: SeqTracker,
+}
+
+/// What was written, returned by [`RecordWriter::finish`].
+#[derive(Debug, Clone, Default)]
+pub struct WriteSummary {
+    /// Per channel topic (`/zeta`, …, `/viz/zeta`).
+    pub topics: BTreeMap<String, TopicCounts>,
+    /// The last status received, if any.
+    pub last_status: Option<PlantStatus>,
+}
+
+impl WriteSummary {
+    /// Sum of gaps over all topics.
+    pub fn total_gaps(&self) -> u64 {
+        self.topics.values().map(|t| t.seq.gaps).sum()
+    }
+}
+
+/// Decimates a stream by simulated time: passes the first sample at or after each multiple of
+/// the period.
+#[derive(Debug, Clone, Copy)]
+struct Decimator {
+    period_ns: u64,
+    next_ns: u64,
+}
+
+impl Decimator {
+    fn new(rate_hz: f64) -> Self {
+        let period_ns = (1e9 / rate_hz).round().max(1.0) as u64;
+        Decimator {
+            period_ns,
+            next_ns: 0,
+        }
+    }
+
+    fn pass(&mut self, t_ns: u64) -> bool {
+        if t_ns < self.next_ns {
+            return false;
+        }
+        self.next_ns = (t_ns / self.period_ns + 1) * self.period_ns;
+        true
+    }
+}
+
+struct Channel {
+    id: u16,
+    topic: &'static str,
+    counts: TopicCounts,
+}
+
+/// Writes levsim payloads to an MCAP file. Create with [`RecordWriter::create`], write with
+/// `write_*`, call [`RecordWriter::maybe_flush`] regularly, end with [`RecordWriter::finish`].
+pub struct RecordWriter<W: Write + Seek = BufWriter<File>> {
+    mcap: Writer<W>,
+    path: String,
+    zeta: Channel,
+    u: Channel,
+    truth: Channel,
+    controller: Channel,
+    status: Channel,
+    events: Channel,
+    viz: Option<(Channel, Channel, Decimator, Decimator)>,
+    zeta_times: Vec<(u64, u64)>,
+    latest_zeta_t_ns: u64,
+    last_status: Option<PlantStatus>,
+    flush_interval: Duration,
+    last_flush: Instant,
+    scratch: Vec<u8>,
+}
+
+impl RecordWriter<BufWriter<File>> {
+    /// Creates `path` (truncating it) and writes the header, the `levsim` start metadata and
+    /// the attachments.
+    pub fn create(
+        path: &Path,
+        opts: &WriterOptions,
+        start_meta: &BTreeMap<String, String>,
+        attachments: &[AttachmentData],
+    ) -> Result<Self, RecordError> {
+        let shown = path.display().to_string();
+        let file = File::create(path).map_err(|e| RecordError::Io {
+            path: shown.clone(),
+            cause: format!("cannot create: {e}"),
+        })?;
+        Self::new(BufWriter::new(file), shown, opts, start_meta, attachments)
+    }
+}
+
+impl<W: Write + Seek> RecordWriter<W> {
+    /// Like [`RecordWriter::create`] on any seekable sink; `path` is only used in messages.
+    pub fn new(
+        sink: W,
+        path: String,
+        opts: &WriterOptions,
+        start_meta: &BTreeMap<String, String>,
+        attachments: &[AttachmentData],
+    ) -> Result<Self, RecordError> {
+        let err = |e: mcap::McapError| RecordError::Mcap {
+            path: path.clone(),
+            cause: e.to_string(),
+        };
+        let mut mcap = WriteOptions::new()
+            .compression(Some(Compression::Zstd))
+            .chunk_size(Some(opts.chunk_size))
+            .compression_threads(0)
+            .library(format!("levsim {}", env!("CARGO_PKG_VERSION")))
+            .create(sink)
+            .map_err(err)?;
+        let mut channel =
+            |topic: &'static str, s: &PayloadSchema| -> Result<Channel, RecordError> {
+                let sid = mcap
+                    .add_schema(s.name, "jsonschema", &s.to_json_bytes())
+                    .map_err(err)?;
+                let id = mcap
+                    .add_channel(sid, topic, "json", &BTreeMap::new())
+                    .map_err(err)?;
+                Ok(Channel {
+                    id,
+                    topic,
+                    counts: TopicCounts::default(),
+                })
+            };
+        let zeta = channel(CH_ZETA, &schema::SENSOR_SAMPLE)?;
+        let u = channel(CH_U, &schema::ACTUATOR_COMMAND)?;
+        let truth = channel(CH_TRUTH, &schema::TRUTH_SAMPLE)?;
+        let controller = channel(CH_CONTROLLER, &schema::CONTROLLER_TELEMETRY)?;
+        let status = channel(CH_STATUS, &schema::PLANT_STATUS)?;
+        let events = channel(CH_EVENTS, &schema::EVENT_RECORD)?;
+        let viz = match opts.viz_rate_hz {
+            Some(hz) if hz.is_finite() && hz > 0.0 => Some((
+                channel(CH_VIZ_ZETA, &schema::SENSOR_SAMPLE)?,
+                channel(CH_VIZ_TRUTH, &schema::TRUTH_SAMPLE)?,
+                Decimator::new(hz),
+                Decimator::new(hz),
+            )),
+            Some(hz) => {
+                return Err(RecordError::Invalid(format!(
+                    "viz rate must be a positive number of Hz, got {hz}"
+                )))
+            }
+            None => None,
+        };
+        mcap.write_metadata(&Metadata {
+            name: super::META_START.into(),
+            metadata: start_meta.clone(),
+        })
+        .map_err(err)?;
+        let now = super::unix_now_ns() as u64;
+        for a in attachments {
+            mcap.attach(&Attachment {
+                log_time: 0,
+                create_time: now,
+                name: a.name.clone(),
+                media_type: a.media_type.clone(),
+                data: std::borrow::Cow::Borrowed(&a.data),
+            })
+            .map_err(err)?;
+        }
+        mcap.flush().map_err(err)?;
+        Ok(RecordWriter {
+            mcap,
+            path,
+            zeta,
+            u,
+            truth,
+            controller,
+            status,
+            events,
+            viz,
+            zeta_times: vec![(u64::MAX, 0); U_TIME_RING],
+            latest_zeta_t_ns: 0,
+            last_status: None,
+            flush_interval: opts.flush_interval,
+            last_flush: Instant::now(),
+            scratch: Vec::with_capacity(1024),
+        })
+    }
+
+    fn mcap_err(&self, e: mcap::McapError) -> RecordError {
+        RecordError::Mcap {
+            path: self.path.clone(),
+            cause: e.to_string(),
+        }
+    }
+
+    /// Serializes `payload` to JSON and writes it on `ch` (by reference into `self`).
+    fn put<P: Serialize>(
+        mcap: &mut Writer<W>,
+        scratch: &mut Vec<u8>,
+        ch: &mut Channel,
+        seq: u64,
+        t_ns: u64,
+        payload: &P,
+    ) -> Result<(), String> {
+        scratch.clear();
+        serde_json::to_writer(&mut *scratch, payload).map_err(|e| e.to_string())?;
+        let header = MessageHeader {
+            channel_id: ch.id,
+            sequence: seq as u32,
+            log_time: t_ns,
+            publish_time: t_ns,
+        };
+        mcap.write_to_known_channel(&header, scratch)
+            .map_err(|e| format!("{}: {e}", ch.topic))?;
+        ch.counts.messages += 1;
+        ch.counts.seq.observe(seq);
+        Ok(())
+    }
+
+    fn wrap(&self, r: Result<(), String>) -> Result<(), RecordError> {
+        r.map_err(|cause| RecordError::Mcap {
+            path: self.path.clone(),
+            cause,
+        })
+    }
+
+    /// Writes a ζ sample on `/zeta` (and `/viz/zeta` when due).
+    pub fn write_zeta(&mut self, s: &SensorSample) -> Result<(), RecordError> {
+        self.latest_zeta_t_ns = s.t_ns;
+        self.zeta_times[(s.seq % U_TIME_RING as u64) as usize] = (s.seq, s.t_ns);
+        let r = Self::put(
+            &mut self.mcap,
+            &mut self.scratch,
+            &mut self.zeta,
+            s.seq,
+            s.t_ns,
+            s,
+        );
+        self.wrap(r)?;
+        if let Some((vz, _, dz, _)) = &mut self.viz {
+            if dz.pass(s.t_ns) {
+                let r = Self::put(&mut self.mcap, &mut self.scratch, vz, s.seq, s.t_ns, s);
+                self.wrap(r)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// The `log_time` `/u` gets for a command answering `seq`.
+    pub fn u_time(&self, seq: u64) -> u64 {
+        let (s, t) = self.zeta_times[(seq % U_TIME_RING as u64) as usize];
+        if s == seq {
+            t
+        } else {
+            self.latest_zeta_t_ns
+        }
+    }
+
+    /// Writes a command on `/u`. Write the ζ it answers first (see the time convention).
+    pub fn write_u(&mut self, c: &ActuatorCommand) -> Result<(), RecordError> {
+        let t = self.u_time(c.seq);
+        let r = Self::put(&mut self.mcap, &mut self.scratch, &mut self.u, c.seq, t, c);
+        self.wrap(r)
+    }
+
+    /// Writes a truth sample on `/truth` (and `/viz/truth` when due).
+    pub fn write_truth(&mut self, s: &TruthSample) -> Result<(), RecordError> {
+        let r = Self::put(
+            &mut self.mcap,
+            &mut self.scratch,
+            &mut self.truth,
+            s.seq,
+            s.t_ns,
+            s,
+        );
+        self.wrap(r)?;
+        if let Some((_, vt, _, dt)) = &mut self.viz {
+            if dt.pass(s.t_ns) {
+                let r = Self::put(&mut self.mcap, &mut self.scratch, vt, s.seq, s.t_ns, s);
+                self.wrap(r)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Writes controller telemetry on `/controller`.
+    pub fn write_controller(&mut self, s: &ControllerTelemetry) -> Result<(), RecordError> {
+        let r = Self::put(
+            &mut self.mcap,
+            &mut self.scratch,
+            &mut self.controller,
+            s.seq,
+            s.t_ns,
+            s,
+        );
+        self.wrap(r)
+    }
+
+    /// Writes a status on `/status` (`sequence` = `tick`; status is not gap-checked since
+    /// `tick` advances by the status interval).
+    pub fn write_status(&mut self, s: &PlantStatus) -> Result<(), RecordError> {
+        self.last_status = Some(*s);
+        let r = Self::put(
+            &mut self.mcap,
+            &mut self.scratch,
+            &mut self.status,
+            s.tick,
+            s.t_ns,
+            s,
+        );
+        self.wrap(r)
+    }
+
+    /// Writes an event on `/events`.
+    pub fn write_event(&mut self, e: &EventRecord) -> Result<(), RecordError> {
+        let r = Self::put(
+            &mut self.mcap,
+            &mut self.scratch,
+            &mut self.events,
+            e.seq,
+            e.t_ns,
+            e,
+        );
+        self.wrap(r)
+    }
+
+    /// Closes the current chunk and flushes the file if the flush interval has passed, so a
+    /// killed recorder loses at most about one interval. Returns whether it flushed.
+    pub fn maybe_flush(&mut self) -> Result<bool, RecordError> {
+        if self.last_flush.elapsed() < self.flush_interval {
+            return Ok(false);
+        }
+        self.flush()?;
+        Ok(true)
+    }
+
+    /// Closes the current chunk and flushes the file now.
+    pub fn flush(&mut self) -> Result<(), RecordError> {
+        self.mcap.flush().map_err(|e| self.mcap_err(e))?;
+        self.last_flush = Instant::now();
+        Ok(())
+    }
+
+    /// The counts so far.
+    pub fn summary(&self) -> WriteSummary {
+        let mut topics = BTreeMap::new();
+        let mut chans = vec![
+            &self.zeta,
+            &self.u,
+            &self.truth,
+            &self.controller,
+            &self.status,
+            &self.events,
+        ];
+        if let Some((vz, vt, _, _)) = &self.viz {
+            chans.push(vz);
+            chans.push(vt);
+        }
+        for c in chans {
+            let mut counts = c.counts;
+            if c.topic == CH_STATUS || c.topic.starts_with("/viz/") {
+                counts.seq.gaps = 0; // not contiguous by design
+            }
+            topics.insert(c.topic.to_string(), counts);
+        }
+        WriteSummary {
+            topics,
+            last_status: self.last_status,
+        }
+    }
+
+    /// Writes the `levsim.end` metadata (`end_meta` plus counts, gaps and the last status'
+    /// timing counts), then the summary and footer. Returns the counts.
+    pub fn finish(
+        mut self,
+        mut end_meta: BTreeMap<String, String>,
+    ) -> Result<WriteSummary, RecordError> {
+        let summary = self.summary();
+        for (topic, c) in &summary.topics {
+            let key = topic.trim_start_matches('/').replace('/', "_");
+            end_meta.insert(format!("{key}.messages"), c.messages.to_string());
+            end_meta.insert(format!("{key}.gaps"), c.seq.gaps.to_string());
+            if let Some(first) = c.seq.first {
+                end_meta.insert(format!("{key}.first_seq"), first.to_string());
+            }
+        }
+        end_meta.insert("gaps_total".into(), summary.total_gaps().to_string());
+        if let Some(s) = &summary.last_status {
+            end_meta.extend(status_meta(s));
+        }
+        let md = Metadata {
+            name: super::META_END.into(),
+            metadata: end_meta,
+        };
+        self.mcap
+            .write_metadata(&md)
+            .map_err(|e| self.mcap_err(e))?;
+        self.mcap.finish().map_err(|e| self.mcap_err(e))?;
+        let mut inner = self.mcap.into_inner();
+        inner.flush().map_err(|e| RecordError::Io {
+            path: self.path.clone(),
+            cause: e.to_string(),
+        })?;
+        Ok(summary)
+    }
+}
+
+/// The timing counts of a status as `status.<field>` metadata entries.
+pub fn status_meta(s: &PlantStatus) -> BTreeMap<String, String> {
+    let mut m = BTreeMap::new();
+    let mut put = |k: &str, v: u64| {
+        m.insert(format!("status.{k}"), v.to_string());
+    };
+    put("tick", s.tick);
+    put("t_ns", s.t_ns);
+    put("engine", s.engine.into());
+    put("lockstep", s.lockstep.into());
+    put("missed_commands", s.missed_commands);
+    put("overruns", s.overruns);
+    put("skipped_ticks", s.skipped_ticks);
+    put("rejected_commands", s.rejected_commands);
+    put("rtt_p99_ns", s.rtt_p99_ns);
+    put("rtt_max_ns", s.rtt_max_ns);
+    put("lateness_max_ns", s.lateness_max_ns);
+    put("step_max_ns", s.step_max_ns);
+    m
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn decimator_passes_one_per_period() {
+        let mut d = Decimator::new(250.0); // 4 ms
+        let passed = (0..1000u64).filter(|k| d.pass(k * 200_000)).count(); // 5 kHz for 0.2 s
+        assert_eq!(passed, 50);
+    }
+}
