@@ -4,3 +4,4 @@ pub mod engine;
 pub mod ipc;
 pub mod model;
 pub mod numerics;
+pub mod record;
