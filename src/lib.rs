@@ -5,3 +5,4 @@ pub mod ipc;
 pub mod model;
 pub mod numerics;
 pub mod record;
+pub mod runtime;

@@ -2,4 +2,6 @@
 pub mod closed_loop;
 pub mod config;
 pub mod decoupling;
+pub mod feedthrough;
 pub mod lti;
+pub mod reference;

@@ -1,3 +1,4 @@
 //! The IPC contract: payloads, service names, the periodic clock.
+pub mod clock;
 pub mod messages;
 pub mod services;

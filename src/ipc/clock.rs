@@ -1,0 +1,116 @@
+//! The periodic clock of the timing contract: absolute-deadline sleeps on CLOCK_MONOTONIC
+//! (clock_nanosleep TIMER_ABSTIME) with a short spin tail, and best-effort real-time setup.
+use std::time::Duration;
+
+/// Monotonic time in nanoseconds.
+pub fn now_ns() -> u64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: clock_gettime writes into the valid timespec we pass.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// Sleep until the absolute monotonic time `t_ns` (no-op if it has passed).
+pub fn sleep_until_ns(t_ns: u64) {
+    let ts = libc::timespec { tv_sec: (t_ns / 1_000_000_000) as libc::time_t, tv_nsec: (t_ns % 1_000_000_000) as libc::c_long };
+    loop {
+        // SAFETY: a valid timespec, no remainder needed with TIMER_ABSTIME.
+        let r = unsafe { libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, std::ptr::null_mut()) };
+        if r != libc::EINTR {
+            break;
+        }
+    }
+}
+
+/// Sleep until `spin_ns` before `t_ns`, then spin until `t_ns`. Returns the lateness (ns).
+pub fn wait_until_ns(t_ns: u64, spin_ns: u64) -> u64 {
+    if t_ns > spin_ns {
+        sleep_until_ns(t_ns - spin_ns);
+    }
+    loop {
+        let now = now_ns();
+        if now >= t_ns {
+            return now - t_ns;
+        }
+        std::hint::spin_loop();
+    }
+}
+
+/// What the best-effort real-time setup obtained.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct RtReport {
+    pub sched_fifo: Option<i32>,
+    pub mlockall: bool,
+    pub cpu: Option<usize>,
+    pub timer_slack_ns: Option<u64>,
+    pub notes: Vec<String>,
+}
+
+impl std::fmt::Display for RtReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let fifo = self.sched_fifo.map_or("no (SCHED_OTHER)".to_string(), |p| format!("yes (priority {p})"));
+        let cpu = self.cpu.map_or("no".to_string(), |c| format!("CPU {c}"));
+        let slack = self.timer_slack_ns.map_or("default".to_string(), |s| format!("{s} ns"));
+        write!(f, "SCHED_FIFO {fifo}, mlockall {}, affinity {cpu}, timer slack {slack}", if self.mlockall { "yes" } else { "no" })?;
+        for n in &self.notes {
+            write!(f, "; {n}")?;
+        }
+        Ok(())
+    }
+}
+
+/// Options of the real-time setup.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct RtRequest {
+    /// SCHED_FIFO priority (1–99), if wanted.
+    pub fifo_priority: Option<i32>,
+    /// Pin to this CPU.
+    pub cpu: Option<usize>,
+    pub mlockall: bool,
+}
+
+/// Try each real-time measure; report what was obtained (never fails).
+pub fn setup_realtime(req: RtRequest) -> RtReport {
+    let mut rep = RtReport::default();
+    // SAFETY: prctl(PR_SET_TIMERSLACK) takes an integer argument; no pointers.
+    if unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1u64, 0, 0, 0) } == 0 {
+        rep.timer_slack_ns = Some(1);
+    } else {
+        rep.notes.push("timer slack unchanged".into());
+    }
+    if req.mlockall {
+        // SAFETY: mlockall takes flags only.
+        if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } == 0 {
+            rep.mlockall = true;
+        } else {
+            rep.notes.push(format!("mlockall refused ({})", std::io::Error::last_os_error()));
+        }
+    }
+    if let Some(cpu) = req.cpu {
+        // SAFETY: cpu_set_t is plain data; CPU_SET indexes within it.
+        unsafe {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            libc::CPU_SET(cpu, &mut set);
+            if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0 {
+                rep.cpu = Some(cpu);
+            } else {
+                rep.notes.push(format!("affinity refused ({})", std::io::Error::last_os_error()));
+            }
+        }
+    }
+    if let Some(prio) = req.fifo_priority {
+        let param = libc::sched_param { sched_priority: prio };
+        // SAFETY: a valid sched_param for the calling thread.
+        if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } == 0 {
+            rep.sched_fifo = Some(prio);
+        } else {
+            rep.notes.push(format!("SCHED_FIFO refused ({})", std::io::Error::last_os_error()));
+        }
+    }
+    rep
+}
+
+/// Duration in ns.
+pub fn ns(d: Duration) -> u64 {
+    d.as_nanos() as u64
+}

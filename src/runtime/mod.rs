@@ -1,0 +1,3 @@
+//! Running the HIL loop: the plant and controller processes, the launcher, and the
+//! in-process lockstep loop (for tests and benchmarks).
+pub mod in_process;
