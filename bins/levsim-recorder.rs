@@ -74,6 +74,7 @@ fn config(args: &Args) -> Result<RecorderConfig, String> {
     cfg.writer.viz_rate_hz = args.viz_rate_hz;
     cfg.writer.flush_interval = std::time::Duration::from_millis(args.flush_ms);
     cfg.iceoryx_config = args.iceoryx_config.clone();
+    cfg.writer.validate().map_err(|e| e.to_string())?;
     cfg.meta = args.meta.iter().cloned().collect::<BTreeMap<_, _>>();
     if let Some(p) = &args.plant_config {
         cfg.attachments.push(attachment(ATTACH_PLANT_CONFIG, p)?);

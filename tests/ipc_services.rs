@@ -24,7 +24,7 @@ fn names_follow_the_contract() {
 
 #[test]
 fn invalid_instance_is_refused() {
-    let e = Ipc::new("bad/name", "t").err().expect("must fail");
+    let e = Ipc::new("bad/name", "t").expect_err("must fail");
     assert!(matches!(e, IpcError::InvalidInstance(_)), "{e}");
 }
 
@@ -62,7 +62,7 @@ fn second_controller_is_refused() {
     let a = Ipc::new(&inst, "t_ctrl_a").expect("node a");
     let b = Ipc::new(&inst, "t_ctrl_b").expect("node b");
     let first = a.publisher::<U>().expect("first controller");
-    let err = b.publisher::<U>().err().expect("second must be refused");
+    let err = b.publisher::<U>().expect_err("second must be refused");
     assert!(
         matches!(err, IpcError::ControllerAlreadyConnected { .. }),
         "{err}"

@@ -164,6 +164,15 @@ fn signal(child: &Child, sig: i32) {
     assert_eq!(rc, 0, "kill failed");
 }
 
+/// utime + stime of a child from /proc (s), assuming 100 clock ticks per second.
+fn cpu_seconds(child: &Child) -> Option<f64> {
+    let stat = std::fs::read_to_string(format!("/proc/{}/stat", child.id())).ok()?;
+    let after_comm = stat.rsplit_once(')')?.1;
+    let f: Vec<&str> = after_comm.split_whitespace().collect();
+    let ticks: u64 = f.get(11)?.parse::<u64>().ok()? + f.get(12)?.parse::<u64>().ok()?;
+    Some(ticks as f64 / 100.0)
+}
+
 fn wait_exit(mut child: Child, limit: Duration) -> std::process::Output {
     let end = Instant::now() + limit;
     while child.try_wait().expect("try_wait").is_none() {
@@ -230,6 +239,9 @@ fn sigint_finishes_a_valid_file_with_all_messages() {
     synth.wait_for_recorder();
     let (n_status, n_events) = synth.run(N, false);
     std::thread::sleep(Duration::from_millis(500)); // let the recorder drain
+    if let Some(cpu) = cpu_seconds(&rec) {
+        eprintln!("recorder CPU time for 2.5 s of 4 kHz x 4 topics: {cpu:.2} s");
+    }
     signal(&rec, libc::SIGINT);
     let out = wait_exit(rec, Duration::from_secs(10));
     let stdout = String::from_utf8_lossy(&out.stdout);
@@ -356,5 +368,68 @@ fn sigkill_leaves_complete_chunks_readable() {
         .and_then(|ipc| ipc.cleanup_stale())
         .expect("cleanup");
     eprintln!("cleaned {cleaned} dead node(s)");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn sigterm_finishes_a_valid_file() {
+    let inst = instance("sigterm");
+    let dir = out_dir("sigterm");
+    let path = dir.join("run.mcap");
+    let synth = Synth::new(&inst);
+    let rec = spawn_recorder(&inst, &path, &[]);
+    synth.wait_for_recorder();
+    synth.run(1_000, false);
+    std::thread::sleep(Duration::from_millis(300));
+    signal(&rec, libc::SIGTERM);
+    let out = wait_exit(rec, Duration::from_secs(10));
+    assert!(out.status.success());
+    let r = read_recording(&path).expect("read");
+    assert!(!r.truncated);
+    assert_eq!(r.zeta.len(), 1_000);
+    assert_eq!(r.metadata[META_END]["stop_reason"], "signal");
+    if let Some(py) = python_check(&path) {
+        assert_eq!(py["truncated"], false, "{py}");
+        assert_eq!(py_count(&py, "/zeta"), 1_000, "{py}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Runs the recorder with bad arguments; it must exit non-zero with one `error:` line.
+fn assert_refused(args: &[&str], expect: &str) {
+    let out = Command::new(env!("CARGO_BIN_EXE_levsim-recorder"))
+        .args(args)
+        .output()
+        .expect("run levsim-recorder");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{args:?} accepted");
+    let errors: Vec<&str> = stderr.lines().filter(|l| l.contains("error")).collect();
+    assert_eq!(errors.len(), 1, "{args:?}: {stderr}");
+    assert!(errors[0].contains(expect), "{args:?}: {stderr}");
+}
+
+#[test]
+fn bad_input_is_refused_with_one_line() {
+    let dir = out_dir("badinput");
+    let out = dir.join("x.mcap");
+    let out_s = out.to_str().expect("utf8");
+    assert_refused(
+        &[
+            "--output",
+            out_s,
+            "--plant-config",
+            "/nonexistent/plant.toml",
+        ],
+        "/nonexistent/plant.toml",
+    );
+    assert_refused(
+        &["--output", out_s, "--instance", "a/b"],
+        "invalid instance",
+    );
+    assert_refused(&["--output", out_s, "--meta", "novalue"], "KEY=VALUE");
+    assert_refused(&["--output", out_s, "--viz-rate-hz=-5"], "viz rate");
+    std::fs::write(&out, b"keep me").expect("write");
+    assert_refused(&["--output", out_s], "--force");
+    assert_eq!(std::fs::read(&out).expect("read"), b"keep me");
     let _ = std::fs::remove_dir_all(&dir);
 }

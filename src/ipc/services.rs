@@ -525,10 +525,15 @@ impl<T: Topic> Sub<T> {
         }
     }
 
-    /// Blocks until a publisher notifies or `timeout` passes; consumes pending notifications.
-    /// Returns whether a notification arrived. A signal (EINTR) returns `Ok(false)` so the caller
-    /// can check its stop flag.
+    /// Returns at once if a sample is queued; otherwise blocks until a publisher notifies or
+    /// `timeout` passes, consuming pending notifications. Returns whether data may be there
+    /// (`false`: timeout). A signal (EINTR) returns `Ok(false)` so the caller can check its
+    /// stop flag.
     pub fn wait(&self, timeout: Duration) -> Result<bool, IpcError> {
+        if self.has_samples()? {
+            self.clear_notifications()?;
+            return Ok(true);
+        }
         match self.listener.timed_wait(|_| {}, timeout) {
             Ok(n) => Ok(n > 0),
             Err(ListenerWaitError::InterruptSignal) => Ok(false),
@@ -591,5 +596,30 @@ impl<T: Topic> Sub<T> {
     /// The service name `levsim/<instance>/<topic>`.
     pub fn service(&self) -> &str {
         &self.service
+    }
+}
+
+impl Debug for Ipc {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Ipc")
+            .field("instance", &self.instance)
+            .field("node", &self.node.name().as_str())
+            .finish()
+    }
+}
+
+impl<T: Topic> Debug for Pub<T> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Pub")
+            .field("service", &self.service)
+            .finish()
+    }
+}
+
+impl<T: Topic> Debug for Sub<T> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Sub")
+            .field("service", &self.service)
+            .finish()
     }
 }

@@ -6,7 +6,7 @@ use std::fmt;
 use std::path::Path;
 
 use super::scan::{scan, Item};
-use super::{RecordError, CH_STATUS, META_END, META_START};
+use super::{RecordError, META_END, META_START};
 
 /// One channel's statistics.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -17,7 +17,7 @@ pub struct TopicInfo {
     pub first_log_time: u64,
     pub last_log_time: u64,
     /// Samples missing between consecutive MCAP `sequence` numbers (u32, wrap-aware); 0 for
-    /// `/status` and `/viz/*`, which are not contiguous by design.
+    /// topics that are not contiguous by design (see [`super::gap_checked`]).
     pub gaps: u64,
     last_sequence: Option<u32>,
 }
@@ -37,8 +37,7 @@ impl TopicInfo {
         self.first_log_time = self.first_log_time.min(log_time);
         self.last_log_time = self.last_log_time.max(log_time);
         self.messages += 1;
-        let contiguous = topic != CH_STATUS && !topic.starts_with("/viz/");
-        if let (true, Some(last)) = (contiguous, self.last_sequence) {
+        if let (true, Some(last)) = (super::gap_checked(topic), self.last_sequence) {
             let d = sequence.wrapping_sub(last);
             if (1..1 << 31).contains(&d) {
                 self.gaps += u64::from(d - 1);

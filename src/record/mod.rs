@@ -40,6 +40,14 @@ pub const ATTACH_PLANT_CONFIG: &str = "plant-config.toml";
 /// Attachment name of the controller configuration.
 pub const ATTACH_CONTROLLER_CONFIG: &str = "controller-config.toml";
 
+/// Whether sequence gaps are counted on `topic`: on the per-tick streams `/zeta`, `/u`,
+/// `/truth`, `/controller`. Not on `/status` (`tick` advances by the status interval),
+/// `/events` (sporadic, several publishers with their own `seq`) or `/viz/*` (decimated).
+/// On `/u` a gap can also be a command the controller never sent.
+pub fn gap_checked(topic: &str) -> bool {
+    matches!(topic, CH_ZETA | CH_U | CH_TRUTH | CH_CONTROLLER)
+}
+
 /// A recording failure, one line, naming the file.
 #[derive(Debug, thiserror::Error)]
 pub enum RecordError {

@@ -13,6 +13,9 @@ use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 
 use super::RecordError;
 
+/// Largest single read from the file (bytes).
+const MAX_READ: usize = 1 << 20;
+
 /// One item of interest in the file.
 pub(crate) enum Item<'a> {
     /// A message on `topic`.
@@ -54,8 +57,18 @@ pub(crate) fn scan(
         path: shown.clone(),
         cause: format!("cannot open: {e}"),
     })?;
-    let mut reader =
-        LinearReader::new_with_options(LinearReaderOptions::default().with_skip_end_magic(true));
+    // A corrupt length field must not make the reader allocate more than the file could
+    // hold: records are limited to the file size (at least 256 MiB, for decompressed chunks)
+    // and each read to 1 MiB (the read size is only a hint).
+    let file_len = file.metadata().map(|m| m.len()).unwrap_or(0);
+    let limit = usize::try_from(file_len)
+        .unwrap_or(usize::MAX)
+        .max(256 << 20);
+    let mut reader = LinearReader::new_with_options(
+        LinearReaderOptions::default()
+            .with_skip_end_magic(true)
+            .with_record_length_limit(limit),
+    );
     let mut topics: HashMap<u16, String> = HashMap::new();
     let mut records = 0u64;
     let mut saw_data_end = false;
@@ -76,7 +89,7 @@ pub(crate) fn scan(
         };
         match event {
             LinearReadEvent::ReadRequest(n) => {
-                let buf = reader.insert(n);
+                let buf = reader.insert(n.min(MAX_READ));
                 let read = loop {
                     match file.read(buf) {
                         Ok(k) => break k,
@@ -127,6 +140,12 @@ pub(crate) fn scan(
                 }
             }
         }
+    }
+    if records == 0 {
+        return Err(RecordError::NotMcap {
+            path: shown,
+            cause: "empty, no MCAP header".into(),
+        });
     }
     end.truncated = !saw_data_end;
     if end.truncated && end.cause.is_none() {

@@ -39,6 +39,25 @@ pub struct WriterOptions {
     pub flush_interval: Duration,
 }
 
+impl WriterOptions {
+    /// Checks the options (a positive viz rate, a non-zero flush interval).
+    pub fn validate(&self) -> Result<(), RecordError> {
+        if let Some(hz) = self.viz_rate_hz {
+            if !(hz.is_finite() && hz > 0.0) {
+                return Err(RecordError::Invalid(format!(
+                    "viz rate must be a positive number of Hz, got {hz}"
+                )));
+            }
+        }
+        if self.flush_interval.is_zero() || self.chunk_size == 0 {
+            return Err(RecordError::Invalid(
+                "flush interval and chunk size must be positive".into(),
+            ));
+        }
+        Ok(())
+    }
+}
+
 impl Default for WriterOptions {
     fn default() -> Self {
         WriterOptions {
@@ -146,6 +165,7 @@ impl RecordWriter<BufWriter<File>> {
         start_meta: &BTreeMap<String, String>,
         attachments: &[AttachmentData],
     ) -> Result<Self, RecordError> {
+        opts.validate()?;
         let shown = path.display().to_string();
         let file = File::create(path).map_err(|e| RecordError::Io {
             path: shown.clone(),
@@ -164,6 +184,7 @@ impl<W: Write + Seek> RecordWriter<W> {
         start_meta: &BTreeMap<String, String>,
         attachments: &[AttachmentData],
     ) -> Result<Self, RecordError> {
+        opts.validate()?;
         let err = |e: mcap::McapError| RecordError::Mcap {
             path: path.clone(),
             cause: e.to_string(),
@@ -196,17 +217,12 @@ impl<W: Write + Seek> RecordWriter<W> {
         let status = channel(CH_STATUS, &schema::PLANT_STATUS)?;
         let events = channel(CH_EVENTS, &schema::EVENT_RECORD)?;
         let viz = match opts.viz_rate_hz {
-            Some(hz) if hz.is_finite() && hz > 0.0 => Some((
+            Some(hz) => Some((
                 channel(CH_VIZ_ZETA, &schema::SENSOR_SAMPLE)?,
                 channel(CH_VIZ_TRUTH, &schema::TRUTH_SAMPLE)?,
                 Decimator::new(hz),
                 Decimator::new(hz),
             )),
-            Some(hz) => {
-                return Err(RecordError::Invalid(format!(
-                    "viz rate must be a positive number of Hz, got {hz}"
-                )))
-            }
             None => None,
         };
         mcap.write_metadata(&Metadata {
@@ -355,8 +371,8 @@ impl<W: Write + Seek> RecordWriter<W> {
         self.wrap(r)
     }
 
-    /// Writes a status on `/status` (`sequence` = `tick`; status is not gap-checked since
-    /// `tick` advances by the status interval).
+    /// Writes a status on `/status` (`sequence` = `tick`; not gap-checked, see
+    /// [`super::gap_checked`]).
     pub fn write_status(&mut self, s: &PlantStatus) -> Result<(), RecordError> {
         self.last_status = Some(*s);
         let r = Self::put(
@@ -417,7 +433,7 @@ impl<W: Write + Seek> RecordWriter<W> {
         }
         for c in chans {
             let mut counts = c.counts;
-            if c.topic == CH_STATUS || c.topic.starts_with("/viz/") {
+            if !super::gap_checked(c.topic) {
                 counts.seq.gaps = 0; // not contiguous by design
             }
             topics.insert(c.topic.to_string(), counts);
