@@ -137,3 +137,40 @@ fn stale_resources_of_a_killed_controller_are_removed() {
         .publisher::<U>()
         .expect("a new controller connects after the killed one was cleaned up");
 }
+
+#[test]
+fn a_subscriber_may_lag_100_ms_at_5_khz_without_loss() {
+    let ipc = Ipc::new(&instance("lag"), "t_lag").expect("node");
+    let publisher = ipc.publisher::<Zeta>().expect("publisher");
+    let sub = ipc.subscriber::<Zeta>().expect("subscriber");
+    publisher.update_connections().expect("connect");
+    for k in 0..1000u64 {
+        let s = SensorSample {
+            seq: k,
+            ..SensorSample::default()
+        };
+        publisher.send(&s).expect("send");
+    }
+    let mut got = Vec::new();
+    sub.drain_into(&mut got).expect("drain");
+    assert_eq!(got.len(), 1000, "samples lost while the subscriber lagged");
+    assert!(got.iter().enumerate().all(|(i, s)| s.seq == i as u64));
+}
+
+#[test]
+fn a_late_status_subscriber_gets_the_latest_status() {
+    use levsim::ipc::messages::PlantStatus;
+    let ipc = Ipc::new(&instance("history"), "t_history").expect("node");
+    let publisher = ipc.publisher::<Status>().expect("publisher");
+    for tick in [500u64, 1000] {
+        let s = PlantStatus {
+            tick,
+            ..PlantStatus::default()
+        };
+        publisher.send(&s).expect("send");
+    }
+    let sub = ipc.subscriber::<Status>().expect("late subscriber");
+    publisher.update_connections().expect("deliver history");
+    let got = sub.try_recv().expect("recv").expect("history sample");
+    assert_eq!(got.tick, 1000);
+}
