@@ -61,7 +61,12 @@ fn second_controller_is_refused() {
     let inst = instance("second_u");
     let a = Ipc::new(&inst, "t_ctrl_a").expect("node a");
     let b = Ipc::new(&inst, "t_ctrl_b").expect("node b");
+    let plant_side = a.subscriber::<U>().expect("plant's u subscriber");
+    assert_eq!(plant_side.publisher_count(), 0);
     let first = a.publisher::<U>().expect("first controller");
+    assert!(plant_side
+        .wait_for_publishers(1, Duration::from_secs(1), || false)
+        .expect("wait"));
     let err = b.publisher::<U>().expect_err("second must be refused");
     assert!(
         matches!(err, IpcError::ControllerAlreadyConnected { .. }),

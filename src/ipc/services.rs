@@ -464,7 +464,9 @@ impl<T: Topic> Pub<T> {
             .map_err(|e| self.transfer("update_connections", e))
     }
 
-    /// Subscribers currently registered on the service (any process, any port).
+    /// Subscribers currently registered on the service (any process, any port). This counts
+    /// recorders and viewers too: to wait for *the controller*, wait for a publisher on `u`
+    /// ([`Sub::wait_for_publishers`]).
     pub fn subscriber_count(&self) -> usize {
         self.factory.dynamic_config().number_of_subscribers()
     }
@@ -586,6 +588,25 @@ impl<T: Topic> Sub<T> {
     /// Publishers currently registered on the service.
     pub fn publisher_count(&self) -> usize {
         self.factory.dynamic_config().number_of_publishers()
+    }
+
+    /// Sleeps in 1 ms steps until at least `n` publishers are registered, `stop()` returns
+    /// true, or `timeout` passes. Returns whether `n` publishers are there. The plant uses
+    /// this on `u` to wait until a controller is connected.
+    pub fn wait_for_publishers(
+        &self,
+        n: usize,
+        timeout: Duration,
+        stop: impl Fn() -> bool,
+    ) -> Result<bool, IpcError> {
+        let end = Instant::now() + timeout;
+        while self.publisher_count() < n {
+            if stop() || Instant::now() >= end {
+                return Ok(false);
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        Ok(true)
     }
 
     /// The listener, e.g. to attach it to a `WaitSet`.

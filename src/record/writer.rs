@@ -490,6 +490,7 @@ pub fn status_meta(s: &PlantStatus) -> BTreeMap<String, String> {
     put("t_ns", s.t_ns);
     put("engine", s.engine.into());
     put("lockstep", s.lockstep.into());
+
     put("missed_commands", s.missed_commands);
     put("overruns", s.overruns);
     put("skipped_ticks", s.skipped_ticks);
@@ -498,6 +499,13 @@ pub fn status_meta(s: &PlantStatus) -> BTreeMap<String, String> {
     put("rtt_max_ns", s.rtt_max_ns);
     put("lateness_max_ns", s.lateness_max_ns);
     put("step_max_ns", s.step_max_ns);
+    let engine = match s.engine {
+        0 => "sampled",
+        1 => "averaged",
+        2 => "carrier",
+        _ => "unknown",
+    };
+    m.insert("status.engine_name".into(), engine.into());
     m
 }
 
