@@ -141,6 +141,15 @@ fn stale_resources_of_a_killed_controller_are_removed() {
     parent
         .publisher::<U>()
         .expect("a new controller connects after the killed one was cleaned up");
+    drop(parent);
+    // iceoryx2 keeps one small management segment per prefix; remove this test's.
+    if let Ok(entries) = std::fs::read_dir("/dev/shm") {
+        for e in entries.flatten() {
+            if e.file_name().to_string_lossy().starts_with(&prefix) {
+                let _ = std::fs::remove_file(e.path());
+            }
+        }
+    }
 }
 
 #[test]
