@@ -188,3 +188,23 @@ fn a_late_status_subscriber_gets_the_latest_status() {
     let got = sub.try_recv().expect("recv").expect("history sample");
     assert_eq!(got.tick, 1000);
 }
+
+#[test]
+fn a_foreign_service_with_another_payload_type_is_explained() {
+    use iceoryx2::prelude::{ipc, NodeBuilder, ServiceName};
+    let inst = instance("foreign");
+    let node = NodeBuilder::new()
+        .create::<ipc::Service>()
+        .expect("raw node");
+    let name = ServiceName::new(&service_name(&inst, "zeta")).expect("name");
+    let _foreign = node
+        .service_builder(&name)
+        .publish_subscribe::<u64>()
+        .create()
+        .expect("foreign service");
+    let ipc = Ipc::new(&inst, "t_foreign").expect("node");
+    let err = ipc.subscriber::<Zeta>().expect_err("type mismatch");
+    let msg = err.to_string();
+    assert!(msg.contains(&service_name(&inst, "zeta")), "{msg}");
+    assert!(msg.contains("payload type"), "{msg}");
+}

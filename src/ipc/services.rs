@@ -303,7 +303,7 @@ impl Ipc {
             .open_or_create()
             .map_err(|e| IpcError::Service {
                 service: name.clone(),
-                cause: e.to_string(),
+                cause: with_hint(e.to_string()),
             })?;
         Ok((name, factory))
     }
@@ -400,6 +400,20 @@ fn publisher_error<T: Topic>(service: &str, e: PublisherCreateError) -> IpcError
             cause: e.to_string(),
         },
     }
+}
+
+/// Appends an explanation to the iceoryx2 open errors users actually meet.
+fn with_hint(cause: String) -> String {
+    let hint = if cause.contains("IncompatibleTypes") {
+        "the payload type name, size or alignment differs (another levsim version, or a foreign client whose struct does not match)"
+    } else if cause.contains("DoesNotSupportRequested") {
+        "the service was created by another process with smaller limits than levsim uses"
+    } else if cause.contains("VersionMismatch") {
+        "the other process uses another iceoryx2 version (levsim needs 0.10.0)"
+    } else {
+        return cause;
+    };
+    format!("{cause}: {hint}")
 }
 
 fn validate_instance(instance: &str) -> Result<(), IpcError> {
