@@ -24,7 +24,7 @@ fn names_follow_the_contract() {
 
 #[test]
 fn invalid_instance_is_refused() {
-    let e = Ipc::new("bad/name", "t").err().expect("must fail");
+    let e = Ipc::new("bad/name", "t").expect_err("must fail");
     assert!(matches!(e, IpcError::InvalidInstance(_)), "{e}");
 }
 
@@ -61,8 +61,13 @@ fn second_controller_is_refused() {
     let inst = instance("second_u");
     let a = Ipc::new(&inst, "t_ctrl_a").expect("node a");
     let b = Ipc::new(&inst, "t_ctrl_b").expect("node b");
+    let plant_side = a.subscriber::<U>().expect("plant's u subscriber");
+    assert_eq!(plant_side.publisher_count(), 0);
     let first = a.publisher::<U>().expect("first controller");
-    let err = b.publisher::<U>().err().expect("second must be refused");
+    assert!(plant_side
+        .wait_for_publishers(1, Duration::from_secs(1), || false)
+        .expect("wait"));
+    let err = b.publisher::<U>().expect_err("second must be refused");
     assert!(
         matches!(err, IpcError::ControllerAlreadyConnected { .. }),
         "{err}"
@@ -136,4 +141,70 @@ fn stale_resources_of_a_killed_controller_are_removed() {
     parent
         .publisher::<U>()
         .expect("a new controller connects after the killed one was cleaned up");
+    drop(parent);
+    // iceoryx2 keeps one small management segment per prefix; remove this test's.
+    if let Ok(entries) = std::fs::read_dir("/dev/shm") {
+        for e in entries.flatten() {
+            if e.file_name().to_string_lossy().starts_with(&prefix) {
+                let _ = std::fs::remove_file(e.path());
+            }
+        }
+    }
+}
+
+#[test]
+fn a_subscriber_may_lag_100_ms_at_5_khz_without_loss() {
+    let ipc = Ipc::new(&instance("lag"), "t_lag").expect("node");
+    let publisher = ipc.publisher::<Zeta>().expect("publisher");
+    let sub = ipc.subscriber::<Zeta>().expect("subscriber");
+    publisher.update_connections().expect("connect");
+    for k in 0..1000u64 {
+        let s = SensorSample {
+            seq: k,
+            ..SensorSample::default()
+        };
+        publisher.send(&s).expect("send");
+    }
+    let mut got = Vec::new();
+    sub.drain_into(&mut got).expect("drain");
+    assert_eq!(got.len(), 1000, "samples lost while the subscriber lagged");
+    assert!(got.iter().enumerate().all(|(i, s)| s.seq == i as u64));
+}
+
+#[test]
+fn a_late_status_subscriber_gets_the_latest_status() {
+    use levsim::ipc::messages::PlantStatus;
+    let ipc = Ipc::new(&instance("history"), "t_history").expect("node");
+    let publisher = ipc.publisher::<Status>().expect("publisher");
+    for tick in [500u64, 1000] {
+        let s = PlantStatus {
+            tick,
+            ..PlantStatus::default()
+        };
+        publisher.send(&s).expect("send");
+    }
+    let sub = ipc.subscriber::<Status>().expect("late subscriber");
+    publisher.update_connections().expect("deliver history");
+    let got = sub.try_recv().expect("recv").expect("history sample");
+    assert_eq!(got.tick, 1000);
+}
+
+#[test]
+fn a_foreign_service_with_another_payload_type_is_explained() {
+    use iceoryx2::prelude::{ipc, NodeBuilder, ServiceName};
+    let inst = instance("foreign");
+    let node = NodeBuilder::new()
+        .create::<ipc::Service>()
+        .expect("raw node");
+    let name = ServiceName::new(&service_name(&inst, "zeta")).expect("name");
+    let _foreign = node
+        .service_builder(&name)
+        .publish_subscribe::<u64>()
+        .create()
+        .expect("foreign service");
+    let ipc = Ipc::new(&inst, "t_foreign").expect("node");
+    let err = ipc.subscriber::<Zeta>().expect_err("type mismatch");
+    let msg = err.to_string();
+    assert!(msg.contains(&service_name(&inst, "zeta")), "{msg}");
+    assert!(msg.contains("payload type"), "{msg}");
 }

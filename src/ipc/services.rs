@@ -303,7 +303,7 @@ impl Ipc {
             .open_or_create()
             .map_err(|e| IpcError::Service {
                 service: name.clone(),
-                cause: e.to_string(),
+                cause: with_hint(e.to_string()),
             })?;
         Ok((name, factory))
     }
@@ -402,6 +402,20 @@ fn publisher_error<T: Topic>(service: &str, e: PublisherCreateError) -> IpcError
     }
 }
 
+/// Appends an explanation to the iceoryx2 open errors users actually meet.
+fn with_hint(cause: String) -> String {
+    let hint = if cause.contains("IncompatibleTypes") {
+        "the payload type name, size or alignment differs (another levsim version, or a foreign client whose struct does not match)"
+    } else if cause.contains("DoesNotSupportRequested") {
+        "the service was created by another process with smaller limits than levsim uses"
+    } else if cause.contains("VersionMismatch") {
+        "the other process uses another iceoryx2 version (levsim needs 0.10.0)"
+    } else {
+        return cause;
+    };
+    format!("{cause}: {hint}")
+}
+
 fn validate_instance(instance: &str) -> Result<(), IpcError> {
     let ok = !instance.is_empty()
         && instance.len() <= 64
@@ -464,7 +478,9 @@ impl<T: Topic> Pub<T> {
             .map_err(|e| self.transfer("update_connections", e))
     }
 
-    /// Subscribers currently registered on the service (any process, any port).
+    /// Subscribers currently registered on the service (any process, any port). This counts
+    /// recorders and viewers too: to wait for *the controller*, wait for a publisher on `u`
+    /// ([`Sub::wait_for_publishers`]).
     pub fn subscriber_count(&self) -> usize {
         self.factory.dynamic_config().number_of_subscribers()
     }
@@ -525,10 +541,15 @@ impl<T: Topic> Sub<T> {
         }
     }
 
-    /// Blocks until a publisher notifies or `timeout` passes; consumes pending notifications.
-    /// Returns whether a notification arrived. A signal (EINTR) returns `Ok(false)` so the caller
-    /// can check its stop flag.
+    /// Returns at once if a sample is queued; otherwise blocks until a publisher notifies or
+    /// `timeout` passes, consuming pending notifications. Returns whether data may be there
+    /// (`false`: timeout). A signal (EINTR) returns `Ok(false)` so the caller can check its
+    /// stop flag.
     pub fn wait(&self, timeout: Duration) -> Result<bool, IpcError> {
+        if self.has_samples()? {
+            self.clear_notifications()?;
+            return Ok(true);
+        }
         match self.listener.timed_wait(|_| {}, timeout) {
             Ok(n) => Ok(n > 0),
             Err(ListenerWaitError::InterruptSignal) => Ok(false),
@@ -583,6 +604,25 @@ impl<T: Topic> Sub<T> {
         self.factory.dynamic_config().number_of_publishers()
     }
 
+    /// Sleeps in 1 ms steps until at least `n` publishers are registered, `stop()` returns
+    /// true, or `timeout` passes. Returns whether `n` publishers are there. The plant uses
+    /// this on `u` to wait until a controller is connected.
+    pub fn wait_for_publishers(
+        &self,
+        n: usize,
+        timeout: Duration,
+        stop: impl Fn() -> bool,
+    ) -> Result<bool, IpcError> {
+        let end = Instant::now() + timeout;
+        while self.publisher_count() < n {
+            if stop() || Instant::now() >= end {
+                return Ok(false);
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        Ok(true)
+    }
+
     /// The listener, e.g. to attach it to a `WaitSet`.
     pub fn listener(&self) -> &Listener<ipc::Service> {
         &self.listener
@@ -591,5 +631,30 @@ impl<T: Topic> Sub<T> {
     /// The service name `levsim/<instance>/<topic>`.
     pub fn service(&self) -> &str {
         &self.service
+    }
+}
+
+impl Debug for Ipc {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Ipc")
+            .field("instance", &self.instance)
+            .field("node", &self.node.name().as_str())
+            .finish()
+    }
+}
+
+impl<T: Topic> Debug for Pub<T> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Pub")
+            .field("service", &self.service)
+            .finish()
+    }
+}
+
+impl<T: Topic> Debug for Sub<T> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Sub")
+            .field("service", &self.service)
+            .finish()
     }
 }
