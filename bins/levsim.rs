@@ -16,8 +16,53 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Run the paper's pulse experiment: plant, controller and recorder as separate processes.
+    Run(RunArgs),
     /// Build, trim and linearize the plant model and print its analysis.
     Model(ModelArgs),
+    /// Summarise a recording.
+    Info(InfoArgs),
+}
+
+#[derive(clap::Args)]
+struct RunArgs {
+    #[arg(long, default_value = "levsim")]
+    instance: String,
+    #[arg(long, value_enum, default_value = "sampled")]
+    engine: levsim::engine::EngineKind,
+    /// Deterministic, as fast as possible.
+    #[arg(long)]
+    lockstep: bool,
+    /// Simulated seconds (the paper's experiment: 6 s).
+    #[arg(long, default_value_t = 6.0)]
+    duration: f64,
+    /// Recording file (default: recordings/run-<timestamp>.mcap).
+    #[arg(long, value_name = "FILE")]
+    record: Option<PathBuf>,
+    /// Do not record.
+    #[arg(long, conflicts_with = "record")]
+    no_record: bool,
+    /// Plant parameters (TOML).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Controller configuration (TOML).
+    #[arg(long)]
+    controller_config: Option<PathBuf>,
+    /// Initial offsets, e.g. `z=2e-6,phi=1e-5`.
+    #[arg(long, default_value = "")]
+    initial: String,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    json: bool,
+    /// Extra arguments passed to levsim-plant (after --).
+    #[arg(last = true)]
+    plant_args: Vec<String>,
+}
+
+#[derive(clap::Args)]
+struct InfoArgs {
+    /// An MCAP recording.
+    file: PathBuf,
 }
 
 #[derive(clap::Args)]
@@ -51,20 +96,99 @@ fn model(args: &ModelArgs) -> Result<()> {
             .with_context(|| format!("cannot write {}", path.display()))?;
     }
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&a.report)?);
+        emit(&format!("{}\n", serde_json::to_string_pretty(&a.report)?));
     } else {
-        print!("{}", report::summary(&a.report));
+        emit(&report::summary(&a.report));
         if let Some(path) = &args.export {
-            println!("\nexported the sampled model to {}", path.display());
+            emit(&format!(
+                "\nexported the sampled model to {}\n",
+                path.display()
+            ));
         }
     }
+    Ok(())
+}
+
+/// Print to stdout; a closed pipe (e.g. `| head`) ends the output quietly.
+fn emit(text: &str) {
+    use std::io::Write;
+    let _ = std::io::stdout().write_all(text.as_bytes());
+}
+
+fn timestamp() -> String {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    let (d, s) = (secs / 86400, secs % 86400);
+    // civil date from days since 1970-01-01 (Howard Hinnant's algorithm)
+    let z = d as i64 + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let day = doy - (153 * mp + 2) / 5 + 1;
+    let month = if mp < 10 { mp + 3 } else { mp - 9 };
+    let year = yoe + era * 400 + i64::from(month <= 2);
+    format!(
+        "{year:04}{month:02}{day:02}-{:02}{:02}{:02}",
+        s / 3600,
+        s % 3600 / 60,
+        s % 60
+    )
+}
+
+fn run(a: &RunArgs) -> Result<()> {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let stop = std::sync::Arc::new(AtomicBool::new(false));
+    let s = stop.clone();
+    ctrlc::set_handler(move || s.store(true, Ordering::Relaxed))
+        .context("cannot install the signal handler")?;
+    if !(a.duration.is_finite() && a.duration > 0.0) {
+        anyhow::bail!("--duration must be a positive number of seconds");
+    }
+    a.initial
+        .parse::<levsim::engine::Initial>()
+        .map_err(anyhow::Error::msg)?;
+    let record = (!a.no_record).then(|| {
+        a.record
+            .clone()
+            .unwrap_or_else(|| PathBuf::from(format!("recordings/run-{}.mcap", timestamp())))
+    });
+    let opts = levsim::runtime::launcher::RunOptions {
+        instance: a.instance.clone(),
+        engine: a.engine,
+        lockstep: a.lockstep,
+        duration_s: a.duration,
+        record,
+        plant_config: a.config.clone(),
+        controller_config: a.controller_config.clone(),
+        initial: a.initial.clone(),
+        plant_args: a.plant_args.clone(),
+        live: !a.json,
+    };
+    let summary = levsim::runtime::launcher::run(&opts, &stop)?;
+    if a.json {
+        emit(&format!("{}\n", serde_json::to_string_pretty(&summary)?));
+    } else {
+        emit(&summary.to_string());
+    }
+    Ok(())
+}
+
+fn info(a: &InfoArgs) -> Result<()> {
+    let info = levsim::record::info::summarize(&a.file)?;
+    emit(&info.to_string());
     Ok(())
 }
 
 fn main() {
     let cli = Cli::parse();
     let result = match &cli.command {
+        Command::Run(a) => run(a),
         Command::Model(a) => model(a),
+        Command::Info(a) => info(a),
     };
     if let Err(e) = result {
         eprintln!("levsim: {e:#}");

@@ -22,6 +22,8 @@ pub const FLAG_COMMAND_CLAMPED: u32 = 1 << 3;
 pub const FLAG_OVERRUN: u32 = 1 << 4;
 /// `flags` bit 5: this is the last sample of the run (the plant is stopping).
 pub const FLAG_END_OF_RUN: u32 = 1 << 5;
+/// `flags` bit 6: the plant runs in lockstep (the next ζ follows the answer at once).
+pub const FLAG_LOCKSTEP: u32 = 1 << 6;
 
 /// ζ1–ζ6 as the DSP samples them, offsets included (V). Published every tick.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
@@ -177,4 +179,16 @@ pub fn nullable_f64_array<'de, D: Deserializer<'de>, const N: usize>(
         *o = x.unwrap_or(f64::NAN);
     }
     Ok(out)
+}
+
+/// The recorder's progress: the last ζ seq it has written. In lockstep the plant waits for
+/// it (`--wait-recorder`) so a recorder is never overrun.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
+#[type_name("RecorderProgress")]
+#[repr(C)]
+pub struct RecorderProgress {
+    /// Last ζ seq written.
+    pub seq: u64,
+    /// Messages written so far.
+    pub messages: u64,
 }

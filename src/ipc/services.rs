@@ -22,7 +22,8 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 
 use super::messages::{
-    ActuatorCommand, ControllerTelemetry, EventRecord, PlantStatus, SensorSample, TruthSample,
+    ActuatorCommand, ControllerTelemetry, EventRecord, PlantStatus, RecorderProgress, SensorSample,
+    TruthSample,
 };
 
 /// Topic name of the sensor samples ζ (plant → controller, 5 kHz).
@@ -47,6 +48,8 @@ pub const ALL_TOPICS: [&str; 6] = [
     TOPIC_EVENTS,
 ];
 
+/// Topic name of the recorder's progress (recorder → plant, backpressure in lockstep).
+pub const TOPIC_RECORDER_PROGRESS: &str = "recorder_progress";
 /// The default instance name of every binary (`--instance`).
 pub const DEFAULT_INSTANCE: &str = "levsim";
 
@@ -203,6 +206,22 @@ impl Topic for Events {
     }
 }
 
+/// recorder_progress: [`RecorderProgress`], recorder → plant. History 1.
+pub struct Progress;
+
+impl Topic for Progress {
+    type Payload = RecorderProgress;
+    const NAME: &'static str = TOPIC_RECORDER_PROGRESS;
+    fn settings() -> ServiceSettings {
+        ServiceSettings {
+            subscriber_max_buffer_size: 16,
+            history_size: 1,
+            max_publishers: 1,
+            ..STREAM
+        }
+    }
+}
+
 /// The publish-subscribe port factory of topic `T`.
 type Factory<T> = PubSubFactory<ipc::Service, <T as Topic>::Payload, ()>;
 
@@ -226,6 +245,9 @@ impl Ipc {
         node_name: &str,
         config_path: Option<&std::path::Path>,
     ) -> Result<Ipc, IpcError> {
+        // iceoryx2 warns on stderr when no config file exists; the defaults are what levsim
+        // uses, so only errors are shown unless IOX2_LOG_LEVEL says otherwise.
+        set_log_level_from_env_or(LogLevel::Error);
         let config = match config_path {
             None => Config::global_config().clone(),
             Some(p) => load_config(p)?,

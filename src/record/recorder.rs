@@ -15,8 +15,8 @@ use iceoryx2::prelude::*;
 
 use super::writer::{AttachmentData, RecordWriter, WriteSummary, WriterOptions};
 use super::{rfc3339_utc, unix_now_ns, RecordError};
-use crate::ipc::messages::FLAG_END_OF_RUN;
-use crate::ipc::services::{Controller, Events, Ipc, Status, Sub, Truth, Zeta, U};
+use crate::ipc::messages::{RecorderProgress, FLAG_END_OF_RUN};
+use crate::ipc::services::{Controller, Events, Ipc, Progress, Status, Sub, Truth, Zeta, U};
 
 /// What to record and how.
 #[derive(Debug, Clone)]
@@ -118,17 +118,19 @@ impl Subs {
 
 /// Drains every subscriber into `w`. `/u` is taken before `/zeta` and written after it, so
 /// the ζ a command answers is always written first (see the writer's time convention).
-/// Returns (samples drained, whether an end-of-run ζ was seen).
+/// Returns (samples drained, whether an end-of-run ζ was seen, the last ζ seq drained).
 fn drain_all(
     s: &Subs,
     w: &mut RecordWriter,
     u_buf: &mut Vec<crate::ipc::messages::ActuatorCommand>,
-) -> Result<(usize, bool), RecordError> {
+) -> Result<(usize, bool, Option<u64>), RecordError> {
     u_buf.clear();
     let mut n = s.u.drain_into(u_buf)?;
     let mut end = false;
+    let mut last = None;
     while let Some(z) = s.zeta.try_recv()? {
         end |= z.flags & FLAG_END_OF_RUN != 0;
+        last = Some(z.seq);
         w.write_zeta(&z)?;
         n += 1;
     }
@@ -151,7 +153,7 @@ fn drain_all(
         w.write_event(&v)?;
         n += 1;
     }
-    Ok((n, end))
+    Ok((n, end, last))
 }
 
 fn start_meta(cfg: &RecorderConfig, start_ns: u128) -> BTreeMap<String, String> {
@@ -185,6 +187,8 @@ pub fn run(cfg: &RecorderConfig, stop: &AtomicBool) -> Result<RecorderReport, Re
         cfg.iceoryx_config.as_deref(),
     )?;
     let subs = Subs::open(&ipc)?;
+    let progress = ipc.publisher::<Progress>()?;
+    let mut written: u64 = 0;
     let start_ns = unix_now_ns();
     let started = Instant::now();
     let mut w = RecordWriter::create(
@@ -227,8 +231,15 @@ pub fn run(cfg: &RecorderConfig, stop: &AtomicBool) -> Result<RecorderReport, Re
             .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout)
             .map_err(|e| ws_err(&e))?;
         subs.clear_notifications()?;
-        let (n, end) = drain_all(&subs, &mut w, &mut u_buf)?;
+        let (n, end, last_zeta) = drain_all(&subs, &mut w, &mut u_buf)?;
         end_seen |= end;
+        written += n as u64;
+        if let Some(seq) = last_zeta {
+            progress.send(&RecorderProgress {
+                seq,
+                messages: written,
+            })?;
+        }
         w.maybe_flush()?;
         if n > 0 {
             last_data = Instant::now();

@@ -1,0 +1,104 @@
+//! `levsim-controller`: the paper's reference controller as an independent process.
+use clap::Parser;
+use levsim::control::config::ControllerConfig;
+use levsim::control::feedthrough::FirTaps;
+use levsim::control::reference::ReferenceController;
+use levsim::model::params::Params;
+use levsim::model::system::CoupledSystem;
+use levsim::runtime::controller::{run_controller, ControllerOptions};
+use levsim::runtime::in_process::controller_setup;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+#[derive(Parser)]
+#[command(
+    name = "levsim-controller",
+    version,
+    about = "The reference controller (paper Sec. V): feedthrough cancellation, decoupling, loop compensation"
+)]
+struct Args {
+    #[arg(long, default_value = "levsim")]
+    instance: String,
+    /// Controller configuration (TOML): loops, references, disturbance pulses, FIR.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Plant parameters (TOML) the trim and the model FIR come from.
+    #[arg(long)]
+    plant_config: Option<PathBuf>,
+    /// FIR taps file from `levsim identify` (overrides the config's taps_file).
+    #[arg(long)]
+    fir: Option<PathBuf>,
+    /// Keep serving after the plant ends a run.
+    #[arg(long)]
+    persist: bool,
+    /// Report a silent plant after this many seconds.
+    #[arg(long, default_value_t = 1.0)]
+    watchdog: f64,
+    #[arg(long, default_value_t = 20)]
+    spin_us: u64,
+    /// Print the end-of-run summary as JSON on stdout.
+    #[arg(long)]
+    json: bool,
+    #[arg(long)]
+    quiet: bool,
+}
+
+fn fail(m: impl std::fmt::Display) -> ! {
+    eprintln!("levsim-controller: {m}");
+    std::process::exit(2);
+}
+
+fn main() {
+    let a = Args::parse();
+    let stop = Arc::new(AtomicBool::new(false));
+    let s = stop.clone();
+    if let Err(e) = ctrlc::set_handler(move || s.store(true, Ordering::Relaxed)) {
+        fail(format!("cannot install the signal handler: {e}"));
+    }
+    let cfg = ControllerConfig::load(a.config.as_deref()).unwrap_or_else(|e| fail(e));
+    let params = Params::load(a.plant_config.as_deref()).unwrap_or_else(|e| fail(e));
+    let sys = CoupledSystem::new(&params).unwrap_or_else(|e| fail(e));
+    let (trim, model_taps) = controller_setup(&sys, cfg.feedthrough.model_taps);
+    let fir_path = a
+        .fir
+        .or(cfg.feedthrough.taps_file.as_ref().map(PathBuf::from));
+    let taps = match fir_path {
+        Some(p) => FirTaps::load(&p).unwrap_or_else(|e| fail(e)),
+        None => model_taps,
+    };
+    if (taps.ts - trim.ts).abs() > 1e-12 {
+        fail(format!(
+            "the FIR taps are for ts = {} s, the plant samples at {} s",
+            taps.ts, trim.ts
+        ));
+    }
+    let mut ctrl = ReferenceController::new(&cfg, trim.clone(), &taps);
+    if !a.quiet {
+        eprintln!(
+            "levsim-controller: {} FIR taps ({}), ū = {:.4} V",
+            ctrl.taps(),
+            taps.source,
+            trim.u_bar_v
+        );
+    }
+    let opts = ControllerOptions {
+        instance: a.instance,
+        exit_on_end: !a.persist,
+        watchdog_s: a.watchdog,
+        spin_us: a.spin_us,
+        ts: trim.ts,
+        quiet: a.quiet,
+    };
+    match run_controller(&opts, &mut ctrl, &stop) {
+        Ok(sum) => {
+            if a.json {
+                println!("{}", serde_json::to_string(&sum).unwrap_or_default());
+            }
+        }
+        Err(e) => {
+            eprintln!("levsim-controller: {e}");
+            std::process::exit(1);
+        }
+    }
+}

@@ -1,0 +1,129 @@
+//! `levsim-plant`: the plant process. Streams ζ1–ζ6 and truth at 5 kHz over iceoryx2 and
+//! integrates the model with the commands it receives.
+use clap::Parser;
+use levsim::engine::{EngineKind, Initial};
+use levsim::ipc::clock::RtRequest;
+use levsim::model::params::Params;
+use levsim::runtime::plant::{run_plant, MissingPolicy, OverrunPolicy, PlantOptions};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+#[derive(Parser)]
+#[command(
+    name = "levsim-plant",
+    version,
+    about = "The levsim plant process: the levitated disk and its electronics"
+)]
+struct Args {
+    /// iceoryx2 services are levsim/<instance>/<topic>.
+    #[arg(long, default_value = "levsim")]
+    instance: String,
+    /// Plant parameters (TOML); defaults from MODEL-SPEC.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    #[arg(long, value_enum, default_value = "sampled")]
+    engine: EngineKind,
+    /// Wait for each command instead of the wall clock (deterministic, as fast as possible).
+    #[arg(long)]
+    lockstep: bool,
+    /// Run length in seconds of simulated time (default: until Ctrl-C).
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Initial offsets from equilibrium, e.g. `z=2e-6,phi=1e-5` (m, rad).
+    #[arg(long, default_value = "")]
+    initial: Initial,
+    /// Command deadline after each tick (µs); later commands count as missed.
+    #[arg(long, default_value_t = 150)]
+    deadline_us: u64,
+    #[arg(long, value_enum, default_value = "hold")]
+    on_missing: MissingPolicy,
+    #[arg(long, value_enum, default_value = "skip")]
+    overrun: OverrunPolicy,
+    /// Lockstep: fail when no command arrives for this long (s).
+    #[arg(long, default_value_t = 10.0)]
+    liveness_timeout: f64,
+    /// Real time: wait this long for a controller before starting anyway (s).
+    #[arg(long, default_value_t = 10.0)]
+    wait_controller: f64,
+    /// Do not start before this many ζ subscribers are connected (e.g. 2 with a recorder).
+    #[arg(long, default_value_t = 1)]
+    min_subscribers: usize,
+    /// Lockstep: stay at most 256 ticks ahead of a recorder (no sample lost to it).
+    #[arg(long)]
+    wait_recorder: bool,
+    /// Spin tail before each tick and while awaiting a command (µs).
+    #[arg(long, default_value_t = 30)]
+    spin_us: u64,
+    /// Ask for SCHED_FIFO with this priority.
+    #[arg(long)]
+    fifo: Option<i32>,
+    /// Pin the plant to this CPU.
+    #[arg(long)]
+    cpu: Option<usize>,
+    /// Print the end-of-run summary as JSON on stdout.
+    #[arg(long)]
+    json: bool,
+    #[arg(long)]
+    quiet: bool,
+}
+
+fn main() {
+    let a = Args::parse();
+    let stop = Arc::new(AtomicBool::new(false));
+    let s = stop.clone();
+    if let Err(e) = ctrlc::set_handler(move || s.store(true, Ordering::Relaxed)) {
+        eprintln!("levsim-plant: cannot install the signal handler: {e}");
+        std::process::exit(2);
+    }
+    if a.duration.is_some_and(|d| !(d.is_finite() && d > 0.0)) {
+        eprintln!("levsim-plant: --duration must be a positive number of seconds");
+        std::process::exit(2);
+    }
+    let params = match Params::load(a.config.as_deref()) {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("levsim-plant: {e}");
+            std::process::exit(2);
+        }
+    };
+    let opts = PlantOptions {
+        instance: a.instance,
+        engine: a.engine,
+        lockstep: a.lockstep,
+        duration_s: a.duration,
+        initial: a.initial,
+        command_deadline_us: a.deadline_us,
+        on_missing: a.on_missing,
+        overrun: a.overrun,
+        liveness_timeout_s: a.liveness_timeout,
+        wait_controller_s: a.wait_controller,
+        min_subscribers: a.min_subscribers,
+        spin_us: a.spin_us,
+        wait_recorder: a.wait_recorder,
+        rt: RtRequest {
+            fifo_priority: a.fifo,
+            cpu: a.cpu,
+            mlockall: true,
+        },
+        quiet: a.quiet,
+    };
+    match run_plant(&opts, &params, &stop) {
+        Ok(sum) => {
+            if a.json {
+                println!("{}", serde_json::to_string(&sum).unwrap_or_default());
+            }
+            if !a.quiet {
+                let c = &sum.counters;
+                eprintln!(
+                    "levsim-plant: {} ticks in {:.2} s ({:.2} s simulated); missed {}, overruns {}, skipped {}, rejected {}, late {}; turnaround p50 {:.1} µs p99 {:.1} µs max {:.1} µs",
+                    c.ticks, sum.wall_s, sum.simulated_s, c.missed_commands, c.overruns, c.skipped_ticks, c.rejected_commands, c.late_commands, sum.rtt_us.p50, sum.rtt_us.p99, sum.rtt_us.max
+                );
+            }
+        }
+        Err(e) => {
+            eprintln!("levsim-plant: {e}");
+            std::process::exit(1);
+        }
+    }
+}

@@ -1,0 +1,165 @@
+//! The controller process: answer every ζ with exactly one u, publish telemetry, notice a
+//! silent plant (watchdog).
+use crate::control::reference::ReferenceController;
+use crate::ipc::clock::now_ns;
+use crate::ipc::messages::{ActuatorCommand, SensorSample, FLAG_END_OF_RUN, FLAG_LOCKSTEP};
+use crate::ipc::services::{Controller, Ipc, IpcError, Pub, Sub, Zeta, U};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+/// Options of the controller loop.
+#[derive(Debug, Clone)]
+pub struct ControllerOptions {
+    pub instance: String,
+    /// Stop after answering a sample flagged end-of-run.
+    pub exit_on_end: bool,
+    /// Report a silent plant after this long without ζ (s).
+    pub watchdog_s: f64,
+    /// Spin this long (µs) before blocking when a sample is expected.
+    pub spin_us: u64,
+    /// Sample period (s), for the wake-up schedule.
+    pub ts: f64,
+    pub quiet: bool,
+}
+
+impl Default for ControllerOptions {
+    fn default() -> Self {
+        Self {
+            instance: "levsim".into(),
+            exit_on_end: true,
+            watchdog_s: 1.0,
+            spin_us: 20,
+            ts: 200e-6,
+            quiet: false,
+        }
+    }
+}
+
+/// The end-of-run summary of the controller.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct ControllerSummary {
+    pub answered: u64,
+    pub seq_gaps: u64,
+    pub watchdog_trips: u64,
+    pub saturated: u64,
+}
+
+/// Where commands go: the `u` service (or, for the bridge, somewhere else).
+pub trait CommandSink {
+    fn send(&mut self, cmd: &ActuatorCommand) -> Result<(), IpcError>;
+}
+
+impl CommandSink for Pub<U> {
+    fn send(&mut self, cmd: &ActuatorCommand) -> Result<(), IpcError> {
+        Pub::send(self, cmd).map(|_| ())
+    }
+}
+
+/// Wait for the next ζ: sleep until shortly before it is expected, spin briefly, then block.
+pub fn next_sample(
+    sub: &Sub<Zeta>,
+    expect_ns: Option<u64>,
+    spin_ns: u64,
+    block: Duration,
+) -> Result<Option<SensorSample>, IpcError> {
+    if let Some(s) = sub.try_recv()? {
+        return Ok(Some(s));
+    }
+    if let Some(t) = expect_ns {
+        let now = now_ns();
+        if t > now + spin_ns {
+            crate::ipc::clock::sleep_until_ns(t - spin_ns);
+        }
+    }
+    let spin_end = now_ns() + 2 * spin_ns;
+    while now_ns() < spin_end {
+        if let Some(s) = sub.try_recv()? {
+            return Ok(Some(s));
+        }
+        std::hint::spin_loop();
+    }
+    sub.wait(block)?;
+    sub.try_recv()
+}
+
+/// Run the reference controller against an instance.
+pub fn run_controller(
+    opts: &ControllerOptions,
+    ctrl: &mut ReferenceController,
+    stop: &AtomicBool,
+) -> Result<ControllerSummary, IpcError> {
+    let ipc = Ipc::new(&opts.instance, "levsim-controller")?;
+    let zeta = ipc.subscriber::<Zeta>()?;
+    let mut u = ipc.publisher::<U>()?;
+    let telemetry: Pub<Controller> = ipc.publisher::<Controller>()?;
+    serve(opts, ctrl, &zeta, &mut u, Some(&telemetry), stop)
+}
+
+/// The loop itself, generic over where commands go.
+pub fn serve(
+    opts: &ControllerOptions,
+    ctrl: &mut ReferenceController,
+    zeta: &Sub<Zeta>,
+    sink: &mut dyn CommandSink,
+    telemetry: Option<&Pub<Controller>>,
+    stop: &AtomicBool,
+) -> Result<ControllerSummary, IpcError> {
+    let say = |m: String| {
+        if !opts.quiet {
+            eprintln!("levsim-controller: {m}");
+        }
+    };
+    say(format!("waiting for the plant on {}", zeta.service()));
+    let mut sum = ControllerSummary::default();
+    let ts_ns = (opts.ts * 1e9) as u64;
+    let mut last_seq: Option<u64> = None;
+    let mut last_arrival = 0u64;
+    let mut silent = false;
+    let mut lockstep_like = false;
+    while !stop.load(Ordering::Relaxed) {
+        let expect =
+            (last_seq.is_some() && !lockstep_like && !silent).then(|| last_arrival + ts_ns);
+        let Some(s) = next_sample(zeta, expect, opts.spin_us * 1000, Duration::from_millis(50))?
+        else {
+            if last_seq.is_some()
+                && !silent
+                && now_ns().saturating_sub(last_arrival) > (opts.watchdog_s * 1e9) as u64
+            {
+                silent = true;
+                sum.watchdog_trips += 1;
+                say(format!(
+                    "watchdog: no ζ from the plant for {:.1} s (plant stopped or dead?)",
+                    opts.watchdog_s
+                ));
+            }
+            continue;
+        };
+        let now = now_ns();
+        if silent {
+            say(format!("plant is back (ζ seq {})", s.seq));
+            silent = false;
+        }
+        if let Some(prev) = last_seq {
+            if s.seq != prev + 1 {
+                sum.seq_gaps += 1;
+            }
+        }
+        lockstep_like = s.flags & FLAG_LOCKSTEP != 0;
+        last_arrival = now;
+        last_seq = Some(s.seq);
+        let (cmd, tel) = ctrl.step(s.seq, &s.zeta);
+        sink.send(&ActuatorCommand { seq: s.seq, u: cmd })?;
+        if let Some(t) = telemetry {
+            t.send(&tel)?;
+        }
+        if tel.flags != 0 {
+            sum.saturated += 1;
+        }
+        sum.answered += 1;
+        if opts.exit_on_end && s.flags & FLAG_END_OF_RUN != 0 {
+            say(format!("end of run after {} samples", sum.answered));
+            break;
+        }
+    }
+    Ok(sum)
+}

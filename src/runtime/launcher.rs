@@ -1,0 +1,397 @@
+//! `levsim run`: launch plant, controller and recorder as separate processes, show a live
+//! status line, and summarise the run.
+use crate::control::config::ControllerConfig;
+use crate::engine::EngineKind;
+use crate::ipc::messages::{PlantStatus, TruthSample};
+use crate::ipc::services::{Ipc, Status, Sub, Truth};
+use crate::model::params::Params;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// Options of `levsim run`.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    pub instance: String,
+    pub engine: EngineKind,
+    pub lockstep: bool,
+    pub duration_s: f64,
+    /// `None`: do not record.
+    pub record: Option<PathBuf>,
+    pub plant_config: Option<PathBuf>,
+    pub controller_config: Option<PathBuf>,
+    pub initial: String,
+    /// Extra arguments for the plant (e.g. `--on-missing trim`).
+    pub plant_args: Vec<String>,
+    /// Print the live status line.
+    pub live: bool,
+}
+
+/// Peak and final deviation and settling time of one coordinate.
+#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
+pub struct Excursion {
+    pub peak: f64,
+    pub final_abs: f64,
+    /// Time after the end of the last disturbance until the coordinate stays within 10 %
+    /// of its peak (s); `None` if it never does.
+    pub settling_s: Option<f64>,
+}
+
+/// The end-of-run summary of `levsim run`.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct RunSummary {
+    /// z, θ, φ, x, y in µm / µrad.
+    pub z_um: Excursion,
+    pub theta_urad: Excursion,
+    pub phi_urad: Excursion,
+    pub x_um: Excursion,
+    pub y_um: Excursion,
+    pub truth_samples: u64,
+    pub truth_gaps: u64,
+    pub last_status: Option<StatusView>,
+    pub touched: bool,
+    pub record: Option<String>,
+}
+
+/// The timing counts of the last status.
+#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
+pub struct StatusView {
+    pub ticks: u64,
+    pub missed: u64,
+    pub overruns: u64,
+    pub skipped: u64,
+    pub rejected: u64,
+    pub rtt_p99_us: f64,
+}
+
+impl From<&PlantStatus> for StatusView {
+    fn from(s: &PlantStatus) -> Self {
+        Self {
+            ticks: s.tick,
+            missed: s.missed_commands,
+            overruns: s.overruns,
+            skipped: s.skipped_ticks,
+            rejected: s.rejected_commands,
+            rtt_p99_us: s.rtt_p99_ns as f64 / 1e3,
+        }
+    }
+}
+
+/// The sibling executable `name` next to the running one.
+pub fn sibling(name: &str) -> PathBuf {
+    let exe = std::env::current_exe().unwrap_or_else(|_| PathBuf::from(name));
+    let dir = exe.parent().map(Path::to_path_buf).unwrap_or_default();
+    // integration tests run from target/<profile>/deps
+    let cand = dir.join(name);
+    if cand.exists() {
+        return cand;
+    }
+    dir.parent().map(|p| p.join(name)).unwrap_or(cand)
+}
+
+/// Write a config to a temporary file so the recorder can attach the effective values.
+fn effective_config(
+    given: &Option<PathBuf>,
+    text: String,
+    stem: &str,
+    instance: &str,
+) -> std::io::Result<PathBuf> {
+    if let Some(p) = given {
+        return Ok(p.clone());
+    }
+    let p = std::env::temp_dir().join(format!(
+        "levsim-{instance}-{}-{stem}.toml",
+        std::process::id()
+    ));
+    std::fs::write(&p, text)?;
+    Ok(p)
+}
+
+struct Children(Vec<(&'static str, Child)>);
+
+impl Drop for Children {
+    fn drop(&mut self) {
+        for (_, c) in &mut self.0 {
+            if let Ok(None) = c.try_wait() {
+                // SAFETY: sending SIGINT to a child we spawned.
+                unsafe { libc::kill(c.id() as i32, libc::SIGINT) };
+            }
+        }
+        for (_, c) in &mut self.0 {
+            let _ = c.wait();
+        }
+    }
+}
+
+/// Tracks the truth stream for the summary.
+#[derive(Default)]
+struct Tracker {
+    peak: [f64; 5],
+    last: [f64; 5],
+    /// Last time each coordinate exceeded 10 % of its running peak (s).
+    last_exceed: [f64; 5],
+    samples: u64,
+    gaps: u64,
+    prev_seq: Option<u64>,
+    touched: bool,
+}
+
+const ORDER: [usize; 5] = [2, 3, 4, 0, 1]; // z, θ, φ, x, y
+const UNIT: f64 = 1e6; // µm, µrad
+
+impl Tracker {
+    fn add(&mut self, t: &TruthSample) {
+        if let Some(p) = self.prev_seq {
+            if t.seq != p + 1 {
+                self.gaps += 1;
+            }
+        }
+        self.prev_seq = Some(t.seq);
+        self.samples += 1;
+        self.touched |= t.flags & crate::ipc::messages::FLAG_TOUCHDOWN != 0;
+        let ts = t.t_ns as f64 * 1e-9;
+        for (i, &c) in ORDER.iter().enumerate() {
+            let v = t.q[c].abs() * UNIT;
+            self.last[i] = t.q[c] * UNIT;
+            if v > self.peak[i] {
+                self.peak[i] = v;
+            }
+            if v > 0.1 * self.peak[i] {
+                self.last_exceed[i] = ts;
+            }
+        }
+    }
+
+    fn excursion(&self, i: usize, quiet_from_s: f64, end_s: f64) -> Excursion {
+        let settled = self.last_exceed[i] < end_s - 0.05;
+        Excursion {
+            peak: self.peak[i],
+            final_abs: self.last[i].abs(),
+            settling_s: settled.then(|| (self.last_exceed[i] - quiet_from_s).max(0.0)),
+        }
+    }
+}
+
+fn drain(
+    truth: &Sub<Truth>,
+    status: &Sub<Status>,
+    tr: &mut Tracker,
+    last: &mut Option<PlantStatus>,
+) {
+    let _ = truth.drain(|t| tr.add(&t));
+    let _ = status.drain(|s| *last = Some(s));
+}
+
+/// Run plant, controller and (optionally) recorder; returns the summary or the first failure.
+pub fn run(opts: &RunOptions, stop: &AtomicBool) -> anyhow::Result<RunSummary> {
+    use anyhow::{bail, Context};
+    let params = Params::load(opts.plant_config.as_deref())?;
+    let ctrl_cfg = ControllerConfig::load(opts.controller_config.as_deref())?;
+    let plant_cfg = effective_config(
+        &opts.plant_config,
+        toml::to_string(&params)?,
+        "plant",
+        &opts.instance,
+    )?;
+    let ctrl_path = effective_config(
+        &opts.controller_config,
+        toml::to_string(&ctrl_cfg)?,
+        "controller",
+        &opts.instance,
+    )?;
+    let ipc = Ipc::new(&opts.instance, "levsim-run")?;
+    ipc.cleanup_stale()?;
+    let truth = ipc.subscriber::<Truth>()?;
+    let status = ipc.subscriber::<Status>()?;
+    let mut kids = Children(Vec::new());
+    let quiet = ["--quiet"];
+    if let Some(rec) = &opts.record {
+        if let Some(dir) = rec.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir)
+                .with_context(|| format!("cannot create {}", dir.display()))?;
+        }
+        let mut c = Command::new(sibling("levsim-recorder"));
+        c.args(["--instance", &opts.instance, "--force", "--output"])
+            .arg(rec);
+        c.arg("--plant-config")
+            .arg(&plant_cfg)
+            .arg("--controller-config")
+            .arg(&ctrl_path);
+        c.args([
+            "--meta",
+            &format!("engine={}", opts.engine.name()),
+            "--meta",
+            &format!("lockstep={}", opts.lockstep),
+        ]);
+        c.args([
+            "--meta",
+            &format!("duration_s={}", opts.duration_s),
+            "--meta",
+            &format!("initial={}", opts.initial),
+        ]);
+        c.stdout(Stdio::null());
+        kids.0.push((
+            "recorder",
+            c.spawn().context("cannot start levsim-recorder")?,
+        ));
+    }
+    let mut c = Command::new(sibling("levsim-controller"));
+    c.args(["--instance", &opts.instance])
+        .arg("--config")
+        .arg(&ctrl_path)
+        .arg("--plant-config")
+        .arg(&plant_cfg)
+        .args(quiet);
+    kids.0.push((
+        "controller",
+        c.spawn().context("cannot start levsim-controller")?,
+    ));
+    let mut c = Command::new(sibling("levsim-plant"));
+    c.args([
+        "--instance",
+        &opts.instance,
+        "--engine",
+        opts.engine.name(),
+        "--duration",
+        &opts.duration_s.to_string(),
+    ]);
+    c.arg("--config")
+        .arg(&plant_cfg)
+        .args(["--initial", &opts.initial]);
+    c.args([
+        "--min-subscribers",
+        &(1 + usize::from(opts.record.is_some())).to_string(),
+    ]);
+    if opts.lockstep {
+        c.arg("--lockstep");
+        if opts.record.is_some() {
+            c.arg("--wait-recorder");
+        }
+    }
+    c.args(&opts.plant_args).args(quiet);
+    kids.0
+        .push(("plant", c.spawn().context("cannot start levsim-plant")?));
+    let mut tr = Tracker::default();
+    let mut last: Option<PlantStatus> = None;
+    let started = Instant::now();
+    let mut next_print = Instant::now();
+    let mut failed: Option<String> = None;
+    let mut interrupted = false;
+    loop {
+        std::thread::sleep(Duration::from_millis(10));
+        drain(&truth, &status, &mut tr, &mut last);
+        if stop.load(Ordering::Relaxed) && !interrupted {
+            interrupted = true;
+            for (_, c) in &kids.0 {
+                // SAFETY: forward Ctrl-C to our children.
+                unsafe { libc::kill(c.id() as i32, libc::SIGINT) };
+            }
+        }
+        if opts.live && Instant::now() >= next_print {
+            next_print = Instant::now() + Duration::from_millis(250);
+            if let Some(s) = &last {
+                let l = &tr.last;
+                eprint!(
+                    "\r{:6.1} s  tick {:>8}  missed {:>4}  overruns {:>4}  p99 {:>7.1} µs  z {:>+8.3} µm  θ {:>+8.3} µrad  φ {:>+8.3} µrad  x {:>+8.2} µm  y {:>+8.2} µm ",
+                    started.elapsed().as_secs_f64(), s.tick, s.missed_commands, s.overruns, s.rtt_p99_ns as f64 / 1e3, l[0], l[1], l[2], l[3], l[4]
+                );
+                let _ = std::io::stderr().flush();
+            }
+        }
+        let mut all_done = true;
+        for (name, c) in &mut kids.0 {
+            match c.try_wait()? {
+                Some(st) if !st.success() && failed.is_none() && !interrupted => {
+                    failed = Some(format!("{name} exited with {st}"))
+                }
+                Some(_) => {}
+                None => all_done = false,
+            }
+        }
+        if all_done
+            || (failed.is_some()
+                && kids
+                    .0
+                    .iter_mut()
+                    .all(|(n, c)| *n == "recorder" || c.try_wait().ok().flatten().is_some()))
+        {
+            break;
+        }
+    }
+    drop(kids);
+    drain(&truth, &status, &mut tr, &mut last);
+    if opts.live {
+        eprintln!();
+    }
+    for p in [&plant_cfg, &ctrl_path] {
+        if !opts.plant_config.as_ref().is_some_and(|g| g == p)
+            && !opts.controller_config.as_ref().is_some_and(|g| g == p)
+        {
+            let _ = std::fs::remove_file(p);
+        }
+    }
+    if let Some(f) = failed {
+        bail!("{f}");
+    }
+    let d = &ctrl_cfg.disturbance;
+    let quiet_from = d.start_s.iter().fold(0.0f64, |a, s| a.max(s + d.width_s));
+    let end_s = tr.prev_seq.map_or(0.0, |s| s as f64 * params.ts_s());
+    Ok(RunSummary {
+        z_um: tr.excursion(0, quiet_from, end_s),
+        theta_urad: tr.excursion(1, quiet_from, end_s),
+        phi_urad: tr.excursion(2, quiet_from, end_s),
+        x_um: tr.excursion(3, quiet_from, end_s),
+        y_um: tr.excursion(4, quiet_from, end_s),
+        truth_samples: tr.samples,
+        truth_gaps: tr.gaps,
+        last_status: last.as_ref().map(StatusView::from),
+        touched: tr.touched,
+        record: opts.record.as_ref().map(|p| p.display().to_string()),
+    })
+}
+
+impl std::fmt::Display for RunSummary {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(
+            f,
+            "coordinate      peak       final    settling (after the last pulse)"
+        )?;
+        for (name, unit, e) in [
+            ("z", "µm", &self.z_um),
+            ("theta", "µrad", &self.theta_urad),
+            ("phi", "µrad", &self.phi_urad),
+            ("x", "µm", &self.x_um),
+            ("y", "µm", &self.y_um),
+        ] {
+            let st = e
+                .settling_s
+                .map_or("not settled".to_string(), |s| format!("{s:.2} s"));
+            writeln!(
+                f,
+                "  {name:<6} {:>9.4} {unit:<4} {:>9.4} {unit:<4} {st}",
+                e.peak, e.final_abs
+            )?;
+        }
+        if let Some(s) = &self.last_status {
+            writeln!(f, "timing: {} ticks, missed {}, overruns {}, skipped {}, rejected {}, turnaround p99 {:.1} µs (last interval)", s.ticks, s.missed, s.overruns, s.skipped, s.rejected, s.rtt_p99_us)?;
+        }
+        writeln!(
+            f,
+            "disk touched an electrode: {}",
+            if self.touched { "YES" } else { "no" }
+        )?;
+        if self.truth_gaps > 0 {
+            writeln!(
+                f,
+                "(the live view missed {} gaps in truth; the recording is complete)",
+                self.truth_gaps
+            )?;
+        }
+        if let Some(r) = &self.record {
+            writeln!(f, "recording: {r}")?;
+        }
+        Ok(())
+    }
+}
