@@ -13,9 +13,9 @@ fn main() {
     let mut ctrl = default_controller(&sys, &cfg);
     let mut eng = build(kind, &sys, None, &"z=1e-6".parse().unwrap());
     let t = std::time::Instant::now();
-    let log = run_closed_loop(eng.as_mut(), &mut ctrl, 30000);
+    let log = run_closed_loop(eng.as_mut(), &mut ctrl, 100000);
     eprintln!("ran {:?}", t.elapsed());
-    for k in (0..30000).step_by(1000) {
+    for k in (0..100000).step_by(5000) {
         let o = &log[k].out;
         println!(
             "t={:.2} z={:.3}um th={:.3}urad ph={:.3}urad x={:.3}um y={:.3}um u={:?}",

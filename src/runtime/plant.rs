@@ -156,6 +156,9 @@ fn histogram() -> Histogram<u64> {
 /// the 1024-sample subscriber buffers.
 pub const RECORDER_LAG: u64 = 256;
 
+/// Sleep step while awaiting a command after the spin phase (ns).
+const POLL_NS: u64 = 10_000;
+
 /// Largest DAC voltage the plant accepts (V); larger values are clamped.
 pub const DAC_LIMIT_V: f64 = 10.0;
 
@@ -239,8 +242,17 @@ impl Plant<'_> {
                 std::hint::spin_loop();
                 continue;
             }
-            let remaining = Duration::from_nanos((deadline_ns - now).min(50_000_000));
-            self.ports.u.wait(remaining)?;
+            let remaining = deadline_ns - now;
+            if remaining > 2_000_000 {
+                // long waits (lockstep): block on the event until the controller notifies
+                self.ports
+                    .u
+                    .wait(Duration::from_nanos(remaining.min(50_000_000)))?;
+            } else {
+                // short waits: iceoryx2's timed wait is too coarse for a 200 µs period;
+                // sleep in small absolute steps instead (no spinning)
+                crate::ipc::clock::sleep_until_ns(deadline_ns.min(now + POLL_NS));
+            }
         }
     }
 

@@ -1,0 +1,73 @@
+//! Helpers shared by the process-level tests: unique instances, spawning the binaries,
+//! signals, temporary files.
+#![allow(dead_code)]
+use std::path::PathBuf;
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+/// A unique iceoryx2 instance name for one test.
+pub fn instance(test: &str) -> String {
+    format!("t{}_{}", std::process::id(), test)
+}
+
+/// A path in the system temp dir unique to this test.
+pub fn temp_path(test: &str, ext: &str) -> PathBuf {
+    std::env::temp_dir().join(format!("levsim-test-{}-{test}.{ext}", std::process::id()))
+}
+
+pub fn bin(name: &str) -> Command {
+    let path = match name {
+        "levsim" => env!("CARGO_BIN_EXE_levsim"),
+        "levsim-plant" => env!("CARGO_BIN_EXE_levsim-plant"),
+        "levsim-controller" => env!("CARGO_BIN_EXE_levsim-controller"),
+        "levsim-recorder" => env!("CARGO_BIN_EXE_levsim-recorder"),
+        other => panic!("unknown binary {other}"),
+    };
+    Command::new(path)
+}
+
+pub fn spawn(name: &str, args: &[&str]) -> Child {
+    bin(name)
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn")
+}
+
+pub fn signal(child: &Child, sig: i32) {
+    // SAFETY: kill(2) on our own child's pid.
+    unsafe { libc::kill(child.id() as i32, sig) };
+}
+
+/// Wait for a child with a timeout; kill it if it overstays.
+pub fn wait_output(mut child: Child, timeout: Duration) -> Output {
+    let end = Instant::now() + timeout;
+    loop {
+        if let Ok(Some(_)) = child.try_wait() {
+            return child.wait_with_output().expect("output");
+        }
+        if Instant::now() > end {
+            let _ = child.kill();
+            let out = child.wait_with_output().expect("output");
+            panic!(
+                "process timed out; stderr: {}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+pub fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+/// Remove a file when dropped.
+pub struct TempFile(pub PathBuf);
+
+impl Drop for TempFile {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.0);
+    }
+}
