@@ -1,4 +1,7 @@
 //! levsim: hardware-in-the-loop simulator of an electrostatically levitated disk.
+// Numerical kernels index several fixed-size arrays in lockstep (states, scales, rows);
+// explicit index loops read like the equations they implement.
+#![allow(clippy::needless_range_loop)]
 pub mod control;
 pub mod engine;
 pub mod ipc;

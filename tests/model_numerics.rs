@@ -114,3 +114,77 @@ fn nonlinear_carrier_model_diverges_at_the_z_eigenvalue() {
     let q = eng.output().q;
     assert!(q[0].abs() < 1e-12 && q[3].abs() < 1e-12, "{q:?}");
 }
+
+#[test]
+fn structured_carrier_engine_agrees_with_an_independent_integrator_and_converges() {
+    // The real-time carrier engine (precomputed periodic operators, 8 sub-steps per carrier
+    // period) against itself at 32 sub-steps and against the generic ETDRK4 integrator at
+    // 64 steps per period, over 0.2 s of open-loop divergence from z = 1 µm, θ = 20 µrad.
+    use levsim::engine::periodic::CarrierEngine;
+    let init = Initial {
+        q: [0.0, 0.0, 1e-6, 2e-5, 0.0],
+        q_dot: [0.0; 5],
+    };
+    let run = |eng: &mut dyn Engine, s: &CoupledSystem| {
+        let u = s.trim_command();
+        (0..1000)
+            .map(|_| {
+                eng.step(&u);
+                eng.output()
+            })
+            .collect::<Vec<_>>()
+    };
+    let mut p = Params::default();
+    let s8 = CoupledSystem::new(&p).unwrap();
+    let a = run(&mut CarrierEngine::new(&s8, &init), &s8);
+    p.numerics.carrier_engine_steps_per_carrier = 32;
+    let s32 = CoupledSystem::new(&p).unwrap();
+    let b = run(&mut CarrierEngine::new(&s32, &init), &s32);
+    p.numerics.carrier_engine_steps_per_carrier = 64;
+    let s64 = CoupledSystem::new(&p).unwrap();
+    let c = run(&mut NonlinearEngine::carrier(&s64, &init), &s64);
+    let worst = |x: &[levsim::engine::PlantOutput], y: &[levsim::engine::PlantOutput]| {
+        let mut dz = 0.0f64;
+        let mut dq = 0.0f64;
+        for (p, q) in x.iter().zip(y) {
+            for k in 0..6 {
+                dz = dz.max((p.zeta[k] - q.zeta[k]).abs());
+            }
+            dq = dq
+                .max((p.q[2] - q.q[2]).abs() / q.q[2].abs())
+                .max((p.q[3] - q.q[3]).abs() / q.q[3].abs());
+        }
+        (dz, dq)
+    };
+    let (dz, dq) = worst(&a, &b);
+    println!("8 vs 32 sub-steps: max |Δζ| {dz:.2e} V, max relative Δq {dq:.2e}");
+    assert!(dz < 2e-5 && dq < 2e-3, "8 vs 32 sub-steps: {dz} V, {dq}");
+    // The generic ETDRK4 integrator carries a known ζ offset error (~1e-3 V at 64 steps per
+    // period, MODEL-SPEC §2); it is an independent check of the disk motion.
+    let (dz, dq) = worst(&b, &c);
+    println!("structured (32) vs ETDRK4 (64): max |Δζ| {dz:.2e} V, max relative Δq {dq:.2e}");
+    assert!(dq < 5e-3, "structured vs ETDRK4 disk motion: {dq}");
+    // ζ against the exact small-signal model (sampled Φ, Γ, C) at a small amplitude
+    let small = Initial {
+        q: [0.0, 0.0, 5e-8, 1e-6, 0.0],
+        q_dot: [0.0; 5],
+    };
+    let lin = run(
+        levsim::engine::build(levsim::engine::EngineKind::Sampled, &s8, None, &small).as_mut(),
+        &s8,
+    );
+    let car = run(&mut CarrierEngine::new(&s8, &small), &s8);
+    let trim = s8.setup.zeta_trim_v;
+    let (mut dev, mut err) = (0.0f64, 0.0f64);
+    for (l, c) in lin.iter().zip(&car) {
+        for k in 0..4 {
+            dev = dev.max((l.zeta[k] - trim[k]).abs());
+            err = err.max((l.zeta[k] - c.zeta[k]).abs());
+        }
+    }
+    println!("structured carrier vs sampled model: max |Δζ| {err:.2e} V of a {dev:.2e} V signal");
+    assert!(
+        err < 0.01 * dev,
+        "carrier engine vs linear model: {err} V of {dev} V"
+    );
+}

@@ -4,6 +4,7 @@
 //! it, measurement offsets included, plus the truth a DSP cannot see.
 pub mod etd;
 pub mod nonlinear;
+pub mod periodic;
 pub mod sampled;
 
 use crate::model::geometry::COORD_NAMES;
@@ -123,7 +124,7 @@ pub fn build(
             Box::new(sampled::SampledEngine::new(sys, model, initial))
         }
         EngineKind::Averaged => Box::new(nonlinear::NonlinearEngine::averaged(sys, initial)),
-        EngineKind::Carrier => Box::new(nonlinear::NonlinearEngine::carrier(sys, initial)),
+        EngineKind::Carrier => Box::new(periodic::CarrierEngine::new(sys, initial)),
     }
 }
 

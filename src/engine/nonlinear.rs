@@ -128,7 +128,7 @@ impl Engine for NonlinearEngine {
             } else {
                 sys.derivative(t, s, u_c, ds)
             };
-            if calls % 4 == 0 {
+            if calls.is_multiple_of(4) {
                 for k in 0..4 {
                     force_sum[k] += e.pair_force_n[k];
                 }

@@ -172,7 +172,9 @@ impl Default for SignalChain {
 pub struct Numerics {
     /// Magnus steps per carrier period for the sampled model (MODEL-SPEC §4: ≥ 256).
     pub magnus_steps_per_carrier: u32,
-    /// Sub-steps per carrier period of the carrier engine.
+    /// Sub-steps per carrier period of the carrier engine (its operators are exact for the
+    /// linear periodic part; this sets the resolution of the q-dependent remainder and of
+    /// the disk mechanics).
     pub carrier_engine_steps_per_carrier: u32,
     /// Steps per DSP sample of the averaged engine.
     pub averaged_engine_steps_per_sample: u32,
@@ -182,7 +184,7 @@ impl Default for Numerics {
     fn default() -> Self {
         Self {
             magnus_steps_per_carrier: 256,
-            carrier_engine_steps_per_carrier: 16,
+            carrier_engine_steps_per_carrier: 8,
             averaged_engine_steps_per_sample: 8,
         }
     }
@@ -313,7 +315,7 @@ impl Params {
             (
                 "numerics.carrier_engine_steps_per_carrier",
                 n.carrier_engine_steps_per_carrier,
-                8,
+                4,
             ),
             (
                 "numerics.averaged_engine_steps_per_sample",

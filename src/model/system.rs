@@ -39,7 +39,7 @@ const EL_NAMES: [&str; GROUP_STATES] = ["Qta", "Qba", "Qtb", "dQta", "dQba", "dQ
 pub fn state_labels() -> Vec<String> {
     let mut l = Vec::with_capacity(N);
     for n in COORD_NAMES {
-        l.push(format!("{n}"));
+        l.push(n.to_string());
     }
     for n in COORD_NAMES {
         l.push(format!("d{n}/dt"));

@@ -325,13 +325,6 @@ pub fn run(opts: &RunOptions, stop: &AtomicBool) -> anyhow::Result<RunSummary> {
     if opts.live {
         eprintln!();
     }
-    for p in [&plant_cfg, &ctrl_path] {
-        if !opts.plant_config.as_ref().is_some_and(|g| g == p)
-            && !opts.controller_config.as_ref().is_some_and(|g| g == p)
-        {
-            let _ = std::fs::remove_file(p);
-        }
-    }
     if let Some(f) = failed {
         bail!("{f}");
     }

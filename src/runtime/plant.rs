@@ -521,7 +521,7 @@ pub fn run_plant(
                 slot = next;
             }
         }
-        if seq % status_every == 0 {
+        if seq.is_multiple_of(status_every) {
             plant.publish_status(seq, flags)?;
         }
     }
