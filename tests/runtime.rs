@@ -242,7 +242,7 @@ fn a_killed_controller_is_counted_and_a_restarted_one_resumes_control() {
     assert_eq!(c["ticks"], 25000, "the plant keeps its clock");
     let missed = c["missed_commands"].as_u64().unwrap();
     assert!(
-        missed >= 1500 && missed < 15000,
+        (1500..15000).contains(&missed),
         "missed {missed} (outage ≥ 0.4 s)"
     );
     // the seq stream stayed contiguous and control resumed: the disk is back at equilibrium
