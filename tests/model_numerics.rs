@@ -1,4 +1,5 @@
 //! Convergence of the linearization, agreement of the carrier-level and averaged models,
+#![allow(clippy::needless_range_loop)]
 //! and an independent dynamic check of the z instability on the nonlinear model.
 use levsim::engine::nonlinear::NonlinearEngine;
 use levsim::engine::{Engine, Initial};
