@@ -1,6 +1,6 @@
 //! Convergence of the linearization, agreement of the carrier-level and averaged models,
-#![allow(clippy::needless_range_loop)]
 //! and an independent dynamic check of the z instability on the nonlinear model.
+#![allow(clippy::needless_range_loop)]
 use levsim::engine::nonlinear::NonlinearEngine;
 use levsim::engine::{Engine, Initial};
 use levsim::model::analysis::labelled_eigenvalues;
