@@ -30,6 +30,10 @@ struct Args {
     /// Also write /viz/zeta and /viz/truth decimated to this rate (Hz of simulated time).
     #[arg(long, value_name = "HZ")]
     viz_rate_hz: Option<f64>,
+    /// Keep these topics (truth, controller) only on their /viz channel, e.g. for small
+    /// example files: `--exclude truth,controller --viz-rate-hz 250`.
+    #[arg(long, value_delimiter = ',')]
+    exclude: Vec<String>,
     /// Effective plant configuration (TOML) to attach as plant-config.toml.
     #[arg(long, value_name = "FILE")]
     plant_config: Option<PathBuf>,
@@ -72,6 +76,7 @@ fn config(args: &Args) -> Result<RecorderConfig, String> {
     }
     let mut cfg = RecorderConfig::new(&args.instance, args.output.clone());
     cfg.writer.viz_rate_hz = args.viz_rate_hz;
+    cfg.writer.exclude = args.exclude.clone();
     cfg.writer.flush_interval = std::time::Duration::from_millis(args.flush_ms);
     cfg.iceoryx_config = args.iceoryx_config.clone();
     cfg.writer.validate().map_err(|e| e.to_string())?;

@@ -54,6 +54,9 @@ struct RunArgs {
     /// Print the summary as JSON.
     #[arg(long)]
     json: bool,
+    /// An argument passed to levsim-recorder (repeatable), e.g. `--recorder-arg=--viz-rate-hz=250`.
+    #[arg(long, allow_hyphen_values = true)]
+    recorder_arg: Vec<String>,
     /// Extra arguments passed to levsim-plant (after --).
     #[arg(last = true)]
     plant_args: Vec<String>,
@@ -167,6 +170,7 @@ fn run(a: &RunArgs) -> Result<()> {
         initial: a.initial.clone(),
         plant_args: a.plant_args.clone(),
         live: !a.json,
+        recorder_args: a.recorder_arg.clone(),
     };
     let summary = levsim::runtime::launcher::run(&opts, &stop)?;
     if a.json {

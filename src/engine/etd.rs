@@ -230,7 +230,8 @@ mod tests {
             etd.step(&mut f, t, &mut s);
             t += 0.01;
         }
-        let expect0 = t.cos() - t.sin() / 1e7;
+        // x = cos t + ε with ε̇ = λε + sin t, so ε → −sin t / λ
+        let expect0 = t.cos() + t.sin() / 1e7;
         assert!((s[0] - expect0).abs() < 1e-8, "{} vs {}", s[0], expect0);
         // ẏ = −y + sin t, y(0) = 0: y = (sin t − cos t + e^{−t})/2
         let expect1 = (t.sin() - t.cos() + (-t).exp()) / 2.0;

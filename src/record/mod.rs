@@ -16,6 +16,7 @@
 pub mod info;
 pub mod reader;
 pub mod recorder;
+pub mod replay;
 mod scan;
 pub mod schema;
 pub mod writer;
@@ -30,6 +31,8 @@ pub const CH_EVENTS: &str = "/events";
 /// Decimated visualization channels (`--viz-rate-hz`).
 pub const CH_VIZ_ZETA: &str = "/viz/zeta";
 pub const CH_VIZ_TRUTH: &str = "/viz/truth";
+/// Decimated controller telemetry for viewers.
+pub const CH_VIZ_CONTROLLER: &str = "/viz/controller";
 
 /// Name of the metadata record written at the start.
 pub const META_START: &str = "levsim";

@@ -30,9 +30,11 @@ pub const U_TIME_RING: usize = 4096;
 /// How the file is written.
 #[derive(Debug, Clone)]
 pub struct WriterOptions {
-    /// Rate of the decimated `/viz/zeta` and `/viz/truth` channels (Hz of simulated time);
-    /// `None`: no viz channels.
+    /// Rate of the decimated `/viz/zeta`, `/viz/truth` and `/viz/controller` channels (Hz of
+    /// simulated time); `None`: no viz channels.
     pub viz_rate_hz: Option<f64>,
+    /// Topics (`truth`, `controller`) kept only on their viz channel, to make small files.
+    pub exclude: Vec<String>,
     /// Uncompressed chunk size target (bytes).
     pub chunk_size: u64,
     /// A chunk is closed and the file flushed at least this often (wall time).
@@ -42,6 +44,15 @@ pub struct WriterOptions {
 impl WriterOptions {
     /// Checks the options (a positive viz rate, a non-zero flush interval).
     pub fn validate(&self) -> Result<(), RecordError> {
+        if let Some(t) = self
+            .exclude
+            .iter()
+            .find(|t| !matches!(t.as_str(), "truth" | "controller"))
+        {
+            return Err(RecordError::Invalid(format!(
+                "only truth and controller can be excluded, not {t:?}"
+            )));
+        }
         if let Some(hz) = self.viz_rate_hz {
             if !(hz.is_finite() && hz > 0.0) {
                 return Err(RecordError::Invalid(format!(
@@ -62,6 +73,7 @@ impl Default for WriterOptions {
     fn default() -> Self {
         WriterOptions {
             viz_rate_hz: None,
+            exclude: Vec::new(),
             chunk_size: 1024 * 1024,
             flush_interval: Duration::from_millis(500),
         }
@@ -148,6 +160,11 @@ pub struct RecordWriter<W: Write + Seek = BufWriter<File>> {
     status: Channel,
     events: Channel,
     viz: Option<(Channel, Channel, Decimator, Decimator)>,
+    /// `/viz/controller` and its decimator, with the other viz channels.
+    viz_controller: Option<(Channel, Decimator)>,
+    /// Topics written only on their viz channel, not at full rate.
+    skip_truth: bool,
+    skip_controller: bool,
     zeta_times: Vec<(u64, u64)>,
     latest_zeta_t_ns: u64,
     last_status: Option<PlantStatus>,
@@ -225,6 +242,13 @@ impl<W: Write + Seek> RecordWriter<W> {
             )),
             None => None,
         };
+        let viz_controller = match opts.viz_rate_hz {
+            Some(hz) => Some((
+                channel(super::CH_VIZ_CONTROLLER, &schema::CONTROLLER_TELEMETRY)?,
+                Decimator::new(hz),
+            )),
+            None => None,
+        };
         mcap.write_metadata(&Metadata {
             name: super::META_START.into(),
             metadata: start_meta.clone(),
@@ -252,6 +276,9 @@ impl<W: Write + Seek> RecordWriter<W> {
             status,
             events,
             viz,
+            viz_controller,
+            skip_truth: opts.exclude.iter().any(|t| t == "truth"),
+            skip_controller: opts.exclude.iter().any(|t| t == "controller"),
             zeta_times: vec![(u64::MAX, 0); U_TIME_RING],
             latest_zeta_t_ns: 0,
             last_status: None,
@@ -340,15 +367,17 @@ impl<W: Write + Seek> RecordWriter<W> {
 
     /// Writes a truth sample on `/truth` (and `/viz/truth` when due).
     pub fn write_truth(&mut self, s: &TruthSample) -> Result<(), RecordError> {
-        let r = Self::put(
-            &mut self.mcap,
-            &mut self.scratch,
-            &mut self.truth,
-            s.seq,
-            s.t_ns,
-            s,
-        );
-        self.wrap(r)?;
+        if !self.skip_truth {
+            let r = Self::put(
+                &mut self.mcap,
+                &mut self.scratch,
+                &mut self.truth,
+                s.seq,
+                s.t_ns,
+                s,
+            );
+            self.wrap(r)?;
+        }
         if let Some((_, vt, _, dt)) = &mut self.viz {
             if dt.pass(s.t_ns) {
                 let r = Self::put(&mut self.mcap, &mut self.scratch, vt, s.seq, s.t_ns, s);
@@ -360,15 +389,24 @@ impl<W: Write + Seek> RecordWriter<W> {
 
     /// Writes controller telemetry on `/controller`.
     pub fn write_controller(&mut self, s: &ControllerTelemetry) -> Result<(), RecordError> {
-        let r = Self::put(
-            &mut self.mcap,
-            &mut self.scratch,
-            &mut self.controller,
-            s.seq,
-            s.t_ns,
-            s,
-        );
-        self.wrap(r)
+        if !self.skip_controller {
+            let r = Self::put(
+                &mut self.mcap,
+                &mut self.scratch,
+                &mut self.controller,
+                s.seq,
+                s.t_ns,
+                s,
+            );
+            self.wrap(r)?;
+        }
+        if let Some((vc, dc)) = &mut self.viz_controller {
+            if dc.pass(s.t_ns) {
+                let r = Self::put(&mut self.mcap, &mut self.scratch, vc, s.seq, s.t_ns, s);
+                self.wrap(r)?;
+            }
+        }
+        Ok(())
     }
 
     /// Writes a status on `/status` (`sequence` = `tick`; not gap-checked, see
@@ -430,6 +468,9 @@ impl<W: Write + Seek> RecordWriter<W> {
         if let Some((vz, vt, _, _)) = &self.viz {
             chans.push(vz);
             chans.push(vt);
+        }
+        if let Some((vc, _)) = &self.viz_controller {
+            chans.push(vc);
         }
         for c in chans {
             let mut counts = c.counts;

@@ -27,6 +27,8 @@ pub struct RunOptions {
     pub plant_args: Vec<String>,
     /// Print the live status line.
     pub live: bool,
+    /// Extra arguments for the recorder (e.g. `--viz-rate-hz 250`).
+    pub recorder_args: Vec<String>,
 }
 
 /// Peak and final deviation and settling time of one coordinate.
@@ -231,7 +233,7 @@ pub fn run(opts: &RunOptions, stop: &AtomicBool) -> anyhow::Result<RunSummary> {
             "--meta",
             &format!("initial={}", opts.initial),
         ]);
-        c.stdout(Stdio::null());
+        c.args(&opts.recorder_args).stdout(Stdio::null());
         kids.0.push((
             "recorder",
             c.spawn().context("cannot start levsim-recorder")?,

@@ -1,0 +1,136 @@
+//! `levsim-replay`: play a recording back to an instance, drive a live controller with it,
+//! or re-run the plant engine on its commands.
+use clap::Parser;
+use levsim::record::reader::read_recording;
+use levsim::record::replay::{drive_controller, publish, resimulate, Pace};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+#[derive(Parser)]
+#[command(
+    name = "levsim-replay",
+    version,
+    about = "Replay an MCAP recording: republish it, drive a controller with it, or re-simulate it"
+)]
+struct Args {
+    /// The recording.
+    file: PathBuf,
+    #[arg(long, default_value = "levsim")]
+    instance: String,
+    /// Republish ζ, truth, status and events so a controller or viewer sees a plant.
+    #[arg(long, group = "mode")]
+    publish: bool,
+    /// Feed the recorded ζ to a live controller in lockstep and compare its u with the recording.
+    #[arg(long, group = "mode")]
+    drive_controller: bool,
+    /// Run the recorded plant engine on the recorded commands and compare ζ.
+    #[arg(long, group = "mode")]
+    resimulate: bool,
+    /// --publish: playback speed (1 = recorded pace).
+    #[arg(long, default_value_t = 1.0)]
+    speed: f64,
+    /// --publish: as fast as possible.
+    #[arg(long)]
+    fast: bool,
+    /// --publish: also republish the recorded u and controller telemetry (no live controller).
+    #[arg(long)]
+    with_commands: bool,
+    /// Largest difference accepted before exiting non-zero (V).
+    #[arg(long, default_value_t = 0.0)]
+    tolerance: f64,
+    /// --drive-controller: how long to wait for the controller (s).
+    #[arg(long, default_value_t = 10.0)]
+    timeout: f64,
+}
+
+fn main() {
+    let a = Args::parse();
+    let stop = Arc::new(AtomicBool::new(false));
+    let s = stop.clone();
+    if let Err(e) = ctrlc::set_handler(move || s.store(true, Ordering::Relaxed)) {
+        eprintln!("levsim-replay: cannot install the signal handler: {e}");
+        std::process::exit(2);
+    }
+    if !(a.publish || a.drive_controller || a.resimulate) {
+        eprintln!("levsim-replay: choose one of --publish, --drive-controller, --resimulate");
+        std::process::exit(2);
+    }
+    if !(a.speed.is_finite() && a.speed > 0.0) {
+        eprintln!("levsim-replay: --speed must be positive");
+        std::process::exit(2);
+    }
+    let rec = match read_recording(&a.file) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("levsim-replay: {e}");
+            std::process::exit(2);
+        }
+    };
+    if let Some(n) = rec.truncation_notice() {
+        eprintln!("levsim-replay: {}: {n}", a.file.display());
+    }
+    let code = if a.publish {
+        let pace = if a.fast {
+            Pace::Fast
+        } else {
+            Pace::Speed(a.speed)
+        };
+        match publish(&rec, &a.instance, pace, a.with_commands, &stop) {
+            Ok(r) => {
+                println!(
+                    "republished {} ζ, {} truth, {} status, {} events, {} commands in {:.2} s",
+                    r.zeta, r.truth, r.status, r.events, r.commands, r.wall_s
+                );
+                0
+            }
+            Err(e) => {
+                eprintln!("levsim-replay: {e}");
+                1
+            }
+        }
+    } else if a.drive_controller {
+        match drive_controller(
+            &rec,
+            &a.instance,
+            a.tolerance,
+            Duration::from_secs_f64(a.timeout),
+            &stop,
+        ) {
+            Ok(r) => {
+                println!(
+                    "drove {} samples; max |u_live − u_recorded| = {:.3e} V (tolerance {:.1e} V)",
+                    r.samples, r.max_abs_diff_v, a.tolerance
+                );
+                match r.first_mismatch_seq {
+                    Some(seq) => {
+                        println!("first difference beyond the tolerance at seq {seq}");
+                        3
+                    }
+                    None => 0,
+                }
+            }
+            Err(e) => {
+                eprintln!("levsim-replay: {e}");
+                1
+            }
+        }
+    } else {
+        match resimulate(&rec) {
+            Ok(r) => {
+                println!("resimulated {} samples on the {} engine; max |ζ_sim − ζ_recorded| = {:.3e} V (tolerance {:.1e} V)", r.samples, r.engine, r.max_abs_diff_v, a.tolerance);
+                if r.max_abs_diff_v > a.tolerance {
+                    3
+                } else {
+                    0
+                }
+            }
+            Err(e) => {
+                eprintln!("levsim-replay: {e}");
+                1
+            }
+        }
+    };
+    std::process::exit(code);
+}

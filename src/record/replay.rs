@@ -1,0 +1,274 @@
+//! Playing a recording back: republish it as a plant would, drive a live controller with the
+//! recorded ζ and compare its commands, or re-run the plant engine on the recorded commands.
+use super::reader::Recording;
+use super::{RecordError, ATTACH_PLANT_CONFIG, META_START};
+use crate::engine::{self, EngineKind, Initial};
+use crate::ipc::clock::{now_ns, sleep_until_ns};
+use crate::ipc::messages::{FLAG_END_OF_RUN, FLAG_LOCKSTEP};
+use crate::ipc::services::{Controller, Events, Ipc, Status, Truth, Zeta, U};
+use crate::model::params::Params;
+use crate::model::system::CoupledSystem;
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+/// How fast `--publish` plays.
+#[derive(Debug, Clone, Copy)]
+pub enum Pace {
+    /// Recorded pace divided by this factor (1 = real time).
+    Speed(f64),
+    /// As fast as possible.
+    Fast,
+}
+
+/// What `--publish` did.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct PublishReport {
+    pub zeta: u64,
+    pub truth: u64,
+    pub status: u64,
+    pub events: u64,
+    pub commands: u64,
+    pub wall_s: f64,
+}
+
+/// Republish the plant-side topics (ζ, truth, status, events) on `instance` at `pace`; with
+/// `commands`, also the recorded `u` and `controller` (for viewers; not with a live controller).
+pub fn publish(
+    rec: &Recording,
+    instance: &str,
+    pace: Pace,
+    commands: bool,
+    stop: &AtomicBool,
+) -> Result<PublishReport, RecordError> {
+    let ipc = Ipc::new(instance, "levsim-replay")?;
+    let zeta = ipc.publisher::<Zeta>()?;
+    let truth = ipc.publisher::<Truth>()?;
+    let status = ipc.publisher::<Status>()?;
+    let events = ipc.publisher::<Events>()?;
+    let (u, tel) = if commands {
+        (
+            Some(ipc.publisher::<U>()?),
+            Some(ipc.publisher::<Controller>()?),
+        )
+    } else {
+        (None, None)
+    };
+    let by_seq_truth: HashMap<u64, usize> = rec
+        .truth
+        .iter()
+        .enumerate()
+        .map(|(i, t)| (t.seq, i))
+        .collect();
+    let by_seq_u: HashMap<u64, usize> = rec.u.iter().enumerate().map(|(i, t)| (t.seq, i)).collect();
+    let by_seq_c: HashMap<u64, usize> = rec
+        .controller
+        .iter()
+        .enumerate()
+        .map(|(i, t)| (t.seq, i))
+        .collect();
+    let mut rep = PublishReport::default();
+    let (mut si, mut ei) = (0usize, 0usize);
+    let start = now_ns();
+    let t_first = rec.zeta.first().map_or(0, |z| z.t_ns);
+    for z in &rec.zeta {
+        if stop.load(Ordering::Relaxed) {
+            break;
+        }
+        if let Pace::Speed(s) = pace {
+            sleep_until_ns(start + ((z.t_ns - t_first) as f64 / s) as u64);
+        }
+        while si < rec.status.len() && rec.status[si].t_ns <= z.t_ns {
+            status.send(&rec.status[si])?;
+            si += 1;
+            rep.status += 1;
+        }
+        while ei < rec.events.len() && rec.events[ei].t_ns <= z.t_ns {
+            events.send(&rec.events[ei])?;
+            ei += 1;
+            rep.events += 1;
+        }
+        zeta.send(z)?;
+        rep.zeta += 1;
+        if let Some(&i) = by_seq_truth.get(&z.seq) {
+            truth.send(&rec.truth[i])?;
+            rep.truth += 1;
+        }
+        if let (Some(u), Some(tel)) = (&u, &tel) {
+            if let Some(&i) = by_seq_u.get(&z.seq) {
+                u.send(&rec.u[i])?;
+                rep.commands += 1;
+            }
+            if let Some(&i) = by_seq_c.get(&z.seq) {
+                tel.send(&rec.controller[i])?;
+            }
+        }
+    }
+    rep.wall_s = (now_ns() - start) as f64 * 1e-9;
+    Ok(rep)
+}
+
+/// What `--drive-controller` found.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct DriveReport {
+    pub samples: u64,
+    /// max |u_live − u_recorded| over all samples and channels (V).
+    pub max_abs_diff_v: f64,
+    /// First seq where the difference exceeded the tolerance.
+    pub first_mismatch_seq: Option<u64>,
+}
+
+/// Feed the recorded ζ to a live controller on `instance` in lockstep and compare its u
+/// with the recorded u.
+pub fn drive_controller(
+    rec: &Recording,
+    instance: &str,
+    tolerance_v: f64,
+    timeout: Duration,
+    stop: &AtomicBool,
+) -> Result<DriveReport, RecordError> {
+    if rec.zeta.is_empty() || rec.u.is_empty() {
+        return Err(RecordError::Invalid(
+            "the recording has no /zeta or no /u to compare".into(),
+        ));
+    }
+    let ipc = Ipc::new(instance, "levsim-replay")?;
+    let zeta = ipc.publisher::<Zeta>()?;
+    let u = ipc.subscriber::<U>()?;
+    let stopped = || stop.load(Ordering::Relaxed);
+    if !u.wait_for_publishers(1, timeout, stopped)? {
+        return Err(RecordError::Invalid(format!(
+            "no controller connected to levsim/{instance}/u within {:.0} s",
+            timeout.as_secs_f64()
+        )));
+    }
+    zeta.wait_for_subscribers(1, timeout, stopped)?;
+    zeta.update_connections()?;
+    let recorded: HashMap<u64, [f64; 4]> = rec.u.iter().map(|c| (c.seq, c.u)).collect();
+    let mut rep = DriveReport::default();
+    let last = rec.zeta.len() - 1;
+    for (i, z) in rec.zeta.iter().enumerate() {
+        if stopped() {
+            break;
+        }
+        let mut s = *z;
+        s.flags |= FLAG_LOCKSTEP;
+        if i == last {
+            s.flags |= FLAG_END_OF_RUN;
+        } else {
+            s.flags &= !FLAG_END_OF_RUN;
+        }
+        zeta.send(&s)?;
+        let deadline = now_ns() + timeout.as_nanos() as u64;
+        let live = loop {
+            if let Some(c) = u.try_recv()? {
+                if c.seq == z.seq {
+                    break c.u;
+                }
+                continue;
+            }
+            if now_ns() > deadline || stopped() {
+                return Err(RecordError::Invalid(format!(
+                    "the controller did not answer seq {} within {:.0} s",
+                    z.seq,
+                    timeout.as_secs_f64()
+                )));
+            }
+            u.wait(Duration::from_millis(20))?;
+        };
+        if let Some(want) = recorded.get(&z.seq) {
+            let d = live
+                .iter()
+                .zip(want)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
+            let d = if d.is_nan() { f64::INFINITY } else { d };
+            rep.max_abs_diff_v = rep.max_abs_diff_v.max(d);
+            if d > tolerance_v && rep.first_mismatch_seq.is_none() {
+                rep.first_mismatch_seq = Some(z.seq);
+            }
+        }
+        rep.samples += 1;
+    }
+    Ok(rep)
+}
+
+/// What `--resimulate` found.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct ResimReport {
+    pub engine: String,
+    pub samples: u64,
+    /// max |ζ_resimulated − ζ_recorded| (V).
+    pub max_abs_diff_v: f64,
+}
+
+/// The plant parameters, engine and initial condition a recording was made with.
+pub fn recorded_plant(rec: &Recording) -> Result<(Params, EngineKind, Initial), RecordError> {
+    let params = match rec.attachment_text(ATTACH_PLANT_CONFIG) {
+        Some(text) => Params::from_toml_str(text, ATTACH_PLANT_CONFIG)
+            .map_err(|e| RecordError::Invalid(e.to_string()))?,
+        None => {
+            return Err(RecordError::Invalid(format!(
+                "the recording has no {ATTACH_PLANT_CONFIG} attachment"
+            )))
+        }
+    };
+    let meta = rec.metadata.get(META_START);
+    let engine = match meta.and_then(|m| m.get("engine")).map(String::as_str) {
+        Some("sampled") => EngineKind::Sampled,
+        Some("averaged") => EngineKind::Averaged,
+        Some("carrier") => EngineKind::Carrier,
+        other => {
+            return Err(RecordError::Invalid(format!(
+                "unknown engine in the recording's metadata: {other:?}"
+            )))
+        }
+    };
+    let initial = meta
+        .and_then(|m| m.get("initial"))
+        .map_or(Ok(Initial::default()), |s| s.parse())
+        .map_err(RecordError::Invalid)?;
+    Ok((params, engine, initial))
+}
+
+/// Re-run the recorded engine on the recorded commands (the applied ones from `/truth`
+/// when present) and compare ζ.
+pub fn resimulate(rec: &Recording) -> Result<ResimReport, RecordError> {
+    let (params, kind, initial) = recorded_plant(rec)?;
+    let sys = CoupledSystem::new(&params).map_err(|e| RecordError::Invalid(e.to_string()))?;
+    let mut eng = engine::build(kind, &sys, None, &initial);
+    let applied: HashMap<u64, [f64; 4]> = if rec.truth.is_empty() {
+        rec.u.iter().map(|c| (c.seq, c.u)).collect()
+    } else {
+        rec.truth.iter().map(|t| (t.seq, t.u_applied_v)).collect()
+    };
+    let mut rep = ResimReport {
+        engine: kind.name().into(),
+        ..Default::default()
+    };
+    let mut next_seq = 0u64;
+    for z in &rec.zeta {
+        if z.seq != next_seq {
+            return Err(RecordError::Invalid(format!(
+                "ζ seq {} follows {}: resimulation needs a gap-free recording",
+                z.seq,
+                next_seq.saturating_sub(1)
+            )));
+        }
+        let out = eng.output();
+        let d = out
+            .zeta
+            .iter()
+            .zip(&z.zeta)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        rep.max_abs_diff_v = rep.max_abs_diff_v.max(d);
+        let Some(u) = applied.get(&z.seq) else {
+            break;
+        };
+        eng.step(u);
+        rep.samples += 1;
+        next_seq += 1;
+    }
+    Ok(rep)
+}
