@@ -18,6 +18,18 @@ struct Cli {
 enum Command {
     /// Build, trim and linearize the plant model and print its analysis.
     Model(ModelArgs),
+    /// Plot a recording (Fig. 10 analogue) and its turnaround latency.
+    Plot(PlotArgs),
+}
+
+#[derive(clap::Args)]
+struct PlotArgs {
+    /// The MCAP recording.
+    file: PathBuf,
+    /// Output PNG (also writes OUT.csv, OUT_latency.png and OUT_latency.csv).
+    /// Default: FILE with the extension .png.
+    #[arg(short, long, value_name = "OUT.png")]
+    output: Option<PathBuf>,
 }
 
 #[derive(clap::Args)]
@@ -37,6 +49,9 @@ struct ModelArgs {
     /// Skip the stability intervals of the loop gains (faster).
     #[arg(long)]
     no_gain_intervals: bool,
+    /// Write the figures (Fig. 5, 7, 9 analogues, s-plane eigenvalues) as PNG + CSV to DIR.
+    #[arg(long, value_name = "DIR")]
+    plots: Option<PathBuf>,
 }
 
 fn model(args: &ModelArgs) -> Result<()> {
@@ -58,6 +73,35 @@ fn model(args: &ModelArgs) -> Result<()> {
             println!("\nexported the sampled model to {}", path.display());
         }
     }
+    if let Some(dir) = &args.plots {
+        for p in levsim::plot::model_figures(&a, &ctrl.loops, dir)? {
+            eprintln!("wrote {} (+ .csv)", p.display());
+        }
+    }
+    Ok(())
+}
+
+fn plot(args: &PlotArgs) -> Result<()> {
+    let out = args
+        .output
+        .clone()
+        .unwrap_or_else(|| args.file.with_extension("png"));
+    let s = levsim::plot::timeseries::plot_recording(&args.file, &out)?;
+    if let Some(n) = &s.truncation {
+        eprintln!(
+            "levsim: {}: {n}; plotted what was recovered",
+            args.file.display()
+        );
+    }
+    eprintln!(
+        "wrote {} and {} (+ .csv): {} controller, {} truth, {} status samples, {} pulses",
+        s.main.display(),
+        s.latency.display(),
+        s.controller_samples,
+        s.truth_samples,
+        s.status_samples,
+        s.pulses.len()
+    );
     Ok(())
 }
 
@@ -65,6 +109,7 @@ fn main() {
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Model(a) => model(a),
+        Command::Plot(a) => plot(a),
     };
     if let Err(e) = result {
         eprintln!("levsim: {e:#}");

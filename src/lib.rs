@@ -4,5 +4,6 @@ pub mod engine;
 pub mod ipc;
 pub mod model;
 pub mod numerics;
+pub mod plot;
 pub mod record;
 pub mod runtime;
