@@ -19,16 +19,28 @@ pub struct FirTaps {
 impl FirTaps {
     /// Taps from matrices H_1..H_n.
     pub fn from_matrices(ts: f64, h: &[nalgebra::DMatrix<f64>], source: &str) -> Self {
-        let taps = h.iter().map(|m| std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)]))).collect();
-        Self { ts, taps, source: source.into() }
+        let taps = h
+            .iter()
+            .map(|m| std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)])))
+            .collect();
+        Self {
+            ts,
+            taps,
+            source: source.into(),
+        }
     }
 
     /// Load and check a taps file.
     pub fn load(path: &Path) -> Result<Self, String> {
-        let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read taps file {}: {e}", path.display()))?;
-        let t: FirTaps = serde_json::from_str(&text).map_err(|e| format!("taps file {}: {e}", path.display()))?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| format!("cannot read taps file {}: {e}", path.display()))?;
+        let t: FirTaps = serde_json::from_str(&text)
+            .map_err(|e| format!("taps file {}: {e}", path.display()))?;
         if t.taps.is_empty() || t.taps.iter().flatten().flatten().any(|v| !v.is_finite()) {
-            return Err(format!("taps file {}: taps must be non-empty and finite", path.display()));
+            return Err(format!(
+                "taps file {}: taps must be non-empty and finite",
+                path.display()
+            ));
         }
         Ok(t)
     }
@@ -45,7 +57,10 @@ pub struct FeedthroughFilter {
 impl FeedthroughFilter {
     pub fn new(taps: &FirTaps) -> Self {
         let n = taps.taps.len();
-        Self { taps: taps.taps.clone(), history: std::iter::repeat_n([0.0; 4], n).collect() }
+        Self {
+            taps: taps.taps.clone(),
+            history: std::iter::repeat_n([0.0; 4], n).collect(),
+        }
     }
 
     /// ft[k] = Σ_{i≥1} H_i u[k−i] (V).

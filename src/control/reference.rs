@@ -31,7 +31,12 @@ pub struct ReferenceController {
 
 impl ReferenceController {
     pub fn new(cfg: &ControllerConfig, trim: PlantTrim, taps: &FirTaps) -> Self {
-        Self { loops: discretize_loops(&cfg.loops, trim.ts), cfg: cfg.clone(), trim, ft: FeedthroughFilter::new(taps) }
+        Self {
+            loops: discretize_loops(&cfg.loops, trim.ts),
+            cfg: cfg.clone(),
+            trim,
+            ft: FeedthroughFilter::new(taps),
+        }
     }
 
     /// Number of FIR taps in use.
@@ -70,7 +75,8 @@ impl ReferenceController {
             c.clamp(-lim, lim)
         });
         // the canceller is driven by what the DAC actually applies
-        self.ft.push(std::array::from_fn(|i| cmd[i] - self.trim.u_bar_v));
+        self.ft
+            .push(std::array::from_fn(|i| cmd[i] - self.trim.u_bar_v));
         let tel = ControllerTelemetry {
             seq,
             t_ns: (t_s * 1e9).round() as u64,

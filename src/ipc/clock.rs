@@ -4,7 +4,10 @@ use std::time::Duration;
 
 /// Monotonic time in nanoseconds.
 pub fn now_ns() -> u64 {
-    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
     // SAFETY: clock_gettime writes into the valid timespec we pass.
     unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
@@ -12,10 +15,20 @@ pub fn now_ns() -> u64 {
 
 /// Sleep until the absolute monotonic time `t_ns` (no-op if it has passed).
 pub fn sleep_until_ns(t_ns: u64) {
-    let ts = libc::timespec { tv_sec: (t_ns / 1_000_000_000) as libc::time_t, tv_nsec: (t_ns % 1_000_000_000) as libc::c_long };
+    let ts = libc::timespec {
+        tv_sec: (t_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (t_ns % 1_000_000_000) as libc::c_long,
+    };
     loop {
         // SAFETY: a valid timespec, no remainder needed with TIMER_ABSTIME.
-        let r = unsafe { libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, std::ptr::null_mut()) };
+        let r = unsafe {
+            libc::clock_nanosleep(
+                libc::CLOCK_MONOTONIC,
+                libc::TIMER_ABSTIME,
+                &ts,
+                std::ptr::null_mut(),
+            )
+        };
         if r != libc::EINTR {
             break;
         }
@@ -48,10 +61,18 @@ pub struct RtReport {
 
 impl std::fmt::Display for RtReport {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let fifo = self.sched_fifo.map_or("no (SCHED_OTHER)".to_string(), |p| format!("yes (priority {p})"));
+        let fifo = self.sched_fifo.map_or("no (SCHED_OTHER)".to_string(), |p| {
+            format!("yes (priority {p})")
+        });
         let cpu = self.cpu.map_or("no".to_string(), |c| format!("CPU {c}"));
-        let slack = self.timer_slack_ns.map_or("default".to_string(), |s| format!("{s} ns"));
-        write!(f, "SCHED_FIFO {fifo}, mlockall {}, affinity {cpu}, timer slack {slack}", if self.mlockall { "yes" } else { "no" })?;
+        let slack = self
+            .timer_slack_ns
+            .map_or("default".to_string(), |s| format!("{s} ns"));
+        write!(
+            f,
+            "SCHED_FIFO {fifo}, mlockall {}, affinity {cpu}, timer slack {slack}",
+            if self.mlockall { "yes" } else { "no" }
+        )?;
         for n in &self.notes {
             write!(f, "; {n}")?;
         }
@@ -83,7 +104,10 @@ pub fn setup_realtime(req: RtRequest) -> RtReport {
         if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } == 0 {
             rep.mlockall = true;
         } else {
-            rep.notes.push(format!("mlockall refused ({})", std::io::Error::last_os_error()));
+            rep.notes.push(format!(
+                "mlockall refused ({})",
+                std::io::Error::last_os_error()
+            ));
         }
     }
     if let Some(cpu) = req.cpu {
@@ -94,17 +118,25 @@ pub fn setup_realtime(req: RtRequest) -> RtReport {
             if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0 {
                 rep.cpu = Some(cpu);
             } else {
-                rep.notes.push(format!("affinity refused ({})", std::io::Error::last_os_error()));
+                rep.notes.push(format!(
+                    "affinity refused ({})",
+                    std::io::Error::last_os_error()
+                ));
             }
         }
     }
     if let Some(prio) = req.fifo_priority {
-        let param = libc::sched_param { sched_priority: prio };
+        let param = libc::sched_param {
+            sched_priority: prio,
+        };
         // SAFETY: a valid sched_param for the calling thread.
         if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } == 0 {
             rep.sched_fifo = Some(prio);
         } else {
-            rep.notes.push(format!("SCHED_FIFO refused ({})", std::io::Error::last_os_error()));
+            rep.notes.push(format!(
+                "SCHED_FIFO refused ({})",
+                std::io::Error::last_os_error()
+            ));
         }
     }
     rep

@@ -136,6 +136,7 @@ fn time_panel(
     t_range: (f64, f64),
     traces: &[Trace],
     pulses: &[Pulse],
+    empty_note: &str,
 ) -> Result<(), PlotError> {
     let (lo, hi) = style::range(traces.iter().flat_map(|t| t.pts.iter().map(|p| p.1)), 0.08);
     let mut chart = ChartBuilder::on(area)
@@ -163,8 +164,8 @@ fn time_panel(
     }
     if traces.iter().all(|t| t.pts.is_empty()) {
         chart.draw_series(std::iter::once(Text::new(
-            "no data in this recording",
-            (t_range.0 + 0.3 * (t_range.1 - t_range.0), 0.5 * (lo + hi)),
+            empty_note.to_string(),
+            (t_range.0 + 0.1 * (t_range.1 - t_range.0), 0.5 * (lo + hi)),
             style::text(18),
         )))?;
         return Ok(());
@@ -179,7 +180,7 @@ fn time_panel(
     if traces.len() > 1 {
         chart
             .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
+            .position(SeriesLabelPosition::UpperLeft)
             .label_font(style::text(14))
             .background_style(WHITE.mix(0.85))
             .border_style(BLACK)
@@ -259,9 +260,9 @@ fn plot_motion(
     // q = [x, y, z] (m), θ, φ (rad) → µm, µrad
     let q = |i: usize| rec.truth.iter().map(|s| s.q[i] * 1e6).collect::<Vec<_>>();
     let left = [
-        ("v_z (V)", vec![trace("vz", &tc, v(0), colour(0))]),
-        ("v_φ (V)", vec![trace("vφ", &tc, v(1), colour(0))]),
-        ("v_θ (V)", vec![trace("vθ", &tc, v(2), colour(0))]),
+        ("vz (V)", vec![trace("vz", &tc, v(0), colour(0))]),
+        ("vφ (V)", vec![trace("vφ", &tc, v(1), colour(0))]),
+        ("vθ (V)", vec![trace("vθ", &tc, v(2), colour(0))]),
     ];
     let right = [
         ("z (µm)", vec![trace("z", &tt, q(2), colour(6))]),
@@ -333,7 +334,15 @@ fn plot_motion(
     let cols = body.split_evenly((3, 2));
     for (k, (unit, traces)) in left.iter().enumerate() {
         let name = &traces[0].name;
-        time_panel(&cols[2 * k], name, unit, t_range, traces, pulses)?;
+        time_panel(
+            &cols[2 * k],
+            name,
+            unit,
+            t_range,
+            traces,
+            pulses,
+            "no /controller messages in this recording",
+        )?;
     }
     for (k, (unit, traces)) in right.iter().enumerate() {
         let names: Vec<&str> = traces.iter().map(|t| t.name.as_str()).collect();
@@ -344,6 +353,7 @@ fn plot_motion(
             t_range,
             traces,
             pulses,
+            "no /truth messages in this recording",
         )?;
     }
     root.present()?;
@@ -379,7 +389,7 @@ fn plot_latency(rec: &Recording, title: &str, png: &Path) -> Result<(), PlotErro
     let lockstep = st.iter().any(|s| s.lockstep == 1);
     let (left, right) = root.split_horizontally(760);
     let caption = format!(
-        "Turnaround latency (rtt) from /status{}",
+        "{title}: turnaround latency (rtt) from /status{}",
         if lockstep { " — lockstep run" } else { "" }
     );
     let traces: Vec<Trace> = series
@@ -398,7 +408,15 @@ fn plot_latency(rec: &Recording, title: &str, png: &Path) -> Result<(), PlotErro
     } else {
         style::range(t.iter().copied(), 0.0)
     };
-    time_panel(&left, &caption, "rtt (µs)", t_range, &traces, &[])?;
+    time_panel(
+        &left,
+        &caption,
+        "rtt (µs)",
+        t_range,
+        &traces,
+        &[],
+        "no /status messages (e.g. an in-process run)",
+    )?;
 
     // Histogram of the reported p99 values.
     let p99 = &series[1].1;
@@ -412,7 +430,10 @@ fn plot_latency(rec: &Recording, title: &str, png: &Path) -> Result<(), PlotErro
     }
     let cmax = counts.iter().copied().max().unwrap_or(0).max(1) as f64;
     let mut chart = ChartBuilder::on(&right)
-        .caption(format!("{} status samples: p99", st.len()), style::text(20))
+        .caption(
+            format!("histogram of p99 ({} status samples)", st.len()),
+            style::text(20),
+        )
         .margin(8)
         .x_label_area_size(42)
         .y_label_area_size(60)
@@ -436,7 +457,6 @@ fn plot_latency(rec: &Recording, title: &str, png: &Path) -> Result<(), PlotErro
                 Rectangle::new([(x0, 0.0), (x0 + w, c as f64)], col.mix(0.7).filled())
             }),
     )?;
-    let _ = title;
     root.present()?;
     Ok(())
 }

@@ -12,8 +12,19 @@ use crate::model::system::CoupledSystem;
 pub fn controller_setup(sys: &CoupledSystem, n_taps: usize) -> (PlantTrim, FirTaps) {
     let steps = sys.params.numerics.magnus_steps_per_carrier as usize;
     let ft = carrier_sampled(sys, steps, true);
-    let taps = FirTaps::from_matrices(sys.ts, &markov_parameters(&ft, n_taps), "model P_ft (Markov parameters)");
-    (PlantTrim { u_bar_v: sys.setup.u_bar_v, zeta_trim_v: sys.setup.zeta_trim_v, ts: sys.ts }, taps)
+    let taps = FirTaps::from_matrices(
+        sys.ts,
+        &markov_parameters(&ft, n_taps),
+        "model P_ft (Markov parameters)",
+    );
+    (
+        PlantTrim {
+            u_bar_v: sys.setup.u_bar_v,
+            zeta_trim_v: sys.setup.zeta_trim_v,
+            ts: sys.ts,
+        },
+        taps,
+    )
 }
 
 /// One recorded tick of an in-process run.
@@ -24,7 +35,11 @@ pub struct Tick {
 }
 
 /// Run `ticks` closed-loop samples: ζ[k] → u[k] → step.
-pub fn run_closed_loop(engine: &mut dyn Engine, ctrl: &mut ReferenceController, ticks: u64) -> Vec<Tick> {
+pub fn run_closed_loop(
+    engine: &mut dyn Engine,
+    ctrl: &mut ReferenceController,
+    ticks: u64,
+) -> Vec<Tick> {
     let mut log = Vec::with_capacity(ticks as usize);
     for k in 0..ticks {
         let out = engine.output();
