@@ -94,7 +94,7 @@ fn tilt_channels_have_a_double_zero_at_the_origin() {
     for ch in [1usize, 2] {
         let m = |f: f64| analysis::decoupled_plant(&a.plant, &a.ft, 2.0 * PI * f)[(ch, ch)].norm();
         for (f1, f2) in [(0.005, 0.01), (0.02, 0.04)] {
-            let slope = (m(f2) / m(f1)).ln() / (f2 / f1 as f64).ln();
+            let slope = (m(f2) / m(f1)).ln() / (f2 / f1).ln();
             assert!(
                 (slope - 2.0).abs() < 0.1,
                 "channel {ch} slope {slope} at {f1} Hz"

@@ -4,6 +4,9 @@
 //! q-dependent elastance change, forces, mechanics, filters) is treated explicitly.
 use nalgebra::DMatrix;
 
+/// A right-hand side f(t, s, ds).
+pub type Rhs<'a> = dyn FnMut(f64, &[f64], &mut [f64]) + 'a;
+
 /// φ-function weights of one stiff block for step h.
 #[derive(Debug, Clone)]
 struct Block {
@@ -87,13 +90,7 @@ impl Etdrk4 {
     }
 
     /// N(t, s) = f(t, s) − L s, written into `out`.
-    fn nonlinear(
-        &self,
-        f: &mut dyn FnMut(f64, &[f64], &mut [f64]),
-        t: f64,
-        s: &[f64],
-        out: &mut [f64],
-    ) {
+    fn nonlinear(&self, f: &mut Rhs<'_>, t: f64, s: &[f64], out: &mut [f64]) {
         f(t, s, out);
         for b in &self.blocks {
             let k = b.l.nrows();
@@ -108,7 +105,7 @@ impl Etdrk4 {
     }
 
     /// Advance s from t to t + h; `f` is the full right-hand side.
-    pub fn step(&mut self, f: &mut dyn FnMut(f64, &[f64], &mut [f64]), t: f64, s: &mut [f64]) {
+    pub fn step(&mut self, f: &mut Rhs<'_>, t: f64, s: &mut [f64]) {
         let h = self.h;
         let n = self.n;
         let mut nu = std::mem::take(&mut self.nu);

@@ -128,12 +128,12 @@ impl Engine for NonlinearEngine {
             } else {
                 sys.derivative(t, s, u_c, ds)
             };
-            if calls % 4 == 0 {
-                for k in 0..4 {
-                    force_sum[k] += e.pair_force_n[k];
+            if calls.is_multiple_of(4) {
+                for (sum, f) in force_sum.iter_mut().zip(e.pair_force_n.iter()) {
+                    *sum += f;
                 }
-                for k in 0..8 {
-                    amp[k] = amp[k].max(e.electrode_v[k].abs());
+                for (a, v) in amp.iter_mut().zip(e.electrode_v.iter()) {
+                    *a = a.max(v.abs());
                 }
             }
             calls += 1;

@@ -290,7 +290,7 @@ pub fn analyse(sys: &CoupledSystem, loops: &Loops, with_gain_intervals: bool) ->
         .iter()
         .map(|f| decoupled_plant(&plant, &ft, 2.0 * PI * f)[(1, 1)].norm())
         .collect();
-    let slope = (m_lo[1] / m_lo[0]).ln() / (lo[1] / lo[0] as f64).ln();
+    let slope = (m_lo[1] / m_lo[0]).ln() / (lo[1] / lo[0]).ln();
     let feedthrough_db_vs_hz = [0.01, 0.1, 1.0, 10.0, 100.0, 1000.0, 2500.0]
         .iter()
         .map(|&f| {

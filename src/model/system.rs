@@ -39,7 +39,7 @@ const EL_NAMES: [&str; GROUP_STATES] = ["Qta", "Qba", "Qtb", "dQta", "dQba", "dQ
 pub fn state_labels() -> Vec<String> {
     let mut l = Vec::with_capacity(N);
     for n in COORD_NAMES {
-        l.push(format!("{n}"));
+        l.push(n.to_string());
     }
     for n in COORD_NAMES {
         l.push(format!("d{n}/dt"));
@@ -388,8 +388,8 @@ mod tests {
             assert!((num - ds[i]).abs() < tol, "state {i}: {num} vs {}", ds[i]);
         }
         // smoothing filters at DC
-        for i in SM..EL {
-            assert!(ds[i].abs() < 1e-9);
+        for (i, d) in ds.iter().enumerate().take(EL).skip(SM) {
+            assert!(d.abs() < 1e-9, "state {i}: {d}");
         }
     }
 
