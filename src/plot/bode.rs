@@ -121,7 +121,7 @@ pub struct PlantCurves {
 pub fn plant_curves(a: &Analysis) -> PlantCurves {
     let (p, ft) = (&a.plant, &a.ft);
     let f_hz = frequency_grid(p.ts);
-    let mut vals: Vec<Vec<Complex<f64>>> = vec![Vec::with_capacity(f_hz.len()); 5];
+    let mut vals: Vec<Vec<Complex<f64>>> = (0..5).map(|_| Vec::with_capacity(f_hz.len())).collect();
     for &f in &f_hz {
         let w = 2.0 * PI * f;
         let r = discrete_response(&p.phi, &p.gamma, &p.c, w, p.ts);

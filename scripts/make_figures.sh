@@ -1,0 +1,33 @@
+#!/usr/bin/env bash
+# Regenerates the committed figures under docs/figures/ (PNG + the CSV behind each).
+#
+#   scripts/make_figures.sh            # model figures, and the recording figure if
+#                                      # recordings/example-pulse.mcap exists
+#   MAKE_EXAMPLE=1 scripts/make_figures.sh
+#                                      # also writes the recording figure from an in-process
+#                                      # lockstep pulse run when that file is missing
+#
+# Builds with `cargo build --release`; set CARGO_TARGET_DIR / CARGO_BUILD_JOBS as you like.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+out=docs/figures
+mkdir -p "$out"
+cargo build --release --quiet --bin levsim --example pulse_recording
+target="${CARGO_TARGET_DIR:-target}/release"
+
+"$target/levsim" model --no-gain-intervals --plots "$out" >/dev/null
+
+rec=recordings/example-pulse.mcap
+if [[ -f "$rec" ]]; then
+    "$target/levsim" plot "$rec" -o "$out/fig10_pulse.png"
+elif [[ "${MAKE_EXAMPLE:-0}" == 1 ]]; then
+    tmp=$(mktemp -d)
+    trap 'rm -rf "$tmp"' EXIT
+    "$target/examples/pulse_recording" "$tmp/example-pulse.mcap" 6
+    "$target/levsim" plot "$tmp/example-pulse.mcap" -o "$out/fig10_pulse.png"
+    # an in-process run has no /status (no real-time loop): no latency figure
+    rm -f "$out/fig10_pulse_latency.png" "$out/fig10_pulse_latency.csv"
+else
+    echo "make_figures: $rec not found: skipping the recording figure (MAKE_EXAMPLE=1 makes one in-process)"
+fi
+ls -l "$out"
