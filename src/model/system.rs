@@ -388,8 +388,8 @@ mod tests {
             assert!((num - ds[i]).abs() < tol, "state {i}: {num} vs {}", ds[i]);
         }
         // smoothing filters at DC
-        for i in SM..EL {
-            assert!(ds[i].abs() < 1e-9);
+        for (i, d) in ds.iter().enumerate().take(EL).skip(SM) {
+            assert!(d.abs() < 1e-9, "state {i}: {d}");
         }
     }
 
