@@ -201,7 +201,14 @@ pub fn latency_path(png: &Path) -> PathBuf {
 /// Reads `mcap` and writes `out` (Fig. 10 analogue) and `OUT_latency.png`, each with its CSV.
 /// A truncated file is plotted as far as it was recovered (see [`PlotSummary::truncation`]).
 pub fn plot_recording(mcap: &Path, out: &Path) -> Result<PlotSummary, PlotError> {
-    let rec = read_recording(mcap)?;
+    let mut rec = read_recording(mcap)?;
+    // a small file may carry truth and telemetry only on their decimated /viz channels
+    if rec.truth.is_empty() {
+        rec.truth = std::mem::take(&mut rec.viz_truth);
+    }
+    if rec.controller.is_empty() {
+        rec.controller = std::mem::take(&mut rec.viz_controller);
+    }
     if rec.controller.is_empty() && rec.truth.is_empty() {
         let what = if rec.total_messages() == 0 {
             "no messages".to_string()

@@ -6,7 +6,10 @@ use serde::de::DeserializeOwned;
 
 use super::scan::{scan, Item};
 use super::writer::AttachmentData;
-use super::{RecordError, CH_CONTROLLER, CH_EVENTS, CH_STATUS, CH_TRUTH, CH_U, CH_ZETA};
+use super::{
+    RecordError, CH_CONTROLLER, CH_EVENTS, CH_STATUS, CH_TRUTH, CH_U, CH_VIZ_CONTROLLER,
+    CH_VIZ_TRUTH, CH_ZETA,
+};
 use crate::ipc::messages::{
     ActuatorCommand, ControllerTelemetry, EventRecord, PlantStatus, SensorSample, TruthSample,
 };
@@ -26,6 +29,9 @@ pub struct Recording {
     pub status: Vec<PlantStatus>,
     /// `/events`, in file order.
     pub events: Vec<EventRecord>,
+    /// `/viz/truth` and `/viz/controller` (decimated), in file order.
+    pub viz_truth: Vec<TruthSample>,
+    pub viz_controller: Vec<ControllerTelemetry>,
     /// Messages per channel topic, all channels included.
     pub message_counts: BTreeMap<String, u64>,
     /// Metadata records by name (`levsim`, `levsim.end`, …).
@@ -98,6 +104,8 @@ pub fn read_recording(path: &Path) -> Result<Recording, RecordError> {
                     CH_CONTROLLER => decode(path, topic, i, data, &mut rec.controller)?,
                     CH_STATUS => decode(path, topic, i, data, &mut rec.status)?,
                     CH_EVENTS => decode(path, topic, i, data, &mut rec.events)?,
+                    CH_VIZ_TRUTH => decode(path, topic, i, data, &mut rec.viz_truth)?,
+                    CH_VIZ_CONTROLLER => decode(path, topic, i, data, &mut rec.viz_controller)?,
                     _ => {}
                 }
             }

@@ -246,8 +246,7 @@ pub fn resimulate(rec: &Recording) -> Result<ResimReport, RecordError> {
         engine: kind.name().into(),
         ..Default::default()
     };
-    let mut next_seq = 0u64;
-    for z in &rec.zeta {
+    for (next_seq, z) in (0u64..).zip(&rec.zeta) {
         if z.seq != next_seq {
             return Err(RecordError::Invalid(format!(
                 "ζ seq {} follows {}: resimulation needs a gap-free recording",
@@ -268,7 +267,6 @@ pub fn resimulate(rec: &Recording) -> Result<ResimReport, RecordError> {
         };
         eng.step(u);
         rep.samples += 1;
-        next_seq += 1;
     }
     Ok(rep)
 }
