@@ -3,5 +3,6 @@ pub mod closed_loop;
 pub mod config;
 pub mod decoupling;
 pub mod feedthrough;
+pub mod identify;
 pub mod lti;
 pub mod reference;

@@ -226,6 +226,8 @@ pub struct CarrierEngine {
     amp: [f64; 8],
     /// Damping rates c/m, c/J of each coordinate (1/s), integrated implicitly.
     damping_rates: [f64; 5],
+    /// Hold the disk where it is (feedthrough identification, P_ft).
+    frozen: bool,
 }
 
 impl CarrierEngine {
@@ -265,6 +267,7 @@ impl CarrierEngine {
                     m.c_tilt_n_m_s / m.j_xy_kg_m2,
                 ]
             },
+            frozen: false,
         };
         let sel = sys.geo.group_elastances(&e.q);
         e.force_mean = e.charges_forces(&sel, false).0;
@@ -341,6 +344,11 @@ impl CarrierEngine {
         self.aug[NZ..].copy_from_slice(&self.next[NZ..]);
         // the disk: squeeze-film damping (stiff: h·c_z/m ≈ 0.2) by the trapezoidal rule,
         // the other forces by a predictor–corrector on the positions
+        if self.frozen {
+            let (f1, v1) = self.charges_forces(&sel, true);
+            self.accumulate(&f1, &v1);
+            return;
+        }
         let gamma = self.damping_rates;
         let q0 = self.q;
         for i in 0..5 {
@@ -355,12 +363,23 @@ impl CarrierEngine {
             self.v[i] = v_new;
         }
         *a0 = a1;
+        self.accumulate(&f1, &v1);
+    }
+
+    fn accumulate(&mut self, f1: &[f64; 4], v1: &[f64; 8]) {
         for k in 0..4 {
             self.force_mean[k] += f1[k];
         }
         for k in 0..8 {
             self.amp[k] = self.amp[k].max(v1[k].abs());
         }
+    }
+
+    /// Freeze the disk (its coordinates stay as they are): the engine then produces the
+    /// feedthrough P_ft, as on a rig with the disk clamped.
+    pub fn freeze_disk(&mut self) {
+        self.frozen = true;
+        self.v = [0.0; 5];
     }
 
     /// Mean non-zeros per sub-step operator.

@@ -1,0 +1,11 @@
+#!/usr/bin/env bash
+# Regenerates recordings/example-pulse.mcap: the paper's pulse experiment (6 s, lockstep,
+# sampled engine, reference controller), with ζ and u at full rate and truth/telemetry on
+# 250 Hz /viz channels so the file stays under 5 MB.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+cargo build --release --bins
+target/release/levsim run --lockstep --duration 6 --instance example-$$ \
+  --record recordings/example-pulse.mcap \
+  --recorder-arg=--viz-rate-hz=250 --recorder-arg=--exclude=truth,controller
+target/release/levsim info recordings/example-pulse.mcap

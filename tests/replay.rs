@@ -1,0 +1,208 @@
+//! Recordings as the issue asks: levsim-replay (drive-controller, resimulate, publish), the
+//! official Python MCAP reader's counts, and the shipped example recording.
+mod common;
+use common::*;
+use levsim::ipc::services::{Ipc, Zeta};
+use levsim::record::reader::read_recording;
+use std::sync::Mutex;
+use std::time::Duration;
+
+static SERIAL: Mutex<()> = Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+fn record_lockstep(test: &str, duration: &str) -> TempFile {
+    let rec = TempFile(temp_path(test, "mcap"));
+    let out = bin("levsim")
+        .args([
+            "run",
+            "--lockstep",
+            "--duration",
+            duration,
+            "--instance",
+            &instance(test),
+            "--json",
+            "--record",
+        ])
+        .arg(&rec.0)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    rec
+}
+
+fn python_counts(path: &std::path::Path) -> Option<serde_json::Value> {
+    let ok = std::process::Command::new("python3")
+        .args(["-c", "import mcap"])
+        .status()
+        .map(|s| s.success())
+        .unwrap_or(false);
+    if !ok {
+        println!("SKIP: python3 mcap is not installed (.ci/run installs it)");
+        return None;
+    }
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/scripts/check_mcap.py");
+    let out = std::process::Command::new("python3")
+        .arg(script)
+        .arg(path)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    Some(serde_json::from_slice(&out.stdout).unwrap())
+}
+
+#[test]
+fn drive_controller_reproduces_u_exactly_and_flags_a_changed_controller() {
+    let _s = serial();
+    let rec = record_lockstep("drive", "2.5");
+    let inst = instance("drive_same");
+    let ctrl = spawn("levsim-controller", &["--instance", &inst, "--quiet"]);
+    let out = bin("levsim-replay")
+        .arg(&rec.0)
+        .args(["--drive-controller", "--instance", &inst])
+        .output()
+        .unwrap();
+    let _ = wait_output(ctrl, Duration::from_secs(20));
+    println!("{}", text(&out.stdout));
+    assert!(
+        out.status.success(),
+        "{} {}",
+        text(&out.stdout),
+        text(&out.stderr)
+    );
+    assert!(
+        text(&out.stdout).contains("drove 12500 samples; max |u_live − u_recorded| = 0.000e0 V")
+    );
+    // a different loop gain is a regression the replay must catch
+    let cfg = TempFile(temp_path("drive_cfg", "toml"));
+    std::fs::write(&cfg.0, "[loops.g_z]\ngain = 4.5\nfactors = [{ num = [628.3185307179587], den = [1.0, 628.3185307179587] }]\n").unwrap();
+    let inst = instance("drive_changed");
+    let ctrl = spawn(
+        "levsim-controller",
+        &[
+            "--instance",
+            &inst,
+            "--quiet",
+            "--config",
+            cfg.0.to_str().unwrap(),
+        ],
+    );
+    let out = bin("levsim-replay")
+        .arg(&rec.0)
+        .args([
+            "--drive-controller",
+            "--instance",
+            &inst,
+            "--tolerance",
+            "1e-6",
+        ])
+        .output()
+        .unwrap();
+    let _ = wait_output(ctrl, Duration::from_secs(20));
+    assert_eq!(out.status.code(), Some(3), "{}", text(&out.stdout));
+    assert!(text(&out.stdout).contains("first difference beyond the tolerance"));
+}
+
+#[test]
+fn resimulate_reproduces_zeta_of_a_lockstep_recording() {
+    let _s = serial();
+    let rec = record_lockstep("resim", "1.0");
+    let out = bin("levsim-replay")
+        .arg(&rec.0)
+        .arg("--resimulate")
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out.stdout));
+    assert!(
+        text(&out.stdout).contains(
+            "resimulated 5000 samples on the sampled engine; max |ζ_sim − ζ_recorded| = 0.000e0 V"
+        ),
+        "{}",
+        text(&out.stdout)
+    );
+}
+
+#[test]
+fn publish_plays_a_recording_to_a_subscriber() {
+    let _s = serial();
+    let rec = record_lockstep("publish", "0.5");
+    let inst = instance("publish_play");
+    let ipc = Ipc::new(&inst, "test").unwrap();
+    let sub = ipc.subscriber::<Zeta>().unwrap();
+    let player = spawn(
+        "levsim-replay",
+        &[
+            rec.0.to_str().unwrap(),
+            "--publish",
+            "--instance",
+            &inst,
+            "--speed",
+            "1",
+        ],
+    );
+    let mut got = Vec::new();
+    let end = std::time::Instant::now() + Duration::from_secs(10);
+    while std::time::Instant::now() < end && got.len() < 2500 {
+        sub.drain(|z| got.push(z)).unwrap();
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let out = wait_output(player, Duration::from_secs(10));
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let want = read_recording(&rec.0).unwrap().zeta;
+    assert_eq!(got.len(), want.len());
+    assert_eq!(got, want);
+}
+
+#[test]
+fn the_python_reader_agrees_with_levsim_on_a_run_recording() {
+    let _s = serial();
+    let rec = record_lockstep("pycount", "1.0");
+    let ours = read_recording(&rec.0).unwrap();
+    let Some(py) = python_counts(&rec.0) else {
+        return;
+    };
+    assert_eq!(py["truncated"], false);
+    for (topic, n) in &ours.message_counts {
+        assert_eq!(py["counts"][topic].as_u64(), Some(*n), "{topic}: {py}");
+    }
+    assert_eq!(py["counts"]["/zeta"], 5000);
+}
+
+#[test]
+fn the_shipped_example_recording_replays() {
+    let _s = serial();
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("recordings/example-pulse.mcap");
+    let size = std::fs::metadata(&path)
+        .expect("recordings/example-pulse.mcap")
+        .len();
+    assert!(size <= 5_000_000, "{size} bytes");
+    let rec = read_recording(&path).unwrap();
+    assert!(!rec.truncated);
+    assert_eq!(rec.zeta.len(), 30000);
+    let inst = instance("example");
+    let ctrl = spawn("levsim-controller", &["--instance", &inst, "--quiet"]);
+    let out = bin("levsim-replay")
+        .arg(&path)
+        .args(["--drive-controller", "--instance", &inst])
+        .output()
+        .unwrap();
+    let _ = wait_output(ctrl, Duration::from_secs(30));
+    assert!(
+        out.status.success(),
+        "{} {}",
+        text(&out.stdout),
+        text(&out.stderr)
+    );
+    let out = bin("levsim-replay")
+        .arg(&path)
+        .arg("--resimulate")
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out.stdout));
+    if let Some(py) = python_counts(&path) {
+        assert_eq!(py["counts"]["/zeta"], 30000);
+    }
+}
