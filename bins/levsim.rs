@@ -24,6 +24,8 @@ enum Command {
     Identify(IdentifyArgs),
     /// Summarise a recording.
     Info(InfoArgs),
+    /// Measure the real-time budget: turnaround, lateness, engines, lockstep, recorder.
+    Bench(BenchArgs),
     /// Plot a recording (Fig. 10 analogue) and its turnaround latency.
     Plot(PlotArgs),
 }
@@ -86,6 +88,29 @@ struct IdentifyArgs {
     #[arg(long, short, default_value = "fir.json")]
     output: PathBuf,
     /// Print the report as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(clap::Args)]
+struct BenchArgs {
+    #[arg(long, default_value = "levsim-bench")]
+    instance: String,
+    /// Ticks of each real-time run (5000 = 1 s).
+    #[arg(long, default_value_t = 50_000)]
+    ticks: u64,
+    /// Ticks of the lockstep runs.
+    #[arg(long, default_value_t = 50_000)]
+    lockstep_ticks: u64,
+    /// Engine steps timed (the nonlinear engines use a tenth).
+    #[arg(long, default_value_t = 20_000)]
+    engine_steps: u64,
+    /// Also run with a CPU-bound process on the other core.
+    #[arg(long)]
+    with_load: bool,
+    /// Also run the alternative wait strategies (events only, long spin).
+    #[arg(long)]
+    strategies: bool,
     #[arg(long)]
     json: bool,
 }
@@ -286,6 +311,33 @@ fn identify(a: &IdentifyArgs) -> Result<()> {
     Ok(())
 }
 
+fn bench(a: &BenchArgs) -> Result<()> {
+    use levsim::runtime::bench::{run, BenchOptions};
+    if a.ticks == 0 || a.lockstep_ticks == 0 || a.engine_steps == 0 {
+        anyhow::bail!("--ticks, --lockstep-ticks and --engine-steps must be positive");
+    }
+    let opts = BenchOptions {
+        instance: a.instance.clone(),
+        ticks: a.ticks,
+        lockstep_ticks: a.lockstep_ticks,
+        engine_steps: a.engine_steps,
+        with_load: a.with_load,
+        strategies: a.strategies,
+    };
+    let quiet = a.json;
+    let rep = run(&opts, &|m| {
+        if !quiet {
+            eprintln!("levsim bench: {m}");
+        }
+    })?;
+    if a.json {
+        emit(&format!("{}\n", serde_json::to_string_pretty(&rep)?));
+    } else {
+        emit(&rep.to_string());
+    }
+    Ok(())
+}
+
 fn info(a: &InfoArgs) -> Result<()> {
     let info = levsim::record::info::summarize(&a.file)?;
     emit(&info.to_string());
@@ -299,6 +351,7 @@ fn main() {
         Command::Model(a) => model(a),
         Command::Identify(a) => identify(a),
         Command::Info(a) => info(a),
+        Command::Bench(a) => bench(a),
         Command::Plot(a) => plot(a),
     };
     if let Err(e) = result {

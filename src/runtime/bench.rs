@@ -1,0 +1,440 @@
+//! `levsim bench`: the real-time budget, measured (issue "Performance").
+//!
+//! Every figure comes from a run made here: the real-time loop as separate processes
+//! (plant, controller, recorder), the lockstep batch speed over IPC and in process, the
+//! engine step costs, and the recorder's throughput.
+use super::in_process::{default_controller, run_closed_loop};
+use super::launcher::sibling;
+use super::plant::Percentiles;
+use crate::control::config::ControllerConfig;
+use crate::engine::{build, EngineKind, Initial};
+use crate::model::params::Params;
+use crate::model::system::CoupledSystem;
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::process::{Child, Command, Stdio};
+use std::time::Instant;
+
+/// What to measure.
+#[derive(Debug, Clone)]
+pub struct BenchOptions {
+    pub instance: String,
+    /// Ticks of each real-time run.
+    pub ticks: u64,
+    /// Ticks of the lockstep runs.
+    pub lockstep_ticks: u64,
+    /// Engine steps timed per engine (the carrier and averaged engines use a tenth).
+    pub engine_steps: u64,
+    /// Also run the default strategy with a CPU-bound process on the other core.
+    pub with_load: bool,
+    /// Also try the alternative wait strategies.
+    pub strategies: bool,
+}
+
+/// One real-time run's timing.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct RealtimeRun {
+    pub strategy: String,
+    pub ticks: u64,
+    pub turnaround_us: Percentiles,
+    pub lateness_us: Percentiles,
+    pub missed: u64,
+    pub overruns: u64,
+    pub skipped: u64,
+    /// CPU use of each process over its lifetime (% of one core).
+    pub cpu_percent: BTreeMap<String, f64>,
+    pub recorder: Option<RecorderFigures>,
+}
+
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct RecorderFigures {
+    pub drops: u64,
+    pub mb_per_s: f64,
+    pub mb_per_min: f64,
+    pub messages: u64,
+}
+
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct EngineFigures {
+    pub step_us: f64,
+    pub realtime_factor: f64,
+    pub steps: u64,
+}
+
+/// Everything `levsim bench --json` prints.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct BenchReport {
+    pub ticks: u64,
+    pub turnaround_us: Percentiles,
+    pub lateness_us: Percentiles,
+    pub missed: u64,
+    pub overruns: u64,
+    pub cpu_percent: BTreeMap<String, f64>,
+    pub engines: BTreeMap<String, EngineFigures>,
+    pub lockstep_realtime_factor: BTreeMap<String, f64>,
+    pub recorder: RecorderFigures,
+    pub runs: Vec<RealtimeRun>,
+}
+
+/// CPU seconds (user + system) of a finished child, reaping it with wait4.
+fn reap_cpu_s(child: &mut Child) -> Option<(f64, bool)> {
+    let pid = child.id() as i32;
+    let mut status = 0;
+    // SAFETY: wait4 on our own child's pid with valid out-pointers.
+    let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
+    let r = unsafe { libc::wait4(pid, &mut status, 0, &mut ru) };
+    if r != pid {
+        return None;
+    }
+    let t = |tv: libc::timeval| tv.tv_sec as f64 + tv.tv_usec as f64 * 1e-6;
+    Some((
+        t(ru.ru_utime) + t(ru.ru_stime),
+        libc::WIFEXITED(status) && libc::WEXITSTATUS(status) == 0,
+    ))
+}
+
+struct Proc {
+    name: &'static str,
+    child: Child,
+    started: Instant,
+}
+
+fn spawn(name: &'static str, cmd: &mut Command) -> anyhow::Result<Proc> {
+    use anyhow::Context;
+    let child = cmd
+        .stdin(Stdio::null())
+        .spawn()
+        .with_context(|| format!("cannot start {name}"))?;
+    Ok(Proc {
+        name,
+        child,
+        started: Instant::now(),
+    })
+}
+
+/// A CPU-bound process (the other-core load).
+fn cpu_hog() -> anyhow::Result<Child> {
+    Ok(Command::new("sh")
+        .args(["-c", "while :; do :; done"])
+        .stdout(Stdio::null())
+        .spawn()?)
+}
+
+/// One real-time closed-loop run: plant, controller and (optionally) recorder.
+pub fn realtime_run(
+    opts: &BenchOptions,
+    strategy: &str,
+    plant_spin_us: u64,
+    ctrl_spin_us: u64,
+    record: bool,
+    load: bool,
+) -> anyhow::Result<RealtimeRun> {
+    use anyhow::{bail, Context};
+    let instance = format!("{}-{}", opts.instance, strategy);
+    let duration = opts.ticks as f64 * Params::default().ts_s();
+    let file = std::env::temp_dir().join(format!(
+        "levsim-bench-{}-{strategy}.mcap",
+        std::process::id()
+    ));
+    let mut procs = Vec::new();
+    if record {
+        procs.push(spawn(
+            "recorder",
+            Command::new(sibling("levsim-recorder"))
+                .args(["--instance", &instance, "--force", "--output"])
+                .arg(&file)
+                .stdout(Stdio::null())
+                .stderr(Stdio::null()),
+        )?);
+    }
+    procs.push(spawn(
+        "controller",
+        Command::new(sibling("levsim-controller"))
+            .args([
+                "--instance",
+                &instance,
+                "--quiet",
+                "--spin-us",
+                &ctrl_spin_us.to_string(),
+            ])
+            .stdout(Stdio::null()),
+    )?);
+    let mut hog = if load { Some(cpu_hog()?) } else { None };
+    let plant = spawn(
+        "plant",
+        Command::new(sibling("levsim-plant"))
+            .args([
+                "--instance",
+                &instance,
+                "--duration",
+                &duration.to_string(),
+                "--json",
+                "--quiet",
+            ])
+            .args([
+                "--spin-us",
+                &plant_spin_us.to_string(),
+                "--min-subscribers",
+                &(1 + usize::from(record)).to_string(),
+            ])
+            .stdout(Stdio::piped()),
+    )?;
+    let mut plant = plant;
+    let mut stdout = Vec::new();
+    if let Some(mut o) = plant.child.stdout.take() {
+        use std::io::Read;
+        o.read_to_end(&mut stdout).context("plant output")?;
+    }
+    let plant_wall = plant.started.elapsed().as_secs_f64();
+    let plant_cpu = reap_cpu_s(&mut plant.child);
+    if let Some(h) = &mut hog {
+        let _ = h.kill();
+        let _ = h.wait();
+    }
+    if !plant_cpu.is_some_and(|(_, ok)| ok) {
+        bail!("the plant failed (run levsim-plant by hand to see why)");
+    }
+    let sum: serde_json::Value = serde_json::from_slice(&stdout).context("plant summary")?;
+    let mut run = RealtimeRun {
+        strategy: strategy.into(),
+        ticks: opts.ticks,
+        ..Default::default()
+    };
+    let pct = |v: &serde_json::Value| Percentiles {
+        p50: v["p50"].as_f64().unwrap_or(0.0),
+        p99: v["p99"].as_f64().unwrap_or(0.0),
+        p999: v["p999"].as_f64().unwrap_or(0.0),
+        max: v["max"].as_f64().unwrap_or(0.0),
+    };
+    run.turnaround_us = pct(&sum["rtt_us"]);
+    run.lateness_us = pct(&sum["lateness_us"]);
+    let c = &sum["counters"];
+    run.missed = c["missed_commands"].as_u64().unwrap_or(0);
+    run.overruns = c["overruns"].as_u64().unwrap_or(0);
+    run.skipped = c["skipped_ticks"].as_u64().unwrap_or(0);
+    if let Some((cpu, _)) = plant_cpu {
+        run.cpu_percent
+            .insert("plant".into(), 100.0 * cpu / plant_wall.max(1e-9));
+    }
+    // the controller and recorder end by themselves after the end-of-run sample
+    for mut p in procs {
+        if let Some((cpu, _)) = reap_cpu_s(&mut p.child) {
+            let wall = p.started.elapsed().as_secs_f64();
+            run.cpu_percent
+                .insert(p.name.into(), 100.0 * cpu / wall.max(1e-9));
+        }
+    }
+    if record {
+        let info = crate::record::reader::read_recording(&file).map_err(anyhow::Error::msg)?;
+        let size = std::fs::metadata(&file).map(|m| m.len()).unwrap_or(0) as f64;
+        let drops = info
+            .zeta
+            .last()
+            .map_or(0, |z| z.seq + 1)
+            .saturating_sub(info.zeta.len() as u64);
+        let sim_s = duration.max(1e-9);
+        run.recorder = Some(RecorderFigures {
+            drops,
+            mb_per_s: size / 1e6 / sim_s,
+            mb_per_min: size / 1e6 / sim_s * 60.0,
+            messages: info.total_messages(),
+        });
+        let _ = std::fs::remove_file(&file);
+    }
+    Ok(run)
+}
+
+/// Mean cost of one engine step (after 100 warm-up steps).
+fn engine_cost(kind: EngineKind, sys: &CoupledSystem, steps: u64) -> EngineFigures {
+    let mut eng = build(kind, sys, None, &Initial::default());
+    let u = sys.trim_command();
+    for _ in 0..steps.min(100) {
+        eng.step(&u);
+    }
+    let t = Instant::now();
+    for _ in 0..steps {
+        eng.step(&u);
+    }
+    let per = t.elapsed().as_secs_f64() / steps as f64;
+    EngineFigures {
+        step_us: per * 1e6,
+        realtime_factor: sys.ts / per,
+        steps,
+    }
+}
+
+/// Lockstep speed with the controller in another process.
+fn lockstep_ipc(opts: &BenchOptions) -> anyhow::Result<f64> {
+    use anyhow::bail;
+    let instance = format!("{}-lockstep", opts.instance);
+    let duration = opts.lockstep_ticks as f64 * Params::default().ts_s();
+    let mut ctrl = Command::new(sibling("levsim-controller"))
+        .args(["--instance", &instance, "--quiet"])
+        .spawn()?;
+    let t = Instant::now();
+    let out = Command::new(sibling("levsim-plant"))
+        .args([
+            "--instance",
+            &instance,
+            "--lockstep",
+            "--duration",
+            &duration.to_string(),
+            "--json",
+            "--quiet",
+        ])
+        .output()?;
+    let _ = ctrl.wait();
+    if !out.status.success() {
+        bail!(
+            "lockstep plant failed: {}",
+            String::from_utf8_lossy(&out.stderr).trim()
+        );
+    }
+    let sum: serde_json::Value = serde_json::from_slice(&out.stdout)?;
+    let wall = sum["wall_s"].as_f64().unwrap_or(t.elapsed().as_secs_f64());
+    Ok(duration / wall)
+}
+
+/// Run every measurement.
+pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> anyhow::Result<BenchReport> {
+    let sys = CoupledSystem::new(&Params::default())?;
+    let mut rep = BenchReport {
+        ticks: opts.ticks,
+        ..Default::default()
+    };
+    progress(&format!(
+        "real-time run, {} ticks, recorder on, default strategy (sleep + 30/20 µs spin)",
+        opts.ticks
+    ));
+    let main = realtime_run(opts, "default", 30, 20, true, false)?;
+    rep.turnaround_us = main.turnaround_us;
+    rep.lateness_us = main.lateness_us;
+    rep.missed = main.missed;
+    rep.overruns = main.overruns;
+    rep.cpu_percent = main.cpu_percent.clone();
+    rep.recorder = main.recorder.clone().unwrap_or_default();
+    rep.runs.push(main);
+    if opts.strategies {
+        for (name, ps, cs) in [("events-only", 0, 0), ("long-spin", 120, 120)] {
+            progress(&format!(
+                "real-time run, {} ticks, recorder on, strategy {name}",
+                opts.ticks
+            ));
+            rep.runs
+                .push(realtime_run(opts, name, ps, cs, true, false)?);
+        }
+    }
+    if opts.with_load {
+        progress(&format!(
+            "real-time run, {} ticks, recorder on, a CPU-bound process running",
+            opts.ticks
+        ));
+        rep.runs.push(realtime_run(
+            opts,
+            "default-under-load",
+            30,
+            20,
+            true,
+            true,
+        )?);
+    }
+    progress("engine step costs");
+    for kind in [
+        EngineKind::Sampled,
+        EngineKind::Averaged,
+        EngineKind::Carrier,
+    ] {
+        let steps = if kind == EngineKind::Sampled {
+            opts.engine_steps
+        } else {
+            (opts.engine_steps / 10).max(10)
+        };
+        rep.engines
+            .insert(kind.name().into(), engine_cost(kind, &sys, steps));
+    }
+    progress(&format!(
+        "lockstep batch, {} ticks, over IPC and in process",
+        opts.lockstep_ticks
+    ));
+    rep.lockstep_realtime_factor
+        .insert("ipc".into(), lockstep_ipc(opts)?);
+    let mut ctrl = default_controller(&sys, &ControllerConfig::default());
+    let mut eng = build(EngineKind::Sampled, &sys, None, &Initial::default());
+    let t = Instant::now();
+    run_closed_loop(eng.as_mut(), &mut ctrl, opts.lockstep_ticks);
+    let wall = t.elapsed().as_secs_f64();
+    rep.lockstep_realtime_factor.insert(
+        "in_process".into(),
+        opts.lockstep_ticks as f64 * sys.ts / wall,
+    );
+    Ok(rep)
+}
+
+impl std::fmt::Display for BenchReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(
+            f,
+            "real-time runs ({} ticks each, sampled engine, recorder on)",
+            self.ticks
+        )?;
+        writeln!(
+            f,
+            "  {:<20} {:>9} {:>9} {:>9} {:>9}   {:>9} {:>9}  {:>6} {:>8}  cpu % (plant/ctrl/rec)",
+            "strategy",
+            "rtt p50",
+            "p99",
+            "p99.9",
+            "max µs",
+            "late p99",
+            "max µs",
+            "missed",
+            "overruns"
+        )?;
+        for r in &self.runs {
+            let cpu = |k: &str| {
+                r.cpu_percent
+                    .get(k)
+                    .map_or("-".to_string(), |v| format!("{v:.0}"))
+            };
+            writeln!(
+                f,
+                "  {:<20} {:>9.1} {:>9.1} {:>9.1} {:>9.1}   {:>9.1} {:>9.1}  {:>6} {:>8}  {}/{}/{}",
+                r.strategy,
+                r.turnaround_us.p50,
+                r.turnaround_us.p99,
+                r.turnaround_us.p999,
+                r.turnaround_us.max,
+                r.lateness_us.p99,
+                r.lateness_us.max,
+                r.missed,
+                r.overruns,
+                cpu("plant"),
+                cpu("controller"),
+                cpu("recorder")
+            )?;
+        }
+        writeln!(f, "engines (one step = one 200 µs DSP period)")?;
+        for (name, e) in &self.engines {
+            writeln!(
+                f,
+                "  {name:<9} {:>9.2} µs/step   real-time factor {:>8.1}  ({} steps)",
+                e.step_us, e.realtime_factor, e.steps
+            )?;
+        }
+        writeln!(
+            f,
+            "lockstep batch (sampled engine): ipc {:.1}× real time, in process {:.0}× real time",
+            self.lockstep_realtime_factor
+                .get("ipc")
+                .copied()
+                .unwrap_or(0.0),
+            self.lockstep_realtime_factor
+                .get("in_process")
+                .copied()
+                .unwrap_or(0.0)
+        )?;
+        let r = &self.recorder;
+        writeln!(f, "recorder (all topics at 5 kHz): {} drops, {:.2} MB/s = {:.0} MB per minute, {} messages", r.drops, r.mb_per_s, r.mb_per_min, r.messages)?;
+        Ok(())
+    }
+}
