@@ -1,12 +1,14 @@
 //! `levsim-controller`: the paper's reference controller as an independent process.
 use clap::Parser;
+use levsim::bridge::udp_transport::udp_transport;
 use levsim::control::config::ControllerConfig;
 use levsim::control::feedthrough::FirTaps;
 use levsim::control::reference::ReferenceController;
 use levsim::model::params::Params;
 use levsim::model::system::CoupledSystem;
-use levsim::runtime::controller::{run_controller, ControllerOptions};
+use levsim::runtime::controller::{run_controller, serve, ControllerOptions};
 use levsim::runtime::in_process::controller_setup;
+use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -42,6 +44,13 @@ struct Args {
     json: bool,
     #[arg(long)]
     quiet: bool,
+    /// Speak UDP instead of iceoryx2: receive ζ datagrams on this address (the bridge's
+    /// --peer) and answer each with a command datagram to its sender.
+    #[arg(long)]
+    udp: Option<SocketAddr>,
+    /// With --udp: send the commands here instead of to the sender of the ζ.
+    #[arg(long, requires = "udp")]
+    udp_peer: Option<SocketAddr>,
 }
 
 fn fail(m: impl std::fmt::Display) -> ! {
@@ -90,7 +99,13 @@ fn main() {
         ts: trim.ts,
         quiet: a.quiet,
     };
-    match run_controller(&opts, &mut ctrl, &stop) {
+    let result = match a.udp {
+        None => run_controller(&opts, &mut ctrl, &stop),
+        Some(bind) => udp_transport(bind, a.udp_peer).and_then(|(mut source, mut sink)| {
+            serve(&opts, &mut ctrl, &mut source, &mut sink, None, &stop)
+        }),
+    };
+    match result {
         Ok(sum) => {
             if a.json {
                 println!("{}", serde_json::to_string(&sum).unwrap_or_default());

@@ -55,6 +55,35 @@ impl CommandSink for Pub<U> {
     }
 }
 
+/// Where samples come from: the `zeta` service (or, for `--udp`, a socket).
+pub trait SampleSource {
+    /// The next ζ, waiting at most about `block` (after the schedule hint `expect_ns`, the
+    /// monotonic time the next sample is expected, and a spin of `spin_ns`). `None`: nothing
+    /// arrived in time.
+    fn next(
+        &mut self,
+        expect_ns: Option<u64>,
+        spin_ns: u64,
+        block: Duration,
+    ) -> Result<Option<SensorSample>, IpcError>;
+    /// Where the samples come from, for messages.
+    fn describe(&self) -> String;
+}
+
+impl SampleSource for Sub<Zeta> {
+    fn next(
+        &mut self,
+        expect_ns: Option<u64>,
+        spin_ns: u64,
+        block: Duration,
+    ) -> Result<Option<SensorSample>, IpcError> {
+        next_sample(self, expect_ns, spin_ns, block)
+    }
+    fn describe(&self) -> String {
+        self.service().to_string()
+    }
+}
+
 /// Wait for the next ζ: sleep until shortly before it is expected, spin briefly, then block.
 pub fn next_sample(
     sub: &Sub<Zeta>,
@@ -89,17 +118,17 @@ pub fn run_controller(
     stop: &AtomicBool,
 ) -> Result<ControllerSummary, IpcError> {
     let ipc = Ipc::new(&opts.instance, "levsim-controller")?;
-    let zeta = ipc.subscriber::<Zeta>()?;
+    let mut zeta = ipc.subscriber::<Zeta>()?;
     let mut u = ipc.publisher::<U>()?;
     let telemetry: Pub<Controller> = ipc.publisher::<Controller>()?;
-    serve(opts, ctrl, &zeta, &mut u, Some(&telemetry), stop)
+    serve(opts, ctrl, &mut zeta, &mut u, Some(&telemetry), stop)
 }
 
-/// The loop itself, generic over where commands go.
+/// The loop itself, generic over where samples come from and where commands go.
 pub fn serve(
     opts: &ControllerOptions,
     ctrl: &mut ReferenceController,
-    zeta: &Sub<Zeta>,
+    zeta: &mut dyn SampleSource,
     sink: &mut dyn CommandSink,
     telemetry: Option<&Pub<Controller>>,
     stop: &AtomicBool,
@@ -109,7 +138,7 @@ pub fn serve(
             eprintln!("levsim-controller: {m}");
         }
     };
-    say(format!("waiting for the plant on {}", zeta.service()));
+    say(format!("waiting for the plant on {}", zeta.describe()));
     let mut sum = ControllerSummary::default();
     let ts_ns = (opts.ts * 1e9) as u64;
     let mut last_seq: Option<u64> = None;
@@ -119,8 +148,7 @@ pub fn serve(
     while !stop.load(Ordering::Relaxed) {
         let expect =
             (last_seq.is_some() && !lockstep_like && !silent).then(|| last_arrival + ts_ns);
-        let Some(s) = next_sample(zeta, expect, opts.spin_us * 1000, Duration::from_millis(50))?
-        else {
+        let Some(s) = zeta.next(expect, opts.spin_us * 1000, Duration::from_millis(50))? else {
             if last_seq.is_some()
                 && !silent
                 && now_ns().saturating_sub(last_arrival) > (opts.watchdog_s * 1e9) as u64

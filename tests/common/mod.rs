@@ -21,6 +21,7 @@ pub fn bin(name: &str) -> Command {
         "levsim-plant" => env!("CARGO_BIN_EXE_levsim-plant"),
         "levsim-controller" => env!("CARGO_BIN_EXE_levsim-controller"),
         "levsim-recorder" => env!("CARGO_BIN_EXE_levsim-recorder"),
+        "levsim-bridge" => env!("CARGO_BIN_EXE_levsim-bridge"),
         other => panic!("unknown binary {other}"),
     };
     Command::new(path)

@@ -1,0 +1,69 @@
+//! `levsim-bridge`: connects an instance to a controller over UDP. Forwards each ζ as a
+//! SensorDatagram to the peer and publishes each valid CommandDatagram it receives as `u`.
+use clap::Parser;
+use levsim::bridge::relay::{run_bridge, BridgeOptions, DEFAULT_BIND, DEFAULT_PEER};
+use std::net::SocketAddr;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+#[derive(Parser)]
+#[command(
+    name = "levsim-bridge",
+    version,
+    about = "Connects a levsim instance to a controller over UDP (a DSP board, or `levsim-controller --udp`)"
+)]
+struct Args {
+    #[arg(long, default_value = "levsim")]
+    instance: String,
+    /// Address the command datagrams arrive on.
+    #[arg(long, default_value = DEFAULT_BIND)]
+    bind: SocketAddr,
+    /// Address of the controller the ζ datagrams go to.
+    #[arg(long, default_value = DEFAULT_PEER)]
+    peer: SocketAddr,
+    /// Keep running after the plant ends a run.
+    #[arg(long)]
+    persist: bool,
+    /// Print counts and UDP RTT on stderr every this many seconds (0: only at the end).
+    #[arg(long, default_value_t = 1.0)]
+    report: f64,
+    /// Print the end-of-run summary as JSON on stdout.
+    #[arg(long)]
+    json: bool,
+    #[arg(long)]
+    quiet: bool,
+}
+
+fn main() {
+    let a = Args::parse();
+    let stop = Arc::new(AtomicBool::new(false));
+    let s = stop.clone();
+    if let Err(e) = ctrlc::set_handler(move || s.store(true, Ordering::Relaxed)) {
+        eprintln!("levsim-bridge: cannot install the signal handler: {e}");
+        std::process::exit(2);
+    }
+    if !(a.report.is_finite() && a.report >= 0.0) {
+        eprintln!("levsim-bridge: --report must be a number of seconds ≥ 0");
+        std::process::exit(2);
+    }
+    let opts = BridgeOptions {
+        instance: a.instance,
+        bind: a.bind,
+        peer: a.peer,
+        persist: a.persist,
+        report_s: a.report,
+        quiet: a.quiet,
+        ..BridgeOptions::default()
+    };
+    match run_bridge(&opts, &stop) {
+        Ok(sum) => {
+            if a.json {
+                println!("{}", serde_json::to_string(&sum).unwrap_or_default());
+            }
+        }
+        Err(e) => {
+            eprintln!("levsim-bridge: {e}");
+            std::process::exit(1);
+        }
+    }
+}

@@ -1,0 +1,420 @@
+//! `levsim-bridge`: an instance's `zeta` → UDP [`SensorDatagram`]s to a peer; UDP
+//! [`CommandDatagram`]s on the bind address → the instance's `u` (the bridge is its one `u`
+//! publisher). Every bad datagram is dropped and counted; the UDP round trip is measured.
+//!
+//! Two threads, both blocking (no spinning): the main thread waits on the `zeta` event and
+//! forwards; the socket thread blocks in `recv_from` (short timeout) and publishes `u` from its
+//! own iceoryx2 node (ports are `!Send`, so each thread owns its node).
+use super::datagram::{CommandDatagram, DecodeError, SensorDatagram};
+use crate::ipc::clock::now_ns;
+use crate::ipc::messages::{ActuatorCommand, FLAG_END_OF_RUN};
+use crate::ipc::services::{Ipc, IpcError, Zeta, U};
+use crate::runtime::plant::Percentiles;
+use hdrhistogram::Histogram;
+use std::collections::VecDeque;
+use std::net::{SocketAddr, UdpSocket};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Mutex;
+use std::time::Duration;
+
+/// Default address the bridge receives commands on.
+pub const DEFAULT_BIND: &str = "127.0.0.1:47001";
+/// Default address of the controller the bridge sends ζ to.
+pub const DEFAULT_PEER: &str = "127.0.0.1:47002";
+/// How many forwarded ζ a command may answer (≈ 13 ms at 5 kHz); older answers are dropped.
+pub const RECENT: usize = 64;
+
+/// Options of one bridge run.
+#[derive(Debug, Clone)]
+pub struct BridgeOptions {
+    pub instance: String,
+    pub bind: SocketAddr,
+    pub peer: SocketAddr,
+    /// Keep running after the end of a run (a plant may start again).
+    pub persist: bool,
+    /// Print counts and RTT on stderr this often (s); 0 disables.
+    pub report_s: f64,
+    /// After forwarding the end-of-run ζ, give up waiting for its answer after this long (s).
+    pub end_timeout_s: f64,
+    pub quiet: bool,
+}
+
+impl Default for BridgeOptions {
+    fn default() -> Self {
+        Self {
+            instance: "levsim".into(),
+            bind: DEFAULT_BIND.parse().expect("valid address"),
+            peer: DEFAULT_PEER.parse().expect("valid address"),
+            persist: false,
+            report_s: 1.0,
+            end_timeout_s: 1.0,
+            quiet: false,
+        }
+    }
+}
+
+/// A bridge that could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum BridgeError {
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    #[error("cannot bind UDP {addr}: {cause}")]
+    Bind { addr: SocketAddr, cause: String },
+    #[error("UDP socket: {0}")]
+    Socket(String),
+}
+
+/// Datagrams dropped, by cause.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct Dropped {
+    pub wrong_size: u64,
+    pub wrong_magic: u64,
+    pub non_finite: u64,
+    /// seq ≤ the last published seq (a duplicate or an answer overtaken by a newer one).
+    pub stale_seq: u64,
+    /// seq answers no ζ forwarded among the last [`RECENT`].
+    pub unknown_seq: u64,
+}
+
+impl Dropped {
+    pub fn total(&self) -> u64 {
+        self.wrong_size + self.wrong_magic + self.non_finite + self.stale_seq + self.unknown_seq
+    }
+}
+
+/// Why a well-formed command was refused.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SeqRefusal {
+    Stale,
+    Unknown,
+}
+
+/// Which ζ were forwarded recently and which seq was published last.
+#[derive(Debug, Clone, Default)]
+pub struct SeqTracker {
+    /// (seq, forward time ns), oldest first.
+    recent: VecDeque<(u64, u64)>,
+    last_published: Option<u64>,
+    last_forwarded: Option<u64>,
+}
+
+impl SeqTracker {
+    /// Notes a forwarded ζ. A seq that does not increase means the plant started a new run:
+    /// the history is forgotten.
+    pub fn forwarded(&mut self, seq: u64, at_ns: u64) {
+        if self.last_forwarded.is_some_and(|l| seq <= l) {
+            self.recent.clear();
+            self.last_published = None;
+        }
+        self.last_forwarded = Some(seq);
+        if self.recent.len() == RECENT {
+            self.recent.pop_front();
+        }
+        self.recent.push_back((seq, at_ns));
+    }
+
+    /// Accepts a command answering `seq`: returns when its ζ was forwarded.
+    pub fn accept(&mut self, seq: u64) -> Result<u64, SeqRefusal> {
+        if self.last_published.is_some_and(|l| seq <= l) {
+            return Err(SeqRefusal::Stale);
+        }
+        let at = self
+            .recent
+            .iter()
+            .rev()
+            .find(|(s, _)| *s == seq)
+            .map(|(_, t)| *t)
+            .ok_or(SeqRefusal::Unknown)?;
+        self.last_published = Some(seq);
+        Ok(at)
+    }
+}
+
+/// The end-of-run summary (`--json`).
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct BridgeSummary {
+    pub instance: String,
+    pub bind: String,
+    pub peer: String,
+    /// ζ forwarded as datagrams.
+    pub forwarded: u64,
+    /// Commands published on `u`.
+    pub published: u64,
+    pub dropped: Dropped,
+    pub dropped_total: u64,
+    /// UDP send or receive errors (e.g. ICMP port unreachable while no controller listens).
+    pub socket_errors: u64,
+    /// The end-of-run ζ was forwarded (and, unless `end_unanswered`, answered).
+    pub end_of_run: bool,
+    pub end_unanswered: bool,
+    /// ζ forwarded → matching command received (µs), over the whole run.
+    pub rtt_us: Percentiles,
+    pub rtt_count: u64,
+}
+
+/// What both threads share.
+struct Shared {
+    tracker: SeqTracker,
+    sum: BridgeSummary,
+    rtt: Histogram<u64>,
+    /// seq of the end-of-run ζ forwarded, not yet answered.
+    end_seq: Option<u64>,
+    /// The end-of-run ζ was answered.
+    end_answered: bool,
+}
+
+impl Shared {
+    fn summary(&self) -> BridgeSummary {
+        let mut s = self.sum.clone();
+        s.dropped_total = s.dropped.total();
+        s.rtt_us = Percentiles::of(&self.rtt);
+        s.rtt_count = self.rtt.len();
+        s
+    }
+}
+
+fn lock(m: &Mutex<Shared>) -> std::sync::MutexGuard<'_, Shared> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// One line of counts and RTT, for stderr.
+pub fn report_line(s: &BridgeSummary) -> String {
+    let d = &s.dropped;
+    format!(
+        "forwarded {}, published {}, dropped {} (size {}, magic {}, non-finite {}, stale {}, unknown seq {}), socket errors {}; UDP RTT p50 {:.1} µs p99 {:.1} µs max {:.1} µs",
+        s.forwarded, s.published, s.dropped_total, d.wrong_size, d.wrong_magic, d.non_finite,
+        d.stale_seq, d.unknown_seq, s.socket_errors, s.rtt_us.p50, s.rtt_us.p99, s.rtt_us.max
+    )
+}
+
+/// Runs the bridge until `stop` is set or (unless `persist`) the end-of-run ζ is answered.
+pub fn run_bridge(opts: &BridgeOptions, stop: &AtomicBool) -> Result<BridgeSummary, BridgeError> {
+    let say = |m: String| {
+        if !opts.quiet {
+            eprintln!("levsim-bridge: {m}");
+        }
+    };
+    let socket = UdpSocket::bind(opts.bind).map_err(|e| BridgeError::Bind {
+        addr: opts.bind,
+        cause: e.to_string(),
+    })?;
+    let rx_socket = socket
+        .try_clone()
+        .map_err(|e| BridgeError::Socket(e.to_string()))?;
+    rx_socket
+        .set_read_timeout(Some(Duration::from_millis(20)))
+        .map_err(|e| BridgeError::Socket(e.to_string()))?;
+    let ipc = Ipc::new(&opts.instance, "levsim-bridge")?;
+    let zeta = ipc.subscriber::<Zeta>()?;
+    let shared = Mutex::new(Shared {
+        tracker: SeqTracker::default(),
+        sum: BridgeSummary {
+            instance: opts.instance.clone(),
+            bind: opts.bind.to_string(),
+            peer: opts.peer.to_string(),
+            ..Default::default()
+        },
+        rtt: Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("valid histogram bounds"),
+        end_seq: None,
+        end_answered: false,
+    });
+    let quit = AtomicBool::new(false);
+    std::thread::scope(|scope| -> Result<(), BridgeError> {
+        let (ready_tx, ready_rx) = std::sync::mpsc::channel::<Result<(), IpcError>>();
+        let rx = scope.spawn(|| receive_commands(opts, &rx_socket, &shared, &quit, ready_tx));
+        let started = ready_rx
+            .recv()
+            .unwrap_or_else(|_| Err(IpcError::NodeList("the socket thread ended".into())));
+        if let Err(e) = started {
+            quit.store(true, Ordering::Relaxed);
+            let _ = rx.join();
+            return Err(e.into());
+        }
+        say(format!(
+            "{} → UDP {}; UDP {} → {}",
+            zeta.service(),
+            opts.peer,
+            opts.bind,
+            crate::ipc::services::service_name(&opts.instance, "u")
+        ));
+        let result = forward_samples(opts, &socket, &zeta, &shared, stop, &say);
+        quit.store(true, Ordering::Relaxed);
+        let _ = rx.join();
+        result
+    })?;
+    let s = lock(&shared).summary();
+    say(format!("final: {}", report_line(&s)));
+    Ok(s)
+}
+
+/// Main thread: block on the `zeta` event, forward every sample to the peer.
+fn forward_samples(
+    opts: &BridgeOptions,
+    socket: &UdpSocket,
+    zeta: &crate::ipc::services::Sub<Zeta>,
+    shared: &Mutex<Shared>,
+    stop: &AtomicBool,
+    say: &dyn Fn(String),
+) -> Result<(), BridgeError> {
+    let report_ns = (opts.report_s * 1e9) as u64;
+    let mut next_report = now_ns() + report_ns;
+    let mut end_at: Option<u64> = None;
+    while !stop.load(Ordering::Relaxed) {
+        zeta.wait(Duration::from_millis(20))?;
+        while let Some(s) = zeta.try_recv()? {
+            let bytes = SensorDatagram::from(&s).encode();
+            let now = now_ns();
+            {
+                let mut sh = lock(shared);
+                sh.tracker.forwarded(s.seq, now);
+                if s.seq == 0 || sh.end_answered {
+                    // a (new) run starts
+                    sh.end_seq = None;
+                    sh.end_answered = false;
+                    end_at = None;
+                }
+                sh.sum.forwarded += 1;
+                if s.flags & FLAG_END_OF_RUN != 0 {
+                    sh.end_seq = Some(s.seq);
+                    sh.sum.end_of_run = true;
+                    end_at = Some(now);
+                }
+            }
+            if socket.send_to(&bytes, opts.peer).is_err() {
+                lock(shared).sum.socket_errors += 1;
+            }
+        }
+        let now = now_ns();
+        if let Some(t) = end_at {
+            let answered = lock(shared).end_answered;
+            if answered || now.saturating_sub(t) > (opts.end_timeout_s * 1e9) as u64 {
+                if !answered {
+                    lock(shared).sum.end_unanswered = true;
+                    say("the end-of-run ζ was not answered in time".into());
+                }
+                if !opts.persist {
+                    say("end of run".into());
+                    break;
+                }
+                end_at = None;
+            }
+        }
+        if report_ns > 0 && now >= next_report {
+            next_report = now + report_ns;
+            let s = lock(shared).summary();
+            say(report_line(&s));
+        }
+    }
+    Ok(())
+}
+
+/// Socket thread: own the `u` publisher, receive, check, publish.
+fn receive_commands(
+    opts: &BridgeOptions,
+    socket: &UdpSocket,
+    shared: &Mutex<Shared>,
+    quit: &AtomicBool,
+    ready: std::sync::mpsc::Sender<Result<(), IpcError>>,
+) {
+    let ports = Ipc::new(&opts.instance, "levsim-bridge-u").and_then(|ipc| {
+        let u = ipc.publisher::<U>()?;
+        Ok((ipc, u))
+    });
+    let (_ipc, u) = match ports {
+        Ok(p) => {
+            let _ = ready.send(Ok(()));
+            p
+        }
+        Err(e) => {
+            let _ = ready.send(Err(e));
+            return;
+        }
+    };
+    let mut buf = [0u8; 2048];
+    while !quit.load(Ordering::Relaxed) {
+        let n = match socket.recv_from(&mut buf) {
+            Ok((n, _from)) => n,
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock
+                        | std::io::ErrorKind::TimedOut
+                        | std::io::ErrorKind::Interrupted
+                ) =>
+            {
+                continue
+            }
+            Err(_) => {
+                lock(shared).sum.socket_errors += 1;
+                continue;
+            }
+        };
+        let now = now_ns();
+        let decoded = CommandDatagram::decode(&buf[..n]);
+        let mut sh = lock(shared);
+        let cmd = match decoded {
+            Ok(c) => c,
+            Err(e) => {
+                let d = &mut sh.sum.dropped;
+                match e {
+                    DecodeError::WrongSize { .. } => d.wrong_size += 1,
+                    DecodeError::WrongMagic { .. } => d.wrong_magic += 1,
+                    DecodeError::NonFinite { .. } => d.non_finite += 1,
+                }
+                continue;
+            }
+        };
+        match sh.tracker.accept(cmd.seq) {
+            Ok(sent) => {
+                let _ = sh.rtt.record(now.saturating_sub(sent).max(1));
+                if u.send(&ActuatorCommand::from(&cmd)).is_ok() {
+                    sh.sum.published += 1;
+                } else {
+                    sh.sum.socket_errors += 1;
+                }
+                if sh.end_seq == Some(cmd.seq) {
+                    sh.end_answered = true;
+                }
+            }
+            Err(SeqRefusal::Stale) => sh.sum.dropped.stale_seq += 1,
+            Err(SeqRefusal::Unknown) => sh.sum.dropped.unknown_seq += 1,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tracker_accepts_each_forwarded_seq_once_and_in_order() {
+        let mut t = SeqTracker::default();
+        for s in 0..5 {
+            t.forwarded(s, 100 + s);
+        }
+        assert_eq!(t.accept(2), Ok(102));
+        assert_eq!(t.accept(2), Err(SeqRefusal::Stale), "duplicate");
+        assert_eq!(t.accept(1), Err(SeqRefusal::Stale), "older than published");
+        assert_eq!(t.accept(9), Err(SeqRefusal::Unknown), "never forwarded");
+        assert_eq!(t.accept(4), Ok(104));
+    }
+
+    #[test]
+    fn tracker_forgets_answers_older_than_the_window() {
+        let mut t = SeqTracker::default();
+        for s in 0..(RECENT as u64 + 10) {
+            t.forwarded(s, s);
+        }
+        assert_eq!(t.accept(3), Err(SeqRefusal::Unknown));
+        assert_eq!(t.accept(RECENT as u64 + 9), Ok(RECENT as u64 + 9));
+    }
+
+    #[test]
+    fn tracker_restarts_with_a_new_run() {
+        let mut t = SeqTracker::default();
+        t.forwarded(10, 1);
+        assert_eq!(t.accept(10), Ok(1));
+        t.forwarded(0, 2);
+        assert_eq!(t.accept(0), Ok(2));
+    }
+}

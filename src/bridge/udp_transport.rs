@@ -1,0 +1,129 @@
+//! The controller's UDP transport (`levsim-controller --udp ADDR`): ζ arrive as
+//! [`SensorDatagram`]s on a bound socket, commands go back as [`CommandDatagram`]s to the
+//! sender (or to a fixed peer). Plugs into [`crate::runtime::controller::serve`] in place of
+//! the iceoryx2 ports.
+use super::datagram::{CommandDatagram, SensorDatagram};
+use crate::ipc::messages::{ActuatorCommand, SensorSample};
+use crate::ipc::services::IpcError;
+use crate::runtime::controller::{CommandSink, SampleSource};
+use std::cell::Cell;
+use std::net::{SocketAddr, UdpSocket};
+use std::rc::Rc;
+use std::time::Duration;
+
+/// Receives ζ datagrams; malformed ones are skipped and counted.
+pub struct UdpSource {
+    socket: UdpSocket,
+    /// Where the last valid ζ came from (the sink answers there).
+    sender: Rc<Cell<Option<SocketAddr>>>,
+    /// Datagrams that were not a valid [`SensorDatagram`].
+    pub malformed: u64,
+    timeout: Option<Duration>,
+}
+
+/// Sends command datagrams to the fixed peer or, without one, to the sender of the last ζ.
+pub struct UdpSink {
+    socket: UdpSocket,
+    sender: Rc<Cell<Option<SocketAddr>>>,
+    peer: Option<SocketAddr>,
+}
+
+fn io_error(addr: &str, op: &'static str, e: std::io::Error) -> IpcError {
+    IpcError::Transfer {
+        service: format!("udp {addr}"),
+        op,
+        cause: e.to_string(),
+    }
+}
+
+/// Binds `bind` and returns the two halves of the transport.
+pub fn udp_transport(
+    bind: SocketAddr,
+    peer: Option<SocketAddr>,
+) -> Result<(UdpSource, UdpSink), IpcError> {
+    let name = bind.to_string();
+    let socket = UdpSocket::bind(bind).map_err(|e| io_error(&name, "bind", e))?;
+    let tx = socket
+        .try_clone()
+        .map_err(|e| io_error(&name, "clone", e))?;
+    let sender = Rc::new(Cell::new(None));
+    Ok((
+        UdpSource {
+            socket,
+            sender: sender.clone(),
+            malformed: 0,
+            timeout: None,
+        },
+        UdpSink {
+            socket: tx,
+            sender,
+            peer,
+        },
+    ))
+}
+
+impl SampleSource for UdpSource {
+    /// Blocks in `recv_from` (the kernel wakes us); the schedule hints are not needed.
+    fn next(
+        &mut self,
+        _expect_ns: Option<u64>,
+        _spin_ns: u64,
+        block: Duration,
+    ) -> Result<Option<SensorSample>, IpcError> {
+        let block = block.max(Duration::from_millis(1));
+        if self.timeout != Some(block) {
+            self.socket
+                .set_read_timeout(Some(block))
+                .map_err(|e| io_error(&self.describe(), "set_read_timeout", e))?;
+            self.timeout = Some(block);
+        }
+        let mut buf = [0u8; 2048];
+        loop {
+            match self.socket.recv_from(&mut buf) {
+                Ok((n, from)) => match SensorDatagram::decode(&buf[..n]) {
+                    Ok(d) => {
+                        self.sender.set(Some(from));
+                        return Ok(Some(SensorSample::from(&d)));
+                    }
+                    // skip it and keep waiting for a valid one
+                    Err(_) => self.malformed += 1,
+                },
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        std::io::ErrorKind::WouldBlock
+                            | std::io::ErrorKind::TimedOut
+                            | std::io::ErrorKind::Interrupted
+                    ) =>
+                {
+                    return Ok(None)
+                }
+                // e.g. ICMP port unreachable from an earlier send: not fatal
+                Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => return Ok(None),
+                Err(e) => return Err(io_error(&self.describe(), "recv", e)),
+            }
+        }
+    }
+
+    fn describe(&self) -> String {
+        match self.socket.local_addr() {
+            Ok(a) => format!("udp {a}"),
+            Err(_) => "udp".into(),
+        }
+    }
+}
+
+impl CommandSink for UdpSink {
+    fn send(&mut self, cmd: &ActuatorCommand) -> Result<(), IpcError> {
+        let Some(to) = self.peer.or(self.sender.get()) else {
+            return Ok(());
+        };
+        let bytes = CommandDatagram::from(cmd).encode();
+        match self.socket.send_to(&bytes, to) {
+            Ok(_) => Ok(()),
+            // the bridge went away; the watchdog reports the silence
+            Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => Ok(()),
+            Err(e) => Err(io_error(&to.to_string(), "send", e)),
+        }
+    }
+}
