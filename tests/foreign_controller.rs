@@ -358,3 +358,22 @@ fn the_python_controller_keeps_the_disk_levitated_through_the_pulse_experiment()
     assert!(peak > 1e-7, "the z pulse shows: peak {peak}");
     assert_levitated(&z, 30_000, true);
 }
+
+#[test]
+fn the_bridge_is_refused_when_a_controller_is_already_connected() {
+    let _serial = serial();
+    let inst = instance("bridge_second");
+    let ipc = Ipc::new(&inst, "test").unwrap();
+    let _first_controller = ipc.publisher::<U>().unwrap();
+    let out = bin("levsim-bridge")
+        .args(["--instance", &inst, "--bind", "127.0.0.1:0"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = text(&out.stderr);
+    assert!(
+        err.contains("another controller is already connected"),
+        "{err}"
+    );
+    assert!(!err.contains("panicked"), "{err}");
+}

@@ -198,6 +198,7 @@ pub fn run_bridge(opts: &BridgeOptions, stop: &AtomicBool) -> Result<BridgeSumma
         addr: opts.bind,
         cause: e.to_string(),
     })?;
+    let bound = socket.local_addr().unwrap_or(opts.bind);
     let rx_socket = socket
         .try_clone()
         .map_err(|e| BridgeError::Socket(e.to_string()))?;
@@ -210,7 +211,7 @@ pub fn run_bridge(opts: &BridgeOptions, stop: &AtomicBool) -> Result<BridgeSumma
         tracker: SeqTracker::default(),
         sum: BridgeSummary {
             instance: opts.instance.clone(),
-            bind: opts.bind.to_string(),
+            bind: bound.to_string(),
             peer: opts.peer.to_string(),
             ..Default::default()
         },
@@ -234,7 +235,7 @@ pub fn run_bridge(opts: &BridgeOptions, stop: &AtomicBool) -> Result<BridgeSumma
             "{} → UDP {}; UDP {} → {}",
             zeta.service(),
             opts.peer,
-            opts.bind,
+            bound,
             crate::ipc::services::service_name(&opts.instance, "u")
         ));
         let result = forward_samples(opts, &socket, &zeta, &shared, stop, &say);
