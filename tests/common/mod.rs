@@ -22,6 +22,7 @@ pub fn bin(name: &str) -> Command {
         "levsim-controller" => env!("CARGO_BIN_EXE_levsim-controller"),
         "levsim-recorder" => env!("CARGO_BIN_EXE_levsim-recorder"),
         "levsim-replay" => env!("CARGO_BIN_EXE_levsim-replay"),
+        "levsim-bridge" => env!("CARGO_BIN_EXE_levsim-bridge"),
         other => panic!("unknown binary {other}"),
     };
     Command::new(path)
