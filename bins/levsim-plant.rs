@@ -69,7 +69,12 @@ struct Args {
 }
 
 fn main() {
-    let a = Args::parse();
+    cli_main(std::env::args().collect());
+}
+
+/// The whole program for an argument vector (also run as `levsim __plant`).
+pub fn cli_main(argv: Vec<String>) {
+    let a = Args::parse_from(argv);
     let stop = Arc::new(AtomicBool::new(false));
     let s = stop.clone();
     if let Err(e) = ctrlc::set_handler(move || s.store(true, Ordering::Relaxed)) {

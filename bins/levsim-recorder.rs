@@ -96,7 +96,12 @@ fn config(args: &Args) -> Result<RecorderConfig, String> {
 }
 
 fn main() -> ExitCode {
-    let args = Args::parse();
+    cli_main(std::env::args().collect())
+}
+
+/// The whole program for an argument vector (also run as `levsim __recorder`).
+pub fn cli_main(argv: Vec<String>) -> ExitCode {
+    let args = Args::parse_from(argv);
     let cfg = match config(&args) {
         Ok(c) => c,
         Err(e) => {

@@ -4,7 +4,7 @@
 //! (plant, controller, recorder), the lockstep batch speed over IPC and in process, the
 //! engine step costs, and the recorder's throughput.
 use super::in_process::{default_controller, run_closed_loop};
-use super::launcher::sibling;
+use super::launcher::program;
 use super::plant::Percentiles;
 use crate::control::config::ControllerConfig;
 use crate::engine::{build, EngineKind, Initial};
@@ -140,7 +140,7 @@ pub fn realtime_run(
     if record {
         procs.push(spawn(
             "recorder",
-            Command::new(sibling("levsim-recorder"))
+            program("levsim-recorder")
                 .args(["--instance", &instance, "--force", "--output"])
                 .arg(&file)
                 .stdout(Stdio::null())
@@ -149,7 +149,7 @@ pub fn realtime_run(
     }
     procs.push(spawn(
         "controller",
-        Command::new(sibling("levsim-controller"))
+        program("levsim-controller")
             .args([
                 "--instance",
                 &instance,
@@ -162,7 +162,7 @@ pub fn realtime_run(
     let mut hog = if load { Some(cpu_hog()?) } else { None };
     let plant = spawn(
         "plant",
-        Command::new(sibling("levsim-plant"))
+        program("levsim-plant")
             .args([
                 "--instance",
                 &instance,
@@ -268,11 +268,11 @@ fn lockstep_ipc(opts: &BenchOptions) -> anyhow::Result<f64> {
     use anyhow::bail;
     let instance = format!("{}-lockstep", opts.instance);
     let duration = opts.lockstep_ticks as f64 * Params::default().ts_s();
-    let mut ctrl = Command::new(sibling("levsim-controller"))
+    let mut ctrl = program("levsim-controller")
         .args(["--instance", &instance, "--quiet"])
         .spawn()?;
     let t = Instant::now();
-    let out = Command::new(sibling("levsim-plant"))
+    let out = program("levsim-plant")
         .args([
             "--instance",
             &instance,

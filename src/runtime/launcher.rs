@@ -81,6 +81,18 @@ impl From<&PlantStatus> for StatusView {
     }
 }
 
+/// A command that runs the levsim program `name` (`levsim-plant`, …): the sibling executable
+/// if it was built, otherwise the running `levsim` with the hidden `__plant`-style subcommand.
+pub fn program(name: &str) -> Command {
+    let path = sibling(name);
+    if path.exists() {
+        return Command::new(path);
+    }
+    let mut c = Command::new(std::env::current_exe().unwrap_or_else(|_| PathBuf::from("levsim")));
+    c.arg(format!("__{}", name.trim_start_matches("levsim-")));
+    c
+}
+
 /// The sibling executable `name` next to the running one.
 pub fn sibling(name: &str) -> PathBuf {
     let exe = std::env::current_exe().unwrap_or_else(|_| PathBuf::from(name));
@@ -93,22 +105,44 @@ pub fn sibling(name: &str) -> PathBuf {
     dir.parent().map(|p| p.join(name)).unwrap_or(cand)
 }
 
-/// Write a config to a temporary file so the recorder can attach the effective values.
-fn effective_config(
-    given: &Option<PathBuf>,
-    text: String,
-    stem: &str,
-    instance: &str,
-) -> std::io::Result<PathBuf> {
-    if let Some(p) = given {
-        return Ok(p.clone());
+/// The config file handed to the children: the user's, or the effective values written to a
+/// temporary file (removed when dropped) so the recorder can attach them.
+struct ConfigFile {
+    path: PathBuf,
+    temporary: bool,
+}
+
+impl ConfigFile {
+    fn new(
+        given: &Option<PathBuf>,
+        text: String,
+        stem: &str,
+        instance: &str,
+    ) -> std::io::Result<Self> {
+        if let Some(p) = given {
+            return Ok(Self {
+                path: p.clone(),
+                temporary: false,
+            });
+        }
+        let path = std::env::temp_dir().join(format!(
+            "levsim-{instance}-{}-{stem}.toml",
+            std::process::id()
+        ));
+        std::fs::write(&path, text)?;
+        Ok(Self {
+            path,
+            temporary: true,
+        })
     }
-    let p = std::env::temp_dir().join(format!(
-        "levsim-{instance}-{}-{stem}.toml",
-        std::process::id()
-    ));
-    std::fs::write(&p, text)?;
-    Ok(p)
+}
+
+impl Drop for ConfigFile {
+    fn drop(&mut self) {
+        if self.temporary {
+            let _ = std::fs::remove_file(&self.path);
+        }
+    }
 }
 
 struct Children(Vec<(&'static str, Child)>);
@@ -160,7 +194,8 @@ impl Tracker {
             if v > self.peak[i] {
                 self.peak[i] = v;
             }
-            if v > 0.1 * self.peak[i] {
+            // settled: within 10 % of the peak, or below 1 nm / 1 nrad
+            if v > (0.1 * self.peak[i]).max(1e-3) {
                 self.last_exceed[i] = ts;
             }
         }
@@ -183,7 +218,14 @@ fn drain(
     last: &mut Option<PlantStatus>,
 ) {
     let _ = truth.drain(|t| tr.add(&t));
-    let _ = status.drain(|s| *last = Some(s));
+    let _ = status.drain(|mut s| {
+        // the final status may cover a short, empty interval: keep the last percentiles
+        if let Some(l) = last.filter(|_| s.rtt_p99_ns == 0) {
+            (s.rtt_p50_ns, s.rtt_p99_ns, s.rtt_p999_ns, s.rtt_max_ns) =
+                (l.rtt_p50_ns, l.rtt_p99_ns, l.rtt_p999_ns, l.rtt_max_ns);
+        }
+        *last = Some(s);
+    });
 }
 
 /// Run plant, controller and (optionally) recorder; returns the summary or the first failure.
@@ -191,18 +233,19 @@ pub fn run(opts: &RunOptions, stop: &AtomicBool) -> anyhow::Result<RunSummary> {
     use anyhow::{bail, Context};
     let params = Params::load(opts.plant_config.as_deref())?;
     let ctrl_cfg = ControllerConfig::load(opts.controller_config.as_deref())?;
-    let plant_cfg = effective_config(
+    let plant_file = ConfigFile::new(
         &opts.plant_config,
         toml::to_string(&params)?,
         "plant",
         &opts.instance,
     )?;
-    let ctrl_path = effective_config(
+    let ctrl_file = ConfigFile::new(
         &opts.controller_config,
         toml::to_string(&ctrl_cfg)?,
         "controller",
         &opts.instance,
     )?;
+    let (plant_cfg, ctrl_path) = (&plant_file.path, &ctrl_file.path);
     let ipc = Ipc::new(&opts.instance, "levsim-run")?;
     ipc.cleanup_stale()?;
     let truth = ipc.subscriber::<Truth>()?;
@@ -214,7 +257,7 @@ pub fn run(opts: &RunOptions, stop: &AtomicBool) -> anyhow::Result<RunSummary> {
             std::fs::create_dir_all(dir)
                 .with_context(|| format!("cannot create {}", dir.display()))?;
         }
-        let mut c = Command::new(sibling("levsim-recorder"));
+        let mut c = program("levsim-recorder");
         c.args(["--instance", &opts.instance, "--force", "--output"])
             .arg(rec);
         c.arg("--plant-config")
@@ -239,7 +282,7 @@ pub fn run(opts: &RunOptions, stop: &AtomicBool) -> anyhow::Result<RunSummary> {
             c.spawn().context("cannot start levsim-recorder")?,
         ));
     }
-    let mut c = Command::new(sibling("levsim-controller"));
+    let mut c = program("levsim-controller");
     c.args(["--instance", &opts.instance])
         .arg("--config")
         .arg(&ctrl_path)
@@ -250,7 +293,7 @@ pub fn run(opts: &RunOptions, stop: &AtomicBool) -> anyhow::Result<RunSummary> {
         "controller",
         c.spawn().context("cannot start levsim-controller")?,
     ));
-    let mut c = Command::new(sibling("levsim-plant"));
+    let mut c = program("levsim-plant");
     c.args([
         "--instance",
         &opts.instance,
