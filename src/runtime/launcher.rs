@@ -261,9 +261,9 @@ pub fn run(opts: &RunOptions, stop: &AtomicBool) -> anyhow::Result<RunSummary> {
         c.args(["--instance", &opts.instance, "--force", "--output"])
             .arg(rec);
         c.arg("--plant-config")
-            .arg(&plant_cfg)
+            .arg(plant_cfg)
             .arg("--controller-config")
-            .arg(&ctrl_path);
+            .arg(ctrl_path);
         c.args([
             "--meta",
             &format!("engine={}", opts.engine.name()),
@@ -285,9 +285,9 @@ pub fn run(opts: &RunOptions, stop: &AtomicBool) -> anyhow::Result<RunSummary> {
     let mut c = program("levsim-controller");
     c.args(["--instance", &opts.instance])
         .arg("--config")
-        .arg(&ctrl_path)
+        .arg(ctrl_path)
         .arg("--plant-config")
-        .arg(&plant_cfg)
+        .arg(plant_cfg)
         .args(quiet);
     kids.0.push((
         "controller",
@@ -303,7 +303,7 @@ pub fn run(opts: &RunOptions, stop: &AtomicBool) -> anyhow::Result<RunSummary> {
         &opts.duration_s.to_string(),
     ]);
     c.arg("--config")
-        .arg(&plant_cfg)
+        .arg(plant_cfg)
         .args(["--initial", &opts.initial]);
     c.args([
         "--min-subscribers",
