@@ -4,9 +4,11 @@
 #![allow(clippy::needless_range_loop)]
 pub mod control;
 pub mod engine;
+pub mod faults;
 pub mod ipc;
 pub mod model;
 pub mod numerics;
 pub mod plot;
 pub mod record;
+pub mod rng;
 pub mod runtime;

@@ -2,9 +2,11 @@
 //! `averaged` (the dynamic-phasor nonlinear twin) and `carrier` (the nonlinear coupled
 //! system at sub-carrier resolution). Every engine produces ζ exactly as the DSP samples
 //! it, measurement offsets included, plus the truth a DSP cannot see.
+pub mod contact;
 pub mod etd;
 pub mod nonlinear;
 pub mod periodic;
+pub mod realism;
 pub mod sampled;
 
 use crate::model::geometry::COORD_NAMES;
@@ -58,6 +60,13 @@ pub trait Engine: Send {
     fn kind(&self) -> EngineKind;
     /// Advance [t_k, t_{k+1}] with the DAC voltages `u_c` = ū + u held (V).
     fn step(&mut self, u_c: &[f64; 4]);
+    /// Advance one DSP period applying `first` for the first `frac`·ts and `second` for
+    /// the rest (extra actuation delay). The default blends the two commands, which is
+    /// exact to first order in ts·ω; the nonlinear engines switch at a sub-step.
+    fn step_split(&mut self, first: &[f64; 4], second: &[f64; 4], frac: f64) {
+        let u: [f64; 4] = std::array::from_fn(|i| frac * first[i] + (1.0 - frac) * second[i]);
+        self.step(&u);
+    }
     /// The output at the current sample time.
     fn output(&self) -> PlantOutput;
     /// Simulated time since the start (s).
@@ -69,14 +78,21 @@ pub trait Engine: Send {
 pub struct Initial {
     pub q: [f64; 5],
     pub q_dot: [f64; 5],
+    /// Start resting flat on the bottom plate (z at the contact limit; the offsets in `q`
+    /// add to it). Carrier and averaged engines only.
+    pub rest: bool,
 }
 
 impl std::str::FromStr for Initial {
     type Err = String;
-    /// `z=2e-6,phi=1e-5` (m, rad); rates as `dz=…`.
+    /// `z=2e-6,phi=1e-5` (m, rad); rates as `dz=…`; `rest` starts on the bottom plate.
     fn from_str(text: &str) -> Result<Self, String> {
         let mut init = Initial::default();
         for item in text.split(',').map(str::trim).filter(|s| !s.is_empty()) {
+            if item == "rest" {
+                init.rest = true;
+                continue;
+            }
             let (key, value) = item
                 .split_once('=')
                 .ok_or_else(|| format!("--initial: expected name=value, got {item:?}"))?;

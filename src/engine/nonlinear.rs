@@ -1,6 +1,7 @@
 //! The nonlinear engines: `carrier` integrates the coupled system (8) at sub-carrier
 //! resolution, `averaged` its dynamic-phasor twin; both with ETDRK4 around the stiff
 //! electrical dynamics at q = 0.
+use super::contact::ContactModel;
 use super::etd::Etdrk4;
 use super::{Engine, EngineKind, Initial, PlantOutput};
 use crate::model::electrical::GROUP_STATES;
@@ -45,12 +46,18 @@ pub struct NonlinearEngine {
     steps_per_tick: usize,
     t: f64,
     last: Electrodes,
+    contact: ContactModel,
+    touching: bool,
 }
 
 impl NonlinearEngine {
     fn new(sys: &CoupledSystem, kind: EngineKind, mut state: Vec<f64>, initial: &Initial) -> Self {
         state[..5].copy_from_slice(&initial.q);
         state[5..10].copy_from_slice(&initial.q_dot);
+        let contact = ContactModel::new(sys);
+        if initial.rest {
+            state[2] += contact.rest_z_m();
+        }
         let n = state.len();
         let periods = sys.params.signal_chain.carrier_periods_per_sample as usize;
         let (h, steps, blocks) = match kind {
@@ -77,7 +84,10 @@ impl NonlinearEngine {
             steps_per_tick: steps,
             t: 0.0,
             last: Electrodes::default(),
+            contact,
+            touching: false,
         };
+        eng.touching = eng.enforce_contact();
         eng.last = eng.evaluate(&sys.trim_command());
         eng
     }
@@ -105,6 +115,17 @@ impl NonlinearEngine {
         }
     }
 
+    fn enforce_contact(&mut self) -> bool {
+        let mut q: [f64; 5] = self.state[0..5].try_into().unwrap_or_default();
+        let mut v: [f64; 5] = self.state[5..10].try_into().unwrap_or_default();
+        let t = self.contact.enforce(&mut q, &mut v);
+        if t {
+            self.state[0..5].copy_from_slice(&q);
+            self.state[5..10].copy_from_slice(&v);
+        }
+        t
+    }
+
     /// The full state vector (carrier: 74 states, averaged: 98).
     pub fn state(&self) -> &[f64] {
         &self.state
@@ -117,12 +138,19 @@ impl Engine for NonlinearEngine {
     }
 
     fn step(&mut self, u_c: &[f64; 4]) {
+        self.step_split(u_c, u_c, 0.0);
+    }
+
+    fn step_split(&mut self, first: &[f64; 4], second: &[f64; 4], frac: f64) {
+        let switch = (frac * self.steps_per_tick as f64).round() as usize;
         let sys = &self.sys;
         let averaged = self.kind == EngineKind::Averaged;
         let mut calls = 0usize;
         let mut force_sum = [0.0; 4];
         let mut amp = [0.0f64; 8];
+        let t_switch = self.t + switch as f64 * self.etd.step_size() - 1e-12;
         let mut f = |t: f64, s: &[f64], ds: &mut [f64]| {
+            let u_c = if t < t_switch { first } else { second };
             let e = if averaged {
                 sys.averaged_derivative(s, u_c, ds)
             } else {
@@ -139,10 +167,19 @@ impl Engine for NonlinearEngine {
             calls += 1;
         };
         let h = self.etd.step_size();
+        let mut touching = false;
         for i in 0..self.steps_per_tick {
             self.etd
                 .step(&mut f, self.t + i as f64 * h, &mut self.state);
+            let mut q: [f64; 5] = self.state[0..5].try_into().unwrap_or_default();
+            let mut v: [f64; 5] = self.state[5..10].try_into().unwrap_or_default();
+            if self.contact.enforce(&mut q, &mut v) {
+                touching = true;
+                self.state[0..5].copy_from_slice(&q);
+                self.state[5..10].copy_from_slice(&v);
+            }
         }
+        self.touching = touching;
         self.t += self.steps_per_tick as f64 * h;
         let n = self.steps_per_tick as f64;
         self.last = Electrodes {
@@ -162,7 +199,7 @@ impl Engine for NonlinearEngine {
             q_dot: self.state[5..10].try_into().unwrap_or_default(),
             electrode_amplitude_v: self.last.electrode_v,
             pair_force_n: self.last.pair_force_n,
-            touchdown: false,
+            touchdown: self.touching,
         }
     }
 

@@ -14,6 +14,7 @@
 //! r = −M_e⁻¹ ΔK(q)(X − X_orb) is the small second-order remainder (trapezoidal
 //! predictor–corrector). The disk mechanics is integrated alongside with velocity Verlet
 //! from the instantaneous charge forces.
+use super::contact::ContactModel;
 use super::{Engine, EngineKind, Initial, PlantOutput};
 use crate::model::electrical::{GroupCircuit, Vec5};
 use crate::model::system::{layout, CoupledSystem};
@@ -226,6 +227,9 @@ pub struct CarrierEngine {
     amp: [f64; 8],
     /// Damping rates c/m, c/J of each coordinate (1/s), integrated implicitly.
     damping_rates: [f64; 5],
+    contact: ContactModel,
+    /// The disk touched a plate during the last tick.
+    touching: bool,
 }
 
 impl CarrierEngine {
@@ -241,6 +245,11 @@ impl CarrierEngine {
         let mut aug = vec![0.0; NA];
         aug[..NZ].copy_from_slice(&ops.orbit_z0);
         aug[ONE] = 1.0;
+        let contact = ContactModel::new(sys);
+        let mut q = initial.q;
+        if initial.rest {
+            q[2] += contact.rest_z_m();
+        }
         let mut e = Self {
             sys: sys.clone(),
             next: aug.clone(),
@@ -249,8 +258,9 @@ impl CarrierEngine {
             r_end: [0.0; NR],
             r_mean: [0.0; NR],
             ops,
-            q: initial.q,
+            q,
             v: initial.q_dot,
+            touching: false,
             k: 0,
             periods: sys.params.signal_chain.carrier_periods_per_sample as usize,
             force_mean: [0.0; 4],
@@ -265,7 +275,9 @@ impl CarrierEngine {
                     m.c_tilt_n_m_s / m.j_xy_kg_m2,
                 ]
             },
+            contact,
         };
+        e.touching = e.contact.enforce(&mut e.q, &mut e.v);
         let sel = sys.geo.group_elastances(&e.q);
         e.force_mean = e.charges_forces(&sel, false).0;
         e
@@ -354,6 +366,7 @@ impl CarrierEngine {
             self.q[i] = q0[i] + 0.5 * h * (self.v[i] + v_new);
             self.v[i] = v_new;
         }
+        self.touching |= self.contact.enforce(&mut self.q, &mut self.v);
         *a0 = a1;
         for k in 0..4 {
             self.force_mean[k] += f1[k];
@@ -375,15 +388,22 @@ impl Engine for CarrierEngine {
     }
 
     fn step(&mut self, u_c: &[f64; 4]) {
+        self.step_split(u_c, u_c, 0.0);
+    }
+
+    fn step_split(&mut self, first: &[f64; 4], second: &[f64; 4], frac: f64) {
         let n = self.ops.sub_steps;
         let h = self.sys.carrier_period_s() / n as f64;
+        let switch = (frac * (n * self.periods) as f64).round() as usize;
         self.force_mean = [0.0; 4];
         self.amp = [0.0; 8];
+        self.touching = false;
         let sel = self.sys.geo.group_elastances(&self.q);
         let (f0, _) = self.charges_forces(&sel, false);
         let mut a0 = self.sys.mech.accelerations(&self.q, &[0.0; 5], &f0);
-        for _ in 0..self.periods {
+        for p in 0..self.periods {
             for j in 0..n {
+                let u_c = if p * n + j < switch { first } else { second };
                 self.sub_step(j, h, u_c, &mut a0);
             }
         }
@@ -400,7 +420,7 @@ impl Engine for CarrierEngine {
             q_dot: self.v,
             electrode_amplitude_v: self.amp,
             pair_force_n: self.force_mean,
-            touchdown: false,
+            touchdown: self.touching,
         }
     }
 

@@ -199,6 +199,12 @@ pub struct Params {
     pub transformers: Transformers,
     pub signal_chain: SignalChain,
     pub numerics: Numerics,
+    /// Sensor and actuator realism, all off by default (docs/faults.md).
+    pub realism: crate::engine::realism::Realism,
+    /// Contact with the plates (carrier and averaged engines).
+    pub contact: crate::engine::contact::Contact,
+    /// The fault schedule (`[[faults]]`), empty by default.
+    pub faults: Vec<crate::faults::FaultSpec>,
 }
 
 fn positive(field: &'static str, value: f64) -> Result<(), ParamError> {
@@ -330,6 +336,16 @@ impl Params {
                     reason: "too few integration steps",
                 });
             }
+        }
+        let named = |(field, value, reason)| ParamError::Invalid {
+            field,
+            value,
+            reason,
+        };
+        self.realism.validate().map_err(named)?;
+        self.contact.validate(e.gap_m).map_err(named)?;
+        for f in &self.faults {
+            f.validate().map_err(named)?;
         }
         Ok(())
     }

@@ -33,6 +33,9 @@ pub struct Setup {
     pub zeta_trim_v: [f64; 6],
     /// Sense-voltage amplitudes |v̂_s| at equilibrium (V).
     pub sense_amplitude_v: [f64; 6],
+    /// Sense-voltage phasors v̂_s at equilibrium (V): the offsets of a demodulator with
+    /// another phase or gain follow from them (realism: mismatch).
+    pub sense_phasor_v: [C64; 6],
     /// Carrier amplitudes of the electrode voltages [E1, E11, E2, E12, E3, E13, E4, E14] (V).
     pub electrode_amplitude_v: [f64; 8],
 }
@@ -130,6 +133,7 @@ impl Setup {
         // Measurement offsets ζ = G Re(V̂_s e^{−jφ_s})/2 at the trim.
         let mut zeta_trim = [0.0; 6];
         let mut vs_amp = [0.0; 6];
+        let mut vs_phasor = [ZERO; 6];
         for k in 0..6 {
             let g = k / 2;
             let side = k % 2;
@@ -140,6 +144,7 @@ impl Setup {
             };
             let vs = vc - jw * x_trim[g][3 + side] * circuit.r_control_ohm;
             vs_amp[k] = vs.norm();
+            vs_phasor[k] = vs;
             zeta_trim[k] = gains[k] * (vs * C64::from_polar(1.0, -phi_s[k])).re / 2.0;
         }
         let mut amp = [0.0; 8];
@@ -160,8 +165,19 @@ impl Setup {
             x_trim,
             zeta_trim_v: zeta_trim,
             sense_amplitude_v: vs_amp,
+            sense_phasor_v: vs_phasor,
             electrode_amplitude_v: amp,
         }
+    }
+}
+
+impl Setup {
+    /// The measurement offsets ζ = G Re(v̂_s e^{−jφ_s})/2 of demodulators with phases
+    /// `phi_s` and gains `gains` (V).
+    pub fn offsets_for(&self, phi_s: &[f64; 6], gains: &[f64; 6]) -> [f64; 6] {
+        std::array::from_fn(|k| {
+            gains[k] * (self.sense_phasor_v[k] * C64::from_polar(1.0, -phi_s[k])).re / 2.0
+        })
     }
 }
 

@@ -239,17 +239,38 @@ pub fn run(opts: &RunOptions, stop: &AtomicBool) -> anyhow::Result<RunSummary> {
             c.spawn().context("cannot start levsim-recorder")?,
         ));
     }
-    let mut c = Command::new(sibling("levsim-controller"));
-    c.args(["--instance", &opts.instance])
-        .arg("--config")
-        .arg(&ctrl_path)
-        .arg("--plant-config")
-        .arg(&plant_cfg)
-        .args(quiet);
-    kids.0.push((
-        "controller",
-        c.spawn().context("cannot start levsim-controller")?,
-    ));
+    let spawn_controller = || {
+        let mut c = Command::new(sibling("levsim-controller"));
+        c.args(["--instance", &opts.instance])
+            .arg("--config")
+            .arg(&ctrl_path)
+            .arg("--plant-config")
+            .arg(&plant_cfg)
+            .args(quiet);
+        c.spawn().context("cannot start levsim-controller")
+    };
+    kids.0.push(("controller", spawn_controller()?));
+    // scheduled controller kills (real time only: a lockstep plant needs every answer, so
+    // there the fault is the plant's command loss alone)
+    let mut kills: Vec<(u64, u64, bool, u8)> = if opts.lockstep {
+        Vec::new()
+    } else {
+        params
+            .faults
+            .iter()
+            .filter(|f| f.kind == crate::faults::FaultKind::ControllerKill)
+            .map(|f| {
+                let (a, b) = f.window(params.ts_s());
+                (a, b, f.restart, 0)
+            })
+            .collect()
+    };
+    let events = if kills.is_empty() {
+        None
+    } else {
+        Some(ipc.publisher::<crate::ipc::services::Events>()?)
+    };
+    let mut event_seq = 0u64;
     let mut c = Command::new(sibling("levsim-plant"));
     c.args([
         "--instance",
@@ -284,6 +305,38 @@ pub fn run(opts: &RunOptions, stop: &AtomicBool) -> anyhow::Result<RunSummary> {
     loop {
         std::thread::sleep(Duration::from_millis(10));
         drain(&truth, &status, &mut tr, &mut last);
+        let now_seq = tr.prev_seq.unwrap_or(0);
+        for k in &mut kills {
+            let (kind, pid) = if k.3 == 0 && now_seq >= k.0 && tr.prev_seq.is_some() {
+                k.3 = 1;
+                let Some(i) = kids.0.iter().position(|(n, _)| *n == "controller") else {
+                    continue;
+                };
+                let (_, mut c) = kids.0.remove(i);
+                let pid = c.id();
+                let _ = c.kill();
+                let _ = c.wait();
+                (crate::faults::EVENT_CONTROLLER_KILLED, pid)
+            } else if k.3 == 1 && k.2 && now_seq >= k.1 {
+                k.3 = 2;
+                let c = spawn_controller()?;
+                let pid = c.id();
+                kids.0.push(("controller", c));
+                (crate::faults::EVENT_CONTROLLER_RESTARTED, pid)
+            } else {
+                continue;
+            };
+            if let Some(p) = &events {
+                let _ = p.send(&crate::ipc::messages::EventRecord {
+                    seq: event_seq,
+                    t_ns: (now_seq as f64 * params.ts_s() * 1e9) as u64,
+                    kind,
+                    channel: 0,
+                    value: [pid as f64, 0.0],
+                });
+                event_seq += 1;
+            }
+        }
         if stop.load(Ordering::Relaxed) && !interrupted {
             interrupted = true;
             for (_, c) in &kids.0 {

@@ -2,9 +2,11 @@
 //! wait for the u answering k until the command deadline, integrate [t_k, t_{k+1}] with
 //! that command held, count everything that goes wrong, publish `status` at 10 Hz.
 use crate::engine::{self, Engine, EngineKind, Initial, PlantOutput};
+use crate::faults::injector::Injector;
+use crate::faults::{EVENT_LIFTOFF, EVENT_TOUCHDOWN};
 use crate::ipc::clock::{now_ns, setup_realtime, wait_until_ns, RtReport, RtRequest};
 use crate::ipc::messages::*;
-use crate::ipc::services::{Ipc, Progress, Pub, Status, Sub, Truth, Zeta, U};
+use crate::ipc::services::{Events, Ipc, Progress, Pub, Status, Sub, Truth, Zeta, U};
 use crate::model::params::Params;
 use crate::model::system::CoupledSystem;
 use hdrhistogram::Histogram;
@@ -96,6 +98,8 @@ pub enum PlantError {
     RecorderSilent { seq: u64, seconds: f64 },
     #[error("the disk state became non-finite at tick {0}")]
     NonFinite(u64),
+    #[error("--initial rest needs a nonlinear engine (carrier or averaged); the sampled engine is linear and has no contact")]
+    RestNeedsNonlinear,
 }
 
 /// Counters of the timing contract; all are in `status` and the recording.
@@ -108,6 +112,10 @@ pub struct Counters {
     pub rejected_commands: u64,
     pub clamped_commands: u64,
     pub late_commands: u64,
+    /// Commands dropped by a scheduled command loss or controller kill.
+    pub lost_commands: u64,
+    /// Fault events published.
+    pub fault_events: u64,
 }
 
 /// The end-of-run summary.
@@ -175,6 +183,7 @@ struct Ports {
     zeta: Pub<Zeta>,
     truth: Pub<Truth>,
     status: Pub<Status>,
+    events: Pub<Events>,
     u: Sub<U>,
 }
 
@@ -320,9 +329,20 @@ pub fn run_plant(
         zeta: ipc.publisher::<Zeta>()?,
         truth: ipc.publisher::<Truth>()?,
         status: ipc.publisher::<Status>()?,
+        events: ipc.publisher::<Events>()?,
         u: ipc.subscriber::<U>()?,
     };
-    let engine = engine::build(opts.engine, &sys, None, &opts.initial);
+    if opts.initial.rest && opts.engine == EngineKind::Sampled {
+        return Err(PlantError::RestNeedsNonlinear);
+    }
+    let engine = engine::realism::build(opts.engine, &sys, &opts.initial);
+    let mut injector = Injector::new(&params.faults, sys.ts, params.realism.seed);
+    if !params.realism.is_off() {
+        say("sensor/actuator realism on (see [realism])".into());
+    }
+    if !params.faults.is_empty() {
+        say(format!("{} scheduled fault(s)", params.faults.len()));
+    }
     let realtime = (!opts.lockstep).then(|| {
         setup_realtime(RtRequest {
             mlockall: true,
@@ -401,6 +421,7 @@ pub fn run_plant(
         None
     };
     let mut acked: Option<u64> = None;
+    let mut was_touching = false;
     while n_ticks.is_none_or(|n| seq < n) && !stopped() {
         let tick_ns = t0 + slot * ts_ns;
         if !opts.lockstep {
@@ -423,11 +444,26 @@ pub fn run_plant(
                 p.wait(Duration::from_millis(20))?;
             }
         }
-        let out = plant.engine.output();
+        let mut out = plant.engine.output();
         if !out.q.iter().chain(&out.zeta).all(|v| v.is_finite()) {
             return Err(PlantError::NonFinite(seq));
         }
+        if out.touchdown != was_touching {
+            let kind = if out.touchdown {
+                EVENT_TOUCHDOWN
+            } else {
+                EVENT_LIFTOFF
+            };
+            injector.event(seq, kind, 0, [out.q[2], 0.0]);
+            was_touching = out.touchdown;
+        }
         plant.touched |= out.touchdown;
+        injector.tick(seq);
+        for ev in injector.take_events() {
+            plant.ports.events.send(&ev)?;
+            plant.c.fault_events += 1;
+        }
+        injector.apply_zeta(&mut out.zeta);
         let last = n_ticks.is_some_and(|n| seq + 1 == n);
         let mut flags = 0;
         if out.touchdown {
@@ -465,6 +501,15 @@ pub fn run_plant(
             tick_ns + opts.command_deadline_us * 1000
         };
         match plant.await_command(seq, deadline, stop)? {
+            Await::Got(_, at) if injector.commands_lost() => {
+                Plant::record(&mut plant.rtt, &mut plant.rtt_all, at - sent);
+                plant.c.lost_commands += 1;
+                held = true;
+                clamped = false;
+                if opts.on_missing == MissingPolicy::Trim {
+                    u_hold = plant.trim;
+                }
+            }
             Await::Got(cmd, at) => {
                 Plant::record(&mut plant.rtt, &mut plant.rtt_all, at - sent);
                 let (ok, was_clamped) = sanitize(&cmd.u);
@@ -487,7 +532,7 @@ pub fn run_plant(
                 if stopped() {
                     break;
                 }
-                if opts.lockstep {
+                if opts.lockstep && !injector.commands_lost() {
                     return Err(PlantError::ControllerSilent {
                         seq,
                         seconds: opts.liveness_timeout_s,
@@ -500,12 +545,13 @@ pub fn run_plant(
                 }
             }
         }
+        let u_apply = injector.delay_command(u_hold);
         plant
             .ports
             .truth
-            .send(&plant.truth(seq, &out, &u_hold, flags))?;
+            .send(&plant.truth(seq, &out, &u_apply, flags))?;
         let s0 = now_ns();
-        plant.engine.step(&u_hold);
+        plant.engine.step(&u_apply);
         let s1 = now_ns();
         Plant::record(&mut plant.step, &mut plant.step_all, s1 - s0);
         plant.c.ticks += 1;

@@ -1,0 +1,187 @@
+//! Contact with the electrode plates (issue 8): the disk may come no closer than
+//! `clearance_m` to either plate at any electrode centroid or at the rim (8 points,
+//! z ± R·tilt). A violated constraint is resolved by projection (no penetration) and a
+//! normal impulse with restitution e; lateral motion in contact is braked by Coulomb
+//! friction μ·(normal impulse). Used by the carrier and averaged engines after every
+//! mechanical sub-step; the sampled (linear) engine has no contact.
+use crate::model::geometry::{Geometry, PHI, THETA, X, Y, Z};
+use crate::model::system::CoupledSystem;
+use serde::{Deserialize, Serialize};
+
+/// The `[contact]` section of the plant parameters.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Contact {
+    /// Model contact at all (off: the disk may pass through the plates; not recommended).
+    pub enabled: bool,
+    /// Closest approach of the disk to a plate (landing stops, m).
+    pub clearance_m: f64,
+    /// Coefficient of restitution of the normal impact (0 = plastic, 1 = elastic).
+    pub restitution: f64,
+    /// Coulomb friction coefficient on lateral motion in contact.
+    pub friction: f64,
+}
+
+impl Default for Contact {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            clearance_m: 4e-6,
+            restitution: 0.3,
+            friction: 0.3,
+        }
+    }
+}
+
+impl Contact {
+    pub fn validate(&self, gap_m: f64) -> Result<(), (&'static str, f64, &'static str)> {
+        if !(self.clearance_m.is_finite() && self.clearance_m > 0.0 && self.clearance_m < gap_m) {
+            return Err((
+                "contact.clearance_m",
+                self.clearance_m,
+                "must lie strictly between 0 and the gap",
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.restitution) {
+            return Err((
+                "contact.restitution",
+                self.restitution,
+                "must lie in [0, 1]",
+            ));
+        }
+        if !(self.friction.is_finite() && self.friction >= 0.0) {
+            return Err(("contact.friction", self.friction, "must be ≥ 0"));
+        }
+        Ok(())
+    }
+}
+
+/// The contact solver of one engine.
+#[derive(Debug, Clone)]
+pub struct ContactModel {
+    cfg: Contact,
+    geo: Geometry,
+    /// |local height| ≤ limit = h − clearance.
+    pub limit_m: f64,
+    points: Vec<(f64, f64)>,
+    inv_mass: [f64; 5],
+}
+
+impl ContactModel {
+    pub fn new(sys: &CoupledSystem) -> Self {
+        let cfg = sys.params.contact;
+        let (r0, r) = (sys.geo.r0_m, sys.geo.radius_m);
+        let mut points = vec![(-r0, 0.0), (0.0, -r0), (r0, 0.0), (0.0, r0)];
+        for i in 0..8 {
+            let a = i as f64 * std::f64::consts::FRAC_PI_4;
+            points.push((r * a.cos(), r * a.sin()));
+        }
+        let m = &sys.mech;
+        Self {
+            cfg,
+            geo: sys.geo,
+            limit_m: sys.geo.gap_m - cfg.clearance_m,
+            points,
+            inv_mass: [
+                1.0 / m.mass_kg,
+                1.0 / m.mass_kg,
+                1.0 / m.mass_kg,
+                1.0 / m.j_xy_kg_m2,
+                1.0 / m.j_xy_kg_m2,
+            ],
+        }
+    }
+
+    /// z of the disk resting flat on the bottom plate (m).
+    pub fn rest_z_m(&self) -> f64 {
+        -self.limit_m
+    }
+
+    /// Enforce the constraints on (q, q̇); returns whether the disk touches a plate.
+    pub fn enforce(&self, q: &mut [f64; 5], v: &mut [f64; 5]) -> bool {
+        if !self.cfg.enabled {
+            return false;
+        }
+        let tol = 1e-12;
+        let mut touching = false;
+        let mut normal_impulse = 0.0;
+        for _pass in 0..6 {
+            let mut active = false;
+            for &(px, py) in &self.points {
+                let hp = self.geo.local_height_m(q, px, py);
+                let (c, s) = if hp < -self.limit_m + tol {
+                    (hp + self.limit_m, 1.0)
+                } else if hp > self.limit_m - tol {
+                    (self.limit_m - hp, -1.0)
+                } else {
+                    continue;
+                };
+                touching = true;
+                // n = s·∂h_p/∂q
+                let mut n = [0.0; 5];
+                n[X] = s * q[PHI];
+                n[Y] = -s * q[THETA];
+                n[Z] = s;
+                n[THETA] = s * (py - q[Y]);
+                n[PHI] = -s * (px - q[X]);
+                let w: f64 = (0..5).map(|i| n[i] * n[i] * self.inv_mass[i]).sum();
+                if c < 0.0 {
+                    active = true;
+                    for i in 0..5 {
+                        q[i] -= c / w * self.inv_mass[i] * n[i];
+                    }
+                }
+                let vn: f64 = (0..5).map(|i| n[i] * v[i]).sum();
+                if vn < 0.0 {
+                    active = true;
+                    let j = -(1.0 + self.cfg.restitution) * vn / w;
+                    normal_impulse += j;
+                    for i in 0..5 {
+                        v[i] += j * self.inv_mass[i] * n[i];
+                    }
+                }
+            }
+            if !active {
+                break;
+            }
+        }
+        if touching && self.cfg.friction > 0.0 {
+            let speed = v[X].hypot(v[Y]);
+            if speed > 0.0 {
+                let dv = (self.cfg.friction * normal_impulse * self.inv_mass[X]).min(speed);
+                v[X] -= dv * v[X] / speed;
+                v[Y] -= dv * v[Y] / speed;
+            }
+        }
+        touching
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::params::Params;
+
+    #[test]
+    fn no_penetration_and_restitution() {
+        let sys = CoupledSystem::new(&Params::default()).unwrap();
+        let c = ContactModel::new(&sys);
+        let mut q = [0.0, 0.0, -sys.geo.gap_m, 0.0, 0.0];
+        let mut v = [1e-3, 0.0, -1e-2, 0.0, 0.0];
+        assert!(c.enforce(&mut q, &mut v));
+        assert!((q[Z] - c.rest_z_m()).abs() < 1e-12);
+        assert!((v[Z] - 0.3e-2).abs() < 1e-9, "bounce {}", v[Z]);
+        assert!(v[X] < 1e-3 && v[X] >= 0.0);
+        // a tilted disk: the rim touches first
+        let mut q = [0.0, 0.0, -100e-6, 0.0, 1e-3];
+        let mut v = [0.0; 5];
+        assert!(c.enforce(&mut q, &mut v));
+        let rim = sys.geo.local_height_m(&q, sys.geo.radius_m, 0.0);
+        assert!(rim >= -c.limit_m - 1e-12 && rim.is_finite(), "{rim}");
+        // free flight is untouched
+        let mut q = [0.0; 5];
+        let mut v = [0.0, 0.0, 1.0, 0.0, 0.0];
+        assert!(!c.enforce(&mut q, &mut v));
+        assert_eq!(v[Z], 1.0);
+    }
+}
