@@ -167,6 +167,41 @@ impl Default for Feedthrough {
     }
 }
 
+/// The lift-off sequence (issue 8): start from the resting measurements and ramp the
+/// references to the configured set points.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Liftoff {
+    pub enabled: bool,
+    /// Wait this long (s) at the resting references before the ramp.
+    pub delay_s: f64,
+    /// Ramp time from the resting measurements to the set points (s), smooth (cosine).
+    pub ramp_s: f64,
+    /// Trim offset at the start of the ramp (V), ramped to ū with the references; absent =
+    /// ū throughout. Near a plate the bias charges pull the disk down hard, so lifting it
+    /// needs a larger trim than centring it.
+    pub trim_start_v: Option<f64>,
+}
+
+impl Default for Liftoff {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            delay_s: 0.05,
+            ramp_s: 1.0,
+            trim_start_v: None,
+        }
+    }
+}
+
+impl Liftoff {
+    /// Fraction of the way from rest to the set points at time t (0 → 1).
+    pub fn progress(&self, t_s: f64) -> f64 {
+        let x = ((t_s - self.delay_s) / self.ramp_s).clamp(0.0, 1.0);
+        0.5 - 0.5 * (std::f64::consts::PI * x).cos()
+    }
+}
+
 /// The whole reference controller.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -175,6 +210,7 @@ pub struct ControllerConfig {
     pub references: References,
     pub disturbance: Disturbance,
     pub feedthrough: Feedthrough,
+    pub liftoff: Liftoff,
     /// DAC range ±dac_limit_v (V).
     pub dac_limit_v: f64,
 }
@@ -186,6 +222,7 @@ impl Default for ControllerConfig {
             references: References::default(),
             disturbance: Disturbance::default(),
             feedthrough: Feedthrough::default(),
+            liftoff: Liftoff::default(),
             dac_limit_v: 10.0,
         }
     }
@@ -237,6 +274,13 @@ impl ControllerConfig {
             if !v.is_finite() {
                 return Err(inv(name, "must be finite".into()));
             }
+        }
+        let lo = &self.liftoff;
+        if !(lo.ramp_s.is_finite() && lo.ramp_s > 0.0) {
+            return Err(inv("liftoff.ramp_s", "must be > 0".into()));
+        }
+        if !(lo.delay_s.is_finite() && lo.delay_s >= 0.0) {
+            return Err(inv("liftoff.delay_s", "must be ≥ 0".into()));
         }
         if !(self.dac_limit_v.is_finite() && self.dac_limit_v > 0.0) {
             return Err(inv("dac_limit_v", "must be positive".into()));

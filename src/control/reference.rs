@@ -27,6 +27,9 @@ pub struct ReferenceController {
     trim: PlantTrim,
     loops: [DiscreteSs; 3],
     ft: FeedthroughFilter,
+    /// Lift-off: the decoupled measurements [v_z, v_x, v_y] at rest (V), taken at the
+    /// first sample.
+    rest: Option<[f64; 3]>,
 }
 
 impl ReferenceController {
@@ -36,6 +39,7 @@ impl ReferenceController {
             cfg: cfg.clone(),
             trim,
             ft: FeedthroughFilter::new(taps),
+            rest: None,
         }
     }
 
@@ -52,7 +56,35 @@ impl ReferenceController {
         let d: [f64; 6] = std::array::from_fn(|i| zeta[i] - self.trim.zeta_trim_v[i] - ft[i]);
         let v = decouple(&d);
         let ft_v = decouple(&ft);
-        let r = &self.cfg.references;
+        let mut r = self.cfg.references.clone();
+        let mut u_bar = self.trim.u_bar_v;
+        if self.cfg.liftoff.enabled && t_s < self.cfg.liftoff.delay_s {
+            // resting: hold the trim and take the resting measurements as the start of
+            // the ramp (the filters settle meanwhile)
+            self.rest = Some([v[0], v[3], v[4]]);
+            let cmd = [self.cfg.liftoff.trim_start_v.unwrap_or(self.trim.u_bar_v); 4];
+            self.ft.push(cmd.map(|c| c - self.trim.u_bar_v));
+            let tel = ControllerTelemetry {
+                seq,
+                t_ns: (t_s * 1e9).round() as u64,
+                v,
+                feedthrough_v: ft_v,
+                reference_v: [v[0], 0.0, 0.0, v[3], v[4]],
+                u_v: cmd,
+                ..Default::default()
+            };
+            return (cmd, tel);
+        }
+        if self.cfg.liftoff.enabled {
+            let rest = *self.rest.get_or_insert([v[0], v[3], v[4]]);
+            let p = self.cfg.liftoff.progress(t_s);
+            r.r_z_v = rest[0] + p * (r.r_z_v - rest[0]);
+            r.r_x_v = rest[1] + p * (r.r_x_v - rest[1]);
+            r.r_y_v = rest[2] + p * (r.r_y_v - rest[2]);
+            if let Some(t0) = self.cfg.liftoff.trim_start_v {
+                u_bar = t0 + p * (u_bar - t0);
+            }
+        }
         let l = &self.cfg.loops;
         // Fig. 8: u_z = G_z(r_z − v_z), u_φ = G_φ(G_x(r_x − v_x) − v_φ), u_θ = G_θ(G_y(r_y − v_y) − v_θ)
         let r_phi = l.g_x * (r.r_x_v - v[3]);
@@ -68,7 +100,7 @@ impl ReferenceController {
         let lim = self.cfg.dac_limit_v;
         let mut flags = 0;
         let cmd: [f64; 4] = std::array::from_fn(|i| {
-            let c = self.trim.u_bar_v + u[i];
+            let c = u_bar + u[i];
             if c.abs() > lim {
                 flags |= TELEMETRY_SATURATED;
             }

@@ -10,7 +10,12 @@ use nalgebra::DMatrix;
 
 /// The constant electrical matrix A0 of one group at q = 0 (8×8).
 fn electrical_block(sys: &CoupledSystem, group: usize) -> DMatrix<f64> {
-    let s0 = sys.geo.group_elastances(&[0.0; 5]);
+    electrical_block_at(sys, group, &[0.0; 5])
+}
+
+/// The electrical matrix of one group with the elastances at q (8×8).
+fn electrical_block_at(sys: &CoupledSystem, group: usize, q: &[f64; 5]) -> DMatrix<f64> {
+    let s0 = sys.geo.group_elastances(q);
     let mut a = DMatrix::zeros(GROUP_STATES, GROUP_STATES);
     for j in 0..GROUP_STATES {
         let mut e = [0.0; GROUP_STATES];
@@ -23,9 +28,9 @@ fn electrical_block(sys: &CoupledSystem, group: usize) -> DMatrix<f64> {
     a
 }
 
-/// The averaged twin's electrical block [[A0, ω0 I], [−ω0 I, A0]] (16×16).
-fn averaged_block(sys: &CoupledSystem, group: usize) -> DMatrix<f64> {
-    let a0 = electrical_block(sys, group);
+/// The averaged twin's electrical block [[A0, ω0 I], [−ω0 I, A0]] (16×16), at q.
+fn averaged_block(sys: &CoupledSystem, group: usize, q: &[f64; 5]) -> DMatrix<f64> {
+    let a0 = electrical_block_at(sys, group, q);
     let n = GROUP_STATES;
     let mut a = DMatrix::zeros(2 * n, 2 * n);
     a.view_mut((0, 0), (n, n)).copy_from(&a0);
@@ -48,6 +53,10 @@ pub struct NonlinearEngine {
     last: Electrodes,
     contact: ContactModel,
     touching: bool,
+    /// Where the stiff linear part is linearized (far from the centre, e.g. resting on a
+    /// plate, the elastances change by up to ~97 % and an explicit remainder would be
+    /// unstable: the engine re-linearizes when they drift by more than 2 %).
+    lin_q: [f64; 5],
 }
 
 impl NonlinearEngine {
@@ -64,7 +73,7 @@ impl NonlinearEngine {
             EngineKind::Averaged => {
                 let steps = sys.params.numerics.averaged_engine_steps_per_sample as usize;
                 let blocks: Vec<_> = (0..3)
-                    .map(|g| (layout::AVG_EL + 16 * g, averaged_block(sys, g)))
+                    .map(|g| (layout::AVG_EL + 16 * g, averaged_block(sys, g, &[0.0; 5])))
                     .collect();
                 (sys.ts / steps as f64, steps, blocks)
             }
@@ -86,6 +95,7 @@ impl NonlinearEngine {
             last: Electrodes::default(),
             contact,
             touching: false,
+            lin_q: [0.0; 5],
         };
         eng.touching = eng.enforce_contact();
         eng.last = eng.evaluate(&sys.trim_command());
@@ -113,6 +123,35 @@ impl NonlinearEngine {
             EngineKind::Averaged => self.sys.averaged_derivative(&self.state, u_c, &mut ds),
             _ => self.sys.derivative(self.t, &self.state, u_c, &mut ds),
         }
+    }
+
+    /// Re-linearize the stiff electrical part at the current q if the elastances moved
+    /// more than 2 % from the linearization point.
+    fn maybe_relinearize(&mut self) {
+        let q: [f64; 5] = self.state[0..5].try_into().unwrap_or_default();
+        let (a, b) = (
+            self.sys.geo.group_elastances(&q),
+            self.sys.geo.group_elastances(&self.lin_q),
+        );
+        let drift = a
+            .iter()
+            .flatten()
+            .zip(b.iter().flatten())
+            .map(|(x, y)| ((x - y) / y).abs())
+            .fold(0.0, f64::max);
+        if drift <= 0.02 {
+            return;
+        }
+        let h = self.etd.step_size();
+        let n = self.state.len();
+        let blocks: Vec<_> = (0..3)
+            .map(|g| match self.kind {
+                EngineKind::Averaged => (layout::AVG_EL + 16 * g, averaged_block(&self.sys, g, &q)),
+                _ => (layout::EL + 8 * g, electrical_block_at(&self.sys, g, &q)),
+            })
+            .collect();
+        self.etd = Etdrk4::new(n, h, &blocks);
+        self.lin_q = q;
     }
 
     fn enforce_contact(&mut self) -> bool {
@@ -143,6 +182,7 @@ impl Engine for NonlinearEngine {
 
     fn step_split(&mut self, first: &[f64; 4], second: &[f64; 4], frac: f64) {
         let switch = (frac * self.steps_per_tick as f64).round() as usize;
+        self.maybe_relinearize();
         let sys = &self.sys;
         let averaged = self.kind == EngineKind::Averaged;
         let mut calls = 0usize;
