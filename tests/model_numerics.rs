@@ -85,6 +85,7 @@ fn nonlinear_carrier_model_diverges_at_the_z_eigenvalue() {
     let init = Initial {
         q: [0.0, 0.0, 1e-7, 0.0, 0.0],
         q_dot: [0.0; 5],
+        ..Default::default()
     };
     let mut eng = NonlinearEngine::carrier(&s, &init);
     let u = s.trim_command();
@@ -125,6 +126,7 @@ fn structured_carrier_engine_agrees_with_an_independent_integrator_and_converges
     let init = Initial {
         q: [0.0, 0.0, 1e-6, 2e-5, 0.0],
         q_dot: [0.0; 5],
+        ..Default::default()
     };
     let run = |eng: &mut dyn Engine, s: &CoupledSystem| {
         let u = s.trim_command();
@@ -169,6 +171,7 @@ fn structured_carrier_engine_agrees_with_an_independent_integrator_and_converges
     let small = Initial {
         q: [0.0, 0.0, 5e-8, 1e-6, 0.0],
         q_dot: [0.0; 5],
+        ..Default::default()
     };
     let lin = run(
         levsim::engine::build(levsim::engine::EngineKind::Sampled, &s8, None, &small).as_mut(),

@@ -2,6 +2,7 @@
 //! applied by the plant tick by tick; every start and end is published on the `events`
 //! topic (and so lands in `/events` of a recording). Kind codes: [`kind_code`].
 pub mod injector;
+pub mod jitter;
 
 use serde::{Deserialize, Serialize};
 
