@@ -106,14 +106,19 @@ fn nan_inf_and_huge_commands_are_held_or_clamped_and_counted() {
         assert_eq!(c["clamped_commands"], 200, "huge values clamped");
         assert_eq!(truth.len(), 1000);
         assert!(truth.iter().all(finite), "truth stays finite");
+        // truth[k] carries the command applied over tick k, and the flags of what
+        // happened to command k − 1
         for t in &truth {
             assert!(t.u_applied_v.iter().all(|u| u.abs() <= 10.0));
-            if t.seq % 5 == 4 {
-                assert_eq!(t.flags & FLAG_COMMAND_CLAMPED, FLAG_COMMAND_CLAMPED);
-                assert_eq!(t.u_applied_v, [10.0, -10.0, TRIM, 10.0]);
+            match t.seq % 5 {
+                4 => assert_eq!(t.u_applied_v, [10.0, -10.0, TRIM, 10.0]),
+                r => assert_eq!(t.u_applied_v, [TRIM; 4], "seq {} ({r})", t.seq),
             }
-            if (1..=3).contains(&(t.seq % 5)) {
+            if (2..=4).contains(&(t.seq % 5)) {
                 assert_ne!(t.flags & FLAG_COMMAND_HELD, 0, "seq {}", t.seq);
+            }
+            if t.seq % 5 == 0 && t.seq > 0 {
+                assert_ne!(t.flags & FLAG_COMMAND_CLAMPED, 0, "seq {}", t.seq);
             }
         }
         // the clamped pulses (1 tick in 5 at ±10 V) move the disk, but not out of range
