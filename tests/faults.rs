@@ -353,6 +353,10 @@ fn run_pulse(test: &str, engine: &str, params: &Params) -> (serde_json::Value, V
 #[test]
 fn with_realistic_noise_quantization_and_mismatch_the_pulse_experiment_still_levitates() {
     let _s = serial();
+    // the ideal plant's motion over the same window (the pulse response alone)
+    let (_, ideal) = run_pulse("jitter_ideal", "sampled", &Params::default());
+    let j0 = jitter(&ideal, 1.2, 2.2).unwrap();
+    println!("JITTER ideal sampled (RMS 1.2–2.2 s, µm/µrad): {j0:.4?}");
     let mut p = Params::default();
     p.realism = Realism::realistic(7);
     for engine in ["sampled", "carrier"] {
@@ -370,7 +374,7 @@ fn with_realistic_noise_quantization_and_mismatch_the_pulse_experiment_still_lev
             assert!(peak(c) < 300.0, "{c} peak {}", peak(c));
         }
         assert!(peak("x_um") < 100.0 && peak("y_um") < 100.0);
-        // jitter over the quiet second before the φ pulse (the z pulse has settled)
+        // jitter (RMS about the linear trend) over the quiet second before the φ pulse
         let j = jitter(&truth, 1.2, 2.2).unwrap();
         let line: Vec<String> = JITTER_NAMES
             .iter()
@@ -381,6 +385,17 @@ fn with_realistic_noise_quantization_and_mismatch_the_pulse_experiment_still_lev
             "JITTER {engine} (RMS 1.2–2.2 s, µm/µrad): {}",
             line.join(", ")
         );
+        // and the realism's own part: the deviation from the ideal run, sample by sample
+        let diff: Vec<TruthSample> = truth
+            .iter()
+            .zip(&ideal)
+            .map(|(a, b)| TruthSample {
+                q: std::array::from_fn(|i| a.q[i] - b.q[i]),
+                ..*a
+            })
+            .collect();
+        let jd = jitter(&diff, 1.2, 2.2).unwrap();
+        println!("JITTER {engine} minus ideal (RMS 1.2–2.2 s, µm/µrad): {jd:.4?}");
         assert!(j[0] > 1e-4 && j[0] < 0.5, "z jitter {}", j[0]);
         assert!(j.iter().all(|v| v.is_finite() && *v < 20.0));
     }
