@@ -348,8 +348,10 @@ mod tests {
     fn realistic_settings_validate_and_off_is_off() {
         assert!(Realism::default().is_off());
         Realism::realistic(3).validate().unwrap();
-        let mut r = Realism::default();
-        r.delay_samples = -1.0;
+        let r = Realism {
+            delay_samples: -1.0,
+            ..Realism::default()
+        };
         assert_eq!(r.validate().unwrap_err().0, "realism.delay_samples");
     }
 }
