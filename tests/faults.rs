@@ -499,3 +499,17 @@ fn without_control_the_disk_touches_down_without_nan() {
         println!("{engine}: touched down at {} s", td[0].t_ns as f64 * 1e-9);
     }
 }
+
+#[test]
+fn lockstep_runs_with_realism_are_bit_reproducible_and_the_seed_matters() {
+    let _s = serial();
+    let mut p = Params::default();
+    p.realism = Realism::realistic(11);
+    let (_, a) = run_pulse("seed_a", "sampled", &p);
+    let (_, b) = run_pulse("seed_b", "sampled", &p);
+    p.realism.seed = 12;
+    let (_, c) = run_pulse("seed_c", "sampled", &p);
+    assert_eq!(a.len(), 30000);
+    assert_eq!(a, b, "same seed, same stream");
+    assert_ne!(a, c, "another seed, another noise");
+}

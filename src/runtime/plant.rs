@@ -114,8 +114,8 @@ pub struct Counters {
     pub late_commands: u64,
     /// Commands dropped by a scheduled command loss or controller kill.
     pub lost_commands: u64,
-    /// Fault events published.
-    pub fault_events: u64,
+    /// Events published (fault start/end, touchdown, lift-off).
+    pub events_published: u64,
 }
 
 /// The end-of-run summary.
@@ -461,7 +461,7 @@ pub fn run_plant(
         injector.tick(seq);
         for ev in injector.take_events() {
             plant.ports.events.send(&ev)?;
-            plant.c.fault_events += 1;
+            plant.c.events_published += 1;
         }
         injector.apply_zeta(&mut out.zeta);
         let last = n_ticks.is_some_and(|n| seq + 1 == n);
