@@ -54,6 +54,10 @@ pub struct RunSummary {
     pub truth_gaps: u64,
     pub last_status: Option<StatusView>,
     pub touched: bool,
+    /// RMS about the trend of z, θ, φ, x, y (µm, µrad) over `jitter_window_s`, from the
+    /// live truth view (see docs/faults.md).
+    pub jitter: Option<[f64; 5]>,
+    pub jitter_window_s: Option<[f64; 2]>,
     pub record: Option<String>,
 }
 
@@ -138,6 +142,9 @@ struct Tracker {
     gaps: u64,
     prev_seq: Option<u64>,
     touched: bool,
+    /// Samples inside the jitter window.
+    window: Option<[f64; 2]>,
+    quiet: Vec<TruthSample>,
 }
 
 const ORDER: [usize; 5] = [2, 3, 4, 0, 1]; // z, θ, φ, x, y
@@ -145,6 +152,12 @@ const UNIT: f64 = 1e6; // µm, µrad
 
 impl Tracker {
     fn add(&mut self, t: &TruthSample) {
+        if let Some([a, b]) = self.window {
+            let s = t.t_ns as f64 * 1e-9;
+            if s >= a && s < b {
+                self.quiet.push(*t);
+            }
+        }
         if let Some(p) = self.prev_seq {
             if t.seq != p + 1 {
                 self.gaps += 1;
@@ -184,6 +197,21 @@ fn drain(
 ) {
     let _ = truth.drain(|t| tr.add(&t));
     let _ = status.drain(|s| *last = Some(s));
+}
+
+/// The first quiet interval of at least 0.5 s: from 1 s after a pulse (or the start) to
+/// the next pulse (or the end).
+fn quiet_window(d: &crate::control::config::Disturbance, duration_s: f64) -> Option<[f64; 2]> {
+    let mut starts: Vec<f64> = d.start_s.clone();
+    starts.sort_by(f64::total_cmp);
+    let mut from = 1.0;
+    for s in starts.iter().copied().chain([duration_s]) {
+        if s - from >= 0.5 {
+            return Some([from, s]);
+        }
+        from = from.max(s + d.width_s + 1.0);
+    }
+    None
 }
 
 /// Run plant, controller and (optionally) recorder; returns the summary or the first failure.
@@ -296,7 +324,10 @@ pub fn run(opts: &RunOptions, stop: &AtomicBool) -> anyhow::Result<RunSummary> {
     c.args(&opts.plant_args).args(quiet);
     kids.0
         .push(("plant", c.spawn().context("cannot start levsim-plant")?));
-    let mut tr = Tracker::default();
+    let mut tr = Tracker {
+        window: quiet_window(&ctrl_cfg.disturbance, opts.duration_s),
+        ..Tracker::default()
+    };
     let mut last: Option<PlantStatus> = None;
     let started = Instant::now();
     let mut next_print = Instant::now();
@@ -396,6 +427,10 @@ pub fn run(opts: &RunOptions, stop: &AtomicBool) -> anyhow::Result<RunSummary> {
         truth_gaps: tr.gaps,
         last_status: last.as_ref().map(StatusView::from),
         touched: tr.touched,
+        jitter: tr
+            .window
+            .and_then(|[a, b]| crate::faults::jitter::jitter(&tr.quiet, a, b)),
+        jitter_window_s: tr.window,
         record: opts.record.as_ref().map(|p| p.display().to_string()),
     })
 }
@@ -435,6 +470,13 @@ impl std::fmt::Display for RunSummary {
                 f,
                 "(the live view missed {} gaps in truth; the recording is complete)",
                 self.truth_gaps
+            )?;
+        }
+        if let (Some(j), Some(w)) = (&self.jitter, &self.jitter_window_s) {
+            writeln!(
+                f,
+                "jitter (RMS about the trend, {:.2}–{:.2} s): z {:.4} µm, θ {:.4} µrad, φ {:.4} µrad, x {:.4} µm, y {:.4} µm",
+                w[0], w[1], j[0], j[1], j[2], j[3], j[4]
             )?;
         }
         if let Some(r) = &self.record {
