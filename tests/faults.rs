@@ -423,40 +423,48 @@ fn a_run_from_rest_with_the_liftoff_sequence_ends_levitated() {
     cc.liftoff.enabled = true;
     cc.liftoff.trim_start_v = Some(7.0);
     let ccfg = write_toml(test, "ctrl", &cc);
-    let rec = TempFile(temp_path(test, "mcap"));
-    let out = bin("levsim")
-        .args([
-            "run",
-            "--lockstep",
-            "--engine",
-            "averaged",
-            "--initial",
-            "rest",
-        ])
-        .args(["--instance", &instance(test), "--duration", "3", "--json"])
-        .arg("--config")
-        .arg(&cfg.0)
-        .arg("--controller-config")
-        .arg(&ccfg.0)
-        .arg("--record")
-        .arg(&rec.0)
+    for engine in ["averaged", "carrier"] {
+        let test = &format!("liftoff_{engine}");
+        let rec = TempFile(temp_path(test, "mcap"));
+        let out = bin("levsim")
+            .args(["run", "--lockstep", "--engine", engine, "--initial", "rest"])
+            .args(["--instance", &instance(test), "--duration", "3", "--json"])
+            .arg("--config")
+            .arg(&cfg.0)
+            .arg("--controller-config")
+            .arg(&ccfg.0)
+            .arg("--record")
+            .arg(&rec.0)
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", text(&out.stderr));
+        let s: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        let r = read_recording(&rec.0).unwrap();
+        assert_eq!(s["touched"], true, "it started on the plate");
+        let first = &r.truth[0];
+        assert!((first.q[2] + 70e-6).abs() < 1e-9 && first.flags & FLAG_TOUCHDOWN != 0);
+        assert!(r.truth.iter().all(finite));
+        let last = r.truth.last().unwrap();
+        println!("{engine}: z at the end: {} µm", last.q[2] * 1e6);
+        assert!(last.q[2].abs() < 0.1e-6, "levitated at the centre");
+        assert_eq!(last.flags & FLAG_TOUCHDOWN, 0);
+        assert!(r
+            .events
+            .iter()
+            .any(|e| e.kind == levsim::faults::EVENT_LIFTOFF));
+    }
+}
+
+#[test]
+fn rest_is_refused_on_the_linear_engine() {
+    let _s = serial();
+    let out = bin("levsim-plant")
+        .args(["--instance", &instance("rest_sampled"), "--initial", "rest"])
+        .args(["--duration", "0.1", "--wait-controller", "0"])
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", text(&out.stderr));
-    let s: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    let r = read_recording(&rec.0).unwrap();
-    assert_eq!(s["touched"], true, "it started on the plate");
-    let first = &r.truth[0];
-    assert!((first.q[2] + 70e-6).abs() < 1e-9 && first.flags & FLAG_TOUCHDOWN != 0);
-    assert!(r.truth.iter().all(finite));
-    let last = r.truth.last().unwrap();
-    println!("z at the end: {} µm", last.q[2] * 1e6);
-    assert!(last.q[2].abs() < 0.1e-6, "levitated at the centre");
-    assert_eq!(last.flags & FLAG_TOUCHDOWN, 0);
-    assert!(r
-        .events
-        .iter()
-        .any(|e| e.kind == levsim::faults::EVENT_LIFTOFF));
+    assert!(!out.status.success());
+    assert!(text(&out.stderr).contains("--initial rest needs a nonlinear engine"));
 }
 
 #[test]

@@ -431,4 +431,43 @@ mod tests {
             assert!(e.to_string().contains(field), "{e}");
         }
     }
+
+    #[test]
+    fn realism_contact_and_faults_parse_and_are_validated() {
+        let p = Params::from_toml_str(
+            "[realism]\nnoise_density_v_per_rt_hz = 2e-5\n[realism.adc]\nenabled = true\n\
+             [contact]\nclearance_m = 1e-5\n\
+             [[faults]]\nat_s = 1.0\nduration_s = 0.1\nkind = \"stuck\"\nchannel = 3\nvalue = 0.5\n",
+            "x.toml",
+        )
+        .unwrap();
+        assert!(p.realism.adc.enabled && p.realism.adc.bits == 16);
+        assert_eq!(p.contact.clearance_m, 1e-5);
+        assert_eq!(p.faults[0].kind, crate::faults::FaultKind::Stuck);
+        assert!(p.faults[0].restart);
+        // the effective config round-trips through TOML (levsim run writes it)
+        let text = toml::to_string(&p).unwrap();
+        assert_eq!(Params::from_toml_str(&text, "round").unwrap(), p);
+        for (text, field) in [
+            ("[realism]\ndelay_samples = -1.0", "realism.delay_samples"),
+            ("[realism.dac]\nbits = 0", "realism.dac"),
+            ("[contact]\nclearance_m = 1.0", "contact.clearance_m"),
+            ("[contact]\nrestitution = 2.0", "contact.restitution"),
+            (
+                "[[faults]]\nat_s = 1.0\nkind = \"dropout\"\nchannel = 9",
+                "faults.channel",
+            ),
+            (
+                "[[faults]]\nat_s = 1.0\nkind = \"command_delay\"\nvalue = 1.5",
+                "faults.value",
+            ),
+            ("[[faults]]\nat_s = -1.0\nkind = \"bias\"", "faults.at_s"),
+        ] {
+            let e = Params::from_toml_str(text, "x.toml").unwrap_err();
+            assert!(e.to_string().contains(field), "{text}: {e}");
+        }
+        let e =
+            Params::from_toml_str("[[faults]]\nat_s = 1.0\nkind = \"meteor\"", "x").unwrap_err();
+        assert!(e.to_string().contains("unknown variant"), "{e}");
+    }
 }
