@@ -22,6 +22,7 @@ fn engines(c: &mut Criterion) {
             &Initial {
                 q: [0.0, 0.0, 1e-8, 0.0, 0.0],
                 q_dot: [0.0; 5],
+                ..Default::default()
             },
         );
         c.bench_function(&format!("engine_step_{}", kind.name()), |b| {

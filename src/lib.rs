@@ -5,9 +5,11 @@
 pub mod bridge;
 pub mod control;
 pub mod engine;
+pub mod faults;
 pub mod ipc;
 pub mod model;
 pub mod numerics;
 pub mod plot;
 pub mod record;
+pub mod rng;
 pub mod runtime;

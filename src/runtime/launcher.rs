@@ -54,6 +54,10 @@ pub struct RunSummary {
     pub truth_gaps: u64,
     pub last_status: Option<StatusView>,
     pub touched: bool,
+    /// RMS about the trend of z, θ, φ, x, y (µm, µrad) over `jitter_window_s`, from the
+    /// live truth view (see docs/faults.md).
+    pub jitter: Option<[f64; 5]>,
+    pub jitter_window_s: Option<[f64; 2]>,
     pub record: Option<String>,
 }
 
@@ -172,6 +176,9 @@ struct Tracker {
     gaps: u64,
     prev_seq: Option<u64>,
     touched: bool,
+    /// Samples inside the jitter window.
+    window: Option<[f64; 2]>,
+    quiet: Vec<TruthSample>,
 }
 
 const ORDER: [usize; 5] = [2, 3, 4, 0, 1]; // z, θ, φ, x, y
@@ -179,6 +186,12 @@ const UNIT: f64 = 1e6; // µm, µrad
 
 impl Tracker {
     fn add(&mut self, t: &TruthSample) {
+        if let Some([a, b]) = self.window {
+            let s = t.t_ns as f64 * 1e-9;
+            if s >= a && s < b {
+                self.quiet.push(*t);
+            }
+        }
         if let Some(p) = self.prev_seq {
             if t.seq != p + 1 {
                 self.gaps += 1;
@@ -226,6 +239,21 @@ fn drain(
         }
         *last = Some(s);
     });
+}
+
+/// The first quiet interval of at least 0.5 s: from 1 s after a pulse (or the start) to
+/// the next pulse (or the end).
+fn quiet_window(d: &crate::control::config::Disturbance, duration_s: f64) -> Option<[f64; 2]> {
+    let mut starts: Vec<f64> = d.start_s.clone();
+    starts.sort_by(f64::total_cmp);
+    let mut from = 1.0;
+    for s in starts.iter().copied().chain([duration_s]) {
+        if s - from >= 0.5 {
+            return Some([from, s]);
+        }
+        from = from.max(s + d.width_s + 1.0);
+    }
+    None
 }
 
 /// Run plant, controller and (optionally) recorder; returns the summary or the first failure.
@@ -282,17 +310,38 @@ pub fn run(opts: &RunOptions, stop: &AtomicBool) -> anyhow::Result<RunSummary> {
             c.spawn().context("cannot start levsim-recorder")?,
         ));
     }
-    let mut c = program("levsim-controller");
-    c.args(["--instance", &opts.instance])
-        .arg("--config")
-        .arg(ctrl_path)
-        .arg("--plant-config")
-        .arg(plant_cfg)
-        .args(quiet);
-    kids.0.push((
-        "controller",
-        c.spawn().context("cannot start levsim-controller")?,
-    ));
+    let spawn_controller = || {
+        let mut c = program("levsim-controller");
+        c.args(["--instance", &opts.instance])
+            .arg("--config")
+            .arg(ctrl_path)
+            .arg("--plant-config")
+            .arg(plant_cfg)
+            .args(quiet);
+        c.spawn().context("cannot start levsim-controller")
+    };
+    kids.0.push(("controller", spawn_controller()?));
+    // scheduled controller kills (real time only: a lockstep plant needs every answer, so
+    // there the fault is the plant's command loss alone)
+    let mut kills: Vec<(u64, u64, bool, u8)> = if opts.lockstep {
+        Vec::new()
+    } else {
+        params
+            .faults
+            .iter()
+            .filter(|f| f.kind == crate::faults::FaultKind::ControllerKill)
+            .map(|f| {
+                let (a, b) = f.window(params.ts_s());
+                (a, b, f.restart, 0)
+            })
+            .collect()
+    };
+    let events = if kills.is_empty() {
+        None
+    } else {
+        Some(ipc.publisher::<crate::ipc::services::Events>()?)
+    };
+    let mut event_seq = 0u64;
     let mut c = program("levsim-plant");
     c.args([
         "--instance",
@@ -318,7 +367,10 @@ pub fn run(opts: &RunOptions, stop: &AtomicBool) -> anyhow::Result<RunSummary> {
     c.args(&opts.plant_args).args(quiet);
     kids.0
         .push(("plant", c.spawn().context("cannot start levsim-plant")?));
-    let mut tr = Tracker::default();
+    let mut tr = Tracker {
+        window: quiet_window(&ctrl_cfg.disturbance, opts.duration_s),
+        ..Tracker::default()
+    };
     let mut last: Option<PlantStatus> = None;
     let started = Instant::now();
     let mut next_print = Instant::now();
@@ -327,6 +379,38 @@ pub fn run(opts: &RunOptions, stop: &AtomicBool) -> anyhow::Result<RunSummary> {
     loop {
         std::thread::sleep(Duration::from_millis(10));
         drain(&truth, &status, &mut tr, &mut last);
+        let now_seq = tr.prev_seq.unwrap_or(0);
+        for k in &mut kills {
+            let (kind, pid) = if k.3 == 0 && now_seq >= k.0 && tr.prev_seq.is_some() {
+                k.3 = 1;
+                let Some(i) = kids.0.iter().position(|(n, _)| *n == "controller") else {
+                    continue;
+                };
+                let (_, mut c) = kids.0.remove(i);
+                let pid = c.id();
+                let _ = c.kill();
+                let _ = c.wait();
+                (crate::faults::EVENT_CONTROLLER_KILLED, pid)
+            } else if k.3 == 1 && k.2 && now_seq >= k.1 {
+                k.3 = 2;
+                let c = spawn_controller()?;
+                let pid = c.id();
+                kids.0.push(("controller", c));
+                (crate::faults::EVENT_CONTROLLER_RESTARTED, pid)
+            } else {
+                continue;
+            };
+            if let Some(p) = &events {
+                let _ = p.send(&crate::ipc::messages::EventRecord {
+                    seq: event_seq,
+                    t_ns: (now_seq as f64 * params.ts_s() * 1e9) as u64,
+                    kind,
+                    channel: 0,
+                    value: [pid as f64, 0.0],
+                });
+                event_seq += 1;
+            }
+        }
         if stop.load(Ordering::Relaxed) && !interrupted {
             interrupted = true;
             for (_, c) in &kids.0 {
@@ -386,6 +470,10 @@ pub fn run(opts: &RunOptions, stop: &AtomicBool) -> anyhow::Result<RunSummary> {
         truth_gaps: tr.gaps,
         last_status: last.as_ref().map(StatusView::from),
         touched: tr.touched,
+        jitter: tr
+            .window
+            .and_then(|[a, b]| crate::faults::jitter::jitter(&tr.quiet, a, b)),
+        jitter_window_s: tr.window,
         record: opts.record.as_ref().map(|p| p.display().to_string()),
     })
 }
@@ -425,6 +513,13 @@ impl std::fmt::Display for RunSummary {
                 f,
                 "(the live view missed {} gaps in truth; the recording is complete)",
                 self.truth_gaps
+            )?;
+        }
+        if let (Some(j), Some(w)) = (&self.jitter, &self.jitter_window_s) {
+            writeln!(
+                f,
+                "jitter (RMS about the trend, {:.2}–{:.2} s): z {:.4} µm, θ {:.4} µrad, φ {:.4} µrad, x {:.4} µm, y {:.4} µm",
+                w[0], w[1], j[0], j[1], j[2], j[3], j[4]
             )?;
         }
         if let Some(r) = &self.record {
