@@ -37,8 +37,14 @@ struct Args {
     /// Report a silent plant after this many seconds.
     #[arg(long, default_value_t = 1.0)]
     watchdog: f64,
-    #[arg(long, default_value_t = 20)]
+    #[arg(long, default_value_t = 10)]
     spin_us: u64,
+    /// SCHED_FIFO priority asked for (best effort; it only sleeps and spins briefly).
+    #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(i32).range(1..=99))]
+    fifo: i32,
+    /// Do not ask for SCHED_FIFO.
+    #[arg(long)]
+    no_fifo: bool,
     /// Print the end-of-run summary as JSON on stdout.
     #[arg(long)]
     json: bool,
@@ -101,6 +107,7 @@ pub fn cli_main(argv: Vec<String>) {
         exit_on_end: !a.persist,
         watchdog_s: a.watchdog,
         spin_us: a.spin_us,
+        fifo_priority: (!a.no_fifo).then_some(a.fifo),
         ts: trim.ts,
         quiet: a.quiet,
     };

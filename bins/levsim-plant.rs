@@ -52,12 +52,18 @@ struct Args {
     /// Lockstep: stay at most 256 ticks ahead of a recorder (no sample lost to it).
     #[arg(long)]
     wait_recorder: bool,
-    /// Spin tail before each tick and while awaiting a command (µs).
-    #[arg(long, default_value_t = 30)]
+    /// Spin tail before each tick (µs).
+    #[arg(long, default_value_t = 10)]
     spin_us: u64,
-    /// Ask for SCHED_FIFO with this priority.
+    /// Spin while awaiting the command, before sleeping in 10 µs steps (µs).
+    #[arg(long, default_value_t = 30)]
+    command_spin_us: u64,
+    /// SCHED_FIFO priority asked for in real time (best effort; the plant says what it got).
+    #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(i32).range(1..=99))]
+    fifo: i32,
+    /// Do not ask for SCHED_FIFO.
     #[arg(long)]
-    fifo: Option<i32>,
+    no_fifo: bool,
     /// Pin the plant to this CPU.
     #[arg(long)]
     cpu: Option<usize>,
@@ -105,9 +111,10 @@ pub fn cli_main(argv: Vec<String>) {
         wait_controller_s: a.wait_controller,
         min_subscribers: a.min_subscribers,
         spin_us: a.spin_us,
+        command_spin_us: a.command_spin_us,
         wait_recorder: a.wait_recorder,
         rt: RtRequest {
-            fifo_priority: a.fifo,
+            fifo_priority: (!a.no_fifo).then_some(a.fifo),
             cpu: a.cpu,
             mlockall: true,
         },

@@ -120,12 +120,26 @@ fn cpu_hog() -> anyhow::Result<Child> {
         .spawn()?)
 }
 
+/// Spin budgets of a wait strategy (µs).
+#[derive(Debug, Clone, Copy)]
+pub struct Spins {
+    pub plant_tick_us: u64,
+    pub plant_command_us: u64,
+    pub controller_us: u64,
+}
+
+/// levsim's default: sleep to just before the expected event, spin briefly.
+pub const DEFAULT_SPINS: Spins = Spins {
+    plant_tick_us: 10,
+    plant_command_us: 30,
+    controller_us: 10,
+};
+
 /// One real-time closed-loop run: plant, controller and (optionally) recorder.
 pub fn realtime_run(
     opts: &BenchOptions,
     strategy: &str,
-    plant_spin_us: u64,
-    ctrl_spin_us: u64,
+    spins: Spins,
     record: bool,
     load: bool,
 ) -> anyhow::Result<RealtimeRun> {
@@ -155,7 +169,7 @@ pub fn realtime_run(
                 &instance,
                 "--quiet",
                 "--spin-us",
-                &ctrl_spin_us.to_string(),
+                &spins.controller_us.to_string(),
             ])
             .stdout(Stdio::null()),
     )?);
@@ -173,7 +187,9 @@ pub fn realtime_run(
             ])
             .args([
                 "--spin-us",
-                &plant_spin_us.to_string(),
+                &spins.plant_tick_us.to_string(),
+                "--command-spin-us",
+                &spins.plant_command_us.to_string(),
                 "--min-subscribers",
                 &(1 + usize::from(record)).to_string(),
             ])
@@ -303,10 +319,10 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> anyhow::Result<Bench
         ..Default::default()
     };
     progress(&format!(
-        "real-time run, {} ticks, recorder on, default strategy (sleep + 30/20 µs spin)",
+        "real-time run, {} ticks, recorder on, default strategy (sleep, then spin ≤ 10/30/10 µs)",
         opts.ticks
     ));
-    let main = realtime_run(opts, "default", 30, 20, true, false)?;
+    let main = realtime_run(opts, "default", DEFAULT_SPINS, true, false)?;
     rep.turnaround_us = main.turnaround_us;
     rep.lateness_us = main.lateness_us;
     rep.missed = main.missed;
@@ -315,13 +331,22 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> anyhow::Result<Bench
     rep.recorder = main.recorder.clone().unwrap_or_default();
     rep.runs.push(main);
     if opts.strategies {
-        for (name, ps, cs) in [("events-only", 0, 0), ("long-spin", 120, 120)] {
+        let none = Spins {
+            plant_tick_us: 0,
+            plant_command_us: 0,
+            controller_us: 0,
+        };
+        let long = Spins {
+            plant_tick_us: 120,
+            plant_command_us: 120,
+            controller_us: 120,
+        };
+        for (name, spins) in [("events-only", none), ("long-spin", long)] {
             progress(&format!(
                 "real-time run, {} ticks, recorder on, strategy {name}",
                 opts.ticks
             ));
-            rep.runs
-                .push(realtime_run(opts, name, ps, cs, true, false)?);
+            rep.runs.push(realtime_run(opts, name, spins, true, false)?);
         }
     }
     if opts.with_load {
@@ -332,8 +357,7 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> anyhow::Result<Bench
         rep.runs.push(realtime_run(
             opts,
             "default-under-load",
-            30,
-            20,
+            DEFAULT_SPINS,
             true,
             true,
         )?);

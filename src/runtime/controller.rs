@@ -17,6 +17,8 @@ pub struct ControllerOptions {
     pub watchdog_s: f64,
     /// Spin this long (µs) before blocking when a sample is expected.
     pub spin_us: u64,
+    /// SCHED_FIFO priority to ask for (best effort).
+    pub fifo_priority: Option<i32>,
     /// Sample period (s), for the wake-up schedule.
     pub ts: f64,
     pub quiet: bool,
@@ -28,7 +30,8 @@ impl Default for ControllerOptions {
             instance: "levsim".into(),
             exit_on_end: true,
             watchdog_s: 1.0,
-            spin_us: 20,
+            spin_us: 10,
+            fifo_priority: None,
             ts: 200e-6,
             quiet: false,
         }
@@ -65,7 +68,7 @@ pub trait SampleSource {
         expect_ns: Option<u64>,
         spin_ns: u64,
         block: Duration,
-    ) -> Result<Option<SensorSample>, IpcError>;
+    ) -> Result<Option<(SensorSample, Arrival)>, IpcError>;
     /// Where the samples come from, for messages.
     fn describe(&self) -> String;
 }
@@ -76,12 +79,23 @@ impl SampleSource for Sub<Zeta> {
         expect_ns: Option<u64>,
         spin_ns: u64,
         block: Duration,
-    ) -> Result<Option<SensorSample>, IpcError> {
+    ) -> Result<Option<(SensorSample, Arrival)>, IpcError> {
         next_sample(self, expect_ns, spin_ns, block)
     }
     fn describe(&self) -> String {
         self.service().to_string()
     }
+}
+
+/// How a sample was picked up, which tells how well its arrival time is known.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Arrival {
+    /// It was already waiting: it arrived at some unknown earlier time.
+    Waiting,
+    /// It arrived while spinning: the arrival time is known to within the spin loop.
+    Spun,
+    /// It arrived after blocking on the event: known to within the wake-up latency.
+    Blocked,
 }
 
 /// Wait for the next ζ: sleep until shortly before it is expected, spin briefly, then block.
@@ -90,25 +104,82 @@ pub fn next_sample(
     expect_ns: Option<u64>,
     spin_ns: u64,
     block: Duration,
-) -> Result<Option<SensorSample>, IpcError> {
+) -> Result<Option<(SensorSample, Arrival)>, IpcError> {
     if let Some(s) = sub.try_recv()? {
-        return Ok(Some(s));
+        return Ok(Some((s, Arrival::Waiting)));
     }
     if let Some(t) = expect_ns {
         let now = now_ns();
         if t > now + spin_ns {
             crate::ipc::clock::sleep_until_ns(t - spin_ns);
         }
+        if let Some(s) = sub.try_recv()? {
+            return Ok(Some((s, Arrival::Waiting)));
+        }
     }
     let spin_end = now_ns() + 2 * spin_ns;
     while now_ns() < spin_end {
         if let Some(s) = sub.try_recv()? {
-            return Ok(Some(s));
+            return Ok(Some((s, Arrival::Spun)));
         }
         std::hint::spin_loop();
     }
     sub.wait(block)?;
-    sub.try_recv()
+    Ok(sub.try_recv()?.map(|s| (s, Arrival::Blocked)))
+}
+
+/// Where on the wall clock the plant publishes sample k: offset + k·ts, with the offset the
+/// earliest arrival seen (a late wake-up must not push the next wake-up later), re-anchored
+/// when the plant's grid moves (an overrun skips slots).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct PublishSchedule {
+    offset_ns: Option<i128>,
+    late_in_a_row: u32,
+}
+
+impl PublishSchedule {
+    /// Arrivals this much after the prediction count as "late".
+    const LATE_NS: i128 = 30_000;
+
+    /// Probe step when samples are found already waiting (the prediction is late).
+    const PROBE_NS: i128 = 10_000;
+
+    pub fn observe(&mut self, seq: u64, arrival_ns: u64, ts_ns: u64, how: Arrival) {
+        let off = arrival_ns as i128 - seq as i128 * ts_ns as i128;
+        match (self.offset_ns, how) {
+            (None, _) => self.offset_ns = Some(off),
+            // the sample was waiting: it came earlier than predicted, probe earlier
+            (Some(o), Arrival::Waiting) => self.offset_ns = Some(o.min(off) - Self::PROBE_NS),
+            // caught while spinning: an accurate measurement
+            (Some(_), Arrival::Spun) => {
+                self.offset_ns = Some(off);
+                self.late_in_a_row = 0;
+            }
+            (Some(o), Arrival::Blocked) => self.blocked(o, off),
+        }
+    }
+
+    /// Caught after blocking: only trusted when it keeps being late (the plant's grid moved).
+    fn blocked(&mut self, o: i128, off: i128) {
+        if off < o {
+            self.offset_ns = Some(off);
+            self.late_in_a_row = 0;
+        } else if off - o > Self::LATE_NS {
+            self.late_in_a_row += 1;
+            if self.late_in_a_row >= 3 {
+                self.offset_ns = Some(off);
+                self.late_in_a_row = 0;
+            }
+        } else {
+            self.late_in_a_row = 0;
+        }
+    }
+
+    /// The predicted arrival of sample `seq` (monotonic ns).
+    pub fn expected_ns(&self, seq: u64, ts_ns: u64) -> Option<u64> {
+        self.offset_ns
+            .map(|o| (o + seq as i128 * ts_ns as i128).max(0) as u64)
+    }
 }
 
 /// Run the reference controller against an instance.
@@ -138,6 +209,12 @@ pub fn serve(
             eprintln!("levsim-controller: {m}");
         }
     };
+    // the wake-up before each sample must not carry the default 50 µs timer slack
+    let rt = crate::ipc::clock::setup_realtime(crate::ipc::clock::RtRequest {
+        fifo_priority: opts.fifo_priority,
+        ..Default::default()
+    });
+    say(format!("real-time setup: {rt}"));
     say(format!("waiting for the plant on {}", zeta.describe()));
     let mut sum = ControllerSummary::default();
     let ts_ns = (opts.ts * 1e9) as u64;
@@ -145,10 +222,13 @@ pub fn serve(
     let mut last_arrival = 0u64;
     let mut silent = false;
     let mut lockstep_like = false;
+    let mut schedule = PublishSchedule::default();
     while !stop.load(Ordering::Relaxed) {
-        let expect =
-            (last_seq.is_some() && !lockstep_like && !silent).then(|| last_arrival + ts_ns);
-        let Some(s) = zeta.next(expect, opts.spin_us * 1000, Duration::from_millis(50))? else {
+        let expect = (last_seq.is_some() && !lockstep_like && !silent)
+            .then(|| last_seq.and_then(|q| schedule.expected_ns(q + 1, ts_ns)))
+            .flatten();
+        let Some((s, how)) = zeta.next(expect, opts.spin_us * 1000, Duration::from_millis(50))?
+        else {
             if last_seq.is_some()
                 && !silent
                 && now_ns().saturating_sub(last_arrival) > (opts.watchdog_s * 1e9) as u64
@@ -173,6 +253,7 @@ pub fn serve(
             }
         }
         lockstep_like = s.flags & FLAG_LOCKSTEP != 0;
+        schedule.observe(s.seq, now, ts_ns, how);
         last_arrival = now;
         last_seq = Some(s.seq);
         let (cmd, tel) = ctrl.step(s.seq, &s.zeta);

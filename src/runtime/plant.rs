@@ -50,8 +50,10 @@ pub struct PlantOptions {
     pub wait_controller_s: f64,
     /// Wait until this many ζ subscribers (controller, recorder, …) are connected.
     pub min_subscribers: usize,
-    /// Spin tail before each tick and while awaiting a command (µs).
+    /// Spin tail before each tick (µs): sleep to t_k − spin, then spin to t_k.
     pub spin_us: u64,
+    /// Spin while awaiting the command before sleeping in small steps (µs).
+    pub command_spin_us: u64,
     /// Lockstep: never run more than [`RECORDER_LAG`] ticks ahead of the recorder.
     pub wait_recorder: bool,
     pub rt: RtRequest,
@@ -73,7 +75,8 @@ impl Default for PlantOptions {
             liveness_timeout_s: 10.0,
             wait_controller_s: 10.0,
             min_subscribers: 1,
-            spin_us: 30,
+            spin_us: 10,
+            command_spin_us: 30,
             wait_recorder: false,
             rt: RtRequest::default(),
             quiet: false,
@@ -230,7 +233,7 @@ impl Plant<'_> {
         deadline_ns: u64,
         stop: &AtomicBool,
     ) -> Result<Await, PlantError> {
-        let spin_end = now_ns() + self.opts.spin_us * 1000;
+        let spin_end = now_ns() + self.opts.command_spin_us * 1000;
         loop {
             while let Some(cmd) = self.ports.u.try_recv()? {
                 if cmd.seq == seq {
