@@ -264,7 +264,9 @@ fn run(a: &RunArgs) -> Result<()> {
         controller_config: a.controller_config.clone(),
         initial: a.initial.clone(),
         plant_args: a.plant_args.clone(),
-        live: !a.json,
+        // the live line rewrites itself with \r: only on a terminal
+        // SAFETY: isatty on a standard descriptor.
+        live: !a.json && unsafe { libc::isatty(2) } == 1,
         recorder_args: a.recorder_arg.clone(),
     };
     let summary = levsim::runtime::launcher::run(&opts, &stop)?;

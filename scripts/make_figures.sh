@@ -20,6 +20,8 @@ target="${CARGO_TARGET_DIR:-target}/release"
 rec=recordings/example-pulse.mcap
 if [[ -f "$rec" ]]; then
     "$target/levsim" plot "$rec" -o "$out/fig10_pulse.png"
+    # the example is a lockstep run: its turnaround is not a real-time figure
+    rm -f "$out/fig10_pulse_latency.png" "$out/fig10_pulse_latency.csv"
 elif [[ "${MAKE_EXAMPLE:-0}" == 1 ]]; then
     tmp=$(mktemp -d)
     trap 'rm -rf "$tmp"' EXIT
@@ -31,3 +33,10 @@ else
     echo "make_figures: $rec not found: skipping the recording figure (MAKE_EXAMPLE=1 makes one in-process)"
 fi
 ls -l "$out"
+
+# the turnaround latency of a real-time run (the example recording is lockstep)
+tmp_rt=$(mktemp -d)
+"$target/levsim" run --duration 6 --instance figures-$$ --record "$tmp_rt/realtime.mcap" >/dev/null
+"$target/levsim" plot "$tmp_rt/realtime.mcap" -o "$out/realtime_pulse.png"
+rm -f "$out/realtime_pulse.csv" "$out/fig10_pulse.csv"
+rm -rf "$tmp_rt"
