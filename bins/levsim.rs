@@ -213,28 +213,15 @@ fn emit(text: &str) {
     let _ = std::io::stdout().write_all(text.as_bytes());
 }
 
+/// `20261213-095233` (UTC), for default recording names.
 fn timestamp() -> String {
-    let secs = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_secs())
-        .unwrap_or(0);
-    let (d, s) = (secs / 86400, secs % 86400);
-    // civil date from days since 1970-01-01 (Howard Hinnant's algorithm)
-    let z = d as i64 + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let day = doy - (153 * mp + 2) / 5 + 1;
-    let month = if mp < 10 { mp + 3 } else { mp - 9 };
-    let year = yoe + era * 400 + i64::from(month <= 2);
-    format!(
-        "{year:04}{month:02}{day:02}-{:02}{:02}{:02}",
-        s / 3600,
-        s % 3600 / 60,
-        s % 60
-    )
+    let t = levsim::record::rfc3339_utc(levsim::record::unix_now_ns());
+    // 2026-12-13T09:52:33.123Z → 20261213-095233
+    t.split('.')
+        .next()
+        .unwrap_or_default()
+        .replace(['-', ':'], "")
+        .replace('T', "-")
 }
 
 fn run(a: &RunArgs) -> Result<()> {

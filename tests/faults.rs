@@ -15,14 +15,7 @@ use levsim::ipc::services::{Events, Ipc, Truth, Zeta, U};
 use levsim::model::params::Params;
 use levsim::record::reader::read_recording;
 use std::process::Output;
-use std::sync::Mutex;
 use std::time::{Duration, Instant};
-
-static SERIAL: Mutex<()> = Mutex::new(());
-
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
 
 const TRIM: f64 = 1.7700046008360137;
 

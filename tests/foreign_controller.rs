@@ -8,15 +8,7 @@ use levsim::ipc::messages::{SensorSample, FLAG_END_OF_RUN};
 use levsim::ipc::services::{Ipc, Sub, Truth, Zeta, U};
 use std::net::{SocketAddr, UdpSocket};
 use std::process::Child;
-use std::sync::Mutex;
 use std::time::{Duration, Instant};
-
-/// The process-level tests are timing-sensitive and share 2 cores: run them one at a time.
-static SERIAL: Mutex<()> = Mutex::new(());
-
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
 
 /// A loopback address with a port that was free a moment ago.
 fn free_port() -> SocketAddr {

@@ -4,14 +4,7 @@ mod common;
 use common::*;
 use levsim::ipc::services::{Ipc, Zeta};
 use levsim::record::reader::read_recording;
-use std::sync::Mutex;
 use std::time::Duration;
-
-static SERIAL: Mutex<()> = Mutex::new(());
-
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
 
 fn record_lockstep(test: &str, duration: &str) -> TempFile {
     let rec = TempFile(temp_path(test, "mcap"));

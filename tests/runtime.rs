@@ -4,15 +4,7 @@ mod common;
 use common::*;
 use levsim::ipc::services::{Ipc, Truth};
 use levsim::record::reader::read_recording;
-use std::sync::Mutex;
 use std::time::Duration;
-
-/// The process-level tests are timing-sensitive and share 2 cores: run them one at a time.
-static SERIAL: Mutex<()> = Mutex::new(());
-
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
 
 fn run_lockstep(test: &str, engine: &str, rec: &TempFile) -> serde_json::Value {
     let inst = instance(test);

@@ -212,24 +212,7 @@ mod tests {
     use std::f64::consts::PI;
 
     fn tilt() -> TransferFunction {
-        let wn = 0.4 * PI;
-        TransferFunction {
-            gain: 5.0,
-            factors: vec![
-                Factor {
-                    num: vec![14.0 * PI],
-                    den: vec![1.0, 14.0 * PI],
-                },
-                Factor {
-                    num: vec![1.0, 0.2 * wn, wn * wn],
-                    den: vec![1.0, 2.0 * wn, wn * wn],
-                },
-                Factor {
-                    num: vec![1.0, 3.0],
-                    den: vec![1.0, -3.0],
-                },
-            ],
-        }
+        crate::control::config::tilt_compensator(5.0)
     }
 
     #[test]

@@ -5,6 +5,13 @@ use std::path::PathBuf;
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
+/// The process-level tests are timing-sensitive and share 2 cores: each test binary runs
+/// them one at a time by holding this guard.
+pub fn serial() -> std::sync::MutexGuard<'static, ()> {
+    static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// A unique iceoryx2 instance name for one test.
 pub fn instance(test: &str) -> String {
     format!("t{}_{}", std::process::id(), test)
