@@ -3,8 +3,6 @@
 use clap::Parser;
 use levsim::bridge::relay::{run_bridge, BridgeOptions, DEFAULT_BIND, DEFAULT_PEER};
 use std::net::SocketAddr;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 
 #[derive(Parser)]
 #[command(
@@ -36,12 +34,10 @@ struct Args {
 
 fn main() {
     let a = Args::parse();
-    let stop = Arc::new(AtomicBool::new(false));
-    let s = stop.clone();
-    if let Err(e) = ctrlc::set_handler(move || s.store(true, Ordering::Relaxed)) {
-        eprintln!("levsim-bridge: cannot install the signal handler: {e}");
+    let stop = levsim::runtime::stop_on_signal().unwrap_or_else(|e| {
+        eprintln!("levsim-bridge: {e}");
         std::process::exit(2);
-    }
+    });
     if !(a.report.is_finite() && a.report >= 0.0) {
         eprintln!("levsim-bridge: --report must be a number of seconds ≥ 0");
         std::process::exit(2);

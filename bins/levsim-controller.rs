@@ -10,8 +10,6 @@ use levsim::runtime::controller::{run_controller, serve, ControllerOptions};
 use levsim::runtime::in_process::controller_setup;
 use std::net::SocketAddr;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 
 #[derive(Parser)]
 #[command(
@@ -71,11 +69,7 @@ fn main() {
 /// The whole program for an argument vector (also run as `levsim __controller`).
 pub fn cli_main(argv: Vec<String>) {
     let a = Args::parse_from(argv);
-    let stop = Arc::new(AtomicBool::new(false));
-    let s = stop.clone();
-    if let Err(e) = ctrlc::set_handler(move || s.store(true, Ordering::Relaxed)) {
-        fail(format!("cannot install the signal handler: {e}"));
-    }
+    let stop = levsim::runtime::stop_on_signal().unwrap_or_else(|e| fail(e));
     let cfg = ControllerConfig::load(a.config.as_deref()).unwrap_or_else(|e| fail(e));
     let params = Params::load(a.plant_config.as_deref()).unwrap_or_else(|e| fail(e));
     let sys = CoupledSystem::new(&params).unwrap_or_else(|e| fail(e));

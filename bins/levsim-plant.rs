@@ -6,8 +6,6 @@ use levsim::ipc::clock::RtRequest;
 use levsim::model::params::Params;
 use levsim::runtime::plant::{run_plant, MissingPolicy, OverrunPolicy, PlantOptions};
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 
 #[derive(Parser)]
 #[command(
@@ -81,12 +79,10 @@ fn main() {
 /// The whole program for an argument vector (also run as `levsim __plant`).
 pub fn cli_main(argv: Vec<String>) {
     let a = Args::parse_from(argv);
-    let stop = Arc::new(AtomicBool::new(false));
-    let s = stop.clone();
-    if let Err(e) = ctrlc::set_handler(move || s.store(true, Ordering::Relaxed)) {
-        eprintln!("levsim-plant: cannot install the signal handler: {e}");
+    let stop = levsim::runtime::stop_on_signal().unwrap_or_else(|e| {
+        eprintln!("levsim-plant: {e}");
         std::process::exit(2);
-    }
+    });
     if a.duration.is_some_and(|d| !(d.is_finite() && d > 0.0)) {
         eprintln!("levsim-plant: --duration must be a positive number of seconds");
         std::process::exit(2);

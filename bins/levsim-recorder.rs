@@ -2,8 +2,6 @@
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 
 use clap::Parser;
 use levsim::ipc::services::DEFAULT_INSTANCE;
@@ -109,12 +107,13 @@ pub fn cli_main(argv: Vec<String>) -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    let stop = Arc::new(AtomicBool::new(false));
-    let flag = Arc::clone(&stop);
-    if let Err(e) = ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed)) {
-        eprintln!("levsim-recorder: error: cannot install the signal handler: {e}");
-        return ExitCode::FAILURE;
-    }
+    let stop = match levsim::runtime::stop_on_signal() {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("levsim-recorder: error: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
     eprintln!(
         "levsim-recorder: recording instance {} to {}",
         cfg.instance,

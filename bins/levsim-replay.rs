@@ -4,8 +4,6 @@ use clap::Parser;
 use levsim::record::reader::read_recording;
 use levsim::record::replay::{drive_controller, publish, resimulate, Pace};
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 use std::time::Duration;
 
 #[derive(Parser)]
@@ -47,12 +45,10 @@ struct Args {
 
 fn main() {
     let a = Args::parse();
-    let stop = Arc::new(AtomicBool::new(false));
-    let s = stop.clone();
-    if let Err(e) = ctrlc::set_handler(move || s.store(true, Ordering::Relaxed)) {
-        eprintln!("levsim-replay: cannot install the signal handler: {e}");
+    let stop = levsim::runtime::stop_on_signal().unwrap_or_else(|e| {
+        eprintln!("levsim-replay: {e}");
         std::process::exit(2);
-    }
+    });
     if !(a.publish || a.drive_controller || a.resimulate) {
         eprintln!("levsim-replay: choose one of --publish, --drive-controller, --resimulate");
         std::process::exit(2);

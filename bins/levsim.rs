@@ -225,11 +225,7 @@ fn timestamp() -> String {
 }
 
 fn run(a: &RunArgs) -> Result<()> {
-    use std::sync::atomic::{AtomicBool, Ordering};
-    let stop = std::sync::Arc::new(AtomicBool::new(false));
-    let s = stop.clone();
-    ctrlc::set_handler(move || s.store(true, Ordering::Relaxed))
-        .context("cannot install the signal handler")?;
+    let stop = levsim::runtime::stop_on_signal().map_err(anyhow::Error::msg)?;
     if !(a.duration.is_finite() && a.duration > 0.0) {
         anyhow::bail!("--duration must be a positive number of seconds");
     }

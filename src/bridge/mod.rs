@@ -3,3 +3,13 @@
 pub mod datagram;
 pub mod relay;
 pub mod udp_transport;
+
+/// A socket read that ended without data (read timeout or a signal): wait again.
+pub fn is_receive_timeout(e: &std::io::Error) -> bool {
+    matches!(
+        e.kind(),
+        std::io::ErrorKind::WouldBlock
+            | std::io::ErrorKind::TimedOut
+            | std::io::ErrorKind::Interrupted
+    )
+}

@@ -335,16 +335,7 @@ fn receive_commands(
     while !quit.load(Ordering::Relaxed) {
         let n = match socket.recv_from(&mut buf) {
             Ok((n, _from)) => n,
-            Err(e)
-                if matches!(
-                    e.kind(),
-                    std::io::ErrorKind::WouldBlock
-                        | std::io::ErrorKind::TimedOut
-                        | std::io::ErrorKind::Interrupted
-                ) =>
-            {
-                continue
-            }
+            Err(e) if super::is_receive_timeout(&e) => continue,
             Err(_) => {
                 lock(shared).sum.socket_errors += 1;
                 continue;

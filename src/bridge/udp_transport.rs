@@ -88,16 +88,7 @@ impl SampleSource for UdpSource {
                     // skip it and keep waiting for a valid one
                     Err(_) => self.malformed += 1,
                 },
-                Err(e)
-                    if matches!(
-                        e.kind(),
-                        std::io::ErrorKind::WouldBlock
-                            | std::io::ErrorKind::TimedOut
-                            | std::io::ErrorKind::Interrupted
-                    ) =>
-                {
-                    return Ok(None)
-                }
+                Err(e) if super::is_receive_timeout(&e) => return Ok(None),
                 // e.g. ICMP port unreachable from an earlier send: not fatal
                 Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => return Ok(None),
                 Err(e) => return Err(io_error(&self.describe(), "recv", e)),
