@@ -406,15 +406,11 @@ fn with_realistic_noise_quantization_and_mismatch_the_pulse_experiment_still_lev
 fn a_run_from_rest_with_the_liftoff_sequence_ends_levitated() {
     let _s = serial();
     let test = "liftoff";
-    let mut p = Params::default();
-    // landing stops 70 µm below the centre: from closer, ±10 V cannot overcome the bias
-    // charges' pull to the plate (docs/faults.md)
-    p.contact.clearance_m = 64e-6;
-    let cfg = write_toml(test, "plant", &p);
+    // the default landing stops (70 µm below the centre)
+    let cfg = write_toml(test, "plant", &Params::default());
     let mut cc = ControllerConfig::default();
     cc.disturbance = Disturbance::none();
     cc.liftoff.enabled = true;
-    cc.liftoff.trim_start_v = Some(7.0);
     let ccfg = write_toml(test, "ctrl", &cc);
     for engine in ["averaged", "carrier"] {
         let test = &format!("liftoff_{engine}");
@@ -446,6 +442,51 @@ fn a_run_from_rest_with_the_liftoff_sequence_ends_levitated() {
             .iter()
             .any(|e| e.kind == levsim::faults::EVENT_LIFTOFF));
     }
+}
+
+/// The finding behind the default clearance (docs/faults.md): from stops 30 µm from the
+/// plate the same sequence cannot lift the disk, the bias charges' pull wins over ±10 V.
+#[test]
+fn from_close_stops_the_drive_cannot_lift_the_disk() {
+    let _s = serial();
+    let test = "liftoff_close";
+    let mut p = Params::default();
+    p.contact.clearance_m = 30e-6;
+    let cfg = write_toml(test, "plant", &p);
+    let mut cc = ControllerConfig::default();
+    cc.disturbance = Disturbance::none();
+    cc.liftoff.enabled = true;
+    let ccfg = write_toml(test, "ctrl", &cc);
+    let out = bin("levsim")
+        .args([
+            "run",
+            "--lockstep",
+            "--engine",
+            "averaged",
+            "--initial",
+            "rest",
+        ])
+        .args([
+            "--instance",
+            &instance(test),
+            "--duration",
+            "2",
+            "--json",
+            "--no-record",
+        ])
+        .arg("--config")
+        .arg(&cfg.0)
+        .arg("--controller-config")
+        .arg(&ccfg.0)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let s: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let final_um = s["z_um"]["final_abs"].as_f64().unwrap();
+    assert!(
+        (final_um - 104.0).abs() < 0.1,
+        "still on the stops: |z| {final_um} µm"
+    );
 }
 
 #[test]
@@ -480,7 +521,7 @@ fn without_control_the_disk_touches_down_without_nan() {
         let sum: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
         assert_eq!(sum["touched"], true, "{engine}");
         assert!(truth.iter().all(finite));
-        let limit = 134e-6 - 4e-6;
+        let limit = 134e-6 - levsim::engine::contact::DEFAULT_CLEARANCE_M;
         assert!(
             truth.iter().all(|t| t.q[2] >= -limit - 1e-9),
             "no penetration"

@@ -22,11 +22,17 @@ pub struct Contact {
     pub friction: f64,
 }
 
+/// Default landing-stop clearance (m): rest at z = −70 µm, about half the gap. The drive can
+/// lift the disk off stops this far from the plate; from closer than ≈ 40 µm it cannot
+/// (the bias charges' pull wins over ±10 V, docs/faults.md), so a smaller default would make
+/// `--initial rest` a dead end.
+pub const DEFAULT_CLEARANCE_M: f64 = 64e-6;
+
 impl Default for Contact {
     fn default() -> Self {
         Self {
             enabled: true,
-            clearance_m: 4e-6,
+            clearance_m: DEFAULT_CLEARANCE_M,
             restitution: 0.3,
             friction: 0.3,
         }
