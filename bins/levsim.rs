@@ -111,6 +111,10 @@ struct BenchArgs {
     /// Also run the alternative wait strategies (events only, long spin).
     #[arg(long)]
     strategies: bool,
+    /// Also time a bare periodic sleeper (no IPC, no engine) for --ticks: the machine's
+    /// own stalls, the floor under the missed commands.
+    #[arg(long)]
+    baseline: bool,
     #[arg(long)]
     json: bool,
 }
@@ -308,6 +312,7 @@ fn bench(a: &BenchArgs) -> Result<()> {
         engine_steps: a.engine_steps,
         with_load: a.with_load,
         strategies: a.strategies,
+        baseline: a.baseline,
     };
     let quiet = a.json;
     let rep = run(&opts, &|m| {

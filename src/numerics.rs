@@ -120,6 +120,19 @@ pub fn discrete_response(
     c.map(|v| Complex::new(v, 0.0)) * x
 }
 
+/// The CPU has AVX: the per-tick kernels (sampled engine, FIR canceller) then run an AVX
+/// build of the same loop. Check once and keep the answer in the struct that uses it.
+pub fn avx_available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -159,6 +159,8 @@ pub struct DiscreteSs {
     pub c: DMatrix<f64>,
     pub d: DMatrix<f64>,
     pub x: DVector<f64>,
+    /// Scratch for the next state (no allocation per sample).
+    next: DVector<f64>,
 }
 
 impl DiscreteSs {
@@ -170,6 +172,7 @@ impl DiscreteSs {
             c,
             d,
             x: DVector::zeros(n),
+            next: DVector::zeros(n),
         }
     }
 
@@ -179,8 +182,10 @@ impl DiscreteSs {
         for j in 0..self.x.len() {
             y += self.c[(0, j)] * self.x[j];
         }
-        let next = &self.a * &self.x + self.b.column(0) * u;
-        self.x = next;
+        // x ← A x + B u, in place of a fresh vector
+        self.next.gemv(1.0, &self.a, &self.x, 0.0);
+        self.next.axpy(u, &self.b.column(0), 1.0);
+        std::mem::swap(&mut self.x, &mut self.next);
         y
     }
 

@@ -111,6 +111,22 @@ impl ContactModel {
         let tol = 1e-12;
         let mut touching = false;
         let mut normal_impulse = 0.0;
+        // A deep violation (a disk started or pushed through a plate) first moves out along
+        // the plate normal until its lowest (highest) point sits on the stops: the
+        // sequential projection below, alone, leaves the disk lifted well above the stops
+        // when the violation is large (−134 µm → −52 µm for 70 µm stops).
+        let heights = self
+            .points
+            .iter()
+            .map(|&(px, py)| self.geo.local_height_m(q, px, py));
+        let (lo, hi) = heights.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), h| {
+            (lo.min(h), hi.max(h))
+        });
+        if lo < -self.limit_m && hi - lo <= 2.0 * self.limit_m {
+            q[Z] += -self.limit_m - lo;
+        } else if hi > self.limit_m && hi - lo <= 2.0 * self.limit_m {
+            q[Z] -= hi - self.limit_m;
+        }
         for _pass in 0..30 {
             let mut active = false;
             for &(px, py) in &self.points {
@@ -175,11 +191,11 @@ mod tests {
         let mut q = [0.0, 0.0, -sys.geo.gap_m, 0.0, 0.0];
         let mut v = [1e-3, 0.0, -1e-2, 0.0, 0.0];
         assert!(c.enforce(&mut q, &mut v));
-        // no point below the limit; the sequential projection may over-lift slightly
+        // no point below the limit, and a flat disk from deep below rests on the stops
         for &(px, py) in &c.points {
             assert!(sys.geo.local_height_m(&q, px, py) >= -c.limit_m - 1e-12);
         }
-        assert!(q[Z] - c.rest_z_m() < 2e-6, "{}", q[Z]);
+        assert!(q[Z] - c.rest_z_m() < 1e-9, "{}", q[Z]);
         assert!(v[Z] > 0.0 && v[Z] < 1e-2, "bounce {}", v[Z]);
         assert!(v[X] < 1e-3 && v[X] >= 0.0);
         // a tilted disk: the rim touches first

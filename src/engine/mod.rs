@@ -4,6 +4,7 @@
 //! it, measurement offsets included, plus the truth a DSP cannot see.
 pub mod contact;
 pub mod etd;
+pub mod kernel;
 pub mod nonlinear;
 pub mod periodic;
 pub mod realism;

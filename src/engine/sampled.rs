@@ -1,41 +1,78 @@
 //! The `sampled` engine: δ[k+1] = Φδ[k] + Γu[k], ζ[k] = Cδ[k] + ζ_trim (eq. 12).
+//!
+//! The step is one product with [Φ | Γ] stored in panels (`kernel`), and the output
+//! reads the few nonzeros of C and the mechanical states directly: no allocation per tick.
+use super::kernel::ColumnRuns;
 use super::{Engine, EngineKind, Initial, PlantOutput};
 use crate::model::linearize::SampledModel;
 use crate::model::system::CoupledSystem;
-use nalgebra::DVector;
+use nalgebra::DMatrix;
 
 pub struct SampledEngine {
-    model: SampledModel,
-    delta: DVector<f64>,
-    next: DVector<f64>,
+    /// [Φ | Γ], n × (n + 4).
+    phi_gamma: ColumnRuns,
+    /// [δ; u − ū], the product's input.
+    delta_u: Vec<f64>,
+    next: Vec<f64>,
+    /// The nonzeros of C: (ζ row, state, value).
+    c_entries: Vec<(usize, usize, f64)>,
+    /// Where q and q̇ live in δ (absent states read as 0).
+    q_index: [Option<usize>; 10],
     u_bar: f64,
     zeta_trim: [f64; 6],
     trim_amplitude: [f64; 8],
     weight_n: f64,
+    ts: f64,
     k: u64,
 }
 
 impl SampledEngine {
     pub fn new(sys: &CoupledSystem, model: SampledModel, initial: &Initial) -> Self {
-        let mut delta = DVector::zeros(model.n());
-        for i in 0..5 {
-            if let Some(j) = model.local_index(i) {
-                delta[j] = initial.q[i];
+        let n = model.n();
+        let q_index: [Option<usize>; 10] = std::array::from_fn(|i| model.local_index(i));
+        let mut delta_u = vec![0.0; n + 4];
+        for (i, j) in q_index.iter().enumerate() {
+            if let Some(j) = j {
+                delta_u[*j] = if i < 5 {
+                    initial.q[i]
+                } else {
+                    initial.q_dot[i - 5]
+                };
             }
-            if let Some(j) = model.local_index(5 + i) {
-                delta[j] = initial.q_dot[i];
+        }
+        let phi_gamma = DMatrix::from_fn(n, n + 4, |i, j| {
+            if j < n {
+                model.phi[(i, j)]
+            } else {
+                model.gamma[(i, j - n)]
+            }
+        });
+        let mut c_entries = Vec::new();
+        for j in 0..n {
+            for r in 0..model.c.nrows() {
+                if model.c[(r, j)] != 0.0 {
+                    c_entries.push((r, j, model.c[(r, j)]));
+                }
             }
         }
         Self {
-            next: delta.clone(),
-            delta,
+            phi_gamma: ColumnRuns::from_dense(&phi_gamma),
+            next: vec![0.0; n],
+            delta_u,
+            c_entries,
+            q_index,
             u_bar: sys.setup.u_bar_v,
             zeta_trim: sys.setup.zeta_trim_v,
             trim_amplitude: sys.setup.electrode_amplitude_v,
             weight_n: sys.mech.weight_n(),
-            model,
+            ts: model.ts,
             k: 0,
         }
+    }
+
+    /// Multiply-adds per step.
+    pub fn step_flops(&self) -> usize {
+        self.phi_gamma.multiply_adds()
     }
 }
 
@@ -46,35 +83,38 @@ impl Engine for SampledEngine {
 
     fn step(&mut self, u_c: &[f64; 4]) {
         // δ⁺ = Φδ + Γ(u_c − ū)
-        self.next.gemv(1.0, &self.model.phi, &self.delta, 0.0);
+        let n = self.next.len();
         for (j, u) in u_c.iter().enumerate() {
-            self.next
-                .axpy(u - self.u_bar, &self.model.gamma.column(j), 1.0);
+            self.delta_u[n + j] = u - self.u_bar;
         }
-        std::mem::swap(&mut self.delta, &mut self.next);
+        self.phi_gamma.mul_into(&self.delta_u, &mut self.next);
+        self.delta_u[..n].copy_from_slice(&self.next);
         self.k += 1;
     }
 
     fn output(&self) -> PlantOutput {
-        let y = &self.model.c * &self.delta;
         let mut out = PlantOutput {
-            zeta: std::array::from_fn(|k| y[k] + self.zeta_trim[k]),
+            zeta: self.zeta_trim,
             electrode_amplitude_v: self.trim_amplitude,
             pair_force_n: [self.weight_n / 4.0; 4],
             ..Default::default()
         };
-        for i in 0..5 {
-            if let Some(j) = self.model.local_index(i) {
-                out.q[i] = self.delta[j];
-            }
-            if let Some(j) = self.model.local_index(5 + i) {
-                out.q_dot[i] = self.delta[j];
+        for &(r, j, c) in &self.c_entries {
+            out.zeta[r] += c * self.delta_u[j];
+        }
+        for (i, j) in self.q_index.iter().enumerate() {
+            if let Some(j) = j {
+                if i < 5 {
+                    out.q[i] = self.delta_u[*j];
+                } else {
+                    out.q_dot[i - 5] = self.delta_u[*j];
+                }
             }
         }
         out
     }
 
     fn time_s(&self) -> f64 {
-        self.k as f64 * self.model.ts
+        self.k as f64 * self.ts
     }
 }

@@ -29,6 +29,22 @@ pub struct BenchOptions {
     pub with_load: bool,
     /// Also try the alternative wait strategies.
     pub strategies: bool,
+    /// Also time a bare periodic sleeper (no IPC, no engine) for as many ticks.
+    pub baseline: bool,
+}
+
+/// The machine's own floor: a bare SCHED_FIFO sleeper on the plant's tick grid, doing
+/// nothing else. A wake-up later than the command deadline would have missed its command
+/// even with an instant controller; one later than a period would have overrun.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Baseline {
+    pub ticks: u64,
+    pub lateness_us: Percentiles,
+    /// Wake-ups later than the plant's default command deadline (150 µs).
+    pub later_than_deadline: u64,
+    /// Wake-ups later than one period (200 µs).
+    pub later_than_period: u64,
+    pub sched_fifo: bool,
 }
 
 /// One real-time run's timing.
@@ -74,6 +90,42 @@ pub struct BenchReport {
     pub lockstep_realtime_factor: BTreeMap<String, f64>,
     pub recorder: RecorderFigures,
     pub runs: Vec<RealtimeRun>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub baseline: Option<Baseline>,
+}
+
+/// Time a bare periodic sleeper (same clock, spin tail and priority as the plant's tick)
+/// in its own thread.
+pub fn baseline(ticks: u64) -> anyhow::Result<Baseline> {
+    use crate::ipc::clock::{now_ns, setup_realtime, wait_until_ns, RtRequest};
+    let ts_ns = (Params::default().ts_s() * 1e9).round() as u64;
+    let deadline_ns = super::plant::PlantOptions::default().command_deadline_us * 1000;
+    let worker = std::thread::spawn(move || {
+        let rt = setup_realtime(RtRequest {
+            fifo_priority: Some(50),
+            cpu: None,
+            mlockall: false,
+        });
+        let mut h = hdrhistogram::Histogram::<u64>::new(3).expect("3 significant figures");
+        let (mut late_deadline, mut late_period) = (0, 0);
+        let t0 = now_ns() + ts_ns;
+        for k in 0..ticks {
+            let late = wait_until_ns(t0 + k * ts_ns, 10_000);
+            h.saturating_record(late);
+            late_deadline += u64::from(late > deadline_ns);
+            late_period += u64::from(late > ts_ns);
+        }
+        Baseline {
+            ticks,
+            lateness_us: Percentiles::of(&h),
+            later_than_deadline: late_deadline,
+            later_than_period: late_period,
+            sched_fifo: rt.sched_fifo.is_some(),
+        }
+    });
+    worker
+        .join()
+        .map_err(|_| anyhow::anyhow!("the baseline thread panicked"))
 }
 
 /// CPU seconds (user + system) of a finished child, reaping it with wait4.
@@ -362,6 +414,13 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> anyhow::Result<Bench
             true,
         )?);
     }
+    if opts.baseline {
+        progress(&format!(
+            "bare periodic sleeper, {} ticks (the machine's own stalls)",
+            opts.ticks
+        ));
+        rep.baseline = Some(baseline(opts.ticks)?);
+    }
     progress("engine step costs");
     for kind in [
         EngineKind::Sampled,
@@ -435,6 +494,20 @@ impl std::fmt::Display for BenchReport {
                 cpu("plant"),
                 cpu("controller"),
                 cpu("recorder")
+            )?;
+        }
+        if let Some(b) = &self.baseline {
+            writeln!(
+                f,
+                "bare sleeper ({} ticks, SCHED_FIFO {}): lateness p50 {:.1} p99 {:.1} p99.9 {:.1} max {:.1} µs; {} later than the 150 µs deadline, {} later than a period",
+                b.ticks,
+                if b.sched_fifo { "on" } else { "refused" },
+                b.lateness_us.p50,
+                b.lateness_us.p99,
+                b.lateness_us.p999,
+                b.lateness_us.max,
+                b.later_than_deadline,
+                b.later_than_period
             )?;
         }
         writeln!(f, "engines (one step = one 200 µs DSP period)")?;
