@@ -108,7 +108,7 @@ struct BenchArgs {
     /// Also run with a CPU-bound process on the other core.
     #[arg(long)]
     with_load: bool,
-    /// Also run the alternative wait strategies (events only, long spin).
+    /// Also run the alternative wait strategies (events only, a 5 µs tick spin, long spin).
     #[arg(long)]
     strategies: bool,
     /// Also time a bare periodic sleeper (no IPC, no engine) for --ticks: the machine's

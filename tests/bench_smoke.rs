@@ -17,6 +17,7 @@ fn bench_completes_and_prints_every_figure() {
             "2500",
             "--engine-steps",
             "200",
+            "--baseline",
             "--json",
         ])
         .output()
@@ -60,4 +61,10 @@ fn bench_completes_and_prints_every_figure() {
         r["recorder"]["drops"].as_u64().is_some()
             && r["recorder"]["mb_per_s"].as_f64().is_some_and(|v| v > 0.0)
     );
+    // the machine's share: steal time (Linux has /proc/stat) and the bare sleeper
+    assert!(r["steal_ms"].as_f64().is_some_and(|v| v >= 0.0), "steal");
+    let b = &r["baseline"];
+    assert_eq!(b["ticks"], 2500);
+    assert!(b["lateness_us"]["max"].as_f64().is_some_and(|v| v >= 0.0));
+    assert!(b["later_than_deadline"].as_u64() <= b["ticks"].as_u64());
 }

@@ -45,6 +45,8 @@ pub struct Baseline {
     /// Wake-ups later than one period (200 µs).
     pub later_than_period: u64,
     pub sched_fifo: bool,
+    /// Steal time during the baseline (ms, see `RealtimeRun::steal_ms`).
+    pub steal_ms: Option<f64>,
 }
 
 /// One real-time run's timing.
@@ -60,6 +62,24 @@ pub struct RealtimeRun {
     /// CPU use of each process over its lifetime (% of one core).
     pub cpu_percent: BTreeMap<String, f64>,
     pub recorder: Option<RecorderFigures>,
+    /// Time the hypervisor ran something else on this VM's vCPUs during the run (ms,
+    /// summed over the CPUs, from /proc/stat): stalls no scheduling policy here can avoid.
+    pub steal_ms: Option<f64>,
+}
+
+/// Steal time of all CPUs so far (ms), from the first line of /proc/stat.
+pub fn steal_ms() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/stat").ok()?;
+    let jiffies: u64 = stat
+        .lines()
+        .next()?
+        .split_whitespace()
+        .nth(8)?
+        .parse()
+        .ok()?;
+    // SAFETY: sysconf takes a constant and has no side effects.
+    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
+    (hz > 0).then(|| jiffies as f64 * 1e3 / hz as f64)
 }
 
 #[derive(Debug, Clone, Default, Serialize)]
@@ -86,6 +106,8 @@ pub struct BenchReport {
     pub missed: u64,
     pub overruns: u64,
     pub cpu_percent: BTreeMap<String, f64>,
+    /// Steal time during the main real-time run (ms, see `RealtimeRun::steal_ms`).
+    pub steal_ms: Option<f64>,
     pub engines: BTreeMap<String, EngineFigures>,
     pub lockstep_realtime_factor: BTreeMap<String, f64>,
     pub recorder: RecorderFigures,
@@ -100,13 +122,14 @@ pub fn baseline(ticks: u64) -> anyhow::Result<Baseline> {
     use crate::ipc::clock::{now_ns, setup_realtime, wait_until_ns, RtRequest};
     let ts_ns = (Params::default().ts_s() * 1e9).round() as u64;
     let deadline_ns = super::plant::PlantOptions::default().command_deadline_us * 1000;
+    let steal_before = steal_ms();
     let worker = std::thread::spawn(move || {
         let rt = setup_realtime(RtRequest {
             fifo_priority: Some(50),
             cpu: None,
             mlockall: false,
         });
-        let mut h = hdrhistogram::Histogram::<u64>::new(3).expect("3 significant figures");
+        let mut h = super::plant::histogram();
         let (mut late_deadline, mut late_period) = (0, 0);
         let t0 = now_ns() + ts_ns;
         for k in 0..ticks {
@@ -121,11 +144,14 @@ pub fn baseline(ticks: u64) -> anyhow::Result<Baseline> {
             later_than_deadline: late_deadline,
             later_than_period: late_period,
             sched_fifo: rt.sched_fifo.is_some(),
+            steal_ms: None,
         }
     });
-    worker
+    let mut b = worker
         .join()
-        .map_err(|_| anyhow::anyhow!("the baseline thread panicked"))
+        .map_err(|_| anyhow::anyhow!("the baseline thread panicked"))?;
+    b.steal_ms = steal_before.zip(steal_ms()).map(|(a, b)| b - a);
+    Ok(b)
 }
 
 /// CPU seconds (user + system) of a finished child, reaping it with wait4.
@@ -226,6 +252,7 @@ pub fn realtime_run(
             .stdout(Stdio::null()),
     )?);
     let mut hog = if load { Some(cpu_hog()?) } else { None };
+    let steal_before = steal_ms();
     let plant = spawn(
         "plant",
         program("levsim-plant")
@@ -254,6 +281,7 @@ pub fn realtime_run(
         o.read_to_end(&mut stdout).context("plant output")?;
     }
     let plant_wall = plant.started.elapsed().as_secs_f64();
+    let steal = steal_before.zip(steal_ms()).map(|(a, b)| b - a);
     let plant_cpu = reap_cpu_s(&mut plant.child);
     if let Some(h) = &mut hog {
         let _ = h.kill();
@@ -266,6 +294,7 @@ pub fn realtime_run(
     let mut run = RealtimeRun {
         strategy: strategy.into(),
         ticks: opts.ticks,
+        steal_ms: steal,
         ..Default::default()
     };
     let pct = |v: &serde_json::Value| Percentiles {
@@ -380,6 +409,7 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> anyhow::Result<Bench
     rep.missed = main.missed;
     rep.overruns = main.overruns;
     rep.cpu_percent = main.cpu_percent.clone();
+    rep.steal_ms = main.steal_ms;
     rep.recorder = main.recorder.clone().unwrap_or_default();
     rep.runs.push(main);
     if opts.strategies {
@@ -393,7 +423,16 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> anyhow::Result<Bench
             plant_command_us: 120,
             controller_us: 120,
         };
-        for (name, spins) in [("events-only", none), ("long-spin", long)] {
+        // the CPU/latency trade: a shorter spin before the tick
+        let short = Spins {
+            plant_tick_us: 5,
+            ..DEFAULT_SPINS
+        };
+        for (name, spins) in [
+            ("events-only", none),
+            ("short-tick-spin", short),
+            ("long-spin", long),
+        ] {
             progress(&format!(
                 "real-time run, {} ticks, recorder on, strategy {name}",
                 opts.ticks
@@ -462,7 +501,7 @@ impl std::fmt::Display for BenchReport {
         )?;
         writeln!(
             f,
-            "  {:<20} {:>9} {:>9} {:>9} {:>9}   {:>9} {:>9}  {:>6} {:>8}  cpu % (plant/ctrl/rec)",
+            "  {:<20} {:>9} {:>9} {:>9} {:>9}   {:>9} {:>9}  {:>6} {:>8} {:>9}  cpu % (plant/ctrl/rec)",
             "strategy",
             "rtt p50",
             "p99",
@@ -471,7 +510,8 @@ impl std::fmt::Display for BenchReport {
             "late p99",
             "max µs",
             "missed",
-            "overruns"
+            "overruns",
+            "steal ms"
         )?;
         for r in &self.runs {
             let cpu = |k: &str| {
@@ -481,7 +521,7 @@ impl std::fmt::Display for BenchReport {
             };
             writeln!(
                 f,
-                "  {:<20} {:>9.1} {:>9.1} {:>9.1} {:>9.1}   {:>9.1} {:>9.1}  {:>6} {:>8}  {}/{}/{}",
+                "  {:<20} {:>9.1} {:>9.1} {:>9.1} {:>9.1}   {:>9.1} {:>9.1}  {:>6} {:>8} {:>9}  {}/{}/{}",
                 r.strategy,
                 r.turnaround_us.p50,
                 r.turnaround_us.p99,
@@ -491,6 +531,7 @@ impl std::fmt::Display for BenchReport {
                 r.lateness_us.max,
                 r.missed,
                 r.overruns,
+                r.steal_ms.map_or("-".to_string(), |s| format!("{s:.0}")),
                 cpu("plant"),
                 cpu("controller"),
                 cpu("recorder")
@@ -499,7 +540,7 @@ impl std::fmt::Display for BenchReport {
         if let Some(b) = &self.baseline {
             writeln!(
                 f,
-                "bare sleeper ({} ticks, SCHED_FIFO {}): lateness p50 {:.1} p99 {:.1} p99.9 {:.1} max {:.1} µs; {} later than the 150 µs deadline, {} later than a period",
+                "bare sleeper ({} ticks, SCHED_FIFO {}): lateness p50 {:.1} p99 {:.1} p99.9 {:.1} max {:.1} µs; {} later than the 150 µs deadline, {} later than a period; steal {} ms",
                 b.ticks,
                 if b.sched_fifo { "on" } else { "refused" },
                 b.lateness_us.p50,
@@ -507,7 +548,8 @@ impl std::fmt::Display for BenchReport {
                 b.lateness_us.p999,
                 b.lateness_us.max,
                 b.later_than_deadline,
-                b.later_than_period
+                b.later_than_period,
+                b.steal_ms.map_or("-".to_string(), |s| format!("{s:.0}"))
             )?;
         }
         writeln!(f, "engines (one step = one 200 µs DSP period)")?;
