@@ -1,7 +1,7 @@
 //! The per-tick linear algebra of the sampled engine: y = M x for a fixed matrix.
 //!
 //! M is stored in panels of 16 rows; each panel keeps only the columns that have a nonzero
-//! in its rows. Φ of the sampled model is 46 % exact zeros in blocks (the anti-alias
+//! in its rows. Φ of the sampled model is 45 % exact zeros in blocks (the anti-alias
 //! filters feed nothing back, the lateral electrical group drives only ζ5, ζ6), so the
 //! panels skip most of them, and each panel's 16 sums stay in registers across all its
 //! columns instead of going through memory once per column.
@@ -29,7 +29,7 @@ struct Panel {
 
 /// A fixed matrix prepared for repeated products.
 #[derive(Debug, Clone)]
-pub struct ColumnRuns {
+pub struct PanelMatrix {
     nrows: usize,
     ncols: usize,
     panels: Vec<Panel>,
@@ -37,7 +37,7 @@ pub struct ColumnRuns {
     avx: bool,
 }
 
-impl ColumnRuns {
+impl PanelMatrix {
     /// Store `m`, skipping in each panel the columns that are zero there.
     pub fn from_dense(m: &DMatrix<f64>) -> Self {
         let mut panels = Vec::new();
@@ -147,7 +147,7 @@ mod tests {
             _ => 0.0,
         });
         let x: Vec<f64> = (0..m_cols).map(|j| (j as f64 * 0.37).sin()).collect();
-        let r = ColumnRuns::from_dense(&m);
+        let r = PanelMatrix::from_dense(&m);
         // panel 0 (16 rows): columns 0, 1, 2, 5; panel 1: 0, 1, 5; panel 2 (5 rows): 0, 1, 3
         assert_eq!(r.multiply_adds(), 4 * 16 + 3 * 16 + 3 * 5);
         let mut y = vec![f64::NAN; n];

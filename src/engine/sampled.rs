@@ -2,7 +2,7 @@
 //!
 //! The step is one product with [Φ | Γ] stored in panels (`kernel`), and the output
 //! reads the few nonzeros of C and the mechanical states directly: no allocation per tick.
-use super::kernel::ColumnRuns;
+use super::kernel::PanelMatrix;
 use super::{Engine, EngineKind, Initial, PlantOutput};
 use crate::model::linearize::SampledModel;
 use crate::model::system::CoupledSystem;
@@ -10,7 +10,7 @@ use nalgebra::DMatrix;
 
 pub struct SampledEngine {
     /// [Φ | Γ], n × (n + 4).
-    phi_gamma: ColumnRuns,
+    phi_gamma: PanelMatrix,
     /// [δ; u − ū], the product's input.
     delta_u: Vec<f64>,
     next: Vec<f64>,
@@ -56,7 +56,7 @@ impl SampledEngine {
             }
         }
         Self {
-            phi_gamma: ColumnRuns::from_dense(&phi_gamma),
+            phi_gamma: PanelMatrix::from_dense(&phi_gamma),
             next: vec![0.0; n],
             delta_u,
             c_entries,
