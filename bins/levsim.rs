@@ -102,7 +102,7 @@ struct BenchArgs {
     /// Ticks of the lockstep runs.
     #[arg(long, default_value_t = 50_000)]
     lockstep_ticks: u64,
-    /// Engine steps timed (the nonlinear engines use a tenth).
+    /// Engine steps timed (the nonlinear engines use a quarter).
     #[arg(long, default_value_t = 20_000)]
     engine_steps: u64,
     /// Also run with a CPU-bound process on the other core.

@@ -93,14 +93,15 @@ impl Etdrk4 {
     fn nonlinear(&self, f: &mut Rhs<'_>, t: f64, s: &[f64], out: &mut [f64]) {
         f(t, s, out);
         for b in &self.blocks {
-            let k = b.l.nrows();
-            for i in 0..k {
-                let mut acc = 0.0;
-                for j in 0..k {
-                    acc += b.l[(i, j)] * s[b.offset + j];
-                }
-                out[b.offset + i] -= acc;
-            }
+            let (k, o) = (b.l.nrows(), b.offset);
+            // N = f − L s over the block (column-major gemv, in place)
+            let mut ob = nalgebra::DVectorViewMut::from_slice(&mut out[o..o + k], k);
+            ob.gemv(
+                -1.0,
+                &b.l,
+                &nalgebra::DVectorView::from_slice(&s[o..o + k], k),
+                1.0,
+            );
         }
     }
 
@@ -169,19 +170,13 @@ impl Etdrk4 {
         for blk in &self.blocks {
             let k = blk.l.nrows();
             let o = blk.offset;
-            let lm = lin.of(blk);
-            for i in 0..k {
-                let mut v = 0.0;
-                for j in 0..k {
-                    v += lm[(i, j)] * u[o + j];
-                }
-                for (nk, w) in terms {
-                    let wm = w.of(blk);
-                    for j in 0..k {
-                        v += wm[(i, j)] * nk[o + j];
-                    }
-                }
-                out[o + i] = v;
+            // column-major products (gemv) over the block, in place
+            let mut ob = nalgebra::DVectorViewMut::from_slice(&mut out[o..o + k], k);
+            let ub = nalgebra::DVectorView::from_slice(&u[o..o + k], k);
+            ob.gemv(1.0, lin.of(blk), &ub, 0.0);
+            for (nk, w) in terms {
+                let nb = nalgebra::DVectorView::from_slice(&nk[o..o + k], k);
+                ob.gemv(1.0, w.of(blk), &nb, 1.0);
             }
         }
     }

@@ -23,7 +23,7 @@ pub struct BenchOptions {
     pub ticks: u64,
     /// Ticks of the lockstep runs.
     pub lockstep_ticks: u64,
-    /// Engine steps timed per engine (the carrier and averaged engines use a tenth).
+    /// Engine steps timed per engine (the carrier and averaged engines use a quarter).
     pub engine_steps: u64,
     /// Also run the default strategy with a CPU-bound process on the other core.
     pub with_load: bool,
@@ -469,7 +469,7 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> anyhow::Result<Bench
         let steps = if kind == EngineKind::Sampled {
             opts.engine_steps
         } else {
-            (opts.engine_steps / 10).max(10)
+            (opts.engine_steps / 4).max(10)
         };
         rep.engines
             .insert(kind.name().into(), engine_cost(kind, &sys, steps));
