@@ -67,14 +67,6 @@ impl PanelMatrix {
         }
     }
 
-    pub fn nrows(&self) -> usize {
-        self.nrows
-    }
-
-    pub fn ncols(&self) -> usize {
-        self.ncols
-    }
-
     /// Multiply-adds of one product (zeros inside a kept panel column included).
     pub fn multiply_adds(&self) -> usize {
         self.panels.iter().map(|p| p.cols.len() * p.rows).sum()

@@ -69,11 +69,6 @@ impl SampledEngine {
             k: 0,
         }
     }
-
-    /// Multiply-adds per step.
-    pub fn step_flops(&self) -> usize {
-        self.phi_gamma.multiply_adds()
-    }
 }
 
 impl Engine for SampledEngine {

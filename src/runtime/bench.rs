@@ -82,6 +82,11 @@ pub fn steal_ms() -> Option<f64> {
     (hz > 0).then(|| jiffies as f64 * 1e3 / hz as f64)
 }
 
+/// Steal time since `before` (a `steal_ms()` reading), ms.
+fn steal_since(before: Option<f64>) -> Option<f64> {
+    before.zip(steal_ms()).map(|(a, b)| b - a)
+}
+
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct RecorderFigures {
     pub drops: u64,
@@ -121,10 +126,12 @@ pub struct BenchReport {
 pub fn baseline(ticks: u64) -> anyhow::Result<Baseline> {
     use crate::ipc::clock::{now_ns, setup_realtime, wait_until_ns, RtRequest};
     let ts_ns = (Params::default().ts_s() * 1e9).round() as u64;
-    let deadline_ns = super::plant::PlantOptions::default().command_deadline_us * 1000;
+    let plant = super::plant::PlantOptions::default();
+    let (deadline_ns, spin_ns) = (plant.command_deadline_us * 1000, plant.spin_us * 1000);
     let steal_before = steal_ms();
     let worker = std::thread::spawn(move || {
         let rt = setup_realtime(RtRequest {
+            // the plant's default priority (levsim-plant --fifo)
             fifo_priority: Some(50),
             cpu: None,
             mlockall: false,
@@ -133,7 +140,7 @@ pub fn baseline(ticks: u64) -> anyhow::Result<Baseline> {
         let (mut late_deadline, mut late_period) = (0, 0);
         let t0 = now_ns() + ts_ns;
         for k in 0..ticks {
-            let late = wait_until_ns(t0 + k * ts_ns, 10_000);
+            let late = wait_until_ns(t0 + k * ts_ns, spin_ns);
             h.saturating_record(late);
             late_deadline += u64::from(late > deadline_ns);
             late_period += u64::from(late > ts_ns);
@@ -150,7 +157,7 @@ pub fn baseline(ticks: u64) -> anyhow::Result<Baseline> {
     let mut b = worker
         .join()
         .map_err(|_| anyhow::anyhow!("the baseline thread panicked"))?;
-    b.steal_ms = steal_before.zip(steal_ms()).map(|(a, b)| b - a);
+    b.steal_ms = steal_since(steal_before);
     Ok(b)
 }
 
@@ -281,7 +288,7 @@ pub fn realtime_run(
         o.read_to_end(&mut stdout).context("plant output")?;
     }
     let plant_wall = plant.started.elapsed().as_secs_f64();
-    let steal = steal_before.zip(steal_ms()).map(|(a, b)| b - a);
+    let steal = steal_since(steal_before);
     let plant_cpu = reap_cpu_s(&mut plant.child);
     if let Some(h) = &mut hog {
         let _ = h.kill();
