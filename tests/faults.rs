@@ -402,32 +402,50 @@ fn with_realistic_noise_quantization_and_mismatch_the_pulse_experiment_still_lev
     }
 }
 
-#[test]
-fn a_run_from_rest_with_the_liftoff_sequence_ends_levitated() {
-    let _s = serial();
-    let test = "liftoff";
-    // the default landing stops (70 µm below the centre)
-    let cfg = write_toml(test, "plant", &Params::default());
+/// `levsim run --lockstep --initial rest` with the lift-off sequence and no pulses; the run
+/// summary, and the recording in `record` if given.
+fn run_from_rest(
+    test: &str,
+    plant: &Params,
+    engine: &str,
+    duration_s: &str,
+    record: Option<&std::path::Path>,
+) -> serde_json::Value {
+    let cfg = write_toml(test, "plant", plant);
     let mut cc = ControllerConfig::default();
     cc.disturbance = Disturbance::none();
     cc.liftoff.enabled = true;
     let ccfg = write_toml(test, "ctrl", &cc);
+    let mut cmd = bin("levsim");
+    cmd.args(["run", "--lockstep", "--engine", engine, "--initial", "rest"])
+        .args([
+            "--instance",
+            &instance(test),
+            "--duration",
+            duration_s,
+            "--json",
+        ])
+        .arg("--config")
+        .arg(&cfg.0)
+        .arg("--controller-config")
+        .arg(&ccfg.0);
+    match record {
+        Some(path) => cmd.arg("--record").arg(path),
+        None => cmd.arg("--no-record"),
+    };
+    let out = cmd.output().unwrap();
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+#[test]
+fn a_run_from_rest_with_the_liftoff_sequence_ends_levitated() {
+    let _s = serial();
     for engine in ["averaged", "carrier"] {
         let test = &format!("liftoff_{engine}");
         let rec = TempFile(temp_path(test, "mcap"));
-        let out = bin("levsim")
-            .args(["run", "--lockstep", "--engine", engine, "--initial", "rest"])
-            .args(["--instance", &instance(test), "--duration", "3", "--json"])
-            .arg("--config")
-            .arg(&cfg.0)
-            .arg("--controller-config")
-            .arg(&ccfg.0)
-            .arg("--record")
-            .arg(&rec.0)
-            .output()
-            .unwrap();
-        assert!(out.status.success(), "{}", text(&out.stderr));
-        let s: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        // the default landing stops (70 µm below the centre)
+        let s = run_from_rest(test, &Params::default(), engine, "3", Some(&rec.0));
         let r = read_recording(&rec.0).unwrap();
         assert_eq!(s["touched"], true, "it started on the plate");
         let first = &r.truth[0];
@@ -449,39 +467,9 @@ fn a_run_from_rest_with_the_liftoff_sequence_ends_levitated() {
 #[test]
 fn from_close_stops_the_drive_cannot_lift_the_disk() {
     let _s = serial();
-    let test = "liftoff_close";
     let mut p = Params::default();
     p.contact.clearance_m = 30e-6;
-    let cfg = write_toml(test, "plant", &p);
-    let mut cc = ControllerConfig::default();
-    cc.disturbance = Disturbance::none();
-    cc.liftoff.enabled = true;
-    let ccfg = write_toml(test, "ctrl", &cc);
-    let out = bin("levsim")
-        .args([
-            "run",
-            "--lockstep",
-            "--engine",
-            "averaged",
-            "--initial",
-            "rest",
-        ])
-        .args([
-            "--instance",
-            &instance(test),
-            "--duration",
-            "2",
-            "--json",
-            "--no-record",
-        ])
-        .arg("--config")
-        .arg(&cfg.0)
-        .arg("--controller-config")
-        .arg(&ccfg.0)
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "{}", text(&out.stderr));
-    let s: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let s = run_from_rest("liftoff_close", &p, "averaged", "2", None);
     let final_um = s["z_um"]["final_abs"].as_f64().unwrap();
     assert!(
         (final_um - 104.0).abs() < 0.1,
