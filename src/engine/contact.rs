@@ -122,9 +122,10 @@ impl ContactModel {
         let (lo, hi) = heights.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), h| {
             (lo.min(h), hi.max(h))
         });
-        if lo < -self.limit_m && hi - lo <= 2.0 * self.limit_m {
+        let fits = hi - lo <= 2.0 * self.limit_m;
+        if fits && lo < -self.limit_m {
             q[Z] += -self.limit_m - lo;
-        } else if hi > self.limit_m && hi - lo <= 2.0 * self.limit_m {
+        } else if fits && hi > self.limit_m {
             q[Z] -= hi - self.limit_m;
         }
         for _pass in 0..30 {

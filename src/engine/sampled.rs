@@ -31,13 +31,9 @@ impl SampledEngine {
         let n = model.n();
         let q_index: [Option<usize>; 10] = std::array::from_fn(|i| model.local_index(i));
         let mut delta_u = vec![0.0; n + 4];
-        for (i, j) in q_index.iter().enumerate() {
+        for (v, j) in initial.q.iter().chain(&initial.q_dot).zip(&q_index) {
             if let Some(j) = j {
-                delta_u[*j] = if i < 5 {
-                    initial.q[i]
-                } else {
-                    initial.q_dot[i - 5]
-                };
+                delta_u[*j] = *v;
             }
         }
         let phi_gamma = DMatrix::from_fn(n, n + 4, |i, j| {
@@ -97,13 +93,9 @@ impl Engine for SampledEngine {
         for &(r, j, c) in &self.c_entries {
             out.zeta[r] += c * self.delta_u[j];
         }
-        for (i, j) in self.q_index.iter().enumerate() {
+        for (slot, j) in out.q.iter_mut().chain(&mut out.q_dot).zip(&self.q_index) {
             if let Some(j) = j {
-                if i < 5 {
-                    out.q[i] = self.delta_u[*j];
-                } else {
-                    out.q_dot[i - 5] = self.delta_u[*j];
-                }
+                *slot = self.delta_u[*j];
             }
         }
         out
