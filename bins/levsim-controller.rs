@@ -35,8 +35,12 @@ struct Args {
     /// Report a silent plant after this many seconds.
     #[arg(long, default_value_t = 1.0)]
     watchdog: f64,
-    #[arg(long, default_value_t = 10)]
-    spin_us: u64,
+    /// A fixed spin before each expected sample (µs), instead of the adaptive wake-up.
+    #[arg(long)]
+    spin_us: Option<u64>,
+    /// CPU budget (fraction of one core) of the adaptive wake-up.
+    #[arg(long, default_value_t = levsim::ipc::wake::DEFAULT_CPU_BUDGET, value_parser = levsim::ipc::wake::parse_cpu_budget)]
+    cpu_budget: f64,
     /// SCHED_FIFO priority asked for (best effort; it only sleeps and spins briefly).
     #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(i32).range(1..=99))]
     fifo: i32,
@@ -100,7 +104,7 @@ pub fn cli_main(argv: Vec<String>) {
         instance: a.instance,
         exit_on_end: !a.persist,
         watchdog_s: a.watchdog,
-        spin_us: a.spin_us,
+        wake: levsim::ipc::wake::WakeMode::from_cli(a.spin_us, a.cpu_budget),
         fifo_priority: (!a.no_fifo).then_some(a.fifo),
         ts: trim.ts,
         quiet: a.quiet,

@@ -50,9 +50,13 @@ struct Args {
     /// Lockstep: stay at most 256 ticks ahead of a recorder (no sample lost to it).
     #[arg(long)]
     wait_recorder: bool,
-    /// Spin tail before each tick (µs).
-    #[arg(long, default_value_t = 10)]
-    spin_us: u64,
+    /// A fixed spin tail before each tick (µs), instead of the adaptive wake-up.
+    #[arg(long)]
+    spin_us: Option<u64>,
+    /// CPU budget of the tick thread (fraction of one core) for the adaptive wake-up: it
+    /// wakes early enough to cover its measured lateness, within this budget.
+    #[arg(long, default_value_t = levsim::ipc::wake::DEFAULT_CPU_BUDGET, value_parser = levsim::ipc::wake::parse_cpu_budget)]
+    cpu_budget: f64,
     /// Spin while awaiting the command, before sleeping in 10 µs steps (µs).
     #[arg(long, default_value_t = 30)]
     command_spin_us: u64,
@@ -106,7 +110,7 @@ pub fn cli_main(argv: Vec<String>) {
         liveness_timeout_s: a.liveness_timeout,
         wait_controller_s: a.wait_controller,
         min_subscribers: a.min_subscribers,
-        spin_us: a.spin_us,
+        wake: levsim::ipc::wake::WakeMode::from_cli(a.spin_us, a.cpu_budget),
         command_spin_us: a.command_spin_us,
         wait_recorder: a.wait_recorder,
         rt: RtRequest {
@@ -124,9 +128,18 @@ pub fn cli_main(argv: Vec<String>) {
             if !a.quiet {
                 let c = &sum.counters;
                 eprintln!(
-                    "levsim-plant: {} ticks in {:.2} s ({:.2} s simulated); missed {}, overruns {}, skipped {}, rejected {}, late {}; turnaround p50 {:.1} µs p99 {:.1} µs max {:.1} µs",
-                    c.ticks, sum.wall_s, sum.simulated_s, c.missed_commands, c.overruns, c.skipped_ticks, c.rejected_commands, c.late_commands, sum.rtt_us.p50, sum.rtt_us.p99, sum.rtt_us.max
+                    "levsim-plant: {} ticks in {:.2} s ({:.2} s simulated); answered {}, missed {}, late {}, rejected {}, clamped {}, overruns {}, skipped {}; turnaround p50 {:.1} µs p99 {:.1} µs max {:.1} µs",
+                    c.ticks, sum.wall_s, sum.simulated_s, c.answered_commands, c.missed_commands, c.late_commands, c.rejected_commands, c.clamped_commands, c.overruns, c.skipped_ticks, sum.rtt_us.p50, sum.rtt_us.p99, sum.rtt_us.max
                 );
+                if let Some(w) = &sum.wake {
+                    eprintln!(
+                        "levsim-plant: wake-up margin {:.1} µs (lateness p99 {:.1} µs, CPU {:.0} % of a {:.0} % budget)",
+                        w.margin_us, w.lateness_quantile_us, 100.0 * w.cpu_share, 100.0 * w.budget
+                    );
+                }
+                if let (Some(t), Some(c)) = (sum.levitation_lost_at_s, sum.levitation_lost_cause) {
+                    eprintln!("levsim-plant: levitation lost at t = {t:.4} s: {c}");
+                }
             }
         }
         Err(e) => {

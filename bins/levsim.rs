@@ -60,6 +60,12 @@ struct RunArgs {
     /// Print the summary as JSON.
     #[arg(long)]
     json: bool,
+    /// Carry on when levitation is lost (by default the run stops and fails).
+    #[arg(long)]
+    allow_loss: bool,
+    /// Real time: skip the one-second check of the machine's wake-up lateness.
+    #[arg(long)]
+    no_machine_check: bool,
     /// An argument passed to levsim-recorder (repeatable), e.g. `--recorder-arg=--viz-rate-hz=250`.
     #[arg(long, allow_hyphen_values = true)]
     recorder_arg: Vec<String>,
@@ -255,6 +261,8 @@ fn run(a: &RunArgs) -> Result<()> {
         // SAFETY: isatty on a standard descriptor.
         live: !a.json && unsafe { libc::isatty(2) } == 1,
         recorder_args: a.recorder_arg.clone(),
+        allow_loss: a.allow_loss,
+        skip_machine_check: a.no_machine_check,
     };
     let summary = levsim::runtime::launcher::run(&opts, &stop)?;
     if a.json {

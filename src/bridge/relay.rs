@@ -7,9 +7,9 @@
 //! own iceoryx2 node (ports are `!Send`, so each thread owns its node).
 use super::datagram::{CommandDatagram, DecodeError, SensorDatagram};
 use crate::ipc::clock::now_ns;
+use crate::ipc::latency::Percentiles;
 use crate::ipc::messages::{ActuatorCommand, FLAG_END_OF_RUN};
 use crate::ipc::services::{Ipc, IpcError, Zeta, U};
-use crate::runtime::plant::Percentiles;
 use hdrhistogram::Histogram;
 use std::collections::VecDeque;
 use std::net::{SocketAddr, UdpSocket};

@@ -5,7 +5,7 @@
 use super::datagram::{CommandDatagram, SensorDatagram};
 use crate::ipc::messages::{ActuatorCommand, SensorSample};
 use crate::ipc::services::IpcError;
-use crate::runtime::controller::{Arrival, CommandSink, SampleSource};
+use crate::runtime::controller::{Arrival, CommandSink, Picked, SampleSource};
 use std::cell::Cell;
 use std::net::{SocketAddr, UdpSocket};
 use std::rc::Rc;
@@ -69,7 +69,7 @@ impl SampleSource for UdpSource {
         _expect_ns: Option<u64>,
         _spin_ns: u64,
         block: Duration,
-    ) -> Result<Option<(SensorSample, Arrival)>, IpcError> {
+    ) -> Result<Option<Picked>, IpcError> {
         let block = block.max(Duration::from_millis(1));
         if self.timeout != Some(block) {
             self.socket
@@ -83,7 +83,11 @@ impl SampleSource for UdpSource {
                 Ok((n, from)) => match SensorDatagram::decode(&buf[..n]) {
                     Ok(d) => {
                         self.sender.set(Some(from));
-                        return Ok(Some((SensorSample::from(&d), Arrival::Blocked)));
+                        return Ok(Some(Picked {
+                            sample: SensorSample::from(&d),
+                            how: Arrival::Blocked,
+                            sleep_late_ns: None,
+                        }));
                     }
                     // skip it and keep waiting for a valid one
                     Err(_) => self.malformed += 1,

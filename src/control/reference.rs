@@ -22,6 +22,7 @@ pub struct PlantTrim {
 /// Bit 0 of `ControllerTelemetry::flags`: a DAC channel saturated.
 pub const TELEMETRY_SATURATED: u32 = 1;
 
+#[derive(Clone)]
 pub struct ReferenceController {
     cfg: ControllerConfig,
     trim: PlantTrim,

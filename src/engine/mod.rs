@@ -5,6 +5,7 @@
 pub mod contact;
 pub mod etd;
 pub mod kernel;
+pub mod levitation;
 pub mod nonlinear;
 pub mod periodic;
 pub mod realism;

@@ -35,15 +35,46 @@ pub fn sleep_until_ns(t_ns: u64) {
     }
 }
 
-/// Sleep until `spin_ns` before `t_ns`, then spin until `t_ns`. Returns the lateness (ns).
-pub fn wait_until_ns(t_ns: u64, spin_ns: u64) -> u64 {
-    if t_ns > spin_ns {
-        sleep_until_ns(t_ns - spin_ns);
+/// CPU time consumed by the calling thread (ns).
+pub fn thread_cpu_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes into the valid timespec we pass.
+    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// How one [`wait_until_ns`] went.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Wake {
+    /// How late the sleep woke after its requested time (ns); 0 when it did not sleep.
+    pub sleep_late_ns: u64,
+    /// How late the wait returned after `t_ns` (ns).
+    pub late_ns: u64,
+    /// Whether it slept at all (the wake-up time had not passed yet).
+    pub slept: bool,
+}
+
+/// Sleep until `spin_ns` before `t_ns`, then spin until `t_ns`.
+pub fn wait_until_ns(t_ns: u64, spin_ns: u64) -> Wake {
+    let wake_at = t_ns.saturating_sub(spin_ns);
+    let before = now_ns();
+    let slept = before < wake_at;
+    let mut sleep_late_ns = 0;
+    if slept {
+        sleep_until_ns(wake_at);
+        sleep_late_ns = now_ns().saturating_sub(wake_at);
     }
     loop {
         let now = now_ns();
         if now >= t_ns {
-            return now - t_ns;
+            return Wake {
+                sleep_late_ns,
+                late_ns: now - t_ns,
+                slept,
+            };
         }
         std::hint::spin_loop();
     }

@@ -24,6 +24,9 @@ pub const FLAG_OVERRUN: u32 = 1 << 4;
 pub const FLAG_END_OF_RUN: u32 = 1 << 5;
 /// `flags` bit 6: the plant runs in lockstep (the next ζ follows the answer at once).
 pub const FLAG_LOCKSTEP: u32 = 1 << 6;
+/// `flags` bit 7: levitation was lost (the disk left the gap, touched the landing stops
+/// after it had levitated, or left the sampled model's linear range); latched to the end.
+pub const FLAG_LEVITATION_LOST: u32 = 1 << 7;
 
 /// ζ1–ζ6 as the DSP samples them, offsets included (V). Published every tick.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
@@ -109,6 +112,10 @@ pub struct ControllerTelemetry {
 }
 
 /// Plant timing and health, 10 Hz.
+///
+/// Every tick is either answered (a command with its seq arrived by the deadline) or missed:
+/// `answered_commands + missed_commands = tick`. Among the answered, `rejected_commands`
+/// were non-finite (the previous command was held) and `clamped_commands` exceeded ±10 V.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[type_name("PlantStatus")]
 #[repr(C)]
@@ -120,25 +127,41 @@ pub struct PlantStatus {
     pub engine: u32,
     /// 1 when the plant runs in lockstep.
     pub lockstep: u32,
-    /// Commands that missed their deadline (previous command held).
+    /// Ticks whose command (right seq) arrived by the deadline.
+    pub answered_commands: u64,
+    /// Ticks with no command by the deadline (previous command, or ū, held).
     pub missed_commands: u64,
+    /// Commands that arrived after their tick's deadline (and were discarded).
+    pub late_commands: u64,
+    /// Answered commands with a non-finite value (previous command held).
+    pub rejected_commands: u64,
+    /// Answered commands with a value beyond ±10 V (clamped and applied).
+    pub clamped_commands: u64,
+    /// Answered commands dropped by a scheduled fault (command loss, controller kill).
+    pub lost_commands: u64,
+    /// Commands whose seq answers no tick yet published (discarded).
+    pub stray_commands: u64,
     /// Integrations that ended after the next tick boundary.
     pub overruns: u64,
     /// Ticks skipped after overruns (skip policy) or run back to back (catch-up).
     pub skipped_ticks: u64,
-    /// Commands rejected (non-finite or out of range) or stale/duplicate seq.
-    pub rejected_commands: u64,
-    /// Round-trip ζ publish → u received, percentiles over the last status interval (ns).
+    /// Round-trip ζ publish → u received, percentiles over the last status interval (ns);
+    /// in the final status (flag `FLAG_END_OF_RUN`) over the whole run.
     pub rtt_p50_ns: u64,
     pub rtt_p99_ns: u64,
     pub rtt_p999_ns: u64,
     pub rtt_max_ns: u64,
-    /// Wake-up lateness of the tick versus its absolute deadline (ns), p99 and max.
+    /// Wake-up lateness of the tick versus its absolute deadline (ns).
+    pub lateness_p50_ns: u64,
     pub lateness_p99_ns: u64,
     pub lateness_max_ns: u64,
     /// Engine step cost over one tick (ns), p50 and max.
     pub step_p50_ns: u64,
     pub step_max_ns: u64,
+    /// How early the plant wakes before each tick to cover its measured lateness (ns).
+    pub wake_margin_ns: u64,
+    /// Timing samples the statistics thread could not take (its queue was full).
+    pub stats_dropped: u64,
     /// `FLAG_*` bits of the latest sample.
     pub flags: u32,
 }

@@ -1,4 +1,6 @@
 //! The IPC contract: payloads, service names, the periodic clock.
 pub mod clock;
+pub mod latency;
 pub mod messages;
 pub mod services;
+pub mod wake;

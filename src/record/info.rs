@@ -197,10 +197,13 @@ impl fmt::Display for Info {
             Some(m) => {
                 let keys = [
                     "stop_reason",
+                    "status.answered_commands",
                     "status.missed_commands",
+                    "status.late_commands",
+                    "status.rejected_commands",
+                    "status.clamped_commands",
                     "status.overruns",
                     "status.skipped_ticks",
-                    "status.rejected_commands",
                     "gaps_total",
                 ];
                 let shown: Vec<String> = keys

@@ -532,14 +532,24 @@ pub fn status_meta(s: &PlantStatus) -> BTreeMap<String, String> {
     put("engine", s.engine.into());
     put("lockstep", s.lockstep.into());
 
+    put("answered_commands", s.answered_commands);
     put("missed_commands", s.missed_commands);
+    put("late_commands", s.late_commands);
+    put("rejected_commands", s.rejected_commands);
+    put("clamped_commands", s.clamped_commands);
+    put("lost_commands", s.lost_commands);
+    put("stray_commands", s.stray_commands);
     put("overruns", s.overruns);
     put("skipped_ticks", s.skipped_ticks);
-    put("rejected_commands", s.rejected_commands);
+    put("rtt_p50_ns", s.rtt_p50_ns);
     put("rtt_p99_ns", s.rtt_p99_ns);
+    put("rtt_p999_ns", s.rtt_p999_ns);
     put("rtt_max_ns", s.rtt_max_ns);
+    put("lateness_p99_ns", s.lateness_p99_ns);
     put("lateness_max_ns", s.lateness_max_ns);
     put("step_max_ns", s.step_max_ns);
+    put("wake_margin_ns", s.wake_margin_ns);
+    put("flags", s.flags.into());
     let engine = match s.engine {
         0 => "sampled",
         1 => "averaged",

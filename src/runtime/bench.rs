@@ -5,9 +5,9 @@
 //! engine step costs, and the recorder's throughput.
 use super::in_process::{default_controller, run_closed_loop};
 use super::launcher::program;
-use super::plant::Percentiles;
 use crate::control::config::ControllerConfig;
 use crate::engine::{build, EngineKind, Initial};
+use crate::ipc::latency::Percentiles;
 use crate::model::params::Params;
 use crate::model::system::CoupledSystem;
 use serde::Serialize;
@@ -127,7 +127,8 @@ pub fn baseline(ticks: u64) -> anyhow::Result<Baseline> {
     use crate::ipc::clock::{now_ns, setup_realtime, wait_until_ns, RtRequest};
     let ts_ns = (Params::default().ts_s() * 1e9).round() as u64;
     let plant = super::plant::PlantOptions::default();
-    let (deadline_ns, spin_ns) = (plant.command_deadline_us * 1000, plant.spin_us * 1000);
+    // a bare sleeper: no spin tail
+    let (deadline_ns, spin_ns) = (plant.command_deadline_us * 1000, 0);
     let steal_before = steal_ms();
     let worker = std::thread::spawn(move || {
         let rt = setup_realtime(RtRequest {
@@ -136,11 +137,11 @@ pub fn baseline(ticks: u64) -> anyhow::Result<Baseline> {
             cpu: None,
             mlockall: false,
         });
-        let mut h = super::plant::histogram();
+        let mut h = crate::ipc::latency::histogram();
         let (mut late_deadline, mut late_period) = (0, 0);
         let t0 = now_ns() + ts_ns;
         for k in 0..ticks {
-            let late = wait_until_ns(t0 + k * ts_ns, spin_ns);
+            let late = wait_until_ns(t0 + k * ts_ns, spin_ns).late_ns;
             h.saturating_record(late);
             late_deadline += u64::from(late > deadline_ns);
             late_period += u64::from(late > ts_ns);

@@ -4,6 +4,7 @@ use crate::control::reference::ReferenceController;
 use crate::ipc::clock::now_ns;
 use crate::ipc::messages::{ActuatorCommand, SensorSample, FLAG_END_OF_RUN, FLAG_LOCKSTEP};
 use crate::ipc::services::{Controller, Ipc, IpcError, Pub, Sub, Zeta, U};
+use crate::ipc::wake::{WakeMode, WakeReport};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
@@ -15,8 +16,9 @@ pub struct ControllerOptions {
     pub exit_on_end: bool,
     /// Report a silent plant after this long without ζ (s).
     pub watchdog_s: f64,
-    /// Spin this long (µs) before blocking when a sample is expected.
-    pub spin_us: u64,
+    /// How early before the expected sample the controller wakes: tuned to its measured
+    /// wake-up lateness within a CPU budget, or a fixed spin.
+    pub wake: WakeMode,
     /// SCHED_FIFO priority to ask for (best effort).
     pub fifo_priority: Option<i32>,
     /// Sample period (s), for the wake-up schedule.
@@ -30,7 +32,7 @@ impl Default for ControllerOptions {
             instance: "levsim".into(),
             exit_on_end: true,
             watchdog_s: 1.0,
-            spin_us: 10,
+            wake: WakeMode::default(),
             fifo_priority: None,
             ts: 200e-6,
             quiet: false,
@@ -41,10 +43,19 @@ impl Default for ControllerOptions {
 /// The end-of-run summary of the controller.
 #[derive(Debug, Clone, Default, serde::Serialize)]
 pub struct ControllerSummary {
+    /// Samples answered (each stepped the controller once).
     pub answered: u64,
+    /// Re-sent samples (same seq again) answered with the same command, not stepped.
+    pub repeated: u64,
+    /// Runs started (a seq that does not increase starts a new run; the state is reset).
+    pub runs: u64,
     pub seq_gaps: u64,
     pub watchdog_trips: u64,
     pub saturated: u64,
+    /// The adaptive wake-up at the end (iceoryx2 transport, real time).
+    pub wake: Option<WakeReport>,
+    /// What the real-time setup obtained.
+    pub realtime: String,
 }
 
 /// Where commands go: the `u` service (or, for the bridge, somewhere else).
@@ -68,7 +79,7 @@ pub trait SampleSource {
         expect_ns: Option<u64>,
         spin_ns: u64,
         block: Duration,
-    ) -> Result<Option<(SensorSample, Arrival)>, IpcError>;
+    ) -> Result<Option<Picked>, IpcError>;
     /// Where the samples come from, for messages.
     fn describe(&self) -> String;
 }
@@ -79,7 +90,7 @@ impl SampleSource for Sub<Zeta> {
         expect_ns: Option<u64>,
         spin_ns: u64,
         block: Duration,
-    ) -> Result<Option<(SensorSample, Arrival)>, IpcError> {
+    ) -> Result<Option<Picked>, IpcError> {
         next_sample(self, expect_ns, spin_ns, block)
     }
     fn describe(&self) -> String {
@@ -98,34 +109,59 @@ pub enum Arrival {
     Blocked,
 }
 
-/// Wait for the next ζ: sleep until shortly before it is expected, spin briefly, then block.
+/// A sample picked up by a [`SampleSource`].
+#[derive(Debug, Clone, Copy)]
+pub struct Picked {
+    pub sample: SensorSample,
+    pub how: Arrival,
+    /// How late the sleep before it woke (ns), when it slept to a predicted arrival.
+    pub sleep_late_ns: Option<u64>,
+}
+
+/// Spin this long past the predicted arrival before blocking on the event (ns).
+const SPIN_PAST_EXPECTED_NS: u64 = 10_000;
+
+/// Wait for the next ζ: sleep until `margin_ns` before it is expected, spin until a little
+/// after, then block on the event.
 pub fn next_sample(
     sub: &Sub<Zeta>,
     expect_ns: Option<u64>,
-    spin_ns: u64,
+    margin_ns: u64,
     block: Duration,
-) -> Result<Option<(SensorSample, Arrival)>, IpcError> {
+) -> Result<Option<Picked>, IpcError> {
+    let picked = |sample, how, sleep_late_ns| {
+        Some(Picked {
+            sample,
+            how,
+            sleep_late_ns,
+        })
+    };
     if let Some(s) = sub.try_recv()? {
-        return Ok(Some((s, Arrival::Waiting)));
+        return Ok(picked(s, Arrival::Waiting, None));
     }
+    let mut late = None;
+    let mut spin_end = now_ns() + 2 * SPIN_PAST_EXPECTED_NS;
     if let Some(t) = expect_ns {
-        let now = now_ns();
-        if t > now + spin_ns {
-            crate::ipc::clock::sleep_until_ns(t - spin_ns);
+        let wake_at = t.saturating_sub(margin_ns);
+        if wake_at > now_ns() {
+            crate::ipc::clock::sleep_until_ns(wake_at);
+            late = Some(now_ns().saturating_sub(wake_at));
         }
         if let Some(s) = sub.try_recv()? {
-            return Ok(Some((s, Arrival::Waiting)));
+            return Ok(picked(s, Arrival::Waiting, late));
         }
+        spin_end = t + SPIN_PAST_EXPECTED_NS;
     }
-    let spin_end = now_ns() + 2 * spin_ns;
     while now_ns() < spin_end {
         if let Some(s) = sub.try_recv()? {
-            return Ok(Some((s, Arrival::Spun)));
+            return Ok(picked(s, Arrival::Spun, late));
         }
         std::hint::spin_loop();
     }
     sub.wait(block)?;
-    Ok(sub.try_recv()?.map(|s| (s, Arrival::Blocked)))
+    Ok(sub
+        .try_recv()?
+        .and_then(|s| picked(s, Arrival::Blocked, late)))
 }
 
 /// Where on the wall clock the plant publishes sample k: offset + k·ts, with the offset the
@@ -196,6 +232,11 @@ pub fn run_controller(
 }
 
 /// The loop itself, generic over where samples come from and where commands go.
+///
+/// Each new seq steps the controller once and is answered once. A sample with the seq
+/// just answered again (a bridge re-sending a datagram it thinks was lost) is answered
+/// with the same command, without stepping. A seq that does not increase otherwise (a new
+/// run) resets the controller to its initial state.
 pub fn serve(
     opts: &ControllerOptions,
     ctrl: &mut ReferenceController,
@@ -209,27 +250,31 @@ pub fn serve(
             eprintln!("levsim-controller: {m}");
         }
     };
-    // the wake-up before each sample must not carry the default 50 µs timer slack
     let rt = crate::ipc::clock::setup_realtime(crate::ipc::clock::RtRequest {
         fifo_priority: opts.fifo_priority,
+        mlockall: true,
         ..Default::default()
     });
     say(format!("real-time setup: {rt}"));
     say(format!("waiting for the plant on {}", zeta.describe()));
-    let mut sum = ControllerSummary::default();
+    let fresh = ctrl.clone();
+    let mut sum = ControllerSummary {
+        realtime: rt.to_string(),
+        ..ControllerSummary::default()
+    };
     let ts_ns = (opts.ts * 1e9) as u64;
-    let mut last_seq: Option<u64> = None;
+    let mut tuner = opts.wake.tuner(ts_ns);
+    let mut last: Option<ActuatorCommand> = None;
     let mut last_arrival = 0u64;
     let mut silent = false;
     let mut lockstep_like = false;
     let mut schedule = PublishSchedule::default();
     while !stop.load(Ordering::Relaxed) {
-        let expect = (last_seq.is_some() && !lockstep_like && !silent)
-            .then(|| last_seq.and_then(|q| schedule.expected_ns(q + 1, ts_ns)))
+        let expect = (!lockstep_like && !silent)
+            .then(|| last.and_then(|c| schedule.expected_ns(c.seq + 1, ts_ns)))
             .flatten();
-        let Some((s, how)) = zeta.next(expect, opts.spin_us * 1000, Duration::from_millis(50))?
-        else {
-            if last_seq.is_some()
+        let Some(p) = zeta.next(expect, tuner.margin_ns(), Duration::from_millis(50))? else {
+            if last.is_some()
                 && !silent
                 && now_ns().saturating_sub(last_arrival) > (opts.watchdog_s * 1e9) as u64
             {
@@ -242,22 +287,38 @@ pub fn serve(
             }
             continue;
         };
+        let s = p.sample;
         let now = now_ns();
+        if let Some(l) = p.sleep_late_ns {
+            tuner.observe(l);
+        }
         if silent {
             say(format!("plant is back (ζ seq {})", s.seq));
             silent = false;
         }
-        if let Some(prev) = last_seq {
-            if s.seq != prev + 1 {
-                sum.seq_gaps += 1;
-            }
-        }
-        lockstep_like = s.flags & FLAG_LOCKSTEP != 0;
-        schedule.observe(s.seq, now, ts_ns, how);
         last_arrival = now;
-        last_seq = Some(s.seq);
-        let (cmd, tel) = ctrl.step(s.seq, &s.zeta);
-        sink.send(&ActuatorCommand { seq: s.seq, u: cmd })?;
+        lockstep_like = s.flags & FLAG_LOCKSTEP != 0;
+        match last {
+            // the same sample again: the same answer, the controller not stepped twice
+            Some(prev) if s.seq == prev.seq => {
+                sink.send(&prev)?;
+                sum.repeated += 1;
+                continue;
+            }
+            Some(prev) if s.seq < prev.seq => {
+                *ctrl = fresh.clone();
+                schedule = PublishSchedule::default();
+                sum.runs += 1;
+            }
+            Some(prev) if s.seq != prev.seq + 1 => sum.seq_gaps += 1,
+            None => sum.runs += 1,
+            Some(_) => {}
+        }
+        schedule.observe(s.seq, now, ts_ns, p.how);
+        let (u, tel) = ctrl.step(s.seq, &s.zeta);
+        let cmd = ActuatorCommand { seq: s.seq, u };
+        sink.send(&cmd)?;
+        last = Some(cmd);
         if let Some(t) = telemetry {
             t.send(&tel)?;
         }
@@ -270,5 +331,6 @@ pub fn serve(
             break;
         }
     }
+    sum.wake = (!lockstep_like).then(|| tuner.report());
     Ok(sum)
 }

@@ -1,13 +1,28 @@
 //! `levsim run`: launch plant, controller and recorder as separate processes, show a live
-//! status line, and summarise the run.
+//! status line, and summarise the run truthfully.
+//!
+//! - Any process that fails, at start-up or later, ends the run: the others are stopped
+//!   (SIGINT, then SIGKILL) and the error names the process and its last line.
+//! - Levitation lost (the plant's `events`) ends the run with an error unless
+//!   `allow_loss`.
+//! - The motion summary comes from every truth sample: read back from the recording when
+//!   there is one; in lockstep without one, the launcher holds the plant back as a recorder
+//!   does; in real time without one, it says how much it saw.
+use super::children::{Kid, Kids, GRACE};
+use super::run_summary::{quiet_window, MachineCheck, RunSummary, SummarySource, Tracker};
 use crate::control::config::ControllerConfig;
 use crate::engine::EngineKind;
-use crate::ipc::messages::{PlantStatus, TruthSample};
-use crate::ipc::services::{Ipc, Status, Sub, Truth};
+use crate::faults::controller_kill::{ControllerKill, KillAction};
+use crate::faults::{
+    EVENT_CONTROLLER_ANSWERED, EVENT_CONTROLLER_KILLED, EVENT_CONTROLLER_RESTARTED,
+    EVENT_LEVITATION_LOST,
+};
+use crate::ipc::messages::{EventRecord, PlantStatus, RecorderProgress};
+use crate::ipc::services::{Events, Ipc, Progress, Pub, Status, Sub, Truth, U};
 use crate::model::params::Params;
 use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
@@ -29,60 +44,10 @@ pub struct RunOptions {
     pub live: bool,
     /// Extra arguments for the recorder (e.g. `--viz-rate-hz 250`).
     pub recorder_args: Vec<String>,
-}
-
-/// Peak and final deviation and settling time of one coordinate.
-#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
-pub struct Excursion {
-    pub peak: f64,
-    pub final_abs: f64,
-    /// Time after the end of the last disturbance until the coordinate stays within 10 %
-    /// of its peak (s); `None` if it never does.
-    pub settling_s: Option<f64>,
-}
-
-/// The end-of-run summary of `levsim run`.
-#[derive(Debug, Clone, Default, serde::Serialize)]
-pub struct RunSummary {
-    /// z, θ, φ, x, y in µm / µrad.
-    pub z_um: Excursion,
-    pub theta_urad: Excursion,
-    pub phi_urad: Excursion,
-    pub x_um: Excursion,
-    pub y_um: Excursion,
-    pub truth_samples: u64,
-    pub truth_gaps: u64,
-    pub last_status: Option<StatusView>,
-    pub touched: bool,
-    /// RMS about the trend of z, θ, φ, x, y (µm, µrad) over `jitter_window_s`, from the
-    /// live truth view (see docs/faults.md).
-    pub jitter: Option<[f64; 5]>,
-    pub jitter_window_s: Option<[f64; 2]>,
-    pub record: Option<String>,
-}
-
-/// The timing counts of the last status.
-#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
-pub struct StatusView {
-    pub ticks: u64,
-    pub missed: u64,
-    pub overruns: u64,
-    pub skipped: u64,
-    pub rejected: u64,
-    pub rtt_p99_us: f64,
-}
-
-impl From<&PlantStatus> for StatusView {
-    fn from(s: &PlantStatus) -> Self {
-        Self {
-            ticks: s.tick,
-            missed: s.missed_commands,
-            overruns: s.overruns,
-            skipped: s.skipped_ticks,
-            rejected: s.rejected_commands,
-            rtt_p99_us: s.rtt_p99_ns as f64 / 1e3,
-        }
-    }
+    /// A lost levitation does not fail the run.
+    pub allow_loss: bool,
+    /// Real time: skip the one-second machine check.
+    pub skip_machine_check: bool,
 }
 
 /// A command that runs the levsim program `name` (`levsim-plant`, …): the sibling executable
@@ -109,151 +74,134 @@ pub fn sibling(name: &str) -> PathBuf {
     dir.parent().map(|p| p.join(name)).unwrap_or(cand)
 }
 
-/// The config file handed to the children: the user's, or the effective values written to a
-/// temporary file (removed when dropped) so the recorder can attach them.
-struct ConfigFile {
-    path: PathBuf,
-    temporary: bool,
+/// The config files handed to the children: the user's, or the effective values written
+/// into a private temporary directory (mode 0700, created with a random name and removed
+/// when dropped), so no other user can plant or read them.
+struct ConfigFiles {
+    _dir: Option<tempfile::TempDir>,
+    plant: PathBuf,
+    controller: PathBuf,
 }
 
-impl ConfigFile {
-    fn new(
-        given: &Option<PathBuf>,
-        text: String,
-        stem: &str,
-        instance: &str,
-    ) -> std::io::Result<Self> {
-        if let Some(p) = given {
-            return Ok(Self {
-                path: p.clone(),
-                temporary: false,
-            });
-        }
-        let path = std::env::temp_dir().join(format!(
-            "levsim-{instance}-{}-{stem}.toml",
-            std::process::id()
-        ));
-        std::fs::write(&path, text)?;
+impl ConfigFiles {
+    fn new(opts: &RunOptions, params: &Params, ctrl: &ControllerConfig) -> anyhow::Result<Self> {
+        use anyhow::Context;
+        let need = opts.plant_config.is_none() || opts.controller_config.is_none();
+        let dir = if need {
+            Some(
+                tempfile::Builder::new()
+                    .prefix("levsim-run-")
+                    .tempdir()
+                    .context("cannot create a private temporary directory")?,
+            )
+        } else {
+            None
+        };
+        let place =
+            |given: &Option<PathBuf>, text: String, name: &str| -> anyhow::Result<PathBuf> {
+                if let Some(p) = given {
+                    return Ok(p.clone());
+                }
+                let path = dir
+                    .as_ref()
+                    .map(|d| d.path().join(name))
+                    .context("no temporary directory")?;
+                let mut f = std::fs::OpenOptions::new()
+                    .write(true)
+                    .create_new(true)
+                    .open(&path)
+                    .with_context(|| format!("cannot create {}", path.display()))?;
+                f.write_all(text.as_bytes())
+                    .with_context(|| format!("cannot write {}", path.display()))?;
+                Ok(path)
+            };
+        let plant = place(&opts.plant_config, toml::to_string(params)?, "plant.toml")?;
+        let controller = place(
+            &opts.controller_config,
+            toml::to_string(ctrl)?,
+            "controller.toml",
+        )?;
         Ok(Self {
-            path,
-            temporary: true,
+            _dir: dir,
+            plant,
+            controller,
         })
     }
 }
 
-impl Drop for ConfigFile {
-    fn drop(&mut self) {
-        if self.temporary {
-            let _ = std::fs::remove_file(&self.path);
-        }
-    }
+/// The machine check before a real-time run: a bare SCHED_FIFO sleeper for one second.
+fn machine_check(deadline_us: f64) -> anyhow::Result<MachineCheck> {
+    let b = super::bench::baseline(5000)?;
+    let out_of_reach = b.later_than_deadline as f64 > 0.01 * b.ticks as f64;
+    Ok(MachineCheck {
+        ticks: b.ticks,
+        lateness_p50_us: b.lateness_us.p50,
+        lateness_p99_us: b.lateness_us.p99,
+        lateness_max_us: b.lateness_us.max,
+        later_than_deadline: b.later_than_deadline,
+        deadline_us,
+        deadline_out_of_reach: out_of_reach,
+    })
 }
 
-struct Children(Vec<(&'static str, Child)>);
-
-impl Drop for Children {
-    fn drop(&mut self) {
-        for (_, c) in &mut self.0 {
-            if let Ok(None) = c.try_wait() {
-                // SAFETY: sending SIGINT to a child we spawned.
-                unsafe { libc::kill(c.id() as i32, libc::SIGINT) };
-            }
-        }
-        for (_, c) in &mut self.0 {
-            let _ = c.wait();
-        }
-    }
+/// The live ports of the launcher.
+struct Watch {
+    truth: Sub<Truth>,
+    status: Sub<Status>,
+    events: Sub<Events>,
+    /// Commands, to time the restarted controller's first answer (only with kills).
+    u: Option<Sub<U>>,
+    /// Lockstep without a recorder: the launcher acknowledges truth like a recorder.
+    progress: Option<Pub<Progress>>,
+    /// The launcher's own events (controller kills).
+    publish: Option<Pub<Events>>,
 }
 
-/// Tracks the truth stream for the summary.
-#[derive(Default)]
-struct Tracker {
-    peak: [f64; 5],
-    last: [f64; 5],
-    /// Last time each coordinate exceeded 10 % of its running peak (s).
-    last_exceed: [f64; 5],
-    samples: u64,
-    gaps: u64,
-    prev_seq: Option<u64>,
-    touched: bool,
-    /// Samples inside the jitter window.
-    window: Option<[f64; 2]>,
-    quiet: Vec<TruthSample>,
+/// What the loop learnt so far.
+struct Seen {
+    tracker: Tracker,
+    last_status: Option<PlantStatus>,
+    lost: Option<(f64, String)>,
+    event_seq: u64,
 }
 
-const ORDER: [usize; 5] = [2, 3, 4, 0, 1]; // z, θ, φ, x, y
-const UNIT: f64 = 1e6; // µm, µrad
-
-impl Tracker {
-    fn add(&mut self, t: &TruthSample) {
-        if let Some([a, b]) = self.window {
-            let s = t.t_ns as f64 * 1e-9;
-            if s >= a && s < b {
-                self.quiet.push(*t);
-            }
+impl Watch {
+    fn drain(&self, seen: &mut Seen) {
+        let _ = self.truth.drain(|t| seen.tracker.add(&t));
+        if let (Some(p), Some(seq)) = (&self.progress, seen.tracker.prev_seq) {
+            let _ = p.send(&RecorderProgress {
+                seq,
+                messages: seen.tracker.samples,
+            });
         }
-        if let Some(p) = self.prev_seq {
-            if t.seq != p + 1 {
-                self.gaps += 1;
+        let _ = self.status.drain(|s| seen.last_status = Some(s));
+        let _ = self.events.drain(|e| {
+            if e.kind == EVENT_LEVITATION_LOST && seen.lost.is_none() {
+                let cause = match e.channel {
+                    0 => "the disk reached an electrode plate",
+                    1 => "the disk touched the landing stops",
+                    _ => "the disk left the sampled model's linear range (h/4)",
+                };
+                seen.lost = Some((
+                    e.t_ns as f64 * 1e-9,
+                    format!("{cause} (largest |height| {:.1} µm)", e.value[0] * 1e6),
+                ));
             }
-        }
-        self.prev_seq = Some(t.seq);
-        self.samples += 1;
-        self.touched |= t.flags & crate::ipc::messages::FLAG_TOUCHDOWN != 0;
-        let ts = t.t_ns as f64 * 1e-9;
-        for (i, &c) in ORDER.iter().enumerate() {
-            let v = t.q[c].abs() * UNIT;
-            self.last[i] = t.q[c] * UNIT;
-            if v > self.peak[i] {
-                self.peak[i] = v;
-            }
-            // settled: within 10 % of the peak, or below 1 nm / 1 nrad
-            if v > (0.1 * self.peak[i]).max(1e-3) {
-                self.last_exceed[i] = ts;
-            }
-        }
+        });
     }
 
-    fn excursion(&self, i: usize, quiet_from_s: f64, end_s: f64) -> Excursion {
-        let settled = self.last_exceed[i] < end_s - 0.05;
-        Excursion {
-            peak: self.peak[i],
-            final_abs: self.last[i].abs(),
-            settling_s: settled.then(|| (self.last_exceed[i] - quiet_from_s).max(0.0)),
+    fn announce(&self, seen: &mut Seen, kind: u32, t_s: f64, value: f64) {
+        if let Some(p) = &self.publish {
+            let _ = p.send(&EventRecord {
+                seq: seen.event_seq,
+                t_ns: (t_s * 1e9) as u64,
+                kind,
+                channel: 0,
+                value: [value, 0.0],
+            });
+            seen.event_seq += 1;
         }
     }
-}
-
-fn drain(
-    truth: &Sub<Truth>,
-    status: &Sub<Status>,
-    tr: &mut Tracker,
-    last: &mut Option<PlantStatus>,
-) {
-    let _ = truth.drain(|t| tr.add(&t));
-    let _ = status.drain(|mut s| {
-        // the final status may cover a short, empty interval: keep the last percentiles
-        if let Some(l) = last.filter(|_| s.rtt_p99_ns == 0) {
-            (s.rtt_p50_ns, s.rtt_p99_ns, s.rtt_p999_ns, s.rtt_max_ns) =
-                (l.rtt_p50_ns, l.rtt_p99_ns, l.rtt_p999_ns, l.rtt_max_ns);
-        }
-        *last = Some(s);
-    });
-}
-
-/// The first quiet interval of at least 0.5 s: from 1 s after a pulse (or the start) to
-/// the next pulse (or the end).
-fn quiet_window(d: &crate::control::config::Disturbance, duration_s: f64) -> Option<[f64; 2]> {
-    let mut starts: Vec<f64> = d.start_s.clone();
-    starts.sort_by(f64::total_cmp);
-    let mut from = 1.0;
-    for s in starts.iter().copied().chain([duration_s]) {
-        if s - from >= 0.5 {
-            return Some([from, s]);
-        }
-        from = from.max(s + d.width_s + 1.0);
-    }
-    None
 }
 
 /// Run plant, controller and (optionally) recorder; returns the summary or the first failure.
@@ -261,24 +209,53 @@ pub fn run(opts: &RunOptions, stop: &AtomicBool) -> anyhow::Result<RunSummary> {
     use anyhow::{bail, Context};
     let params = Params::load(opts.plant_config.as_deref())?;
     let ctrl_cfg = ControllerConfig::load(opts.controller_config.as_deref())?;
-    let plant_file = ConfigFile::new(
-        &opts.plant_config,
-        toml::to_string(&params)?,
-        "plant",
-        &opts.instance,
-    )?;
-    let ctrl_file = ConfigFile::new(
-        &opts.controller_config,
-        toml::to_string(&ctrl_cfg)?,
-        "controller",
-        &opts.instance,
-    )?;
-    let (plant_cfg, ctrl_path) = (&plant_file.path, &ctrl_file.path);
+    let files = ConfigFiles::new(opts, &params, &ctrl_cfg)?;
+    let ts_s = params.ts_s();
+    let mut summary = RunSummary::default();
+    if !opts.lockstep && !opts.skip_machine_check {
+        let deadline_us = 150.0;
+        let m = machine_check(deadline_us)?;
+        if m.deadline_out_of_reach {
+            eprintln!(
+                "levsim run: on this machine a real-time sleeper wakes up to {:.0} µs late (p99 {:.0} µs; {} of {} wake-ups missed the {deadline_us:.0} µs command deadline): expect missed commands; --lockstep runs deterministically instead",
+                m.lateness_max_us, m.lateness_p99_us, m.later_than_deadline, m.ticks
+            );
+        }
+        summary.machine_check = Some(m);
+    }
     let ipc = Ipc::new(&opts.instance, "levsim-run")?;
     ipc.cleanup_stale()?;
-    let truth = ipc.subscriber::<Truth>()?;
-    let status = ipc.subscriber::<Status>()?;
-    let mut kids = Children(Vec::new());
+    let mut kills = if opts.lockstep {
+        // a lockstep plant needs every answer: there the fault is the plant's command loss
+        Vec::new()
+    } else {
+        ControllerKill::schedule(&params.faults, ts_s)
+    };
+    let hold_plant = opts.lockstep && opts.record.is_none();
+    let watch = Watch {
+        truth: ipc.subscriber::<Truth>()?,
+        status: ipc.subscriber::<Status>()?,
+        events: ipc.subscriber::<Events>()?,
+        u: if kills.is_empty() {
+            None
+        } else {
+            Some(ipc.subscriber::<U>()?)
+        },
+        progress: if hold_plant {
+            Some(
+                ipc.publisher::<Progress>()
+                    .context("another recorder holds this instance's progress service")?,
+            )
+        } else {
+            None
+        },
+        publish: if kills.is_empty() {
+            None
+        } else {
+            Some(ipc.publisher::<Events>()?)
+        },
+    };
+    let mut kids = Kids::default();
     let quiet = ["--quiet"];
     if let Some(rec) = &opts.record {
         if let Some(dir) = rec.parent().filter(|d| !d.as_os_str().is_empty()) {
@@ -287,244 +264,200 @@ pub fn run(opts: &RunOptions, stop: &AtomicBool) -> anyhow::Result<RunSummary> {
         }
         let mut c = program("levsim-recorder");
         c.args(["--instance", &opts.instance, "--force", "--output"])
-            .arg(rec);
-        c.arg("--plant-config")
-            .arg(plant_cfg)
+            .arg(rec)
+            .arg("--plant-config")
+            .arg(&files.plant)
             .arg("--controller-config")
-            .arg(ctrl_path);
-        c.args([
-            "--meta",
-            &format!("engine={}", opts.engine.name()),
-            "--meta",
-            &format!("lockstep={}", opts.lockstep),
-        ]);
-        c.args([
-            "--meta",
-            &format!("duration_s={}", opts.duration_s),
-            "--meta",
-            &format!("initial={}", opts.initial),
-        ]);
-        c.args(&opts.recorder_args).stdout(Stdio::null());
-        kids.0.push((
-            "recorder",
-            c.spawn().context("cannot start levsim-recorder")?,
-        ));
+            .arg(&files.controller)
+            .args(["--meta", &format!("engine={}", opts.engine.name())])
+            .args(["--meta", &format!("lockstep={}", opts.lockstep)])
+            .args(["--meta", &format!("duration_s={}", opts.duration_s)])
+            .args(["--meta", &format!("initial={}", opts.initial)])
+            .args(&opts.recorder_args)
+            .stdout(Stdio::null());
+        kids.0
+            .push(Kid::spawn("recorder", &mut c, false).context("cannot start levsim-recorder")?);
     }
-    let spawn_controller = || {
+    let spawn_controller = || -> anyhow::Result<Kid> {
         let mut c = program("levsim-controller");
         c.args(["--instance", &opts.instance])
             .arg("--config")
-            .arg(ctrl_path)
+            .arg(&files.controller)
             .arg("--plant-config")
-            .arg(plant_cfg)
-            .args(quiet);
-        c.spawn().context("cannot start levsim-controller")
+            .arg(&files.plant)
+            .args(quiet)
+            .stdout(Stdio::null());
+        Kid::spawn("controller", &mut c, false).context("cannot start levsim-controller")
     };
-    kids.0.push(("controller", spawn_controller()?));
-    // scheduled controller kills (real time only: a lockstep plant needs every answer, so
-    // there the fault is the plant's command loss alone)
-    let mut kills: Vec<(u64, u64, bool, u8)> = if opts.lockstep {
-        Vec::new()
-    } else {
-        params
-            .faults
-            .iter()
-            .filter(|f| f.kind == crate::faults::FaultKind::ControllerKill)
-            .map(|f| {
-                let (a, b) = f.window(params.ts_s());
-                (a, b, f.restart, 0)
-            })
-            .collect()
-    };
-    let events = if kills.is_empty() {
-        None
-    } else {
-        Some(ipc.publisher::<crate::ipc::services::Events>()?)
-    };
-    let mut event_seq = 0u64;
+    kids.0.push(spawn_controller()?);
     let mut c = program("levsim-plant");
-    c.args([
-        "--instance",
-        &opts.instance,
-        "--engine",
-        opts.engine.name(),
-        "--duration",
-        &opts.duration_s.to_string(),
-    ]);
-    c.arg("--config")
-        .arg(plant_cfg)
-        .args(["--initial", &opts.initial]);
-    c.args([
-        "--min-subscribers",
-        &(1 + usize::from(opts.record.is_some())).to_string(),
-    ]);
+    c.args(["--instance", &opts.instance, "--engine", opts.engine.name()])
+        .args(["--duration", &opts.duration_s.to_string()])
+        .arg("--config")
+        .arg(&files.plant)
+        .args(["--initial", &opts.initial])
+        .args([
+            "--min-subscribers",
+            &(1 + usize::from(opts.record.is_some())).to_string(),
+        ]);
     if opts.lockstep {
-        c.arg("--lockstep");
-        if opts.record.is_some() {
-            c.arg("--wait-recorder");
-        }
+        c.arg("--lockstep").arg("--wait-recorder");
     }
-    c.args(&opts.plant_args).args(quiet);
+    c.args(&opts.plant_args).args(quiet).stdout(Stdio::null());
     kids.0
-        .push(("plant", c.spawn().context("cannot start levsim-plant")?));
-    let mut tr = Tracker {
-        window: quiet_window(&ctrl_cfg.disturbance, opts.duration_s),
-        ..Tracker::default()
+        .push(Kid::spawn("plant", &mut c, false).context("cannot start levsim-plant")?);
+    let mut seen = Seen {
+        tracker: Tracker::new(quiet_window(&ctrl_cfg.disturbance, opts.duration_s)),
+        last_status: None,
+        lost: None,
+        event_seq: 0,
     };
-    let mut last: Option<PlantStatus> = None;
     let started = Instant::now();
     let mut next_print = Instant::now();
-    let mut failed: Option<String> = None;
     let mut interrupted = false;
+    let mut failure: Option<String> = None;
     loop {
-        std::thread::sleep(Duration::from_millis(10));
-        drain(&truth, &status, &mut tr, &mut last);
-        let now_seq = tr.prev_seq.unwrap_or(0);
-        for k in &mut kills {
-            let (kind, pid) = if k.3 == 0 && now_seq >= k.0 && tr.prev_seq.is_some() {
-                k.3 = 1;
-                let Some(i) = kids.0.iter().position(|(n, _)| *n == "controller") else {
-                    continue;
-                };
-                let (_, mut c) = kids.0.remove(i);
-                let pid = c.id();
-                let _ = c.kill();
-                let _ = c.wait();
-                (crate::faults::EVENT_CONTROLLER_KILLED, pid)
-            } else if k.3 == 1 && k.2 && now_seq >= k.1 {
-                k.3 = 2;
-                let c = spawn_controller()?;
-                let pid = c.id();
-                kids.0.push(("controller", c));
-                (crate::faults::EVENT_CONTROLLER_RESTARTED, pid)
-            } else {
-                continue;
-            };
-            if let Some(p) = &events {
-                let _ = p.send(&crate::ipc::messages::EventRecord {
-                    seq: event_seq,
-                    t_ns: (now_seq as f64 * params.ts_s() * 1e9) as u64,
-                    kind,
-                    channel: 0,
-                    value: [pid as f64, 0.0],
-                });
-                event_seq += 1;
+        let _ = watch.truth.wait(Duration::from_millis(10));
+        watch.drain(&mut seen);
+        let now_seq = seen.tracker.prev_seq.unwrap_or(0);
+        if let Some(u) = &watch.u {
+            let _ = u.drain(|cmd| {
+                for k in &mut kills {
+                    if let Some(ticks) = k.answered(cmd.seq) {
+                        watch.announce(
+                            &mut seen,
+                            EVENT_CONTROLLER_ANSWERED,
+                            cmd.seq as f64 * ts_s,
+                            ticks as f64 * ts_s,
+                        );
+                    }
+                }
+            });
+        }
+        if seen.tracker.prev_seq.is_some() {
+            for i in 0..kills.len() {
+                match kills[i].due(now_seq) {
+                    Some(KillAction::Kill) => {
+                        let pid = kids.take("controller").map(|mut k| {
+                            k.kill();
+                            k.child.id()
+                        });
+                        let pid = pid.unwrap_or(0) as f64;
+                        watch.announce(
+                            &mut seen,
+                            EVENT_CONTROLLER_KILLED,
+                            now_seq as f64 * ts_s,
+                            pid,
+                        );
+                    }
+                    Some(KillAction::Restart) => {
+                        let k = spawn_controller()?;
+                        let pid = k.child.id() as f64;
+                        kids.0.push(k);
+                        watch.announce(
+                            &mut seen,
+                            EVENT_CONTROLLER_RESTARTED,
+                            now_seq as f64 * ts_s,
+                            pid,
+                        );
+                    }
+                    None => {}
+                }
             }
         }
         if stop.load(Ordering::Relaxed) && !interrupted {
             interrupted = true;
-            for (_, c) in &kids.0 {
-                // SAFETY: forward Ctrl-C to our children.
-                unsafe { libc::kill(c.id() as i32, libc::SIGINT) };
-            }
+            kids.interrupt();
+        }
+        if seen.lost.is_some() && !opts.allow_loss && !interrupted {
+            interrupted = true;
+            kids.interrupt();
         }
         if opts.live && Instant::now() >= next_print {
             next_print = Instant::now() + Duration::from_millis(250);
-            if let Some(s) = &last {
-                let l = &tr.last;
+            if let Some(s) = &seen.last_status {
+                let l = seen.tracker.latest();
                 eprint!(
-                    "\r{:6.1} s  tick {:>8}  missed {:>4}  overruns {:>4}  p99 {:>7.1} µs  z {:>+8.3} µm  θ {:>+8.3} µrad  φ {:>+8.3} µrad  x {:>+8.2} µm  y {:>+8.2} µm ",
-                    started.elapsed().as_secs_f64(), s.tick, s.missed_commands, s.overruns, s.rtt_p99_ns as f64 / 1e3, l[0], l[1], l[2], l[3], l[4]
+                    "\rt {:6.1} s (sim)  tick {:>8}  missed {:>4}  late {:>4}  overruns {:>4}  z {:>+8.3} µm  θ {:>+8.3} µrad  φ {:>+8.3} µrad  x {:>+8.2} µm  y {:>+8.2} µm ",
+                    now_seq as f64 * ts_s, s.tick, s.missed_commands, s.late_commands, s.overruns, l[0], l[1], l[2], l[3], l[4]
                 );
                 let _ = std::io::stderr().flush();
             }
         }
-        let mut all_done = true;
-        for (name, c) in &mut kids.0 {
-            match c.try_wait()? {
-                Some(st) if !st.success() && failed.is_none() && !interrupted => {
-                    failed = Some(format!("{name} exited with {st}"))
-                }
-                Some(_) => {}
-                None => all_done = false,
+        if !interrupted {
+            if let Some(k) = kids.failed() {
+                failure = Some(k.failure());
+                interrupted = true;
+                kids.stop_all(GRACE);
             }
         }
-        if all_done
-            || (failed.is_some()
-                && kids
-                    .0
-                    .iter_mut()
-                    .all(|(n, c)| *n == "recorder" || c.try_wait().ok().flatten().is_some()))
-        {
+        let plant_done = kids.get("plant").is_none_or(|k| k.poll().is_some());
+        if kids.all_exited() || (plant_done && started.elapsed() > Duration::from_millis(100)) {
             break;
         }
     }
-    drop(kids);
-    drain(&truth, &status, &mut tr, &mut last);
+    // the plant is done: the controller and recorder end by themselves after the
+    // end-of-run sample; give them the grace period, then stop them
+    kids.finish(GRACE);
+    if failure.is_none() && !interrupted {
+        failure = kids.failed().map(|k| k.failure());
+    }
+    if failure.is_none() {
+        if let Some(k) = kids
+            .get("plant")
+            .filter(|k| k.status.is_some_and(|s| !s.success()))
+        {
+            failure = Some(k.failure());
+        }
+    }
+    watch.drain(&mut seen);
     if opts.live {
         eprintln!();
     }
-    if let Some(f) = failed {
-        bail!("{f}");
+    if let Some(f) = failure {
+        if seen.lost.is_none() || opts.allow_loss {
+            bail!("{f}");
+        }
     }
     let d = &ctrl_cfg.disturbance;
     let quiet_from = d.start_s.iter().fold(0.0f64, |a, s| a.max(s + d.width_s));
-    let end_s = tr.prev_seq.map_or(0.0, |s| s as f64 * params.ts_s());
-    Ok(RunSummary {
-        z_um: tr.excursion(0, quiet_from, end_s),
-        theta_urad: tr.excursion(1, quiet_from, end_s),
-        phi_urad: tr.excursion(2, quiet_from, end_s),
-        x_um: tr.excursion(3, quiet_from, end_s),
-        y_um: tr.excursion(4, quiet_from, end_s),
-        truth_samples: tr.samples,
-        truth_gaps: tr.gaps,
-        last_status: last.as_ref().map(StatusView::from),
-        touched: tr.touched,
-        jitter: tr
-            .window
-            .and_then(|[a, b]| crate::faults::jitter::jitter(&tr.quiet, a, b)),
-        jitter_window_s: tr.window,
-        record: opts.record.as_ref().map(|p| p.display().to_string()),
-    })
-}
-
-impl std::fmt::Display for RunSummary {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        writeln!(
-            f,
-            "coordinate      peak       final    settling (after the last pulse)"
-        )?;
-        for (name, unit, e) in [
-            ("z", "µm", &self.z_um),
-            ("theta", "µrad", &self.theta_urad),
-            ("phi", "µrad", &self.phi_urad),
-            ("x", "µm", &self.x_um),
-            ("y", "µm", &self.y_um),
-        ] {
-            let st = e
-                .settling_s
-                .map_or("not settled".to_string(), |s| format!("{s:.2} s"));
-            writeln!(
-                f,
-                "  {name:<6} {:>9.4} {unit:<4} {:>9.4} {unit:<4} {st}",
-                e.peak, e.final_abs
-            )?;
+    let expected = seen.last_status.map_or(0, |s| s.tick);
+    summary.truth_expected = expected;
+    summary.source = SummarySource::Live;
+    let mut tracker = seen.tracker;
+    if let Some(rec) = &opts.record {
+        match crate::record::reader::read_recording(rec) {
+            Ok(r) if !r.truth.is_empty() => {
+                let mut t = Tracker::new(tracker.window);
+                for s in &r.truth {
+                    t.add(s);
+                }
+                tracker = t;
+                summary.source = SummarySource::Recording;
+            }
+            Ok(_) => {}
+            Err(e) => eprintln!("levsim run: cannot read the recording back ({e}); the summary is from the live view"),
         }
-        if let Some(s) = &self.last_status {
-            writeln!(f, "timing: {} ticks, missed {}, overruns {}, skipped {}, rejected {}, turnaround p99 {:.1} µs (last interval)", s.ticks, s.missed, s.overruns, s.skipped, s.rejected, s.rtt_p99_us)?;
-        }
-        writeln!(
-            f,
-            "disk touched an electrode: {}",
-            if self.touched { "YES" } else { "no" }
-        )?;
-        if self.truth_gaps > 0 {
-            writeln!(
-                f,
-                "(the live view missed {} gaps in truth; the recording is complete)",
-                self.truth_gaps
-            )?;
-        }
-        if let (Some(j), Some(w)) = (&self.jitter, &self.jitter_window_s) {
-            writeln!(
-                f,
-                "jitter (RMS about the trend, {:.2}–{:.2} s): z {:.4} µm, θ {:.4} µrad, φ {:.4} µrad, x {:.4} µm, y {:.4} µm",
-                w[0], w[1], j[0], j[1], j[2], j[3], j[4]
-            )?;
-        }
-        if let Some(r) = &self.record {
-            writeln!(f, "recording: {r}")?;
-        }
-        Ok(())
     }
+    if summary.source == SummarySource::Live && (tracker.samples < expected || tracker.gaps > 0) {
+        summary.source = SummarySource::LivePartial;
+    }
+    tracker.fill(&mut summary, quiet_from, ts_s);
+    summary.last_status = seen.last_status.as_ref().map(Into::into);
+    summary.controller_outages_s = kills
+        .iter()
+        .filter(|k| k.restart)
+        .map(|k| k.outage_ticks().map(|t| t as f64 * ts_s))
+        .collect();
+    summary.record = opts.record.as_ref().map(|p| p.display().to_string());
+    if let Some((t, cause)) = seen.lost {
+        summary.levitation_lost_at_s = Some(t);
+        summary.levitation_lost_cause = Some(cause.clone());
+        if !opts.allow_loss {
+            // the summary still goes to stderr, so the run can be understood
+            eprint!("{summary}");
+            bail!("levitation lost at t = {t:.4} s: {cause} (--allow-loss to carry on)");
+        }
+    }
+    Ok(summary)
 }

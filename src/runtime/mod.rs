@@ -1,10 +1,13 @@
 //! Running the HIL loop: the plant and controller processes, the launcher, and the
 //! in-process lockstep loop (for tests and benchmarks).
 pub mod bench;
+pub mod children;
 pub mod controller;
 pub mod in_process;
 pub mod launcher;
 pub mod plant;
+pub mod run_summary;
+pub mod tick_stats;
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;

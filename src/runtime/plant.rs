@@ -1,15 +1,18 @@
-//! The plant process (DESIGN.md "Timing contract"): publish ζ[k] at t_k = t_0 + k·ts,
+//! The plant process (docs/design.md, "Timing contract"): publish ζ[k] at t_k = t_0 + k·ts,
 //! wait for the u answering k until the command deadline, integrate [t_k, t_{k+1}] with
 //! that command held, count everything that goes wrong, publish `status` at 10 Hz.
+use crate::engine::levitation::LevitationMonitor;
 use crate::engine::{self, Engine, EngineKind, Initial, PlantOutput};
 use crate::faults::injector::Injector;
-use crate::faults::{EVENT_LIFTOFF, EVENT_TOUCHDOWN};
+use crate::faults::{EVENT_LEVITATION_LOST, EVENT_LIFTOFF, EVENT_TOUCHDOWN};
 use crate::ipc::clock::{now_ns, setup_realtime, wait_until_ns, RtReport, RtRequest};
+use crate::ipc::latency::Percentiles;
 use crate::ipc::messages::*;
-use crate::ipc::services::{Events, Ipc, Progress, Pub, Status, Sub, Truth, Zeta, U};
+use crate::ipc::services::{Events, Ipc, Progress, Pub, Sub, Truth, Zeta, U};
+use crate::ipc::wake::{WakeMode, WakeReport, WakeTuner};
 use crate::model::params::Params;
 use crate::model::system::CoupledSystem;
-use hdrhistogram::Histogram;
+use crate::runtime::tick_stats::{TickStats, TickTiming};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
@@ -50,8 +53,9 @@ pub struct PlantOptions {
     pub wait_controller_s: f64,
     /// Wait until this many ζ subscribers (controller, recorder, …) are connected.
     pub min_subscribers: usize,
-    /// Spin tail before each tick (µs): sleep to t_k − spin, then spin to t_k.
-    pub spin_us: u64,
+    /// How early before each tick the plant wakes (sleep to t_k − margin, spin to t_k):
+    /// tuned to the machine's measured lateness within a CPU budget, or fixed.
+    pub wake: WakeMode,
     /// Spin while awaiting the command before sleeping in small steps (µs).
     pub command_spin_us: u64,
     /// Lockstep: never run more than [`RECORDER_LAG`] ticks ahead of the recorder.
@@ -75,7 +79,7 @@ impl Default for PlantOptions {
             liveness_timeout_s: 10.0,
             wait_controller_s: 10.0,
             min_subscribers: 1,
-            spin_us: 10,
+            wake: WakeMode::default(),
             command_spin_us: 30,
             wait_recorder: false,
             rt: RtRequest::default(),
@@ -105,19 +109,28 @@ pub enum PlantError {
     RestNeedsNonlinear,
 }
 
-/// Counters of the timing contract; all are in `status` and the recording.
+/// Counters of the timing contract; all are in `status` and the recording. Every tick is
+/// answered or missed: `answered_commands + missed_commands = ticks`.
 #[derive(Debug, Clone, Copy, Default, serde::Serialize)]
 pub struct Counters {
     pub ticks: u64,
+    /// Ticks whose command (with the tick's seq) arrived by the deadline.
+    pub answered_commands: u64,
+    /// Ticks with no command by the deadline (previous command, or ū, held).
     pub missed_commands: u64,
+    /// Commands that arrived after their tick's deadline (discarded).
+    pub late_commands: u64,
+    /// Answered commands with a non-finite value (previous command held).
+    pub rejected_commands: u64,
+    /// Answered commands beyond ±10 V (clamped, applied).
+    pub clamped_commands: u64,
+    /// Answered commands dropped by a scheduled command loss or controller kill.
+    pub lost_commands: u64,
+    /// Commands whose seq answers no tick published yet (discarded).
+    pub stray_commands: u64,
     pub overruns: u64,
     pub skipped_ticks: u64,
-    pub rejected_commands: u64,
-    pub clamped_commands: u64,
-    pub late_commands: u64,
-    /// Commands dropped by a scheduled command loss or controller kill.
-    pub lost_commands: u64,
-    /// Events published (fault start/end, touchdown, lift-off).
+    /// Events published (fault start/end, touchdown, lift-off, levitation lost).
     pub events_published: u64,
 }
 
@@ -130,37 +143,17 @@ pub struct PlantSummary {
     pub rtt_us: Percentiles,
     pub lateness_us: Percentiles,
     pub step_us: Percentiles,
+    /// The adaptive wake-up before each tick, at the end of the run (real time).
+    pub wake: Option<WakeReport>,
+    /// Timing samples the statistics thread could not take.
+    pub stats_dropped: u64,
     pub wall_s: f64,
     pub simulated_s: f64,
     pub realtime: Option<String>,
     pub touched: bool,
-}
-
-/// p50/p99/p99.9/max of a histogram (µs).
-#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
-pub struct Percentiles {
-    pub p50: f64,
-    pub p99: f64,
-    pub p999: f64,
-    pub max: f64,
-}
-
-impl Percentiles {
-    pub fn of(h: &Histogram<u64>) -> Self {
-        if h.is_empty() {
-            return Self::default();
-        }
-        Self {
-            p50: h.value_at_quantile(0.5) as f64 / 1e3,
-            p99: h.value_at_quantile(0.99) as f64 / 1e3,
-            p999: h.value_at_quantile(0.999) as f64 / 1e3,
-            max: h.max() as f64 / 1e3,
-        }
-    }
-}
-
-pub(crate) fn histogram() -> Histogram<u64> {
-    Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("valid histogram bounds")
+    /// Simulated time at which levitation was lost (s), and why.
+    pub levitation_lost_at_s: Option<f64>,
+    pub levitation_lost_cause: Option<&'static str>,
 }
 
 /// How far (ticks) a lockstep plant may run ahead of a recorder it waits for; well inside
@@ -185,26 +178,28 @@ pub fn sanitize(u: &[f64; 4]) -> (Option<[f64; 4]>, bool) {
 struct Ports {
     zeta: Pub<Zeta>,
     truth: Pub<Truth>,
-    status: Pub<Status>,
     events: Pub<Events>,
     u: Sub<U>,
 }
 
-/// The running plant.
+/// The running plant: the per-tick steps of the timing contract, each a method.
 struct Plant<'a> {
     opts: &'a PlantOptions,
     ports: Ports,
     engine: Box<dyn Engine>,
+    injector: Injector,
+    levitation: LevitationMonitor,
+    stats: TickStats,
+    tuner: WakeTuner,
     trim: [f64; 4],
     ts_ns: u64,
     c: Counters,
-    rtt: Histogram<u64>,
-    lateness: Histogram<u64>,
-    step: Histogram<u64>,
-    rtt_all: Histogram<u64>,
-    lateness_all: Histogram<u64>,
-    step_all: Histogram<u64>,
     touched: bool,
+    was_touching: bool,
+    /// The command held over the next interval, and how it came about.
+    u_hold: [f64; 4],
+    held: bool,
+    clamped: bool,
 }
 
 enum Await {
@@ -212,11 +207,17 @@ enum Await {
     Missed,
 }
 
+/// How the tick ended.
+enum Tick {
+    Stepped,
+    Stopped,
+}
+
 impl Plant<'_> {
     fn truth(&self, seq: u64, out: &PlantOutput, u: &[f64; 4], flags: u32) -> TruthSample {
         TruthSample {
             seq,
-            t_ns: seq * self.ts_ns,
+            t_ns: seq.saturating_mul(self.ts_ns),
             q: out.q,
             q_dot: out.q_dot,
             electrode_amplitude_v: out.electrode_amplitude_v,
@@ -239,11 +240,12 @@ impl Plant<'_> {
                 if cmd.seq == seq {
                     return Ok(Await::Got(cmd, now_ns()));
                 }
-                // an answer to an earlier tick that missed its deadline, or garbage
+                // an answer to an earlier tick that missed its deadline, or a seq from
+                // the future
                 if cmd.seq < seq {
                     self.c.late_commands += 1;
                 } else {
-                    self.c.rejected_commands += 1;
+                    self.c.stray_commands += 1;
                 }
             }
             let now = now_ns();
@@ -268,44 +270,212 @@ impl Plant<'_> {
         }
     }
 
-    fn publish_status(&mut self, seq: u64, flags: u32) -> Result<(), PlantError> {
-        let p = |h: &Histogram<u64>, q: f64| {
-            if h.is_empty() {
-                0
-            } else {
-                h.value_at_quantile(q)
-            }
-        };
-        let st = PlantStatus {
-            tick: self.c.ticks,
-            t_ns: seq * self.ts_ns,
+    /// The status counters now (the statistics thread adds the percentiles).
+    fn status(&self, seq: u64, flags: u32) -> PlantStatus {
+        let c = &self.c;
+        PlantStatus {
+            tick: c.ticks,
+            t_ns: seq.saturating_mul(self.ts_ns),
             engine: self.opts.engine.code(),
             lockstep: u32::from(self.opts.lockstep),
-            missed_commands: self.c.missed_commands,
-            overruns: self.c.overruns,
-            skipped_ticks: self.c.skipped_ticks,
-            rejected_commands: self.c.rejected_commands + self.c.late_commands,
-            rtt_p50_ns: p(&self.rtt, 0.5),
-            rtt_p99_ns: p(&self.rtt, 0.99),
-            rtt_p999_ns: p(&self.rtt, 0.999),
-            rtt_max_ns: self.rtt.max(),
-            lateness_p99_ns: p(&self.lateness, 0.99),
-            lateness_max_ns: self.lateness.max(),
-            step_p50_ns: p(&self.step, 0.5),
-            step_max_ns: self.step.max(),
+            answered_commands: c.answered_commands,
+            missed_commands: c.missed_commands,
+            late_commands: c.late_commands,
+            rejected_commands: c.rejected_commands,
+            clamped_commands: c.clamped_commands,
+            lost_commands: c.lost_commands,
+            stray_commands: c.stray_commands,
+            overruns: c.overruns,
+            skipped_ticks: c.skipped_ticks,
+            wake_margin_ns: if self.opts.lockstep {
+                0
+            } else {
+                self.tuner.margin_ns()
+            },
+            stats_dropped: self.stats.dropped(),
             flags,
-        };
-        self.ports.status.send(&st)?;
-        self.rtt.reset();
-        self.lateness.reset();
-        self.step.reset();
+            ..PlantStatus::default()
+        }
+    }
+
+    /// The sample of tick `seq`: check the disk, start/end faults, publish events.
+    fn sample(&mut self, seq: u64) -> Result<PlantOutput, PlantError> {
+        let mut out = self.engine.output();
+        if let Some(cause) = self.levitation.check(seq, &out.q, out.touchdown) {
+            self.injector.event(
+                seq,
+                EVENT_LEVITATION_LOST,
+                cause.code(),
+                [self.levitation.max_height_m(&out.q), 0.0],
+            );
+        }
+        if !out.q.iter().chain(&out.zeta).all(|v| v.is_finite()) {
+            self.publish_events()?;
+            return Err(PlantError::NonFinite(seq));
+        }
+        if out.touchdown != self.was_touching {
+            let kind = if out.touchdown {
+                EVENT_TOUCHDOWN
+            } else {
+                EVENT_LIFTOFF
+            };
+            self.injector.event(seq, kind, 0, [out.q[2], 0.0]);
+            self.was_touching = out.touchdown;
+        }
+        self.touched |= out.touchdown;
+        self.injector.tick(seq);
+        self.publish_events()?;
+        self.injector.apply_zeta(&mut out.zeta);
+        Ok(out)
+    }
+
+    fn publish_events(&mut self) -> Result<(), PlantError> {
+        for ev in self.injector.take_events() {
+            self.ports.events.send(&ev)?;
+            self.c.events_published += 1;
+        }
         Ok(())
     }
 
-    fn record(h: &mut Histogram<u64>, all: &mut Histogram<u64>, v: u64) {
-        let v = v.max(1);
-        let _ = h.record(v);
-        let _ = all.record(v);
+    /// The flags of the sample about to be published.
+    fn flags(&self, out: &PlantOutput, overrun: bool, last: bool) -> u32 {
+        let mut flags = 0;
+        let mut set = |on: bool, bit: u32| {
+            if on {
+                flags |= bit;
+            }
+        };
+        set(out.touchdown, FLAG_TOUCHDOWN);
+        set(self.held, FLAG_COMMAND_HELD);
+        set(
+            self.held && self.opts.on_missing == MissingPolicy::Trim,
+            FLAG_TRIM_FALLBACK,
+        );
+        set(self.clamped, FLAG_COMMAND_CLAMPED);
+        set(overrun, FLAG_OVERRUN);
+        set(last, FLAG_END_OF_RUN);
+        set(self.opts.lockstep, FLAG_LOCKSTEP);
+        set(self.levitation.lost().is_some(), FLAG_LEVITATION_LOST);
+        flags
+    }
+
+    /// Accounts for the answer (or its absence) to tick `seq`; returns the round trip.
+    fn take_answer(&mut self, answer: Await, seq: u64, sent: u64) -> Result<u64, PlantError> {
+        let miss_hold = |p: &mut Self| {
+            p.held = true;
+            p.clamped = false;
+            if p.opts.on_missing == MissingPolicy::Trim {
+                p.u_hold = p.trim;
+            }
+        };
+        match answer {
+            Await::Got(_, at) if self.injector.commands_lost() => {
+                self.c.answered_commands += 1;
+                self.c.lost_commands += 1;
+                miss_hold(self);
+                Ok(at.saturating_sub(sent))
+            }
+            Await::Got(cmd, at) => {
+                self.c.answered_commands += 1;
+                let (ok, was_clamped) = sanitize(&cmd.u);
+                self.clamped = was_clamped;
+                if was_clamped {
+                    self.c.clamped_commands += 1;
+                }
+                match ok {
+                    Some(u) => {
+                        self.u_hold = u;
+                        self.held = false;
+                    }
+                    None => {
+                        self.c.rejected_commands += 1;
+                        self.held = true;
+                    }
+                }
+                Ok(at.saturating_sub(sent))
+            }
+            Await::Missed => {
+                if self.opts.lockstep && !self.injector.commands_lost() {
+                    return Err(PlantError::ControllerSilent {
+                        seq,
+                        seconds: self.opts.liveness_timeout_s,
+                    });
+                }
+                self.c.missed_commands += 1;
+                miss_hold(self);
+                Ok(crate::runtime::tick_stats::NONE)
+            }
+        }
+    }
+
+    /// One tick: sample, publish, await the answer, integrate. `tick_ns` is its wall time.
+    fn tick(
+        &mut self,
+        seq: u64,
+        tick_ns: u64,
+        lateness_ns: u64,
+        overrun: bool,
+        last: bool,
+        stop: &AtomicBool,
+    ) -> Result<(Tick, u32), PlantError> {
+        let out = self.sample(seq)?;
+        let flags = self.flags(&out, overrun, last);
+        self.ports.zeta.send(&SensorSample {
+            seq,
+            t_ns: seq.saturating_mul(self.ts_ns),
+            zeta: out.zeta,
+            flags,
+        })?;
+        let sent = now_ns();
+        let deadline = if self.opts.lockstep {
+            sent.saturating_add((self.opts.liveness_timeout_s * 1e9) as u64)
+        } else {
+            tick_ns.saturating_add(self.opts.command_deadline_us.saturating_mul(1000))
+        };
+        let answer = self.await_command(seq, deadline, stop)?;
+        if matches!(answer, Await::Missed) && stop.load(Ordering::Relaxed) {
+            return Ok((Tick::Stopped, flags));
+        }
+        let rtt_ns = self.take_answer(answer, seq, sent)?;
+        let u_apply = self.injector.delay_command(self.u_hold);
+        self.ports
+            .truth
+            .send(&self.truth(seq, &out, &u_apply, flags))?;
+        let s0 = now_ns();
+        self.engine.step(&u_apply);
+        let step_ns = now_ns() - s0;
+        self.stats.tick(TickTiming {
+            rtt_ns,
+            lateness_ns,
+            step_ns,
+        });
+        self.c.ticks += 1;
+        Ok((Tick::Stepped, flags))
+    }
+
+    /// Lockstep with a recorder: never run more than [`RECORDER_LAG`] ticks ahead of it.
+    fn wait_for_recorder(
+        &self,
+        progress: &Sub<Progress>,
+        acked: &mut Option<u64>,
+        seq: u64,
+        stop: &AtomicBool,
+    ) -> Result<(), PlantError> {
+        let since = std::time::Instant::now();
+        while acked.is_none_or(|a| seq > a + RECORDER_LAG) && seq >= RECORDER_LAG {
+            progress.drain(|m| *acked = Some(m.seq))?;
+            if acked.is_some_and(|a| seq <= a + RECORDER_LAG) || stop.load(Ordering::Relaxed) {
+                break;
+            }
+            if since.elapsed().as_secs_f64() > self.opts.liveness_timeout_s {
+                return Err(PlantError::RecorderSilent {
+                    seq,
+                    seconds: self.opts.liveness_timeout_s,
+                });
+            }
+            progress.wait(Duration::from_millis(20))?;
+        }
+        Ok(())
     }
 }
 
@@ -316,6 +486,9 @@ pub fn run_plant(
     stop: &AtomicBool,
 ) -> Result<PlantSummary, PlantError> {
     let sys = CoupledSystem::new(params)?;
+    if opts.initial.rest && opts.engine == EngineKind::Sampled {
+        return Err(PlantError::RestNeedsNonlinear);
+    }
     let ipc = Ipc::new(&opts.instance, "levsim-plant")?;
     let cleaned = ipc.cleanup_stale()?;
     let say = |m: String| {
@@ -331,15 +504,12 @@ pub fn run_plant(
     let ports = Ports {
         zeta: ipc.publisher::<Zeta>()?,
         truth: ipc.publisher::<Truth>()?,
-        status: ipc.publisher::<Status>()?,
         events: ipc.publisher::<Events>()?,
         u: ipc.subscriber::<U>()?,
     };
-    if opts.initial.rest && opts.engine == EngineKind::Sampled {
-        return Err(PlantError::RestNeedsNonlinear);
-    }
+    // started before the real-time setup, so it keeps the default scheduling policy
+    let stats = TickStats::start(&opts.instance)?;
     let engine = engine::realism::build(opts.engine, &sys, &opts.initial);
-    let mut injector = Injector::new(&params.faults, sys.ts, params.realism.seed);
     if !params.realism.is_off() {
         say("sensor/actuator realism on (see [realism])".into());
     }
@@ -391,27 +561,26 @@ pub fn run_plant(
         stopped,
     )?;
     ports.zeta.update_connections()?;
+    let ts_ns = (sys.ts * 1e9).round() as u64;
     let mut plant = Plant {
         opts,
         ports,
         engine,
+        injector: Injector::new(&params.faults, sys.ts, params.realism.seed),
+        levitation: LevitationMonitor::new(sys.geo, opts.engine == EngineKind::Sampled),
+        stats,
+        tuner: opts.wake.tuner(ts_ns),
         trim: sys.trim_command(),
-        ts_ns: (sys.ts * 1e9).round() as u64,
+        ts_ns,
         c: Counters::default(),
-        rtt: histogram(),
-        lateness: histogram(),
-        step: histogram(),
-        rtt_all: histogram(),
-        lateness_all: histogram(),
-        step_all: histogram(),
         touched: false,
+        was_touching: false,
+        u_hold: sys.trim_command(),
+        held: false,
+        clamped: false,
     };
     let n_ticks = opts.duration_s.map(|d| (d / sys.ts).round() as u64);
-    let ts_ns = plant.ts_ns;
     let status_every = ((0.1 / sys.ts).round() as u64).max(1);
-    let mut u_hold = plant.trim;
-    let mut held = false;
-    let mut clamped = false;
     let mut overrun_flag = false;
     let wall_start = std::time::Instant::now();
     let t0 = now_ns() + 1_000_000;
@@ -424,168 +593,70 @@ pub fn run_plant(
         None
     };
     let mut acked: Option<u64> = None;
-    let mut was_touching = false;
     while n_ticks.is_none_or(|n| seq < n) && !stopped() {
-        let tick_ns = t0 + slot * ts_ns;
+        let tick_ns = t0.saturating_add(slot.saturating_mul(ts_ns));
+        let mut lateness_ns = crate::runtime::tick_stats::NONE;
         if !opts.lockstep {
-            let late = wait_until_ns(tick_ns, opts.spin_us * 1000);
-            Plant::record(&mut plant.lateness, &mut plant.lateness_all, late);
+            let w = wait_until_ns(tick_ns, plant.tuner.margin_ns());
+            if w.slept {
+                plant.tuner.observe(w.sleep_late_ns);
+            }
+            lateness_ns = w.late_ns;
         }
         if let Some(p) = &progress {
-            let since = std::time::Instant::now();
-            while acked.is_none_or(|a| seq > a + RECORDER_LAG) && seq >= RECORDER_LAG {
-                p.drain(|m| acked = Some(m.seq))?;
-                if acked.is_some_and(|a| seq <= a + RECORDER_LAG) || stopped() {
-                    break;
-                }
-                if since.elapsed().as_secs_f64() > opts.liveness_timeout_s {
-                    return Err(PlantError::RecorderSilent {
-                        seq,
-                        seconds: opts.liveness_timeout_s,
-                    });
-                }
-                p.wait(Duration::from_millis(20))?;
-            }
+            plant.wait_for_recorder(p, &mut acked, seq, stop)?;
         }
-        let mut out = plant.engine.output();
-        if !out.q.iter().chain(&out.zeta).all(|v| v.is_finite()) {
-            return Err(PlantError::NonFinite(seq));
-        }
-        if out.touchdown != was_touching {
-            let kind = if out.touchdown {
-                EVENT_TOUCHDOWN
-            } else {
-                EVENT_LIFTOFF
-            };
-            injector.event(seq, kind, 0, [out.q[2], 0.0]);
-            was_touching = out.touchdown;
-        }
-        plant.touched |= out.touchdown;
-        injector.tick(seq);
-        for ev in injector.take_events() {
-            plant.ports.events.send(&ev)?;
-            plant.c.events_published += 1;
-        }
-        injector.apply_zeta(&mut out.zeta);
         let last = n_ticks.is_some_and(|n| seq + 1 == n);
-        let mut flags = 0;
-        if out.touchdown {
-            flags |= FLAG_TOUCHDOWN;
-        }
-        if held {
-            flags |= FLAG_COMMAND_HELD;
-            if opts.on_missing == MissingPolicy::Trim {
-                flags |= FLAG_TRIM_FALLBACK;
-            }
-        }
-        if clamped {
-            flags |= FLAG_COMMAND_CLAMPED;
-        }
-        if overrun_flag {
-            flags |= FLAG_OVERRUN;
-        }
-        if last {
-            flags |= FLAG_END_OF_RUN;
-        }
-        if opts.lockstep {
-            flags |= FLAG_LOCKSTEP;
-        }
+        let (done, flags) = plant.tick(seq, tick_ns, lateness_ns, overrun_flag, last, stop)?;
         last_flags = flags;
-        plant.ports.zeta.send(&SensorSample {
-            seq,
-            t_ns: seq * ts_ns,
-            zeta: out.zeta,
-            flags,
-        })?;
-        let sent = now_ns();
-        let deadline = if opts.lockstep {
-            sent + (opts.liveness_timeout_s * 1e9) as u64
-        } else {
-            tick_ns + opts.command_deadline_us * 1000
-        };
-        match plant.await_command(seq, deadline, stop)? {
-            Await::Got(_, at) if injector.commands_lost() => {
-                Plant::record(&mut plant.rtt, &mut plant.rtt_all, at - sent);
-                plant.c.lost_commands += 1;
-                held = true;
-                clamped = false;
-                if opts.on_missing == MissingPolicy::Trim {
-                    u_hold = plant.trim;
-                }
-            }
-            Await::Got(cmd, at) => {
-                Plant::record(&mut plant.rtt, &mut plant.rtt_all, at - sent);
-                let (ok, was_clamped) = sanitize(&cmd.u);
-                clamped = was_clamped;
-                if was_clamped {
-                    plant.c.clamped_commands += 1;
-                }
-                match ok {
-                    Some(u) => {
-                        u_hold = u;
-                        held = false;
-                    }
-                    None => {
-                        plant.c.rejected_commands += 1;
-                        held = true;
-                    }
-                }
-            }
-            Await::Missed => {
-                if stopped() {
-                    break;
-                }
-                if opts.lockstep && !injector.commands_lost() {
-                    return Err(PlantError::ControllerSilent {
-                        seq,
-                        seconds: opts.liveness_timeout_s,
-                    });
-                }
-                plant.c.missed_commands += 1;
-                held = true;
-                if opts.on_missing == MissingPolicy::Trim {
-                    u_hold = plant.trim;
-                }
-            }
+        if matches!(done, Tick::Stopped) {
+            break;
         }
-        let u_apply = injector.delay_command(u_hold);
-        plant
-            .ports
-            .truth
-            .send(&plant.truth(seq, &out, &u_apply, flags))?;
-        let s0 = now_ns();
-        plant.engine.step(&u_apply);
-        let s1 = now_ns();
-        Plant::record(&mut plant.step, &mut plant.step_all, s1 - s0);
-        plant.c.ticks += 1;
         seq += 1;
         slot += 1;
         overrun_flag = false;
-        if !opts.lockstep && s1 > t0 + slot * ts_ns {
+        let end = now_ns();
+        if !opts.lockstep && end > t0.saturating_add(slot.saturating_mul(ts_ns)) {
             plant.c.overruns += 1;
             overrun_flag = true;
             if opts.overrun == OverrunPolicy::Skip {
-                let next = (s1 - t0).div_ceil(ts_ns);
+                let next = (end - t0).div_ceil(ts_ns);
                 plant.c.skipped_ticks += next - slot;
                 slot = next;
             }
         }
         if seq.is_multiple_of(status_every) {
-            plant.publish_status(seq, flags)?;
+            let st = plant.status(seq, flags);
+            plant.stats.status(st);
         }
     }
-    plant.publish_status(seq, last_flags)?;
+    let last_status = plant.status(seq, last_flags | FLAG_END_OF_RUN);
+    let wake = (!opts.lockstep).then(|| plant.tuner.report());
+    let stats_dropped = plant.stats.dropped();
+    let lost = plant.levitation.lost();
+    let Plant {
+        stats,
+        c,
+        touched,
+        engine,
+        ..
+    } = plant;
+    let timings = stats.finish(last_status)?;
     Ok(PlantSummary {
         engine: opts.engine.name(),
         lockstep: opts.lockstep,
-        counters: plant.c,
-        rtt_us: Percentiles::of(&plant.rtt_all),
-        lateness_us: Percentiles::of(&plant.lateness_all),
-        step_us: Percentiles::of(&plant.step_all),
+        counters: c,
+        rtt_us: timings.rtt_us,
+        lateness_us: timings.lateness_us,
+        step_us: timings.step_us,
+        wake,
+        stats_dropped,
         wall_s: wall_start.elapsed().as_secs_f64(),
-        simulated_s: plant.engine.time_s(),
+        simulated_s: engine.time_s(),
         realtime: realtime.map(|r: RtReport| r.to_string()),
-        touched: plant.touched,
+        touched,
+        levitation_lost_at_s: lost.map(|(k, _)| k as f64 * sys.ts),
+        levitation_lost_cause: lost.map(|(_, c)| c.describe()),
     })
 }
 
