@@ -25,6 +25,15 @@ struct Args {
     /// Print counts and UDP RTT on stderr every this many seconds (0: only at the end).
     #[arg(long, default_value_t = 1.0)]
     report: f64,
+    /// Lockstep: re-send an unanswered ζ datagram this often (ms; 0: never).
+    #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u64).range(0..=10_000))]
+    resend_ms: u64,
+    /// SCHED_FIFO priority of both threads (best effort; the bridge says what it got).
+    #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(i32).range(1..=99))]
+    fifo: i32,
+    /// Do not ask for SCHED_FIFO.
+    #[arg(long)]
+    no_fifo: bool,
     /// Print the end-of-run summary as JSON on stdout.
     #[arg(long)]
     json: bool,
@@ -48,6 +57,8 @@ fn main() {
         peer: a.peer,
         persist: a.persist,
         report_s: a.report,
+        resend_ms: a.resend_ms,
+        fifo_priority: (!a.no_fifo).then_some(a.fifo),
         quiet: a.quiet,
         ..BridgeOptions::default()
     };

@@ -4,28 +4,19 @@
 mod common;
 use common::*;
 use levsim::bridge::datagram::{CommandDatagram, SensorDatagram, COMMAND_MAGIC};
-use levsim::ipc::messages::{SensorSample, FLAG_END_OF_RUN};
-use levsim::ipc::services::{Ipc, Sub, Truth, Zeta, U};
+use levsim::ipc::messages::{SensorSample, FLAG_END_OF_RUN, FLAG_LEVITATION_LOST};
+use levsim::ipc::services::{Ipc, Zeta, U};
+use levsim::record::reader::Recording;
 use std::net::{SocketAddr, UdpSocket};
 use std::process::Child;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// A loopback address with a port that was free a moment ago.
 fn free_port() -> SocketAddr {
     let s = UdpSocket::bind("127.0.0.1:0").unwrap();
     s.local_addr().unwrap()
-}
-
-/// Wait until some process has bound `addr` (our own bind attempt fails).
-fn wait_bound(addr: SocketAddr, child: &mut Child) {
-    let end = Instant::now() + Duration::from_secs(60);
-    while UdpSocket::bind(addr).is_ok() {
-        if let Ok(Some(st)) = child.try_wait() {
-            panic!("the process ended ({st}) before binding {addr}");
-        }
-        assert!(Instant::now() < end, "nobody bound {addr}");
-        std::thread::sleep(Duration::from_millis(20));
-    }
 }
 
 fn json(out: &std::process::Output, what: &str) -> serde_json::Value {
@@ -40,40 +31,27 @@ fn json(out: &std::process::Output, what: &str) -> serde_json::Value {
     serde_json::from_str(line).unwrap_or_else(|e| panic!("{what} JSON {e}: {stdout:?}"))
 }
 
-/// z (m) of every truth sample seen while `plant` runs: (seq, z).
-fn collect_z(truth: &Sub<Truth>, plant: &mut Child, timeout: Duration) -> Vec<(u64, f64)> {
-    let mut z = Vec::new();
-    let end = Instant::now() + timeout;
-    loop {
-        truth.drain(|t| z.push((t.seq, t.q[2]))).unwrap();
-        if let Ok(Some(_)) = plant.try_wait() {
-            truth.drain(|t| z.push((t.seq, t.q[2]))).unwrap();
-            return z;
-        }
-        assert!(Instant::now() < end, "the plant did not finish in time");
-        std::thread::sleep(Duration::from_millis(3));
-    }
-}
-
-/// Levitated: every seen |z| < 5 µm; and when `settled`, the last |z| < 0.1 µm.
-fn assert_levitated(z: &[(u64, f64)], ticks: u64, settled: bool) {
-    assert!(!z.is_empty(), "no truth samples");
+/// Levitated: every |z| < 5 µm, no NaN, every tick in the recording; and when `settled`,
+/// the last |z| < 0.1 µm.
+fn assert_levitated(r: &Recording, ticks: u64, settled: bool) {
+    let z: Vec<(u64, f64)> = r.truth.iter().map(|t| (t.seq, t.q[2])).collect();
+    assert_eq!(z.len() as u64, ticks, "every tick is in the recording");
+    assert!(r.truth.iter().all(|t| t.q.iter().all(|v| v.is_finite())));
     let max = z.iter().map(|s| s.1.abs()).fold(0.0, f64::max);
     let last = z.last().unwrap();
     println!(
-        "truth: {} samples seen, max |z| {:.3} µm, final |z| {:.4} µm (seq {})",
+        "truth: {} samples, max |z| {:.3} µm, final |z| {:.4} µm (seq {})",
         z.len(),
         max * 1e6,
         last.1.abs() * 1e6,
         last.0
     );
-    assert_eq!(last.0, ticks - 1, "the last tick was seen");
-    assert!(
-        z.len() as u64 > ticks * 8 / 10,
-        "too few truth samples seen: {}",
-        z.len()
-    );
+    assert_eq!(last.0, ticks - 1, "the last tick was recorded");
     assert!(max < 5e-6, "max |z| = {max} m");
+    assert!(
+        r.truth.iter().all(|t| t.flags & FLAG_LEVITATION_LOST == 0),
+        "levitation held"
+    );
     if settled {
         assert!(last.1.abs() < 1e-7, "final |z| = {} m", last.1);
     }
@@ -159,6 +137,11 @@ fn the_bridge_drops_and_counts_malformed_datagrams_and_keeps_forwarding() {
     for (_, b) in &malformed {
         ctl.send_to(b, bind).unwrap();
     }
+    // a well-formed command from anyone but the peer is never published
+    let rogue = UdpSocket::bind("127.0.0.1:0").unwrap();
+    rogue
+        .send_to(&command(4, [9.5, 9.5, -9.5, -9.5]), bind)
+        .unwrap();
     let mut got = Vec::new();
     let end = Instant::now() + Duration::from_secs(5);
     while got.len() < 2 && Instant::now() < end {
@@ -191,7 +174,8 @@ fn the_bridge_drops_and_counts_malformed_datagrams_and_keeps_forwarding() {
     assert_eq!(d["non_finite"], 3, "{d}");
     assert_eq!(d["stale_seq"], 3, "{d}");
     assert_eq!(d["unknown_seq"], 1, "{d}");
-    assert_eq!(s["dropped_total"], 12);
+    assert_eq!(d["foreign_source"], 1, "{d}");
+    assert_eq!(s["dropped_total"], 13);
     assert_eq!(s["end_of_run"], true);
     assert_eq!(s["end_unanswered"], false);
 }
@@ -201,23 +185,88 @@ fn bridge_alive(child: &Child) -> bool {
     unsafe { libc::kill(child.id() as i32, 0) == 0 }
 }
 
-/// Plant ⇄ bridge ⇄ UDP ⇄ `levsim-controller --udp`; returns (plant, bridge) summaries and z.
-fn closed_loop_over_udp(
-    test: &str,
-    plant_args: &[&str],
-    ticks: u64,
-) -> (serde_json::Value, serde_json::Value, Vec<(u64, f64)>) {
+/// A UDP relay standing between the bridge and the controller, as a lossy network would:
+/// it drops the ζ datagram with seq `drop_seq` the first time it passes.
+struct LossyLink {
+    /// Where the bridge sends ζ (the bridge's `--peer`).
+    addr: SocketAddr,
+    dropped: Arc<AtomicU64>,
+    stop: Arc<AtomicBool>,
+    threads: Vec<std::thread::JoinHandle<()>>,
+}
+
+impl LossyLink {
+    fn new(bridge: SocketAddr, controller: SocketAddr, drop_seq: u64) -> Self {
+        let a = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let b = UdpSocket::bind("127.0.0.1:0").unwrap();
+        for s in [&a, &b] {
+            s.set_read_timeout(Some(Duration::from_millis(50))).unwrap();
+        }
+        let addr = a.local_addr().unwrap();
+        let (a2, b2) = (a.try_clone().unwrap(), b.try_clone().unwrap());
+        let dropped = Arc::new(AtomicU64::new(0));
+        let stop = Arc::new(AtomicBool::new(false));
+        let (d, st1, st2) = (dropped.clone(), stop.clone(), stop.clone());
+        let down = std::thread::spawn(move || {
+            let mut buf = [0u8; 256];
+            while !st1.load(Ordering::Relaxed) {
+                let Ok((n, _)) = a.recv_from(&mut buf) else {
+                    continue;
+                };
+                let seq = SensorDatagram::decode(&buf[..n]).map(|s| s.seq).ok();
+                if seq == Some(drop_seq) && d.load(Ordering::Relaxed) == 0 {
+                    d.fetch_add(1, Ordering::Relaxed);
+                    continue;
+                }
+                let _ = b.send_to(&buf[..n], controller);
+            }
+        });
+        let up = std::thread::spawn(move || {
+            let mut buf = [0u8; 256];
+            while !st2.load(Ordering::Relaxed) {
+                if let Ok((n, _)) = b2.recv_from(&mut buf) {
+                    let _ = a2.send_to(&buf[..n], bridge);
+                }
+            }
+        });
+        Self {
+            addr,
+            dropped,
+            stop,
+            threads: vec![down, up],
+        }
+    }
+}
+
+impl Drop for LossyLink {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        for t in self.threads.drain(..) {
+            let _ = t.join();
+        }
+    }
+}
+
+/// What one closed loop over UDP gave.
+struct UdpRun {
+    plant: serde_json::Value,
+    bridge: serde_json::Value,
+    controller: serde_json::Value,
+    recording: Recording,
+    dropped_by_link: u64,
+}
+
+/// Plant ⇄ bridge ⇄ UDP ⇄ `levsim-controller --udp`, started in the natural order (bridge,
+/// plant, then the controller, as a DSP that boots last), recorded by a levsim-recorder.
+/// With `drop_seq`, a lossy link between bridge and controller drops that ζ once.
+fn closed_loop_over_udp(test: &str, plant_args: &[&str], drop_seq: Option<u64>) -> UdpRun {
     let inst = instance(test);
-    let ipc = Ipc::new(&inst, "test").unwrap();
-    let truth = ipc.subscriber::<Truth>().unwrap();
-    let (bind, peer) = (free_port(), free_port());
-    let (bind_s, peer_s) = (bind.to_string(), peer.to_string());
-    let mut ctrl = spawn(
-        "levsim-controller",
-        &["--instance", &inst, "--udp", &peer_s, "--json", "--quiet"],
-    );
-    // in lockstep a ζ sent before the controller listens would be lost
-    wait_bound(peer, &mut ctrl);
+    let rec_file = TempFile(temp_path(test, "mcap"));
+    let (bind, ctrl_addr) = (free_port(), free_port());
+    let link = drop_seq.map(|k| LossyLink::new(bind, ctrl_addr, k));
+    let peer = link.as_ref().map_or(ctrl_addr, |l| l.addr);
+    let (bind_s, peer_s, ctrl_s) = (bind.to_string(), peer.to_string(), ctrl_addr.to_string());
+    let recorder = spawn_recorder(&inst, &rec_file.0);
     let bridge = spawn(
         "levsim-bridge",
         &[
@@ -230,61 +279,99 @@ fn closed_loop_over_udp(
             "--json",
         ],
     );
-    let mut args = vec!["--instance", &inst, "--json", "--quiet"];
+    let mut args = vec![
+        "--instance",
+        &inst,
+        "--json",
+        "--quiet",
+        "--min-subscribers",
+        "2",
+    ];
     args.extend_from_slice(plant_args);
-    let mut plant = spawn("levsim-plant", &args);
-    let z = collect_z(&truth, &mut plant, Duration::from_secs(120));
-    let p = json(&wait_output(plant, Duration::from_secs(10)), "levsim-plant");
-    let b_out = wait_output(bridge, Duration::from_secs(10));
+    let plant = spawn("levsim-plant", &args);
+    let ctrl = spawn(
+        "levsim-controller",
+        &["--instance", &inst, "--udp", &ctrl_s, "--json", "--quiet"],
+    );
+    let p = json(
+        &wait_output(plant, Duration::from_secs(180)),
+        "levsim-plant",
+    );
+    let b_out = wait_output(bridge, Duration::from_secs(20));
     let b = json(&b_out, "levsim-bridge");
     let c = json(
-        &wait_output(ctrl, Duration::from_secs(10)),
+        &wait_output(ctrl, Duration::from_secs(20)),
         "levsim-controller",
     );
+    let recording = finish_recording(recorder, &rec_file.0);
     println!("plant: {p}\nbridge: {b}\ncontroller: {c}");
     println!("bridge stderr: {}", text(&b_out.stderr));
-    assert_eq!(p["counters"]["ticks"], ticks);
+    assert_every_tick_accounted(&p);
     assert_eq!(p["touched"], false);
+    assert_eq!(p["levitation_lost_at_s"], serde_json::Value::Null);
     assert_eq!(b["dropped_total"], 0);
     assert_eq!(b["end_of_run"], true);
-    assert_eq!(c["answered"], b["forwarded"]);
-    (p, b, z)
+    let n = |v: &serde_json::Value| v.as_u64().unwrap();
+    // the controller steps once per ζ it gets, and answers re-sends without stepping
+    assert!(n(&c["answered"]) <= n(&b["forwarded"]));
+    assert!(n(&b["published"]) <= n(&c["answered"]) + n(&c["repeated"]));
+    UdpRun {
+        plant: p,
+        bridge: b,
+        controller: c,
+        recording,
+        dropped_by_link: link.map_or(0, |l| l.dropped.load(Ordering::Relaxed)),
+    }
 }
 
 #[test]
-fn the_reference_controller_over_udp_is_stable_in_lockstep() {
+fn the_reference_controller_over_udp_is_stable_in_lockstep_and_starts_after_the_bridge() {
     let _serial = serial();
-    let (p, b, z) =
-        closed_loop_over_udp("udp_lockstep", &["--lockstep", "--duration", "6"], 30_000);
+    let r = closed_loop_over_udp("udp_lockstep", &["--lockstep", "--duration", "6"], None);
+    let (p, b, c) = (&r.plant, &r.bridge, &r.controller);
     assert_eq!(p["counters"]["missed_commands"], 0);
+    assert_eq!(p["counters"]["ticks"], 30_000);
     assert_eq!(b["forwarded"], 30_000);
     assert_eq!(b["published"], 30_000);
+    assert_eq!(c["answered"], 30_000, "stepped exactly once per tick");
     assert_eq!(b["end_unanswered"], false);
     println!(
-        "UDP RTT (lockstep): p50 {} µs, p99 {} µs, max {} µs",
-        b["rtt_us"]["p50"], b["rtt_us"]["p99"], b["rtt_us"]["max"]
+        "UDP RTT (lockstep): p50 {} µs, p99 {} µs, max {} µs; re-sent {}",
+        b["rtt_us"]["p50"], b["rtt_us"]["p99"], b["rtt_us"]["max"], b["resent"]
     );
-    assert_levitated(&z, 30_000, true);
+    assert_levitated(&r.recording, 30_000, true);
 }
 
 #[test]
-fn the_reference_controller_over_udp_is_stable_in_real_time() {
+fn a_zeta_datagram_lost_in_lockstep_is_re_sent_and_the_run_completes() {
     let _serial = serial();
-    let (p, b, z) = closed_loop_over_udp("udp_realtime", &["--duration", "3"], 15_000);
-    let c = &p["counters"];
+    let r = closed_loop_over_udp("udp_loss", &["--lockstep", "--duration", "2"], Some(5000));
+    let (p, b, c) = (&r.plant, &r.bridge, &r.controller);
+    assert_eq!(r.dropped_by_link, 1, "the link dropped one datagram");
+    assert_eq!(p["counters"]["ticks"], 10_000);
+    assert_eq!(p["counters"]["missed_commands"], 0);
+    assert!(b["resent"].as_u64().unwrap() >= 1, "re-sent: {b}");
+    assert_eq!(b["published"], 10_000);
+    assert_eq!(c["answered"], 10_000, "the controller never stepped twice");
+    assert_levitated(&r.recording, 10_000, false);
+}
+
+#[test]
+fn the_reference_controller_over_udp_in_real_time_accounts_for_every_tick() {
+    let _serial = serial();
+    let r = closed_loop_over_udp("udp_realtime", &["--duration", "3"], None);
+    let c = &r.plant["counters"];
     println!(
-        "real time over UDP: missed {}, overruns {}, late {}; plant turnaround p50 {} µs p99 {} µs; UDP RTT p50 {} µs p99 {} µs max {} µs",
-        c["missed_commands"], c["overruns"], c["late_commands"], p["rtt_us"]["p50"], p["rtt_us"]["p99"],
-        b["rtt_us"]["p50"], b["rtt_us"]["p99"], b["rtt_us"]["max"]
+        "real time over UDP: answered {}, missed {}, late {}, overruns {}; plant turnaround p50 {} µs p99 {} µs; UDP RTT p50 {} µs p99 {} µs max {} µs",
+        c["answered_commands"], c["missed_commands"], c["late_commands"], c["overruns"],
+        r.plant["rtt_us"]["p50"], r.plant["rtt_us"]["p99"],
+        r.bridge["rtt_us"]["p50"], r.bridge["rtt_us"]["p99"], r.bridge["rtt_us"]["max"]
     );
-    // most commands make the 150 µs deadline; on a loaded, shared 2-core machine several %
-    // miss (counted, the previous command held), so only a gross failure is asserted here
-    assert!(
-        c["missed_commands"].as_u64().unwrap() < 15_000 / 2,
-        "missed {}",
-        c["missed_commands"]
-    );
-    assert_levitated(&z, 15_000, false);
+    // how many commands make the deadline depends on the machine (a `levsim bench`
+    // figure); what must hold anywhere: every tick accounted, every sample recorded, the
+    // disk levitated under the hold policy
+    assert_eq!(c["ticks"], 15_000);
+    assert_levitated(&r.recording, 15_000, false);
 }
 
 fn python_has_iceoryx2() -> bool {
@@ -298,8 +385,9 @@ fn python_has_iceoryx2() -> bool {
 #[test]
 fn the_python_controller_keeps_the_disk_levitated_through_the_pulse_experiment() {
     if !python_has_iceoryx2() {
-        println!(
-            "SKIPPED: python3 cannot import iceoryx2 (python3 -m pip install iceoryx2==0.10.0)"
+        oracle_missing(
+            "the Python iceoryx2 package",
+            "python3 -m pip install iceoryx2==0.10.0",
         );
         return;
     }
@@ -312,14 +400,17 @@ fn the_python_controller_keeps_the_disk_levitated_through_the_pulse_experiment()
         .output()
         .unwrap();
     assert!(out.status.success(), "{}", text(&out.stderr));
-    let ipc = Ipc::new(&inst, "test").unwrap();
-    let truth = ipc.subscriber::<Truth>().unwrap();
-    let mut plant = spawn(
+    let rec_file = TempFile(temp_path("python_ctrl", "mcap"));
+    let recorder = spawn_recorder(&inst, &rec_file.0);
+    let plant = spawn(
         "levsim-plant",
         &[
             "--instance",
             &inst,
             "--lockstep",
+            "--wait-recorder",
+            "--min-subscribers",
+            "2",
             "--duration",
             "6",
             "--liveness-timeout",
@@ -337,8 +428,11 @@ fn the_python_controller_keeps_the_disk_levitated_through_the_pulse_experiment()
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
-    let z = collect_z(&truth, &mut plant, Duration::from_secs(300));
-    let p = json(&wait_output(plant, Duration::from_secs(10)), "levsim-plant");
+    let p = json(
+        &wait_output(plant, Duration::from_secs(300)),
+        "levsim-plant",
+    );
+    let r = finish_recording(recorder, &rec_file.0);
     let py = wait_output(py, Duration::from_secs(30));
     println!("plant: {p}\npython: {}", text(&py.stderr));
     assert!(py.status.success(), "python: {}", text(&py.stderr));
@@ -347,9 +441,9 @@ fn the_python_controller_keeps_the_disk_levitated_through_the_pulse_experiment()
     assert_eq!(p["counters"]["rejected_commands"], 0);
     assert_eq!(p["touched"], false);
     // the pulses moved the disk visibly
-    let peak = z.iter().map(|s| s.1.abs()).fold(0.0, f64::max);
+    let peak = r.truth.iter().map(|t| t.q[2].abs()).fold(0.0, f64::max);
     assert!(peak > 1e-7, "the z pulse shows: peak {peak}");
-    assert_levitated(&z, 30_000, true);
+    assert_levitated(&r, 30_000, true);
 }
 
 #[test]
@@ -369,4 +463,79 @@ fn the_bridge_is_refused_when_a_controller_is_already_connected() {
         "{err}"
     );
     assert!(!err.contains("panicked"), "{err}");
+}
+
+#[test]
+fn a_forged_end_of_run_from_another_source_is_ignored_by_the_udp_controller() {
+    let _serial = serial();
+    let addr = free_port();
+    let addr_s = addr.to_string();
+    let ctrl = spawn(
+        "levsim-controller",
+        &[
+            "--instance",
+            &instance("udp_forged"),
+            "--udp",
+            &addr_s,
+            "--json",
+            "--quiet",
+        ],
+    );
+    let bridge = UdpSocket::bind("127.0.0.1:0").unwrap();
+    bridge
+        .set_read_timeout(Some(Duration::from_secs(30)))
+        .unwrap();
+    let zeta = |seq: u64, flags: u32| {
+        SensorDatagram::from(&SensorSample {
+            seq,
+            t_ns: seq * 200_000,
+            zeta: [-0.2; 6],
+            flags,
+        })
+        .encode()
+    };
+    let answer = || {
+        let mut buf = [0u8; 256];
+        let (n, _) = bridge.recv_from(&mut buf).expect("an answer");
+        CommandDatagram::decode(&buf[..n]).expect("a command datagram")
+    };
+    // the controller binds after start-up: repeat the first sample until it answers
+    let end = Instant::now() + Duration::from_secs(60);
+    bridge
+        .set_read_timeout(Some(Duration::from_millis(100)))
+        .unwrap();
+    loop {
+        bridge.send_to(&zeta(0, 0), addr).unwrap();
+        let mut buf = [0u8; 256];
+        if bridge.recv_from(&mut buf).is_ok() {
+            break;
+        }
+        assert!(Instant::now() < end, "the controller never answered");
+    }
+    bridge
+        .set_read_timeout(Some(Duration::from_secs(30)))
+        .unwrap();
+    bridge.send_to(&zeta(1, 0), addr).unwrap();
+    assert_eq!(answer().seq, 1);
+    // a stranger forges the end of the run, and a sample
+    let stranger = UdpSocket::bind("127.0.0.1:0").unwrap();
+    stranger.send_to(&zeta(2, FLAG_END_OF_RUN), addr).unwrap();
+    stranger.send_to(&zeta(7, 0), addr).unwrap();
+    std::thread::sleep(Duration::from_millis(200));
+    // the genuine bridge goes on: its sample 2 is answered, the controller is still there
+    bridge.send_to(&zeta(2, 0), addr).unwrap();
+    assert_eq!(answer().seq, 2);
+    // and a re-sent sample gets the same answer again, without a second step
+    bridge.send_to(&zeta(2, 0), addr).unwrap();
+    assert_eq!(answer().seq, 2);
+    bridge.send_to(&zeta(3, FLAG_END_OF_RUN), addr).unwrap();
+    assert_eq!(answer().seq, 3);
+    let c = json(
+        &wait_output(ctrl, Duration::from_secs(20)),
+        "levsim-controller",
+    );
+    println!("controller: {c}");
+    assert_eq!(c["foreign"], 2, "both forged datagrams dropped");
+    assert_eq!(c["answered"], 4, "samples 0–3, each stepped once");
+    assert!(c["repeated"].as_u64().unwrap() >= 1);
 }

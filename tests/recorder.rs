@@ -1,6 +1,8 @@
 //! The recorder binary against a synthetic publisher: clean stop (SIGINT), end-of-run, SIGKILL.
 //! Files are checked by levsim's reader and, if installed, by the official Python mcap reader
 //! (`scripts/check_mcap.py`).
+mod common;
+use common::oracle_missing;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -194,7 +196,10 @@ fn python_check(path: &Path) -> Option<serde_json::Value> {
         .status()
         .is_ok_and(|s| s.success());
     if !has_mcap {
-        eprintln!("SKIPPED: Python check (python3 with `mcap` not found; pip install mcap==1.6.0)");
+        oracle_missing(
+            "the Python mcap package",
+            "python3 -m pip install mcap==1.6.0",
+        );
         return None;
     }
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/check_mcap.py");
@@ -217,6 +222,7 @@ fn py_count(v: &serde_json::Value, topic: &str) -> u64 {
 
 #[test]
 fn sigint_finishes_a_valid_file_with_all_messages() {
+    let _serial = common::serial();
     const N: u64 = 10_000;
     let inst = instance("sigint");
     let dir = out_dir("sigint");
@@ -309,6 +315,7 @@ fn sigint_finishes_a_valid_file_with_all_messages() {
 
 #[test]
 fn end_of_run_flag_stops_the_recorder() {
+    let _serial = common::serial();
     const N: u64 = 2_000;
     let inst = instance("eor");
     let dir = out_dir("eor");
@@ -333,6 +340,7 @@ fn end_of_run_flag_stops_the_recorder() {
 
 #[test]
 fn sigkill_leaves_complete_chunks_readable() {
+    let _serial = common::serial();
     let inst = instance("sigkill");
     let dir = out_dir("sigkill");
     let path = dir.join("run.mcap");
@@ -373,6 +381,7 @@ fn sigkill_leaves_complete_chunks_readable() {
 
 #[test]
 fn sigterm_finishes_a_valid_file() {
+    let _serial = common::serial();
     let inst = instance("sigterm");
     let dir = out_dir("sigterm");
     let path = dir.join("run.mcap");
@@ -410,6 +419,7 @@ fn assert_refused(args: &[&str], expect: &str) {
 
 #[test]
 fn bad_input_is_refused_with_one_line() {
+    let _serial = common::serial();
     let dir = out_dir("badinput");
     let out = dir.join("x.mcap");
     let out_s = out.to_str().expect("utf8");

@@ -33,7 +33,10 @@ fn python_counts(path: &std::path::Path) -> Option<serde_json::Value> {
         .map(|s| s.success())
         .unwrap_or(false);
     if !ok {
-        println!("SKIP: python3 mcap is not installed (.ci/run installs it)");
+        oracle_missing(
+            "the Python mcap package",
+            "python3 -m pip install mcap==1.6.0",
+        );
         return None;
     }
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/scripts/check_mcap.py");

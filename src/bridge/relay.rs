@@ -2,13 +2,19 @@
 //! [`CommandDatagram`]s on the bind address → the instance's `u` (the bridge is its one `u`
 //! publisher). Every bad datagram is dropped and counted; the UDP round trip is measured.
 //!
-//! Two threads, both blocking (no spinning): the main thread waits on the `zeta` event and
-//! forwards; the socket thread blocks in `recv_from` (short timeout) and publishes `u` from its
-//! own iceoryx2 node (ports are `!Send`, so each thread owns its node).
+//! Two threads, both blocking (no spinning), both with the real-time setup of the plant
+//! (SCHED_FIFO when allowed, timer slack, mlockall): the main thread waits on the `zeta`
+//! event and forwards; the socket thread blocks in `recv_from` (short timeout) and
+//! publishes `u` from its own iceoryx2 node (ports are `!Send`, so each thread owns its
+//! node). The shared counters are locked only for bookkeeping, never across a send.
+//!
+//! Only datagrams from the peer (address and port) are accepted; others are dropped and
+//! counted. In lockstep the outstanding ζ is re-sent (same seq) every `resend_ms` until it
+//! is answered, so a lost datagram or a peer that starts late only delays the run.
 use super::datagram::{CommandDatagram, DecodeError, SensorDatagram};
 use crate::ipc::clock::now_ns;
 use crate::ipc::latency::Percentiles;
-use crate::ipc::messages::{ActuatorCommand, FLAG_END_OF_RUN};
+use crate::ipc::messages::{ActuatorCommand, FLAG_END_OF_RUN, FLAG_LOCKSTEP};
 use crate::ipc::services::{Ipc, IpcError, Zeta, U};
 use hdrhistogram::Histogram;
 use std::collections::VecDeque;
@@ -36,6 +42,10 @@ pub struct BridgeOptions {
     pub report_s: f64,
     /// After forwarding the end-of-run ζ, give up waiting for its answer after this long (s).
     pub end_timeout_s: f64,
+    /// Lockstep: re-send the unanswered ζ this often (ms).
+    pub resend_ms: u64,
+    /// SCHED_FIFO priority asked for by both threads (best effort).
+    pub fifo_priority: Option<i32>,
     pub quiet: bool,
 }
 
@@ -48,6 +58,8 @@ impl Default for BridgeOptions {
             persist: false,
             report_s: 1.0,
             end_timeout_s: 1.0,
+            resend_ms: 20,
+            fifo_priority: Some(50),
             quiet: false,
         }
     }
@@ -74,11 +86,18 @@ pub struct Dropped {
     pub stale_seq: u64,
     /// seq answers no ζ forwarded among the last [`RECENT`].
     pub unknown_seq: u64,
+    /// Sent from an address other than the peer's.
+    pub foreign_source: u64,
 }
 
 impl Dropped {
     pub fn total(&self) -> u64 {
-        self.wrong_size + self.wrong_magic + self.non_finite + self.stale_seq + self.unknown_seq
+        self.wrong_size
+            + self.wrong_magic
+            + self.non_finite
+            + self.stale_seq
+            + self.unknown_seq
+            + self.foreign_source
     }
 }
 
@@ -113,6 +132,11 @@ impl SeqTracker {
         self.recent.push_back((seq, at_ns));
     }
 
+    /// Whether a command answering `seq` was published already.
+    pub fn answered(&self, seq: u64) -> bool {
+        self.last_published.is_some_and(|l| l >= seq)
+    }
+
     /// Accepts a command answering `seq`: returns when its ζ was forwarded.
     pub fn accept(&mut self, seq: u64) -> Result<u64, SeqRefusal> {
         if self.last_published.is_some_and(|l| seq <= l) {
@@ -136,8 +160,14 @@ pub struct BridgeSummary {
     pub instance: String,
     pub bind: String,
     pub peer: String,
-    /// ζ forwarded as datagrams.
+    /// ζ forwarded as datagrams (re-sends not included).
     pub forwarded: u64,
+    /// Lockstep re-sends of an unanswered ζ.
+    pub resent: u64,
+    /// The plant went away before the end of a run (the bridge then ends too).
+    pub plant_gone: bool,
+    /// What the real-time setup obtained, per thread.
+    pub realtime: Vec<String>,
     /// Commands published on `u`.
     pub published: u64,
     pub dropped: Dropped,
@@ -177,13 +207,22 @@ fn lock(m: &Mutex<Shared>) -> std::sync::MutexGuard<'_, Shared> {
     m.lock().unwrap_or_else(|e| e.into_inner())
 }
 
+/// The real-time setup of one bridge thread (the same as the plant's).
+fn realtime(opts: &BridgeOptions) -> crate::ipc::clock::RtReport {
+    crate::ipc::clock::setup_realtime(crate::ipc::clock::RtRequest {
+        fifo_priority: opts.fifo_priority,
+        cpu: None,
+        mlockall: true,
+    })
+}
+
 /// One line of counts and RTT, for stderr.
 pub fn report_line(s: &BridgeSummary) -> String {
     let d = &s.dropped;
     format!(
-        "forwarded {}, published {}, dropped {} (size {}, magic {}, non-finite {}, stale {}, unknown seq {}), socket errors {}; UDP RTT p50 {:.1} µs p99 {:.1} µs max {:.1} µs",
-        s.forwarded, s.published, s.dropped_total, d.wrong_size, d.wrong_magic, d.non_finite,
-        d.stale_seq, d.unknown_seq, s.socket_errors, s.rtt_us.p50, s.rtt_us.p99, s.rtt_us.max
+        "forwarded {}, re-sent {}, published {}, dropped {} (size {}, magic {}, non-finite {}, stale {}, unknown seq {}, foreign source {}), socket errors {}; UDP RTT p50 {:.1} µs p99 {:.1} µs max {:.1} µs",
+        s.forwarded, s.resent, s.published, s.dropped_total, d.wrong_size, d.wrong_magic, d.non_finite,
+        d.stale_seq, d.unknown_seq, d.foreign_source, s.socket_errors, s.rtt_us.p50, s.rtt_us.p99, s.rtt_us.max
     )
 }
 
@@ -238,6 +277,12 @@ pub fn run_bridge(opts: &BridgeOptions, stop: &AtomicBool) -> Result<BridgeSumma
             bound,
             crate::ipc::services::service_name(&opts.instance, "u")
         ));
+        let rt = realtime(opts);
+        say(format!("real-time setup: {rt}"));
+        lock(&shared)
+            .sum
+            .realtime
+            .push(format!("forward thread: {rt}"));
         let result = forward_samples(opts, &socket, &zeta, &shared, stop, &say);
         quit.store(true, Ordering::Relaxed);
         let _ = rx.join();
@@ -248,7 +293,15 @@ pub fn run_bridge(opts: &BridgeOptions, stop: &AtomicBool) -> Result<BridgeSumma
     Ok(s)
 }
 
-/// Main thread: block on the `zeta` event, forward every sample to the peer.
+/// The ζ forwarded last, kept for lockstep re-sends.
+struct Outstanding {
+    seq: u64,
+    bytes: [u8; super::datagram::SENSOR_LEN],
+    sent_ns: u64,
+}
+
+/// Main thread: block on the `zeta` event, forward every sample to the peer; in lockstep,
+/// re-send the last one while it is unanswered.
 fn forward_samples(
     opts: &BridgeOptions,
     socket: &UdpSocket,
@@ -258,11 +311,16 @@ fn forward_samples(
     say: &dyn Fn(String),
 ) -> Result<(), BridgeError> {
     let report_ns = (opts.report_s * 1e9) as u64;
-    let mut next_report = now_ns() + report_ns;
+    let resend_ns = opts.resend_ms.saturating_mul(1_000_000);
+    let mut next_report = now_ns().saturating_add(report_ns);
     let mut end_at: Option<u64> = None;
+    let mut outstanding: Option<Outstanding> = None;
+    let mut seen_plant = false;
+    let wait = Duration::from_millis(opts.resend_ms.clamp(1, 20));
     while !stop.load(Ordering::Relaxed) {
-        zeta.wait(Duration::from_millis(20))?;
+        zeta.wait(wait)?;
         while let Some(s) = zeta.try_recv()? {
+            seen_plant = true;
             let bytes = SensorDatagram::from(&s).encode();
             let now = now_ns();
             {
@@ -284,8 +342,26 @@ fn forward_samples(
             if socket.send_to(&bytes, opts.peer).is_err() {
                 lock(shared).sum.socket_errors += 1;
             }
+            outstanding = (s.flags & FLAG_LOCKSTEP != 0).then_some(Outstanding {
+                seq: s.seq,
+                bytes,
+                sent_ns: now,
+            });
         }
         let now = now_ns();
+        if let Some(o) = &mut outstanding {
+            if lock(shared).tracker.answered(o.seq) {
+                outstanding = None;
+            } else if resend_ns > 0 && now.saturating_sub(o.sent_ns) >= resend_ns {
+                o.sent_ns = now;
+                let failed = socket.send_to(&o.bytes, opts.peer).is_err();
+                let mut sh = lock(shared);
+                sh.sum.resent += 1;
+                if failed {
+                    sh.sum.socket_errors += 1;
+                }
+            }
+        }
         if let Some(t) = end_at {
             let answered = lock(shared).end_answered;
             if answered || now.saturating_sub(t) > (opts.end_timeout_s * 1e9) as u64 {
@@ -300,8 +376,21 @@ fn forward_samples(
                 end_at = None;
             }
         }
+        // a plant that failed or was killed mid-run sends no end-of-run sample
+        if seen_plant && end_at.is_none() && zeta.publisher_count() == 0 {
+            let mut sh = lock(shared);
+            if !sh.end_answered {
+                sh.sum.plant_gone = true;
+                drop(sh);
+                say("the plant went away before the end of the run".into());
+                if !opts.persist {
+                    break;
+                }
+            }
+            seen_plant = false;
+        }
         if report_ns > 0 && now >= next_report {
-            next_report = now + report_ns;
+            next_report = now.saturating_add(report_ns);
             let s = lock(shared).summary();
             say(report_line(&s));
         }
@@ -321,6 +410,11 @@ fn receive_commands(
         let u = ipc.publisher::<U>()?;
         Ok((ipc, u))
     });
+    let rt = realtime(opts);
+    lock(shared)
+        .sum
+        .realtime
+        .push(format!("socket thread: {rt}"));
     let (_ipc, u) = match ports {
         Ok(p) => {
             let _ = ready.send(Ok(()));
@@ -334,7 +428,11 @@ fn receive_commands(
     let mut buf = [0u8; 2048];
     while !quit.load(Ordering::Relaxed) {
         let n = match socket.recv_from(&mut buf) {
-            Ok((n, _from)) => n,
+            Ok((n, from)) if from == opts.peer => n,
+            Ok(_) => {
+                lock(shared).sum.dropped.foreign_source += 1;
+                continue;
+            }
             Err(e) if super::is_receive_timeout(&e) => continue,
             Err(_) => {
                 lock(shared).sum.socket_errors += 1;
@@ -342,11 +440,10 @@ fn receive_commands(
             }
         };
         let now = now_ns();
-        let decoded = CommandDatagram::decode(&buf[..n]);
-        let mut sh = lock(shared);
-        let cmd = match decoded {
+        let cmd = match CommandDatagram::decode(&buf[..n]) {
             Ok(c) => c,
             Err(e) => {
+                let mut sh = lock(shared);
                 let d = &mut sh.sum.dropped;
                 match e {
                     DecodeError::WrongSize { .. } => d.wrong_size += 1,
@@ -356,10 +453,14 @@ fn receive_commands(
                 continue;
             }
         };
-        match sh.tracker.accept(cmd.seq) {
+        let accepted = lock(shared).tracker.accept(cmd.seq);
+        match accepted {
             Ok(sent) => {
+                // the send happens outside the lock
+                let ok = u.send(&ActuatorCommand::from(&cmd)).is_ok();
+                let mut sh = lock(shared);
                 let _ = sh.rtt.record(now.saturating_sub(sent).max(1));
-                if u.send(&ActuatorCommand::from(&cmd)).is_ok() {
+                if ok {
                     sh.sum.published += 1;
                 } else {
                     sh.sum.socket_errors += 1;
@@ -368,8 +469,8 @@ fn receive_commands(
                     sh.end_answered = true;
                 }
             }
-            Err(SeqRefusal::Stale) => sh.sum.dropped.stale_seq += 1,
-            Err(SeqRefusal::Unknown) => sh.sum.dropped.unknown_seq += 1,
+            Err(SeqRefusal::Stale) => lock(shared).sum.dropped.stale_seq += 1,
+            Err(SeqRefusal::Unknown) => lock(shared).sum.dropped.unknown_seq += 1,
         }
     }
 }

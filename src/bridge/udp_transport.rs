@@ -11,13 +11,18 @@ use std::net::{SocketAddr, UdpSocket};
 use std::rc::Rc;
 use std::time::Duration;
 
-/// Receives ζ datagrams; malformed ones are skipped and counted.
+/// Receives ζ datagrams from one bridge only: the `--udp-peer` if given, otherwise the
+/// first valid sender, then only that one. Malformed datagrams and datagrams from any
+/// other source are skipped and counted (so a forged end-of-run flag from elsewhere is
+/// never obeyed, and no stranger's ζ reaches the filters).
 pub struct UdpSource {
     socket: UdpSocket,
-    /// Where the last valid ζ came from (the sink answers there).
+    /// The bridge (the sink answers there).
     sender: Rc<Cell<Option<SocketAddr>>>,
     /// Datagrams that were not a valid [`SensorDatagram`].
     pub malformed: u64,
+    /// Datagrams from a source other than the bridge.
+    pub foreign: u64,
     timeout: Option<Duration>,
 }
 
@@ -46,12 +51,13 @@ pub fn udp_transport(
     let tx = socket
         .try_clone()
         .map_err(|e| io_error(&name, "clone", e))?;
-    let sender = Rc::new(Cell::new(None));
+    let sender = Rc::new(Cell::new(peer));
     Ok((
         UdpSource {
             socket,
             sender: sender.clone(),
             malformed: 0,
+            foreign: 0,
             timeout: None,
         },
         UdpSink {
@@ -80,6 +86,9 @@ impl SampleSource for UdpSource {
         let mut buf = [0u8; 2048];
         loop {
             match self.socket.recv_from(&mut buf) {
+                Ok((_, from)) if self.sender.get().is_some_and(|b| b != from) => {
+                    self.foreign += 1;
+                }
                 Ok((n, from)) => match SensorDatagram::decode(&buf[..n]) {
                     Ok(d) => {
                         self.sender.set(Some(from));
@@ -98,6 +107,10 @@ impl SampleSource for UdpSource {
                 Err(e) => return Err(io_error(&self.describe(), "recv", e)),
             }
         }
+    }
+
+    fn dropped(&self) -> (u64, u64) {
+        (self.malformed, self.foreign)
     }
 
     fn describe(&self) -> String {

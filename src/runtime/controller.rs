@@ -52,6 +52,9 @@ pub struct ControllerSummary {
     pub seq_gaps: u64,
     pub watchdog_trips: u64,
     pub saturated: u64,
+    /// UDP transport: malformed datagrams, and datagrams from a source other than the bridge.
+    pub malformed: u64,
+    pub foreign: u64,
     /// The adaptive wake-up at the end (iceoryx2 transport, real time).
     pub wake: Option<WakeReport>,
     /// What the real-time setup obtained.
@@ -82,6 +85,10 @@ pub trait SampleSource {
     ) -> Result<Option<Picked>, IpcError>;
     /// Where the samples come from, for messages.
     fn describe(&self) -> String;
+    /// Datagrams dropped so far: (malformed, from a foreign source); none for iceoryx2.
+    fn dropped(&self) -> (u64, u64) {
+        (0, 0)
+    }
 }
 
 impl SampleSource for Sub<Zeta> {
@@ -332,5 +339,6 @@ pub fn serve(
         }
     }
     sum.wake = (!lockstep_like).then(|| tuner.report());
+    (sum.malformed, sum.foreign) = zeta.dropped();
     Ok(sum)
 }

@@ -80,3 +80,58 @@ impl Drop for TempFile {
         let _ = std::fs::remove_file(&self.0);
     }
 }
+
+/// A `levsim-recorder` on `inst` writing `file`; the plant counts it among its subscribers
+/// (`--min-subscribers`). Real-time tests read what happened from its MCAP file, never by
+/// polling shared memory with sleeps (a poller that is descheduled loses samples).
+pub fn spawn_recorder(inst: &str, file: &std::path::Path) -> Child {
+    bin("levsim-recorder")
+        .args(["--instance", inst, "--force", "--output"])
+        .arg(file)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn levsim-recorder")
+}
+
+/// Waits for the recorder to finish (it stops after the end-of-run sample) and reads the
+/// recording; asserts it is complete and gap-free.
+pub fn finish_recording(rec: Child, file: &std::path::Path) -> levsim::record::reader::Recording {
+    let out = wait_output(rec, Duration::from_secs(30));
+    assert!(out.status.success(), "recorder: {}", text(&out.stderr));
+    let r = levsim::record::reader::read_recording(file).expect("the recording reads");
+    assert!(!r.truncated, "the recording is complete");
+    assert!(
+        r.truth.windows(2).all(|w| w[1].seq == w[0].seq + 1),
+        "truth is gap-free in the recording"
+    );
+    assert!(
+        r.zeta.windows(2).all(|w| w[1].seq == w[0].seq + 1),
+        "ζ is gap-free in the recording"
+    );
+    r
+}
+
+/// The oracle `what` (a Python package, a Node client) is missing: under CI=true that is a
+/// failure (CI installs it), elsewhere the test says SKIP and returns.
+pub fn oracle_missing(what: &str, install: &str) {
+    if std::env::var("CI").is_ok_and(|v| v == "true") {
+        panic!("the test oracle {what} is missing under CI=true ({install})");
+    }
+    println!("SKIP: {what} is not installed ({install})");
+}
+
+/// The timing invariants of a plant summary: every tick answered or counted as missed.
+pub fn assert_every_tick_accounted(sum: &serde_json::Value) {
+    let c = &sum["counters"];
+    let n = |k: &str| {
+        c[k].as_u64()
+            .unwrap_or_else(|| panic!("counter {k} in {c}"))
+    };
+    assert_eq!(
+        n("answered_commands") + n("missed_commands"),
+        n("ticks"),
+        "answered + missed = ticks: {c}"
+    );
+    assert!(n("rejected_commands") <= n("answered_commands"));
+}
