@@ -2,7 +2,7 @@
 //! or re-run the plant engine on its commands.
 use clap::Parser;
 use levsim::record::reader::read_recording;
-use levsim::record::replay::{drive_controller, publish, resimulate, Pace};
+use levsim::record::replay::{drive_controller, publish, resimulate, Pace, PublishOptions};
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -35,6 +35,12 @@ struct Args {
     /// --publish: also republish the recorded u and controller telemetry (no live controller).
     #[arg(long)]
     with_commands: bool,
+    /// --publish: wait for this many ζ subscribers (a controller, a recorder, …) first.
+    #[arg(long, default_value_t = 1)]
+    min_subscribers: usize,
+    /// --publish: how long to wait for them before starting anyway (s).
+    #[arg(long, default_value_t = 10.0)]
+    wait_subscribers: f64,
     /// Largest difference accepted before exiting non-zero (V).
     #[arg(long, default_value_t = 0.0)]
     tolerance: f64,
@@ -73,11 +79,22 @@ fn main() {
         } else {
             Pace::Speed(a.speed)
         };
-        match publish(&rec, &a.instance, pace, a.with_commands, &stop) {
+        if !(a.wait_subscribers.is_finite() && (0.0..=3600.0).contains(&a.wait_subscribers)) {
+            eprintln!("levsim-replay: --wait-subscribers must be 0–3600 s");
+            std::process::exit(2);
+        }
+        let opts = PublishOptions {
+            pace,
+            commands: a.with_commands,
+            min_subscribers: a.min_subscribers,
+            wait_s: a.wait_subscribers,
+            ..PublishOptions::default()
+        };
+        match publish(&rec, &a.instance, &opts, &stop) {
             Ok(r) => {
                 println!(
-                    "republished {} ζ, {} truth, {} status, {} events, {} commands in {:.2} s",
-                    r.zeta, r.truth, r.status, r.events, r.commands, r.wall_s
+                    "republished {} ζ, {} truth, {} status, {} events, {} commands in {:.2} s to {} subscriber(s); {} answered by a live controller, {} sent on unpaced",
+                    r.zeta, r.truth, r.status, r.events, r.commands, r.wall_s, r.subscribers, r.answered, r.unpaced
                 );
                 0
             }

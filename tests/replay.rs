@@ -2,7 +2,6 @@
 //! official Python MCAP reader's counts, and the shipped example recording.
 mod common;
 use common::*;
-use levsim::ipc::services::{Ipc, Zeta};
 use levsim::record::reader::read_recording;
 use std::time::Duration;
 
@@ -125,8 +124,8 @@ fn publish_plays_a_recording_to_a_subscriber() {
     let _s = serial();
     let rec = record_lockstep("publish", "0.5");
     let inst = instance("publish_play");
-    let ipc = Ipc::new(&inst, "test").unwrap();
-    let sub = ipc.subscriber::<Zeta>().unwrap();
+    let out_file = TempFile(temp_path("publish_play_out", "mcap"));
+    let recorder = spawn_recorder(&inst, &out_file.0);
     let player = spawn(
         "levsim-replay",
         &[
@@ -138,17 +137,68 @@ fn publish_plays_a_recording_to_a_subscriber() {
             "1",
         ],
     );
-    let mut got = Vec::new();
-    let end = std::time::Instant::now() + Duration::from_secs(10);
-    while std::time::Instant::now() < end && got.len() < 2500 {
-        sub.drain(|z| got.push(z)).unwrap();
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    let out = wait_output(player, Duration::from_secs(10));
+    let out = wait_output(player, Duration::from_secs(30));
     assert!(out.status.success(), "{}", text(&out.stderr));
+    let got = finish_recording(recorder, &out_file.0).zeta;
     let want = read_recording(&rec.0).unwrap().zeta;
     assert_eq!(got.len(), want.len());
     assert_eq!(got, want);
+}
+
+#[test]
+fn fast_publish_waits_for_its_subscribers_and_paces_itself_to_a_live_controller() {
+    let _s = serial();
+    let rec = record_lockstep("publish_fast", "2");
+    let want = read_recording(&rec.0).unwrap();
+    let inst = instance("publish_fast_play");
+    let out_file = TempFile(temp_path("publish_fast_out", "mcap"));
+    // the player starts first and waits for a controller and a recorder
+    let player = spawn(
+        "levsim-replay",
+        &[
+            rec.0.to_str().unwrap(),
+            "--publish",
+            "--fast",
+            "--instance",
+            &inst,
+            "--min-subscribers",
+            "2",
+            "--wait-subscribers",
+            "60",
+        ],
+    );
+    std::thread::sleep(Duration::from_millis(500));
+    let recorder = spawn_recorder(&inst, &out_file.0);
+    let ctrl = spawn(
+        "levsim-controller",
+        &["--instance", &inst, "--quiet", "--json"],
+    );
+    let out = wait_output(player, Duration::from_secs(120));
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let report = text(&out.stdout);
+    println!("{report}");
+    let c = wait_output(ctrl, Duration::from_secs(20));
+    assert!(c.status.success(), "{}", text(&c.stderr));
+    let csum: serde_json::Value =
+        serde_json::from_str(text(&c.stdout).lines().last().unwrap()).unwrap();
+    let got = finish_recording(recorder, &out_file.0);
+    let n = want.zeta.len();
+    assert_eq!(n, 10_000);
+    assert!(report.contains("to 2 subscriber(s)"), "{report}");
+    assert!(
+        report.contains(&format!(
+            "{n} answered by a live controller, 0 sent on unpaced"
+        )),
+        "{report}"
+    );
+    // nobody was overrun: the controller saw and answered every sample, the recorder
+    // wrote every one
+    assert_eq!(csum["answered"], n as u64, "{csum}");
+    assert_eq!(csum["seq_gaps"], 0);
+    assert_eq!(got.zeta, want.zeta);
+    assert_eq!(got.u.len(), n);
+    // and the controller, fed the same ζ, gave the same commands
+    assert_eq!(got.u, want.u);
 }
 
 #[test]

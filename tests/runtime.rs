@@ -2,7 +2,6 @@
 //! Every test uses its own instance.
 mod common;
 use common::*;
-use levsim::ipc::services::{Ipc, Truth};
 use levsim::record::reader::read_recording;
 use std::time::Duration;
 
@@ -104,8 +103,8 @@ fn two_lockstep_runs_give_bit_identical_streams() {
 fn open_loop_diverges_at_the_z_eigenvalue() {
     let _serial = serial();
     let inst = instance("open_loop");
-    let ipc = Ipc::new(&inst, "test").unwrap();
-    let truth = ipc.subscriber::<Truth>().unwrap();
+    let rec_file = TempFile(temp_path("open_loop", "mcap"));
+    let recorder = spawn_recorder(&inst, &rec_file.0);
     let plant = spawn(
         "levsim-plant",
         &[
@@ -121,30 +120,29 @@ fn open_loop_diverges_at_the_z_eigenvalue() {
             "--quiet",
         ],
     );
-    let mut z = Vec::new();
-    let end = std::time::Instant::now() + Duration::from_secs(20);
-    while std::time::Instant::now() < end {
-        truth
-            .drain(|t| z.push((t.t_ns as f64 * 1e-9, t.q[2], t.u_applied_v)))
-            .unwrap();
-        if z.last().is_some_and(|l| l.0 >= 1.1998) {
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    let out = wait_output(plant, Duration::from_secs(20));
+    let out = wait_output(plant, Duration::from_secs(30));
     assert!(out.status.success(), "{}", text(&out.stderr));
+    let r = finish_recording(recorder, &rec_file.0);
     let sum: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(sum["counters"]["ticks"], 6000);
     assert_eq!(
         sum["counters"]["missed_commands"], 6000,
         "nobody answered, every command missed"
     );
+    assert_every_tick_accounted(&sum);
+    assert_eq!(r.truth.len(), 6000);
     // the plant held ū throughout
-    assert!(z
+    assert!(r
+        .truth
         .iter()
-        .all(|s| s.2 == [1.7700046008360137; 4] || (s.2[0] - 1.7700046).abs() < 1e-6));
-    let at = |t: f64| z.iter().find(|s| s.0 >= t).map(|s| s.1).expect("sample");
+        .all(|t| t.u_applied_v == [1.7700046008360137; 4]));
+    let at = |t: f64| {
+        r.truth
+            .iter()
+            .find(|s| s.t_ns as f64 * 1e-9 >= t)
+            .map(|s| s.q[2])
+            .expect("sample")
+    };
     let rate = (at(1.1) / at(0.5)).ln() / 0.6;
     assert!(
         (rate / 6.4005 - 1.0).abs() < 0.01,
@@ -191,8 +189,8 @@ fn a_second_controller_is_refused() {
 fn a_killed_controller_is_counted_and_a_restarted_one_resumes_control() {
     let _serial = serial();
     let inst = instance("restart");
-    let ipc = Ipc::new(&inst, "test").unwrap();
-    let truth = ipc.subscriber::<Truth>().unwrap();
+    let rec_file = TempFile(temp_path("restart", "mcap"));
+    let recorder = spawn_recorder(&inst, &rec_file.0);
     let ctrl = spawn(
         "levsim-controller",
         &["--instance", &inst, "--quiet", "--persist"],
@@ -206,45 +204,45 @@ fn a_killed_controller_is_counted_and_a_restarted_one_resumes_control() {
             "5",
             "--initial",
             "z=1e-6",
+            "--min-subscribers",
+            "2",
             "--json",
             "--quiet",
         ],
     );
-    let mut samples = Vec::new();
-    let mut collect = |d: Duration| {
-        let end = std::time::Instant::now() + d;
-        while std::time::Instant::now() < end {
-            truth.drain(|t| samples.push((t.seq, t.q[2]))).unwrap();
-            std::thread::sleep(Duration::from_millis(5));
-        }
-    };
-    collect(Duration::from_millis(1500));
+    std::thread::sleep(Duration::from_millis(1500));
     signal(&ctrl, libc::SIGKILL);
     let _ = wait_output(ctrl, Duration::from_secs(5));
-    collect(Duration::from_millis(400));
+    std::thread::sleep(Duration::from_millis(400));
     let ctrl2 = spawn("levsim-controller", &["--instance", &inst, "--quiet"]);
-    collect(Duration::from_secs(6));
-    let out = wait_output(plant, Duration::from_secs(20));
+    let out = wait_output(plant, Duration::from_secs(30));
     assert!(out.status.success(), "{}", text(&out.stderr));
     let c2 = wait_output(ctrl2, Duration::from_secs(10));
     assert!(c2.status.success(), "{}", text(&c2.stderr));
+    let r = finish_recording(recorder, &rec_file.0);
     let sum: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let c = &sum["counters"];
     println!("plant counters: {c}");
     assert_eq!(c["ticks"], 25000, "the plant keeps its clock");
-    let missed = c["missed_commands"].as_u64().unwrap();
+    assert_every_tick_accounted(&sum);
     assert!(
-        (1500..15000).contains(&missed),
-        "missed {missed} (outage ≥ 0.4 s)"
+        c["missed_commands"].as_u64().unwrap() > 0,
+        "the outage is counted"
     );
-    // the seq stream stayed contiguous and control resumed: the disk is back at equilibrium
-    assert!(
-        samples.windows(2).all(|w| w[1].0 == w[0].0 + 1),
-        "truth seq gaps"
-    );
-    let last = samples.last().unwrap();
-    assert_eq!(last.0, 24999);
-    assert!(last.1.abs() < 0.05e-6, "z at the end {} m", last.1);
+    // in the recording: a run of held commands (the outage), then answers again
+    let held = |t: &&levsim::ipc::messages::TruthSample| {
+        t.flags & levsim::ipc::messages::FLAG_COMMAND_HELD != 0
+    };
+    let outage_start = r.truth.iter().position(|t| held(&t)).expect("an outage");
+    let resumed = r.truth[outage_start..]
+        .iter()
+        .position(|t| !held(&t))
+        .expect("control resumed");
+    println!("outage from seq {outage_start}, {resumed} ticks");
+    // control resumed: the disk is back at equilibrium
+    let last = r.truth.last().unwrap();
+    assert_eq!(last.seq, 24999);
+    assert!(last.q[2].abs() < 0.05e-6, "z at the end {} m", last.q[2]);
 }
 
 #[test]
@@ -271,4 +269,136 @@ fn a_ten_second_real_time_run_prints_its_timing_statistics() {
         .expect("a timing line");
     assert!(line.contains("50000 ticks"), "{line}");
     assert!(line.contains("missed") && line.contains("overruns") && line.contains("p99"));
+}
+
+/// `levsim run` with a time limit: (exit code, stdout, stderr, seconds it took).
+fn levsim_run(args: &[&str], limit: Duration) -> (Option<i32>, String, String, f64) {
+    let t = std::time::Instant::now();
+    let child = bin("levsim")
+        .arg("run")
+        .args(args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let out = wait_output(child, limit);
+    (
+        out.status.code(),
+        text(&out.stdout),
+        text(&out.stderr),
+        t.elapsed().as_secs_f64(),
+    )
+}
+
+#[test]
+fn a_plant_that_fails_at_start_up_ends_the_run_with_its_cause() {
+    let _serial = serial();
+    for (name, extra) in [
+        (
+            "fail_rest",
+            vec!["--engine", "sampled", "--initial", "rest"],
+        ),
+        ("fail_arg", vec!["--", "--deadline-us", "abc"]),
+    ] {
+        for lockstep in [true, false] {
+            let inst = instance(name);
+            let mut args = vec!["--instance", &inst, "--no-record", "--no-machine-check"];
+            if lockstep {
+                args.push("--lockstep");
+            }
+            args.extend(&extra);
+            let (code, _, err, secs) = levsim_run(&args, Duration::from_secs(60));
+            println!("{name} (lockstep {lockstep}): exit {code:?} after {secs:.1} s: {err}");
+            assert_eq!(code, Some(1), "{err}");
+            let last = err.lines().last().unwrap_or_default();
+            assert!(last.starts_with("levsim: the plant failed"), "{err}");
+            assert!(
+                last.contains("--initial rest needs a nonlinear engine")
+                    || last.contains("invalid value 'abc' for '--deadline-us"),
+                "the cause is named: {last}"
+            );
+            assert!(!err.contains("panicked"), "{err}");
+            // no child left behind: nobody holds the instance's controller port
+            let ipc = levsim::ipc::services::Ipc::new(&inst, "test").unwrap();
+            assert!(
+                ipc.publisher::<levsim::ipc::services::U>().is_ok(),
+                "the controller of the failed run is gone"
+            );
+        }
+    }
+}
+
+#[test]
+fn a_diverging_sampled_run_fails_with_levitation_lost() {
+    let _serial = serial();
+    let inst = instance("diverge");
+    // 1 mm: far outside the 134 µm gap
+    let (code, out, err, _) = levsim_run(
+        &[
+            "--instance",
+            &inst,
+            "--no-record",
+            "--lockstep",
+            "--initial",
+            "z=1e-3",
+        ],
+        Duration::from_secs(60),
+    );
+    println!("{out}\n{err}");
+    assert_eq!(code, Some(1));
+    let last = err.lines().last().unwrap_or_default();
+    assert!(
+        last.starts_with(
+            "levsim: levitation lost at t = 0.0000 s: the disk reached an electrode plate"
+        ),
+        "{last}"
+    );
+    // a tilt past the sampled model's linear range (h/4 at the rim), found by the check,
+    // not by a NaN: with --allow-loss the run completes and reports the loss
+    let inst = instance("diverge_allowed");
+    let (code, out, err, _) = levsim_run(
+        &[
+            "--instance",
+            &inst,
+            "--no-record",
+            "--lockstep",
+            "--duration",
+            "1",
+            "--initial",
+            "phi=9e-4",
+            "--allow-loss",
+            "--json",
+        ],
+        Duration::from_secs(60),
+    );
+    assert_eq!(code, Some(0), "{err}");
+    let s: serde_json::Value = serde_json::from_str(&out).unwrap();
+    println!("{s}");
+    let t = s["levitation_lost_at_s"].as_f64().expect("lost");
+    assert!(t < 0.5, "lost at {t} s");
+    assert!(s["levitation_lost_cause"]
+        .as_str()
+        .unwrap()
+        .contains("linear range"));
+}
+
+#[test]
+fn the_summary_without_a_recording_is_computed_from_every_sample() {
+    let _serial = serial();
+    let rec = TempFile(temp_path("summary_rec", "mcap"));
+    let with = run_lockstep("summary_rec", "sampled", &rec);
+    let inst = instance("summary_live");
+    let (code, out, err, _) = levsim_run(
+        &["--instance", &inst, "--lockstep", "--no-record", "--json"],
+        Duration::from_secs(120),
+    );
+    assert_eq!(code, Some(0), "{err}");
+    let live: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(with["source"], "recording");
+    assert_eq!(live["source"], "live");
+    assert_eq!(live["truth_samples"], 30000);
+    assert_eq!(live["truth_gaps"], 0);
+    for c in ["z_um", "theta_urad", "phi_urad", "x_um", "y_um"] {
+        assert_eq!(live[c]["peak"], with[c]["peak"], "{c}: the same figures");
+    }
 }

@@ -10,8 +10,9 @@
 //!   linearization by about 3(Δ/h)², 19 % at Δ = h/4, so the sampled trajectory no longer
 //!   describes the disk.
 //!
-//! "Has levitated" means the largest height came within [`LINEAR_RANGE_OF_GAP`]·h of the
-//! centre once: a disk started on the stops (`--initial rest`) is not lost before it lifts.
+//! A disk started on the stops (`--initial rest`) is not lost before it has levitated, that
+//! is before its largest height came within [`LINEAR_RANGE_OF_GAP`]·h of the centre once.
+//! Any other start is levitated from the first tick.
 use crate::model::geometry::Geometry;
 
 /// The sampled model is trusted up to this fraction of the gap h from the centre.
@@ -60,8 +61,9 @@ pub struct LevitationMonitor {
 }
 
 impl LevitationMonitor {
-    /// `linear`: the engine is the small-signal sampled model.
-    pub fn new(geo: Geometry, linear: bool) -> Self {
+    /// `linear`: the engine is the small-signal sampled model; `from_rest`: the disk starts
+    /// on the landing stops.
+    pub fn new(geo: Geometry, linear: bool, from_rest: bool) -> Self {
         let r = geo.radius_m;
         let rim = std::array::from_fn(|i| {
             let a = i as f64 * std::f64::consts::FRAC_PI_4;
@@ -70,7 +72,7 @@ impl LevitationMonitor {
         Self {
             geo,
             linear,
-            armed: false,
+            armed: !from_rest,
             lost: None,
             rim,
         }
@@ -133,7 +135,7 @@ mod tests {
     use crate::model::params::Params;
 
     fn monitor(linear: bool) -> LevitationMonitor {
-        LevitationMonitor::new(Geometry::new(&Params::default()), linear)
+        LevitationMonitor::new(Geometry::new(&Params::default()), linear, false)
     }
 
     #[test]
@@ -165,7 +167,7 @@ mod tests {
 
     #[test]
     fn a_disk_starting_on_the_stops_is_not_lost_before_it_lifts() {
-        let mut m = monitor(false);
+        let mut m = LevitationMonitor::new(Geometry::new(&Params::default()), false, true);
         let rest = [0.0, 0.0, -70e-6, 0.0, 0.0];
         for k in 0..10 {
             assert_eq!(m.check(k, &rest, true), None);

@@ -119,6 +119,8 @@ pub struct ControllerTelemetry {
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[type_name("PlantStatus")]
 #[repr(C)]
+// recordings made before a field existed read it as 0
+#[serde(default)]
 pub struct PlantStatus {
     /// Tick count so far.
     pub tick: u64,

@@ -94,14 +94,21 @@ struct Subs {
 }
 
 impl Subs {
+    /// Subscribes to `zeta` last: a plant waiting for its subscribers (`--min-subscribers`)
+    /// starts only when every other topic is subscribed too, so nothing is missed.
     fn open(ipc: &Ipc) -> Result<Self, RecordError> {
+        let u = ipc.subscriber::<U>()?;
+        let truth = ipc.subscriber::<Truth>()?;
+        let controller = ipc.subscriber::<Controller>()?;
+        let status = ipc.subscriber::<Status>()?;
+        let events = ipc.subscriber::<Events>()?;
         Ok(Subs {
             zeta: ipc.subscriber::<Zeta>()?,
-            u: ipc.subscriber::<U>()?,
-            truth: ipc.subscriber::<Truth>()?,
-            controller: ipc.subscriber::<Controller>()?,
-            status: ipc.subscriber::<Status>()?,
-            events: ipc.subscriber::<Events>()?,
+            u,
+            truth,
+            controller,
+            status,
+            events,
         })
     }
 

@@ -5,7 +5,7 @@ use super::{RecordError, ATTACH_PLANT_CONFIG, META_START};
 use crate::engine::{self, EngineKind, Initial};
 use crate::ipc::clock::{now_ns, sleep_until_ns};
 use crate::ipc::messages::{FLAG_END_OF_RUN, FLAG_LOCKSTEP};
-use crate::ipc::services::{Controller, Events, Ipc, Status, Truth, Zeta, U};
+use crate::ipc::services::{Controller, Events, Ipc, Progress, Status, Truth, Zeta, U};
 use crate::model::params::Params;
 use crate::model::system::CoupledSystem;
 use std::collections::HashMap;
@@ -21,6 +21,34 @@ pub enum Pace {
     Fast,
 }
 
+/// How `--publish` plays.
+#[derive(Debug, Clone, Copy)]
+pub struct PublishOptions {
+    pub pace: Pace,
+    /// Also republish the recorded `u` and `controller` (for viewers; not with a live
+    /// controller).
+    pub commands: bool,
+    /// Wait for this many ζ subscribers before the first sample (as the plant does).
+    pub min_subscribers: usize,
+    /// How long to wait for them (s); then start anyway.
+    pub wait_s: f64,
+    /// `Fast`: how long to wait for a controller's answer or a recorder's progress before
+    /// moving on (counted).
+    pub answer_timeout_s: f64,
+}
+
+impl Default for PublishOptions {
+    fn default() -> Self {
+        Self {
+            pace: Pace::Speed(1.0),
+            commands: false,
+            min_subscribers: 1,
+            wait_s: 10.0,
+            answer_timeout_s: 1.0,
+        }
+    }
+}
+
 /// What `--publish` did.
 #[derive(Debug, Clone, Default, serde::Serialize)]
 pub struct PublishReport {
@@ -30,17 +58,32 @@ pub struct PublishReport {
     pub events: u64,
     pub commands: u64,
     pub wall_s: f64,
+    /// ζ subscribers connected when the playback started.
+    pub subscribers: usize,
+    /// `Fast`: samples a live controller answered before the next was sent.
+    pub answered: u64,
+    /// `Fast`: samples sent on after the answer timeout (a controller or recorder fell
+    /// behind by more than its buffer could hold, so it may have lost them).
+    pub unpaced: u64,
 }
 
-/// Republish the plant-side topics (ζ, truth, status, events) on `instance` at `pace`; with
-/// `commands`, also the recorded `u` and `controller` (for viewers; not with a live controller).
+/// How far (samples) `Fast` may run ahead of a recorder's progress.
+const RECORDER_LAG: u64 = 256;
+
+/// Republish the plant-side topics (ζ, truth, status, events) on `instance`.
+///
+/// It waits for `min_subscribers` ζ subscribers. At `Pace::Fast` it paces itself to the
+/// slowest consumer it can see instead of overrunning it: a live controller (it waits for
+/// the `u` answering each ζ) and a recorder (it stays within [`RECORDER_LAG`] samples of
+/// the recorder's progress). A consumer that stays silent past the answer timeout is
+/// passed, and each sample sent on that way is counted in `unpaced`.
 pub fn publish(
     rec: &Recording,
     instance: &str,
-    pace: Pace,
-    commands: bool,
+    opts: &PublishOptions,
     stop: &AtomicBool,
 ) -> Result<PublishReport, RecordError> {
+    let (pace, commands) = (opts.pace, opts.commands);
     let ipc = Ipc::new(instance, "levsim-replay")?;
     let zeta = ipc.publisher::<Zeta>()?;
     let truth = ipc.publisher::<Truth>()?;
@@ -68,6 +111,25 @@ pub fn publish(
         .map(|(i, t)| (t.seq, i))
         .collect();
     let mut rep = PublishReport::default();
+    let stopped = || stop.load(Ordering::Relaxed);
+    zeta.wait_for_subscribers(
+        opts.min_subscribers,
+        Duration::from_secs_f64(opts.wait_s),
+        stopped,
+    )?;
+    zeta.update_connections()?;
+    rep.subscribers = zeta.subscriber_count();
+    // the consumers `Fast` paces itself to
+    let answers = match (pace, commands) {
+        (Pace::Fast, false) => Some(ipc.subscriber::<U>()?),
+        _ => None,
+    };
+    let progress = match pace {
+        Pace::Fast => Some(ipc.subscriber::<Progress>()?),
+        Pace::Speed(_) => None,
+    };
+    let mut acked: Option<u64> = None;
+    let timeout_ns = (opts.answer_timeout_s * 1e9) as u64;
     let (mut si, mut ei) = (0usize, 0usize);
     let start = now_ns();
     let t_first = rec.zeta.first().map_or(0, |z| z.t_ns);
@@ -88,8 +150,44 @@ pub fn publish(
             ei += 1;
             rep.events += 1;
         }
+        if let Some(p) = &progress {
+            let since = now_ns();
+            let mut paced = true;
+            let ahead = |a: Option<u64>| a.is_none_or(|a| z.seq > a.saturating_add(RECORDER_LAG));
+            while p.publisher_count() > 0 && rep.zeta >= RECORDER_LAG && ahead(acked) && !stopped()
+            {
+                p.drain(|m| acked = Some(m.seq))?;
+                if !ahead(acked) {
+                    break;
+                }
+                if now_ns().saturating_sub(since) > timeout_ns {
+                    paced = false;
+                    break;
+                }
+                p.wait(Duration::from_millis(5))?;
+            }
+            rep.unpaced += u64::from(!paced);
+        }
         zeta.send(z)?;
         rep.zeta += 1;
+        if let Some(u) = &answers {
+            if u.publisher_count() > 0 {
+                let since = now_ns();
+                let mut got = false;
+                while !got && !stopped() {
+                    u.drain(|c| got |= c.seq == z.seq)?;
+                    if got || now_ns().saturating_sub(since) > timeout_ns {
+                        break;
+                    }
+                    u.wait(Duration::from_millis(5))?;
+                }
+                if got {
+                    rep.answered += 1;
+                } else {
+                    rep.unpaced += 1;
+                }
+            }
+        }
         if let Some(&i) = by_seq_truth.get(&z.seq) {
             truth.send(&rec.truth[i])?;
             rep.truth += 1;

@@ -232,9 +232,10 @@ pub fn run_controller(
     stop: &AtomicBool,
 ) -> Result<ControllerSummary, IpcError> {
     let ipc = Ipc::new(&opts.instance, "levsim-controller")?;
-    let mut zeta = ipc.subscriber::<Zeta>()?;
+    // the command port first: whoever sees this ζ subscriber can count on its answers
     let mut u = ipc.publisher::<U>()?;
     let telemetry: Pub<Controller> = ipc.publisher::<Controller>()?;
+    let mut zeta = ipc.subscriber::<Zeta>()?;
     serve(opts, ctrl, &mut zeta, &mut u, Some(&telemetry), stop)
 }
 

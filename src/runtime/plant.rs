@@ -567,7 +567,11 @@ pub fn run_plant(
         ports,
         engine,
         injector: Injector::new(&params.faults, sys.ts, params.realism.seed),
-        levitation: LevitationMonitor::new(sys.geo, opts.engine == EngineKind::Sampled),
+        levitation: LevitationMonitor::new(
+            sys.geo,
+            opts.engine == EngineKind::Sampled,
+            opts.initial.rest,
+        ),
         stats,
         tuner: opts.wake.tuner(ts_ns),
         trim: sys.trim_command(),
