@@ -47,6 +47,7 @@ pub struct Etdrk4 {
     a: Vec<f64>,
     b: Vec<f64>,
     c: Vec<f64>,
+    u0: Vec<f64>,
 }
 
 impl Etdrk4 {
@@ -81,7 +82,8 @@ impl Etdrk4 {
             nc: z.clone(),
             a: z.clone(),
             b: z.clone(),
-            c: z,
+            c: z.clone(),
+            u0: z,
         }
     }
 
@@ -131,7 +133,8 @@ impl Etdrk4 {
         for i in 0..n {
             na[i] += nb[i];
         }
-        let u0 = s.to_vec();
+        let mut u0 = std::mem::take(&mut self.u0);
+        u0.copy_from_slice(s);
         self.combine(
             s,
             &u0,
@@ -147,6 +150,7 @@ impl Etdrk4 {
         self.a = a;
         self.b = b;
         self.c = c;
+        self.u0 = u0;
     }
 
     /// out = W_lin u + Σ W_k N_k, with blocks using their matrices and the other states

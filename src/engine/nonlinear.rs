@@ -55,8 +55,93 @@ pub struct NonlinearEngine {
     touching: bool,
     /// Where the stiff linear part is linearized (far from the centre, e.g. resting on a
     /// plate, the elastances change by up to ~97 % and an explicit remainder would be
-    /// unstable: the engine re-linearizes when they drift by more than 2 %).
+    /// unstable), and the off-tick re-linearization.
     lin_q: [f64; 5],
+    relin: Relinearizer,
+}
+
+/// Elastance drift from the linearization point at which a new one is asked for.
+const RELIN_REQUEST_DRIFT: f64 = 0.01;
+/// Drift at which the engine re-linearizes at once, on the tick (counted).
+const RELIN_FORCE_DRIFT: f64 = 0.04;
+/// Ticks after a request at which the new linearization is swapped in (the step waits for
+/// it then if it is late): a fixed delay keeps lockstep runs bit-reproducible.
+const RELIN_DELAY_TICKS: u64 = 25;
+
+/// Builds re-linearized integrators on a worker thread, off the tick: the tick sends the
+/// q to linearize at (a bounded channel, no allocation) and, a fixed number of ticks
+/// later, takes the finished integrator; the replaced one goes back to the worker to be
+/// freed there.
+struct Relinearizer {
+    request: std::sync::mpsc::SyncSender<Job>,
+    done: std::sync::mpsc::Receiver<Etdrk4>,
+    /// Tick count and the q of the request in flight.
+    pending: Option<(u64, [f64; 5])>,
+    ticks: u64,
+    /// Re-linearizations swapped in, and those made on the tick (drift past the limit).
+    pub swapped: u64,
+    pub forced: u64,
+}
+
+enum Job {
+    Build([f64; 5]),
+    Free(Etdrk4),
+}
+
+impl Relinearizer {
+    fn new(sys: &CoupledSystem, kind: EngineKind, n: usize, h: f64) -> Self {
+        let (request, jobs) = std::sync::mpsc::sync_channel::<Job>(2);
+        let (finished, done) = std::sync::mpsc::sync_channel::<Etdrk4>(1);
+        let sys = sys.clone();
+        // the worker ends when the engine (the sender) is dropped
+        let _ = std::thread::Builder::new()
+            .name("levsim-relinearize".into())
+            .spawn(move || {
+                for job in jobs {
+                    if let Job::Build(q) = job {
+                        if finished.send(integrator(&sys, kind, n, h, &q)).is_err() {
+                            break;
+                        }
+                    }
+                }
+            });
+        Self {
+            request,
+            done,
+            pending: None,
+            ticks: 0,
+            swapped: 0,
+            forced: 0,
+        }
+    }
+}
+
+impl Relinearizer {
+    /// The integrator in flight, waiting for it if the worker is late (polling with short
+    /// sleeps: a blocking receive would allocate its wait context on first use); `None` if
+    /// the worker is gone.
+    fn take(&self) -> Option<Etdrk4> {
+        loop {
+            match self.done.try_recv() {
+                Ok(e) => return Some(e),
+                Err(std::sync::mpsc::TryRecvError::Empty) => {
+                    std::thread::sleep(std::time::Duration::from_micros(20))
+                }
+                Err(std::sync::mpsc::TryRecvError::Disconnected) => return None,
+            }
+        }
+    }
+}
+
+/// The ETDRK4 integrator with the stiff electrical part linearized at q.
+fn integrator(sys: &CoupledSystem, kind: EngineKind, n: usize, h: f64, q: &[f64; 5]) -> Etdrk4 {
+    let blocks: Vec<_> = (0..3)
+        .map(|g| match kind {
+            EngineKind::Averaged => (layout::AVG_EL + 16 * g, averaged_block(sys, g, q)),
+            _ => (layout::EL + 8 * g, electrical_block_at(sys, g, q)),
+        })
+        .collect();
+    Etdrk4::new(n, h, &blocks)
 }
 
 impl NonlinearEngine {
@@ -96,8 +181,15 @@ impl NonlinearEngine {
             contact,
             touching: false,
             lin_q: [0.0; 5],
+            relin: Relinearizer::new(sys, kind, n, h),
         };
         eng.touching = eng.enforce_contact();
+        // linearize at the start (e.g. resting on a plate), not at the centre
+        let q0: [f64; 5] = eng.state[0..5].try_into().unwrap_or_default();
+        if eng.drift(&q0) > RELIN_REQUEST_DRIFT {
+            eng.etd = integrator(sys, kind, n, h, &q0);
+            eng.lin_q = q0;
+        }
         eng.last = eng.evaluate(&sys.trim_command());
         eng
     }
@@ -125,33 +217,73 @@ impl NonlinearEngine {
         }
     }
 
-    /// Re-linearize the stiff electrical part at the current q if the elastances moved
-    /// more than 2 % from the linearization point.
-    fn maybe_relinearize(&mut self) {
-        let q: [f64; 5] = self.state[0..5].try_into().unwrap_or_default();
+    /// The largest relative change of the elastances between q and the linearization point.
+    fn drift(&self, q: &[f64; 5]) -> f64 {
         let (a, b) = (
-            self.sys.geo.group_elastances(&q),
+            self.sys.geo.group_elastances(q),
             self.sys.geo.group_elastances(&self.lin_q),
         );
-        let drift = a
-            .iter()
+        a.iter()
             .flatten()
             .zip(b.iter().flatten())
             .map(|(x, y)| ((x - y) / y).abs())
-            .fold(0.0, f64::max);
-        if drift <= 0.02 {
-            return;
-        }
+            .fold(0.0, f64::max)
+    }
+
+    /// Keep the stiff electrical part linearized near the current q: past 1 % of elastance
+    /// drift ask the worker for a new integrator and swap it in 25 ticks later; past 4 %
+    /// (a disk moving fast) re-linearize on the tick. Both depend on the state and the tick
+    /// count only, so lockstep runs stay bit-reproducible.
+    fn maybe_relinearize(&mut self) {
+        let q: [f64; 5] = self.state[0..5].try_into().unwrap_or_default();
+        self.relin.ticks += 1;
+        let ticks = self.relin.ticks;
         let h = self.etd.step_size();
         let n = self.state.len();
-        let blocks: Vec<_> = (0..3)
-            .map(|g| match self.kind {
-                EngineKind::Averaged => (layout::AVG_EL + 16 * g, averaged_block(&self.sys, g, &q)),
-                _ => (layout::EL + 8 * g, electrical_block_at(&self.sys, g, &q)),
-            })
-            .collect();
-        self.etd = Etdrk4::new(n, h, &blocks);
+        if let Some((at, q_req)) = self.relin.pending {
+            if ticks >= at + RELIN_DELAY_TICKS {
+                let next = self
+                    .relin
+                    .take()
+                    .unwrap_or_else(|| integrator(&self.sys, self.kind, n, h, &q_req));
+                self.swap(next, q_req);
+                self.relin.pending = None;
+                self.relin.swapped += 1;
+            }
+        }
+        let drift = self.drift(&q);
+        if drift > RELIN_FORCE_DRIFT {
+            if let Some((_, q_req)) = self.relin.pending.take() {
+                // the request in flight is outdated: take it (and drop it off the tick)
+                if let Some(stale) = self.relin.take() {
+                    let _ = self.relin.request.try_send(Job::Free(stale));
+                }
+                let _ = q_req;
+            }
+            let next = integrator(&self.sys, self.kind, n, h, &q);
+            self.swap(next, q);
+            self.relin.forced += 1;
+        } else if drift > RELIN_REQUEST_DRIFT && self.relin.pending.is_none() {
+            if self.relin.request.try_send(Job::Build(q)).is_ok() {
+                self.relin.pending = Some((ticks, q));
+            }
+        }
+    }
+
+    /// Swap in a new integrator; the old one is freed by the worker.
+    fn swap(&mut self, next: Etdrk4, q: [f64; 5]) {
+        let old = std::mem::replace(&mut self.etd, next);
+        if let Err(std::sync::mpsc::TrySendError::Full(Job::Free(b))) =
+            self.relin.request.try_send(Job::Free(old))
+        {
+            drop(b);
+        }
         self.lin_q = q;
+    }
+
+    /// Re-linearizations swapped in from the worker, and those forced on the tick.
+    pub fn relinearizations(&self) -> (u64, u64) {
+        (self.relin.swapped, self.relin.forced)
     }
 
     fn enforce_contact(&mut self) -> bool {
