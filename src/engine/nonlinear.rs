@@ -253,20 +253,20 @@ impl NonlinearEngine {
         }
         let drift = self.drift(&q);
         if drift > RELIN_FORCE_DRIFT {
-            if let Some((_, q_req)) = self.relin.pending.take() {
+            if self.relin.pending.take().is_some() {
                 // the request in flight is outdated: take it (and drop it off the tick)
                 if let Some(stale) = self.relin.take() {
                     let _ = self.relin.request.try_send(Job::Free(stale));
                 }
-                let _ = q_req;
             }
             let next = integrator(&self.sys, self.kind, n, h, &q);
             self.swap(next, q);
             self.relin.forced += 1;
-        } else if drift > RELIN_REQUEST_DRIFT && self.relin.pending.is_none() {
-            if self.relin.request.try_send(Job::Build(q)).is_ok() {
-                self.relin.pending = Some((ticks, q));
-            }
+        } else if drift > RELIN_REQUEST_DRIFT
+            && self.relin.pending.is_none()
+            && self.relin.request.try_send(Job::Build(q)).is_ok()
+        {
+            self.relin.pending = Some((ticks, q));
         }
     }
 
