@@ -67,4 +67,24 @@ fn bench_completes_and_prints_every_figure() {
     assert_eq!(b["ticks"], 2500);
     assert!(b["lateness_us"]["max"].as_f64().is_some_and(|v| v >= 0.0));
     assert!(b["later_than_deadline"].as_u64() <= b["ticks"].as_u64());
+    // the machine is named, and the main run is set against the bare sleeper's floor
+    assert!(r["cpu_model"].as_str().is_some_and(|m| !m.is_empty()));
+    assert!(r["misses_over_baseline"].as_f64().is_some_and(|v| v >= 0.0));
+    // the default strategy is the adaptive wake-up, and it says what it chose
+    let main = &r["runs"][0];
+    assert_eq!(main["strategy"], "default");
+    for w in ["plant_wake", "controller_wake"] {
+        assert!(
+            main[w]["margin_us"].as_f64().is_some_and(|m| m > 0.0),
+            "{w}: {main}"
+        );
+        assert!(main[w]["budget"]
+            .as_f64()
+            .is_some_and(|b| (b - 0.2).abs() < 1e-12));
+    }
+    assert_eq!(
+        main["answered"].as_u64().unwrap() + main["missed"].as_u64().unwrap(),
+        2500,
+        "every tick answered or missed"
+    );
 }

@@ -98,7 +98,7 @@ pub struct WakeTuner {
 }
 
 /// What one tuner reports (status, summaries, bench).
-#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct WakeReport {
     /// The margin in force (µs).
     pub margin_us: f64,

@@ -1,4 +1,4 @@
-//! `levsim bench`: the real-time budget, measured (issue "Performance").
+//! `levsim bench`: the real-time budget, measured (docs/performance.md).
 //!
 //! Every figure comes from a run made here: the real-time loop as separate processes
 //! (plant, controller, recorder), the lockstep batch speed over IPC and in process, the
@@ -56,9 +56,15 @@ pub struct RealtimeRun {
     pub ticks: u64,
     pub turnaround_us: Percentiles,
     pub lateness_us: Percentiles,
+    pub answered: u64,
     pub missed: u64,
+    pub late: u64,
     pub overruns: u64,
     pub skipped: u64,
+    /// The plant's and the controller's wake-up margin at the end of the run (µs) and the
+    /// lateness they measured (p99 of the last interval, µs).
+    pub plant_wake: Option<crate::ipc::wake::WakeReport>,
+    pub controller_wake: Option<crate::ipc::wake::WakeReport>,
     /// CPU use of each process over its lifetime (% of one core).
     pub cpu_percent: BTreeMap<String, f64>,
     pub recorder: Option<RecorderFigures>,
@@ -105,6 +111,9 @@ pub struct EngineFigures {
 /// Everything `levsim bench --json` prints.
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct BenchReport {
+    /// The machine: CPU model (from /proc/cpuinfo) and logical CPUs.
+    pub cpu_model: String,
+    pub cpus: usize,
     pub ticks: u64,
     pub turnaround_us: Percentiles,
     pub lateness_us: Percentiles,
@@ -119,6 +128,23 @@ pub struct BenchReport {
     pub runs: Vec<RealtimeRun>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub baseline: Option<Baseline>,
+    /// (missed + overruns) of the main run over the bare sleeper's wake-ups later than the
+    /// deadline in as many ticks (at least 1): ≤ 1 means levsim adds no misses of its own.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub misses_over_baseline: Option<f64>,
+}
+
+/// The CPU model name of this machine (first `model name` of /proc/cpuinfo).
+pub fn cpu_model() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split_once(':'))
+                .map(|(_, v)| v.trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown".into())
 }
 
 /// Time a bare periodic sleeper (same clock, spin tail and priority as the plant's tick)
@@ -206,20 +232,34 @@ fn cpu_hog() -> anyhow::Result<Child> {
         .spawn()?)
 }
 
-/// Spin budgets of a wait strategy (µs).
+/// Spin budgets of a wait strategy (µs); `None`: the adaptive wake-up (within the
+/// default CPU budget).
 #[derive(Debug, Clone, Copy)]
 pub struct Spins {
-    pub plant_tick_us: u64,
+    pub plant_tick_us: Option<u64>,
     pub plant_command_us: u64,
-    pub controller_us: u64,
+    pub controller_us: Option<u64>,
 }
 
-/// levsim's default: sleep to just before the expected event, spin briefly.
+/// levsim's default: sleep to just before the expected event by a margin tuned to the
+/// machine's measured lateness, within a CPU budget.
 pub const DEFAULT_SPINS: Spins = Spins {
-    plant_tick_us: 10,
+    plant_tick_us: None,
     plant_command_us: 30,
-    controller_us: 10,
+    controller_us: None,
 };
+
+/// The earlier default: fixed 10 µs spins.
+pub const FIXED_SPINS: Spins = Spins {
+    plant_tick_us: Some(10),
+    plant_command_us: 30,
+    controller_us: Some(10),
+};
+
+/// `--spin-us N` when the spin is fixed.
+fn spin_args(spin: Option<u64>) -> Vec<String> {
+    spin.map_or_else(Vec::new, |s| vec!["--spin-us".into(), s.to_string()])
+}
 
 /// One real-time closed-loop run: plant, controller and (optionally) recorder.
 pub fn realtime_run(
@@ -250,14 +290,9 @@ pub fn realtime_run(
     procs.push(spawn(
         "controller",
         program("levsim-controller")
-            .args([
-                "--instance",
-                &instance,
-                "--quiet",
-                "--spin-us",
-                &spins.controller_us.to_string(),
-            ])
-            .stdout(Stdio::null()),
+            .args(["--instance", &instance, "--quiet", "--json"])
+            .args(spin_args(spins.controller_us))
+            .stdout(Stdio::piped()),
     )?);
     let mut hog = if load { Some(cpu_hog()?) } else { None };
     let steal_before = steal_ms();
@@ -272,9 +307,8 @@ pub fn realtime_run(
                 "--json",
                 "--quiet",
             ])
+            .args(spin_args(spins.plant_tick_us))
             .args([
-                "--spin-us",
-                &spins.plant_tick_us.to_string(),
                 "--command-spin-us",
                 &spins.plant_command_us.to_string(),
                 "--min-subscribers",
@@ -314,6 +348,9 @@ pub fn realtime_run(
     run.turnaround_us = pct(&sum["rtt_us"]);
     run.lateness_us = pct(&sum["lateness_us"]);
     let c = &sum["counters"];
+    run.answered = c["answered_commands"].as_u64().unwrap_or(0);
+    run.late = c["late_commands"].as_u64().unwrap_or(0);
+    run.plant_wake = serde_json::from_value(sum["wake"].clone()).ok();
     run.missed = c["missed_commands"].as_u64().unwrap_or(0);
     run.overruns = c["overruns"].as_u64().unwrap_or(0);
     run.skipped = c["skipped_ticks"].as_u64().unwrap_or(0);
@@ -323,6 +360,16 @@ pub fn realtime_run(
     }
     // the controller and recorder end by themselves after the end-of-run sample
     for mut p in procs {
+        if p.name == "controller" {
+            if let Some(mut o) = p.child.stdout.take() {
+                use std::io::Read;
+                let mut text = String::new();
+                let _ = o.read_to_string(&mut text);
+                let c: Option<serde_json::Value> = serde_json::from_str(text.trim()).ok();
+                run.controller_wake =
+                    c.and_then(|c| serde_json::from_value(c["wake"].clone()).ok());
+            }
+        }
         if let Some((cpu, _)) = reap_cpu_s(&mut p.child) {
             let wall = p.started.elapsed().as_secs_f64();
             run.cpu_percent
@@ -404,11 +451,14 @@ fn lockstep_ipc(opts: &BenchOptions) -> anyhow::Result<f64> {
 pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> anyhow::Result<BenchReport> {
     let sys = CoupledSystem::new(&Params::default())?;
     let mut rep = BenchReport {
+        cpu_model: cpu_model(),
+        cpus: std::thread::available_parallelism().map_or(1, |n| n.get()),
         ticks: opts.ticks,
         ..Default::default()
     };
+    progress(&format!("machine: {}, {} CPUs", rep.cpu_model, rep.cpus));
     progress(&format!(
-        "real-time run, {} ticks, recorder on, default strategy (sleep, then spin ≤ 10/30/10 µs)",
+        "real-time run, {} ticks, recorder on, default strategy (adaptive wake-up within a 20 % CPU budget)",
         opts.ticks
     ));
     let main = realtime_run(opts, "default", DEFAULT_SPINS, true, false)?;
@@ -422,21 +472,22 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> anyhow::Result<Bench
     rep.runs.push(main);
     if opts.strategies {
         let none = Spins {
-            plant_tick_us: 0,
+            plant_tick_us: Some(0),
             plant_command_us: 0,
-            controller_us: 0,
+            controller_us: Some(0),
         };
         let long = Spins {
-            plant_tick_us: 120,
+            plant_tick_us: Some(120),
             plant_command_us: 120,
-            controller_us: 120,
+            controller_us: Some(120),
         };
         // the CPU/latency trade: a shorter spin before the tick
         let short = Spins {
-            plant_tick_us: 5,
-            ..DEFAULT_SPINS
+            plant_tick_us: Some(5),
+            ..FIXED_SPINS
         };
         for (name, spins) in [
+            ("fixed-10us", FIXED_SPINS),
             ("events-only", none),
             ("short-tick-spin", short),
             ("long-spin", long),
@@ -466,7 +517,10 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> anyhow::Result<Bench
             "bare periodic sleeper, {} ticks (the machine's own stalls)",
             opts.ticks
         ));
-        rep.baseline = Some(baseline(opts.ticks)?);
+        let b = baseline(opts.ticks)?;
+        rep.misses_over_baseline =
+            Some((rep.missed + rep.overruns) as f64 / b.later_than_deadline.max(1) as f64);
+        rep.baseline = Some(b);
     }
     progress("engine step costs");
     for kind in [
@@ -502,6 +556,7 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> anyhow::Result<Bench
 
 impl std::fmt::Display for BenchReport {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(f, "machine: {}, {} CPUs", self.cpu_model, self.cpus)?;
         writeln!(
             f,
             "real-time runs ({} ticks each, sampled engine, recorder on)",
@@ -559,6 +614,21 @@ impl std::fmt::Display for BenchReport {
                 b.later_than_period,
                 b.steal_ms.map_or("-".to_string(), |s| format!("{s:.0}"))
             )?;
+        }
+        if let Some(r) = self.misses_over_baseline {
+            writeln!(
+                f,
+                "levsim's misses over the bare sleeper's: (missed + overruns) / late wake-ups = {r:.2} (≤ 1: none of its own)"
+            )?;
+        }
+        for r in &self.runs {
+            if let (Some(p), Some(c)) = (&r.plant_wake, &r.controller_wake) {
+                writeln!(
+                    f,
+                    "  {:<20} wake-up margin plant {:.1} µs (lateness p99 {:.1} µs, CPU {:.0} %), controller {:.1} µs (lateness p99 {:.1} µs, CPU {:.0} %)",
+                    r.strategy, p.margin_us, p.lateness_quantile_us, 100.0 * p.cpu_share, c.margin_us, c.lateness_quantile_us, 100.0 * c.cpu_share
+                )?;
+            }
         }
         writeln!(f, "engines (one step = one 200 µs DSP period)")?;
         for (name, e) in &self.engines {
