@@ -308,6 +308,7 @@ def main():
           f"waiting for the plant on levsim/{args.instance}/zeta", file=sys.stderr)
 
     answered = 0
+    last = None  # (seq, command) of the last answer
     last_seen = time.monotonic()
     timeout = iox2.Duration.from_millis(50)
     try:
@@ -323,7 +324,12 @@ def main():
             seq, flags, z = p.seq, p.flags, list(p.zeta)
             del sample  # release the slot at once
             last_seen = time.monotonic()
-            cmd = ctrl.step(seq, z)
+            if last is not None and seq == last[0]:
+                # the same sample again (a re-send): the same answer, not a second step
+                cmd = last[1]
+            else:
+                cmd = ctrl.step(seq, z)
+                last = (seq, cmd)
             out = u.loan_uninit()
             out = out.write_payload(ActuatorCommand(seq=seq, u=(ctypes.c_double * 4)(*cmd)))
             out.send()

@@ -29,8 +29,10 @@ pub struct StatusView {
     pub rtt_p99_us: f64,
     pub rtt_p999_us: f64,
     pub rtt_max_us: f64,
-    /// The plant's adaptive wake-up margin at the end (µs).
+    /// The plant's adaptive wake-up margin at the end (µs), and the tick's lateness.
     pub wake_margin_us: f64,
+    pub lateness_p99_us: f64,
+    pub lateness_max_us: f64,
 }
 
 impl From<&PlantStatus> for StatusView {
@@ -50,6 +52,8 @@ impl From<&PlantStatus> for StatusView {
             rtt_p999_us: s.rtt_p999_ns as f64 / 1e3,
             rtt_max_us: s.rtt_max_ns as f64 / 1e3,
             wake_margin_us: s.wake_margin_ns as f64 / 1e3,
+            lateness_p99_us: s.lateness_p99_ns as f64 / 1e3,
+            lateness_max_us: s.lateness_max_ns as f64 / 1e3,
         }
     }
 }
@@ -266,6 +270,13 @@ impl std::fmt::Display for RunSummary {
                 "timing: {} ticks: answered {}, missed {} (late {}); rejected {}, clamped {}, lost to faults {}; overruns {}, skipped {}; turnaround p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs",
                 s.ticks, s.answered, s.missed, s.late, s.rejected, s.clamped, s.lost, s.overruns, s.skipped, s.rtt_p50_us, s.rtt_p99_us, s.rtt_max_us
             )?;
+            if s.wake_margin_us > 0.0 {
+                writeln!(
+                    f,
+                    "plant wake-up: margin {:.1} µs before each tick, tick lateness p99 {:.1} µs, max {:.1} µs",
+                    s.wake_margin_us, s.lateness_p99_us, s.lateness_max_us
+                )?;
+            }
         }
         for (i, o) in self.controller_outages_s.iter().enumerate() {
             match o {
