@@ -13,6 +13,7 @@ use std::fmt::Debug;
 use std::marker::PhantomData;
 use std::time::{Duration, Instant};
 
+use iceoryx2::node::NodeView;
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
@@ -80,6 +81,8 @@ pub enum IpcError {
     Service { service: String, cause: String },
     #[error("another controller is already connected to {service}; stop it first (only one publisher of u is allowed)")]
     ControllerAlreadyConnected { service: String },
+    #[error("another plant is already running on {service}: {running}; stop it first or use another --instance (only one publisher of zeta is allowed)")]
+    PlantAlreadyRunning { service: String, running: String },
     #[error("cannot create {port} on {service}: {cause}")]
     Port {
         service: String,
@@ -133,7 +136,8 @@ pub trait Topic {
     fn settings() -> ServiceSettings;
 }
 
-/// ζ: [`SensorSample`], plant → controller, 5 kHz.
+/// ζ: [`SensorSample`], plant → controller, 5 kHz. Exactly one publisher (one plant, or
+/// one `levsim-replay --publish`/`--drive-controller` standing in for it).
 pub struct Zeta;
 /// u: [`ActuatorCommand`], controller → plant. Exactly one publisher (one controller).
 pub struct U;
@@ -150,7 +154,10 @@ impl Topic for Zeta {
     type Payload = SensorSample;
     const NAME: &'static str = TOPIC_ZETA;
     fn settings() -> ServiceSettings {
-        STREAM
+        ServiceSettings {
+            max_publishers: 1,
+            ..STREAM
+        }
     }
 }
 
@@ -346,7 +353,8 @@ impl Ipc {
     }
 
     /// A publisher of topic `T`. For [`U`], a second publisher gets
-    /// [`IpcError::ControllerAlreadyConnected`].
+    /// [`IpcError::ControllerAlreadyConnected`]; for [`Zeta`], a second plant gets
+    /// [`IpcError::PlantAlreadyRunning`] naming the running one.
     pub fn publisher<T: Topic>(&self) -> Result<Pub<T>, IpcError> {
         let (service, factory) = self.pubsub::<T>()?;
         let publisher = match factory.publisher_builder().create() {
@@ -357,9 +365,9 @@ impl Ipc {
                 factory
                     .publisher_builder()
                     .create()
-                    .map_err(|e| publisher_error::<T>(&service, e))?
+                    .map_err(|e| self.publisher_error::<T>(&service, &factory, e))?
             }
-            Err(e) => return Err(publisher_error::<T>(&service, e)),
+            Err(e) => return Err(self.publisher_error::<T>(&service, &factory, e)),
         };
         let notifier = self
             .event::<T>()?
@@ -409,18 +417,62 @@ impl Ipc {
     }
 }
 
-fn publisher_error<T: Topic>(service: &str, e: PublisherCreateError) -> IpcError {
-    match e {
-        PublisherCreateError::ExceedsMaxSupportedPublishers if T::NAME == TOPIC_U => {
-            IpcError::ControllerAlreadyConnected {
-                service: service.into(),
+impl Ipc {
+    fn publisher_error<T: Topic>(
+        &self,
+        service: &str,
+        factory: &Factory<T>,
+        e: PublisherCreateError,
+    ) -> IpcError {
+        match e {
+            PublisherCreateError::ExceedsMaxSupportedPublishers if T::NAME == TOPIC_U => {
+                IpcError::ControllerAlreadyConnected {
+                    service: service.into(),
+                }
             }
+            PublisherCreateError::ExceedsMaxSupportedPublishers if T::NAME == TOPIC_ZETA => {
+                IpcError::PlantAlreadyRunning {
+                    service: service.into(),
+                    running: self.describe_publishers::<T>(factory),
+                }
+            }
+            e => IpcError::Port {
+                service: service.into(),
+                port: "publisher",
+                cause: e.to_string(),
+            },
         }
-        e => IpcError::Port {
-            service: service.into(),
-            port: "publisher",
-            cause: e.to_string(),
-        },
+    }
+
+    /// `levsim-plant (pid 1234)` for each live publisher of the service, comma-separated.
+    fn describe_publishers<T: Topic>(&self, factory: &Factory<T>) -> String {
+        let mut ids = Vec::new();
+        factory.dynamic_config().list_publishers(|d| {
+            ids.push(d.node_id);
+            CallbackProgression::Continue
+        });
+        let mut names = Vec::new();
+        let listed = Node::<ipc::Service>::list(self.node.config(), |state| {
+            if let NodeState::Alive(view) = &state {
+                if ids.contains(view.id()) {
+                    let name = view
+                        .details()
+                        .as_ref()
+                        .map_or_else(|| "?".to_string(), |d| d.name().as_str().to_string());
+                    let pid = view
+                        .id()
+                        .pid::<ipc::Service>()
+                        .map_or_else(|_| "?".to_string(), |p| p.value().to_string());
+                    names.push(format!("{name} (pid {pid})"));
+                }
+            }
+            CallbackProgression::Continue
+        });
+        if listed.is_err() || names.is_empty() {
+            "a process that could not be identified".into()
+        } else {
+            names.join(", ")
+        }
     }
 }
 
