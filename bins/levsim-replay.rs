@@ -1,10 +1,11 @@
 //! `levsim-replay`: play a recording back to an instance, drive a live controller with it,
 //! or re-run the plant engine on its commands.
 use clap::Parser;
+use levsim::cli::{f64_in, positive_seconds, MAX_WAIT_S};
 use levsim::record::reader::read_recording;
 use levsim::record::replay::{drive_controller, publish, resimulate, Pace};
+use levsim::record::timeline::segments;
 use std::path::PathBuf;
-use std::time::Duration;
 
 #[derive(Parser)]
 #[command(
@@ -27,7 +28,7 @@ struct Args {
     #[arg(long, group = "mode")]
     resimulate: bool,
     /// --publish: playback speed (1 = recorded pace).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, value_parser = f64_in(0.0, true, 1e6, "speed factor"))]
     speed: f64,
     /// --publish: as fast as possible.
     #[arg(long)]
@@ -36,25 +37,21 @@ struct Args {
     #[arg(long)]
     with_commands: bool,
     /// Largest difference accepted before exiting non-zero (V).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, value_parser = f64_in(0.0, false, 1e3, "number of volts"))]
     tolerance: f64,
     /// --drive-controller: how long to wait for the controller (s).
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = 10.0, value_parser = positive_seconds(MAX_WAIT_S))]
     timeout: f64,
 }
 
 fn main() {
-    let a = Args::parse();
+    let a: Args = levsim::cli::parse_or_exit("levsim-replay", std::env::args());
     let stop = levsim::runtime::stop_on_signal().unwrap_or_else(|e| {
         eprintln!("levsim-replay: {e}");
         std::process::exit(2);
     });
     if !(a.publish || a.drive_controller || a.resimulate) {
         eprintln!("levsim-replay: choose one of --publish, --drive-controller, --resimulate");
-        std::process::exit(2);
-    }
-    if !(a.speed.is_finite() && a.speed > 0.0) {
-        eprintln!("levsim-replay: --speed must be positive");
         std::process::exit(2);
     }
     let rec = match read_recording(&a.file) {
@@ -67,13 +64,44 @@ fn main() {
     if let Some(n) = rec.truncation_notice() {
         eprintln!("levsim-replay: {}: {n}", a.file.display());
     }
-    let code = if a.publish {
+    if let Some(n) = rec.damage_notice() {
+        eprintln!("levsim-replay: warning: {}: {n}", a.file.display());
+    }
+    let runs = segments(&rec);
+    if runs.len() > 1 {
+        eprintln!(
+            "levsim-replay: {}: time goes backwards {} times (a plant restarted): replaying {} runs one after the other",
+            a.file.display(),
+            runs.len() - 1,
+            runs.len()
+        );
+    }
+    let mut code = 0;
+    for run in &runs {
+        if stop.load(std::sync::atomic::Ordering::Relaxed) {
+            break;
+        }
+        code = replay_run(&a, run, &stop);
+        if code != 0 {
+            break;
+        }
+    }
+    std::process::exit(code);
+}
+
+/// Replays one run (a part of the recording in which time only moves forward); the exit code.
+fn replay_run(
+    a: &Args,
+    rec: &levsim::record::reader::Recording,
+    stop: &std::sync::atomic::AtomicBool,
+) -> i32 {
+    if a.publish {
         let pace = if a.fast {
             Pace::Fast
         } else {
             Pace::Speed(a.speed)
         };
-        match publish(&rec, &a.instance, pace, a.with_commands, &stop) {
+        match publish(rec, &a.instance, pace, a.with_commands, stop) {
             Ok(r) => {
                 println!(
                     "republished {} ζ, {} truth, {} status, {} events, {} commands in {:.2} s",
@@ -88,11 +116,11 @@ fn main() {
         }
     } else if a.drive_controller {
         match drive_controller(
-            &rec,
+            rec,
             &a.instance,
             a.tolerance,
-            Duration::from_secs_f64(a.timeout),
-            &stop,
+            levsim::cli::duration(a.timeout),
+            stop,
         ) {
             Ok(r) => {
                 println!(
@@ -113,13 +141,14 @@ fn main() {
             }
         }
     } else {
-        match resimulate(&rec) {
+        match resimulate(rec) {
             Ok(r) => {
                 println!("resimulated {} samples on the {} engine; max |ζ_sim − ζ_recorded| = {:.3e} V (tolerance {:.1e} V)", r.samples, r.engine, r.max_abs_diff_v, a.tolerance);
-                if r.max_abs_diff_v > a.tolerance {
-                    3
-                } else {
+                // NaN is never within the tolerance
+                if r.max_abs_diff_v <= a.tolerance {
                     0
+                } else {
+                    3
                 }
             }
             Err(e) => {
@@ -127,6 +156,5 @@ fn main() {
                 1
             }
         }
-    };
-    std::process::exit(code);
+    }
 }

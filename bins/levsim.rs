@@ -193,6 +193,12 @@ fn plot(args: &PlotArgs) -> Result<()> {
         .clone()
         .unwrap_or_else(|| args.file.with_extension("png"));
     let s = levsim::plot::timeseries::plot_recording(&args.file, &out)?;
+    if let Some(n) = &s.damage {
+        eprintln!(
+            "levsim: warning: {}: {n}; plotted the rest",
+            args.file.display()
+        );
+    }
     if let Some(n) = &s.truncation {
         eprintln!(
             "levsim: {}: {n}; plotted what was recovered",

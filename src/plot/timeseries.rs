@@ -36,6 +36,9 @@ pub struct PlotSummary {
     pub latency: PathBuf,
     /// `Some("truncated: recovered N messages")` for a truncated file.
     pub truncation: Option<String>,
+    /// `Some("skipped N damaged chunks …")` when chunks failed their checks (they are not
+    /// plotted).
+    pub damage: Option<String>,
     pub controller_samples: usize,
     pub truth_samples: usize,
     pub status_samples: usize,
@@ -173,7 +176,11 @@ fn time_panel(
     for t in traces {
         let col = t.colour;
         chart
-            .draw_series(LineSeries::new(t.pts.iter().copied(), col.stroke_width(2)))?
+            // values beyond the axis (only past style::AXIS_LIMIT) are drawn on its border
+            .draw_series(LineSeries::new(
+                t.pts.iter().map(|&(x, y)| (x, y.clamp(lo, hi))),
+                col.stroke_width(2),
+            ))?
             .label(t.name.clone())
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(3)));
     }
@@ -243,6 +250,7 @@ pub fn plot_recording(mcap: &Path, out: &Path) -> Result<PlotSummary, PlotError>
         main: out.to_path_buf(),
         latency,
         truncation: rec.truncation_notice(),
+        damage: rec.damage_notice(),
         controller_samples: rec.controller.len(),
         truth_samples: rec.truth.len(),
         status_samples: rec.status.len(),

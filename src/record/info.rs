@@ -75,6 +75,11 @@ pub struct Info {
     pub truncated: bool,
     /// Why reading stopped early.
     pub truncation_cause: Option<String>,
+    /// Chunks in the file, damaged ones included.
+    pub chunks: u64,
+    /// Chunks and attachments that failed their size or CRC check (their messages are not
+    /// counted above).
+    pub damaged: Vec<super::Damage>,
 }
 
 impl Info {
@@ -88,6 +93,16 @@ impl Info {
         let first = self.topics.values().map(|t| t.first_log_time).min()?;
         let last = self.topics.values().map(|t| t.last_log_time).max()?;
         Some(last.saturating_sub(first) as f64 * 1e-9)
+    }
+
+    /// Messages lost in damaged chunks.
+    pub fn messages_lost(&self) -> u64 {
+        self.damaged.iter().map(super::Damage::messages_lost).sum()
+    }
+
+    /// Whether the file is whole: not truncated, nothing damaged, no read error.
+    pub fn is_complete(&self) -> bool {
+        !self.truncated && self.damaged.is_empty() && self.truncation_cause.is_none()
     }
 
     /// Total gaps over all topics.
@@ -142,6 +157,8 @@ pub fn summarize(path: &Path) -> Result<Info, RecordError> {
     })?;
     info.truncated = end.truncated;
     info.truncation_cause = end.cause;
+    info.chunks = end.chunks;
+    info.damaged = end.damaged;
     Ok(info)
 }
 
@@ -155,7 +172,33 @@ impl fmt::Display for Info {
                 self.total_messages(),
                 self.truncation_cause.as_deref().unwrap_or("no data end")
             )?;
-        } else {
+        }
+        if !self.damaged.is_empty() {
+            writeln!(
+                f,
+                "state:     DAMAGED: {} skipped (of {} chunks in the file), {} messages lost",
+                self.damaged.len(),
+                self.chunks,
+                self.messages_lost()
+            )?;
+            for d in &self.damaged {
+                let lost: Vec<String> = d.lost.iter().map(|(t, n)| format!("{t} {n}")).collect();
+                let lost = if lost.is_empty() {
+                    String::new()
+                } else {
+                    format!(" (lost {})", lost.join(", "))
+                };
+                writeln!(f, "  damaged   {}: {}{lost}", d.what, d.reason)?;
+            }
+        }
+        if !self.truncated && self.truncation_cause.is_some() {
+            writeln!(
+                f,
+                "state:     UNREADABLE after the data end: {}",
+                self.truncation_cause.as_deref().unwrap_or_default()
+            )?;
+        }
+        if self.is_complete() {
             writeln!(f, "state:     complete")?;
         }
         match self.duration_s() {

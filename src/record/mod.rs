@@ -13,12 +13,15 @@
 //! - metadata `levsim` at the start (version, instance, engine, start time, caller's
 //!   `--meta`), metadata `levsim.end` at a clean end (counts, gaps, timing counts);
 //! - attachments with the plant and controller configuration given to the recorder.
+mod chunk;
 pub mod info;
 pub mod reader;
 pub mod recorder;
 pub mod replay;
 mod scan;
+pub use scan::Damage;
 pub mod schema;
+pub mod timeline;
 pub mod writer;
 
 /// Recorded topic names (MCAP channel topics).

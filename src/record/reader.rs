@@ -43,6 +43,8 @@ pub struct Recording {
     pub truncated: bool,
     /// Why reading stopped early, if it did.
     pub truncation_cause: Option<String>,
+    /// Chunks and attachments that failed their size or CRC check and were skipped.
+    pub damaged: Vec<super::Damage>,
 }
 
 impl Recording {
@@ -60,6 +62,17 @@ impl Recording {
     /// Total messages in the file.
     pub fn total_messages(&self) -> u64 {
         self.message_counts.values().sum()
+    }
+
+    /// Messages lost in damaged chunks (as far as the file's message indexes tell).
+    pub fn messages_lost(&self) -> u64 {
+        self.damaged.iter().map(super::Damage::messages_lost).sum()
+    }
+
+    /// One line for a file with damaged chunks, e.g. `skipped 1 damaged chunk (974 messages
+    /// lost): chunk 3 (t 0.400-0.600 s): CRC mismatch (…)`, else `None`.
+    pub fn damage_notice(&self) -> Option<String> {
+        damage_notice(&self.damaged)
     }
 
     /// `"truncated: recovered N messages"` for a truncated file, else `None`.
@@ -126,5 +139,19 @@ pub fn read_recording(path: &Path) -> Result<Recording, RecordError> {
     })?;
     rec.truncated = end.truncated;
     rec.truncation_cause = end.cause;
+    rec.damaged = end.damaged;
     Ok(rec)
+}
+
+/// The one-line notice for `damaged` (see [`Recording::damage_notice`]), `None` if empty.
+pub fn damage_notice(damaged: &[super::Damage]) -> Option<String> {
+    let first = damaged.first()?;
+    let lost: u64 = damaged.iter().map(super::Damage::messages_lost).sum();
+    let n = damaged.len();
+    Some(format!(
+        "skipped {n} damaged chunk{} ({lost} messages lost); first: {}: {}",
+        if n == 1 { "" } else { "s" },
+        first.what,
+        first.reason
+    ))
 }

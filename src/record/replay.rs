@@ -3,7 +3,7 @@
 use super::reader::Recording;
 use super::{RecordError, ATTACH_PLANT_CONFIG, META_START};
 use crate::engine::{self, EngineKind, Initial};
-use crate::ipc::clock::{now_ns, sleep_until_ns};
+use crate::ipc::clock::now_ns;
 use crate::ipc::messages::{FLAG_END_OF_RUN, FLAG_LOCKSTEP};
 use crate::ipc::services::{Controller, Events, Ipc, Status, Truth, Zeta, U};
 use crate::model::params::Params;
@@ -76,7 +76,12 @@ pub fn publish(
             break;
         }
         if let Pace::Speed(s) = pace {
-            sleep_until_ns(start + ((z.t_ns - t_first) as f64 / s) as u64);
+            // saturating: a recording whose time goes backwards is cut into runs first
+            // (super::timeline::segments); a stop request ends any sleep.
+            let due = start.saturating_add((z.t_ns.saturating_sub(t_first) as f64 / s) as u64);
+            if !super::timeline::sleep_until_or_stop(due, stop) {
+                break;
+            }
         }
         while si < rec.status.len() && rec.status[si].t_ns <= z.t_ns {
             status.send(&rec.status[si])?;

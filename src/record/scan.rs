@@ -1,8 +1,15 @@
-//! Streams the records of an MCAP file in file order, tolerating truncation.
+//! Streams the records of an MCAP file in file order, tolerating truncation and detecting
+//! damage.
 //!
 //! Uses mcap's sans-io `LinearReader` with `skip_end_magic`, so a file whose writer was killed
 //! yields every record up to the last complete chunk; the end (`UnexpectedEoc`/`UnexpectedEof`
-//! or an unparseable trailing record) is reported as truncation, not as an error.
+//! or an unparseable trailing record) is reported as truncation, not as an error. The reader
+//! hands over whole chunks (`emit_chunks`), and [`super::chunk`] checks each one (size, CRC,
+//! records) before any of its messages is used: a damaged chunk is skipped and reported in
+//! [`ScanEnd::damaged`] with the messages it held (counted from the message index records the
+//! writer puts after each chunk), and the scan goes on with the next chunk. A record outside
+//! the chunks that does not parse (e.g. an attachment whose CRC fails; mcap checks it) is
+//! skipped and reported the same way (README, "Reliability").
 use std::collections::HashMap;
 use std::fs::File;
 use std::io::{ErrorKind, Read};
@@ -11,6 +18,7 @@ use std::path::Path;
 use mcap::records::Record;
 use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 
+use super::chunk;
 use super::RecordError;
 
 /// Largest single read from the file (bytes).
@@ -38,6 +46,25 @@ pub(crate) enum Item<'a> {
     },
 }
 
+/// A chunk (or attachment) that failed its check and was skipped.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Damage {
+    /// What was skipped, e.g. `chunk 3 (t 0.400-0.600 s)` or `attachment "plant-config.toml"`.
+    pub what: String,
+    /// Why, e.g. `CRC mismatch (saved …, calculated …)`.
+    pub reason: String,
+    /// Messages lost per topic, from the message index records after the chunk (empty when
+    /// the file has none, or for an attachment).
+    pub lost: std::collections::BTreeMap<String, u64>,
+}
+
+impl Damage {
+    /// Messages lost in this chunk.
+    pub fn messages_lost(&self) -> u64 {
+        self.lost.values().sum()
+    }
+}
+
 /// How the scan ended.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct ScanEnd {
@@ -45,6 +72,10 @@ pub(crate) struct ScanEnd {
     pub truncated: bool,
     /// Why reading stopped early, if it did.
     pub cause: Option<String>,
+    /// Chunks read, damaged ones included.
+    pub chunks: u64,
+    /// The chunks and attachments that failed their checks, in file order.
+    pub damaged: Vec<Damage>,
 }
 
 /// Calls `f` on every message, metadata and attachment of `path`, in file order.
@@ -67,12 +98,15 @@ pub(crate) fn scan(
     let mut reader = LinearReader::new_with_options(
         LinearReaderOptions::default()
             .with_skip_end_magic(true)
+            .with_emit_chunks(true)
             .with_record_length_limit(limit),
     );
     let mut topics: HashMap<u16, String> = HashMap::new();
     let mut records = 0u64;
     let mut saw_data_end = false;
     let mut end = ScanEnd::default();
+    // The damaged chunk whose message index records may follow.
+    let mut lost_to: Option<usize> = None;
     while let Some(event) = reader.next_event() {
         let event = match event {
             Ok(ev) => ev,
@@ -109,10 +143,25 @@ pub(crate) fn scan(
                 let record = match mcap::parse_record(opcode, data) {
                     Ok(r) => r,
                     Err(e) => {
-                        end.cause = Some(format!("bad record (opcode {opcode:#x}): {e}"));
-                        break;
+                        // The record is framed (its length was read), so the scan can go on
+                        // after it; an attachment whose CRC fails lands here.
+                        let what = if opcode == mcap::records::op::ATTACHMENT {
+                            "an attachment".to_string()
+                        } else {
+                            format!("a record (opcode {opcode:#04x})")
+                        };
+                        lost_to = None;
+                        end.damaged.push(Damage {
+                            what,
+                            reason: e.to_string(),
+                            lost: Default::default(),
+                        });
+                        continue;
                     }
                 };
+                if !matches!(record, Record::MessageIndex(_)) {
+                    lost_to = None;
+                }
                 match record {
                     Record::Channel(ch) => {
                         topics.insert(ch.id, ch.topic);
@@ -125,6 +174,33 @@ pub(crate) fn scan(
                             log_time: header.log_time,
                             data: &data,
                         })?;
+                    }
+                    Record::Chunk { header, data } => {
+                        end.chunks += 1;
+                        let what = format!(
+                            "chunk {} (t {:.3}-{:.3} s)",
+                            end.chunks,
+                            header.message_start_time as f64 * 1e-9,
+                            header.message_end_time as f64 * 1e-9
+                        );
+                        if let Err(reason) = read_chunk(&header, &data, limit, &mut topics, &mut f)?
+                        {
+                            lost_to = Some(end.damaged.len());
+                            end.damaged.push(Damage {
+                                what,
+                                reason,
+                                lost: Default::default(),
+                            });
+                        }
+                    }
+                    Record::MessageIndex(ix) => {
+                        if let Some(d) = lost_to.and_then(|i| end.damaged.get_mut(i)) {
+                            let topic = topics
+                                .get(&ix.channel_id)
+                                .cloned()
+                                .unwrap_or_else(|| format!("channel {}", ix.channel_id));
+                            *d.lost.entry(topic).or_insert(0) += ix.records.len() as u64;
+                        }
                     }
                     Record::Metadata(m) => f(Item::Metadata {
                         name: m.name,
@@ -152,4 +228,41 @@ pub(crate) fn scan(
         end.cause = Some("file ends before the data-end record".into());
     }
     Ok(end)
+}
+
+/// Checks one chunk and, if it is sound, delivers its messages. `Ok(Err(reason))`: the chunk
+/// is damaged and nothing of it was delivered; `Err`: `f` failed.
+fn read_chunk(
+    header: &mcap::records::ChunkHeader,
+    data: &[u8],
+    limit: usize,
+    topics: &mut HashMap<u16, String>,
+    f: &mut impl FnMut(Item<'_>) -> Result<(), RecordError>,
+) -> Result<Result<(), String>, RecordError> {
+    let bytes = match chunk::decompress(header, data, limit) {
+        Ok(b) => b,
+        Err(reason) => return Ok(Err(reason)),
+    };
+    let open = match chunk::parse(&bytes) {
+        Ok(c) => c,
+        Err(reason) => return Ok(Err(reason)),
+    };
+    for record in open.records {
+        match record {
+            Record::Channel(ch) => {
+                topics.insert(ch.id, ch.topic);
+            }
+            Record::Message { header, data } => {
+                let topic = topics.get(&header.channel_id).map_or("?", String::as_str);
+                f(Item::Message {
+                    topic,
+                    sequence: header.sequence,
+                    log_time: header.log_time,
+                    data: &data,
+                })?;
+            }
+            _ => {}
+        }
+    }
+    Ok(Ok(()))
 }

@@ -1,0 +1,100 @@
+//! One MCAP chunk opened and checked before any of its records is used: the declared
+//! `uncompressed_size` is bounded and must equal what the compressed data decompresses to,
+//! the `uncompressed_crc` (when the writer set one, i.e. non-zero, as the MCAP spec allows)
+//! must match, and every record inside must parse and fit. A chunk that fails any check is
+//! damaged as a whole: none of its records is delivered (README, "Reliability").
+use std::borrow::Cow;
+use std::io::Read;
+
+use mcap::records::{ChunkHeader, Record};
+
+/// Bytes of an MCAP record's opcode (u8) and length (u64) prefix.
+const OPCODE_LEN: usize = 9;
+
+/// The decompressed, CRC-checked records of one chunk.
+pub(crate) struct OpenChunk<'a> {
+    pub records: Vec<Record<'a>>,
+}
+
+/// Decompresses `data` (the chunk's `records` field) into at most `limit` bytes and checks
+/// size and CRC. Returns the chunk's bytes, or why it is damaged.
+pub(crate) fn decompress<'a>(
+    header: &ChunkHeader,
+    data: &'a [u8],
+    limit: usize,
+) -> Result<Cow<'a, [u8]>, String> {
+    let declared = header.uncompressed_size;
+    let declared_len = usize::try_from(declared)
+        .ok()
+        .filter(|&n| n <= limit)
+        .ok_or_else(|| {
+            format!("declares {declared} uncompressed bytes, more than the {limit} allowed")
+        })?;
+    let bytes: Cow<'a, [u8]> = match header.compression.as_str() {
+        "" => Cow::Borrowed(data),
+        "zstd" => {
+            let dec =
+                zstd::stream::read::Decoder::with_buffer(data).map_err(|e| format!("zstd: {e}"))?;
+            Cow::Owned(read_bounded(dec, declared_len).map_err(|e| format!("zstd: {e}"))?)
+        }
+        "lz4" => {
+            let dec = lz4::Decoder::new(data).map_err(|e| format!("lz4: {e}"))?;
+            Cow::Owned(read_bounded(dec, declared_len).map_err(|e| format!("lz4: {e}"))?)
+        }
+        other => return Err(format!("unsupported compression {other:?}")),
+    };
+    if bytes.len() > declared_len {
+        return Err(format!(
+            "its header declares {declared} uncompressed bytes, it decompresses to more"
+        ));
+    }
+    if bytes.len() < declared_len {
+        return Err(format!(
+            "its header declares {declared} uncompressed bytes, it holds {}",
+            bytes.len()
+        ));
+    }
+    if header.uncompressed_crc != 0 {
+        let calculated = crc32fast::hash(&bytes);
+        if calculated != header.uncompressed_crc {
+            return Err(format!(
+                "CRC mismatch (saved {:#010x}, calculated {calculated:#010x})",
+                header.uncompressed_crc
+            ));
+        }
+    }
+    Ok(bytes)
+}
+
+/// Reads at most `declared + 1` bytes, so a chunk that decompresses to more than it declares
+/// is seen without decompressing all of it.
+fn read_bounded(r: impl Read, declared: usize) -> std::io::Result<Vec<u8>> {
+    let mut out = Vec::with_capacity(declared.min(64 << 20));
+    r.take(declared as u64 + 1).read_to_end(&mut out)?;
+    Ok(out)
+}
+
+/// Splits a chunk's bytes into records; every record must fit and parse.
+pub(crate) fn parse(bytes: &[u8]) -> Result<OpenChunk<'_>, String> {
+    let mut records = Vec::new();
+    let mut rest = bytes;
+    while !rest.is_empty() {
+        if rest.len() < OPCODE_LEN {
+            return Err(format!("{} stray bytes after its last record", rest.len()));
+        }
+        let opcode = rest[0];
+        let mut len_le = [0u8; 8];
+        len_le.copy_from_slice(&rest[1..OPCODE_LEN]);
+        let len = u64::from_le_bytes(len_le);
+        let body_end = usize::try_from(len)
+            .ok()
+            .and_then(|l| l.checked_add(OPCODE_LEN))
+            .filter(|&e| e <= rest.len())
+            .ok_or_else(|| format!("a record (opcode {opcode:#04x}) of {len} bytes overruns it"))?;
+        let record = mcap::parse_record(opcode, &rest[OPCODE_LEN..body_end])
+            .map_err(|e| format!("bad record (opcode {opcode:#04x}): {e}"))?;
+        records.push(record);
+        rest = &rest[body_end..];
+    }
+    Ok(OpenChunk { records })
+}

@@ -1,0 +1,246 @@
+//! Damaged recordings are detected and reported, never read silently: a flipped bit in a
+//! chunk, a chunk whose uncompressed_size was zeroed, a damaged attachment. And a recording
+//! whose time goes backwards (a plant restarted under a running recorder) replays as runs,
+//! ends, and a stop request always ends it (README, "Reliability").
+mod common;
+mod mcap_util;
+
+use std::time::{Duration, Instant};
+
+use common::{bin, spawn, text, wait_output};
+use levsim::record::info::summarize;
+use levsim::record::reader::read_recording;
+
+const TICKS: u64 = 3000;
+
+/// A recording of TICKS ticks in ~8 KiB chunks, and its bytes.
+fn recording(d: &std::path::Path) -> (std::path::PathBuf, Vec<u8>) {
+    let path = d.join("good.mcap");
+    mcap_util::plain(&path, TICKS, 8192);
+    let bytes = std::fs::read(&path).expect("read");
+    (path, bytes)
+}
+
+/// What every damaged file must give: the damage named by `info` (library and CLI), never
+/// "complete"; the lost messages counted; the reader skipping exactly them; plot warning.
+fn assert_reported(d: &std::path::Path, bad: &std::path::Path, reason: &str) {
+    let info = summarize(bad).expect("summarize");
+    assert!(!info.is_complete());
+    assert_eq!(info.damaged.len(), 1, "{:?}", info.damaged);
+    assert!(
+        info.damaged[0].reason.contains(reason),
+        "{:?}",
+        info.damaged
+    );
+    let lost_zeta = info.damaged[0].lost.get("/zeta").copied().unwrap_or(0);
+    assert!(lost_zeta > 0, "{:?}", info.damaged);
+    assert_eq!(info.topics["/zeta"].messages + lost_zeta, TICKS);
+    let shown = info.to_string();
+    assert!(shown.contains("DAMAGED"), "{shown}");
+    assert!(!shown.contains("complete"), "{shown}");
+
+    let rec = read_recording(bad).expect("read");
+    assert_eq!(rec.damaged.len(), 1);
+    assert_eq!(rec.zeta.len() as u64 + lost_zeta, TICKS);
+    assert_eq!(rec.messages_lost(), info.messages_lost());
+    let notice = rec.damage_notice().expect("notice");
+    assert!(notice.contains("skipped 1 damaged chunk"), "{notice}");
+
+    let out = bin("levsim")
+        .arg("info")
+        .arg(bad)
+        .output()
+        .expect("levsim info");
+    assert!(out.status.success());
+    let stdout = text(&out.stdout);
+    assert!(
+        stdout.contains("DAMAGED") && !stdout.contains("complete"),
+        "{stdout}"
+    );
+
+    let png = d.join("bad.png");
+    let out = bin("levsim")
+        .args(["plot", "-o"])
+        .arg(&png)
+        .arg(bad)
+        .output()
+        .expect("levsim plot");
+    let stderr = text(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let warning: Vec<&str> = stderr.lines().filter(|l| l.contains("damaged")).collect();
+    assert_eq!(warning.len(), 1, "{stderr}");
+    assert!(warning[0].contains("warning"), "{stderr}");
+}
+
+#[test]
+fn a_flipped_bit_in_a_chunk_is_reported_and_its_messages_skipped() {
+    let d = mcap_util::dir("bitflip");
+    let (good, mut bytes) = recording(&d);
+    assert!(summarize(&good).expect("good").is_complete());
+    let chunks = mcap_util::chunks(&bytes);
+    assert!(chunks.len() >= 4, "{} chunks", chunks.len());
+    let c = chunks[2];
+    let at = c.records + (c.body + c.len - c.records) / 2;
+    bytes[at] ^= 0x10;
+    let bad = d.join("bitflip.mcap");
+    std::fs::write(&bad, &bytes).expect("write");
+    // zstd may notice the flip itself; otherwise the CRC does
+    let info = summarize(&bad).expect("summarize");
+    let reason = &info.damaged.first().expect("damaged").reason;
+    let expected = if reason.contains("zstd") {
+        "zstd"
+    } else {
+        "CRC mismatch"
+    };
+    assert_reported(&d, &bad, expected);
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn a_chunk_declaring_zero_uncompressed_bytes_is_damaged() {
+    let d = mcap_util::dir("zerosize");
+    let (_, mut bytes) = recording(&d);
+    let c = mcap_util::chunks(&bytes)[1];
+    bytes[c.body + 16..c.body + 24].copy_from_slice(&0u64.to_le_bytes());
+    let bad = d.join("zero.mcap");
+    std::fs::write(&bad, &bytes).expect("write");
+    assert_reported(&d, &bad, "declares 0");
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn a_damaged_attachment_is_reported_not_used() {
+    let d = mcap_util::dir("attach");
+    let (_, mut bytes) = recording(&d);
+    let needle = b"radius_m = 41e-3";
+    let at = bytes
+        .windows(needle.len())
+        .position(|w| w == needle)
+        .expect("attachment text");
+    bytes[at + 11] = b'9'; // 41e-3 → 91e-3
+    let bad = d.join("attach.mcap");
+    std::fs::write(&bad, &bytes).expect("write");
+    let rec = read_recording(&bad).expect("read");
+    assert!(rec.attachment("plant-config.toml").is_none());
+    assert_eq!(rec.damaged.len(), 1);
+    assert!(
+        rec.damaged[0].what.contains("attachment"),
+        "{:?}",
+        rec.damaged
+    );
+    assert!(
+        rec.damaged[0].reason.to_lowercase().contains("crc"),
+        "{:?}",
+        rec.damaged
+    );
+    assert_eq!(rec.zeta.len() as u64, TICKS);
+    assert!(!summarize(&bad).expect("info").is_complete());
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+/// A recorder that started at tick 500 of a run kept recording when the plant restarted:
+/// seq and t_ns go back to 0 after 1000 ticks.
+fn restarted(path: &std::path::Path, first_run: u64, second_run: u64) {
+    mcap_util::write(
+        path,
+        first_run + second_run,
+        8192,
+        |k| {
+            if k < first_run {
+                k + 500
+            } else {
+                k - first_run
+            }
+        },
+        |k| {
+            let s = if k < first_run {
+                k + 500
+            } else {
+                k - first_run
+            };
+            s * 200_000
+        },
+        |k| k as f64 * 1e-4,
+    );
+}
+
+#[test]
+fn backwards_time_replays_as_runs_at_speed_2_and_ends() {
+    let _g = common::serial();
+    let d = mcap_util::dir("backwards");
+    let f = d.join("restarted.mcap");
+    restarted(&f, 1000, 1000);
+    let info = summarize(&f).expect("info");
+    assert!(info.is_complete(), "{info}");
+    let inst = common::instance("backwards");
+    let t0 = Instant::now();
+    let child = spawn(
+        "levsim-replay",
+        &[
+            f.to_str().expect("utf-8"),
+            "--publish",
+            "--speed",
+            "2",
+            "--instance",
+            &inst,
+        ],
+    );
+    let out = wait_output(child, Duration::from_secs(30));
+    let (stdout, stderr) = (text(&out.stdout), text(&out.stderr));
+    assert!(out.status.success(), "{stderr}");
+    // 2 × 1000 ticks of 200 µs at speed 2: about 0.2 s
+    assert!(t0.elapsed() < Duration::from_secs(20));
+    assert!(stderr.contains("replaying 2 runs"), "{stderr}");
+    let lines: Vec<&str> = stdout
+        .lines()
+        .filter(|l| l.starts_with("republished 1000 ζ"))
+        .collect();
+    assert_eq!(lines.len(), 2, "{stdout}");
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn sigterm_ends_a_replay_paused_on_a_huge_time_jump() {
+    let _g = common::serial();
+    let d = mcap_util::dir("jump");
+    let f = d.join("jump.mcap");
+    // the third sample is 10⁹ s after the second: the pacing sleep would last 16 years
+    mcap_util::write(
+        &f,
+        10,
+        8192,
+        |k| k,
+        |k| {
+            if k < 2 {
+                k * 200_000
+            } else {
+                1_000_000_000_000_000_000 + k
+            }
+        },
+        |_| 0.0,
+    );
+    let inst = common::instance("jump");
+    let child = spawn(
+        "levsim-replay",
+        &[
+            f.to_str().expect("utf-8"),
+            "--publish",
+            "--speed",
+            "2",
+            "--instance",
+            &inst,
+        ],
+    );
+    std::thread::sleep(Duration::from_millis(1500));
+    common::signal(&child, libc::SIGTERM);
+    let t0 = Instant::now();
+    let out = wait_output(child, Duration::from_secs(10));
+    assert!(t0.elapsed() < Duration::from_secs(5));
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stdout).contains("republished 2 ζ"),
+        "{}",
+        text(&out.stdout)
+    );
+    let _ = std::fs::remove_dir_all(&d);
+}
