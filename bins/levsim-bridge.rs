@@ -23,7 +23,7 @@ struct Args {
     #[arg(long)]
     persist: bool,
     /// Print counts and UDP RTT on stderr every this many seconds (0: only at the end).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, value_parser = levsim::cli::seconds(levsim::cli::MAX_WAIT_S))]
     report: f64,
     /// Print the end-of-run summary as JSON on stdout.
     #[arg(long)]
@@ -33,15 +33,11 @@ struct Args {
 }
 
 fn main() {
-    let a = Args::parse();
+    let a: Args = levsim::cli::parse_or_exit("levsim-bridge", std::env::args());
     let stop = levsim::runtime::stop_on_signal().unwrap_or_else(|e| {
         eprintln!("levsim-bridge: {e}");
         std::process::exit(2);
     });
-    if !(a.report.is_finite() && a.report >= 0.0) {
-        eprintln!("levsim-bridge: --report must be a number of seconds ≥ 0");
-        std::process::exit(2);
-    }
     let opts = BridgeOptions {
         instance: a.instance,
         bind: a.bind,

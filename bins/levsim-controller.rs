@@ -1,6 +1,7 @@
 //! `levsim-controller`: the paper's reference controller as an independent process.
 use clap::Parser;
 use levsim::bridge::udp_transport::udp_transport;
+use levsim::cli::{positive_seconds, u64_in, MAX_WAIT_S};
 use levsim::control::config::ControllerConfig;
 use levsim::control::feedthrough::FirTaps;
 use levsim::control::reference::ReferenceController;
@@ -33,9 +34,9 @@ struct Args {
     #[arg(long)]
     persist: bool,
     /// Report a silent plant after this many seconds.
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, value_parser = positive_seconds(MAX_WAIT_S))]
     watchdog: f64,
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = 10, value_parser = u64_in(0, 1_000_000, "number of µs"))]
     spin_us: u64,
     /// SCHED_FIFO priority asked for (best effort; it only sleeps and spins briefly).
     #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(i32).range(1..=99))]
@@ -68,11 +69,12 @@ fn main() {
 
 /// The whole program for an argument vector (also run as `levsim __controller`).
 pub fn cli_main(argv: Vec<String>) {
-    let a = Args::parse_from(argv);
+    let a: Args = levsim::cli::parse_or_exit("levsim-controller", argv);
     let stop = levsim::runtime::stop_on_signal().unwrap_or_else(|e| fail(e));
     let cfg = ControllerConfig::load(a.config.as_deref()).unwrap_or_else(|e| fail(e));
     let params = Params::load(a.plant_config.as_deref()).unwrap_or_else(|e| fail(e));
     let sys = CoupledSystem::new(&params).unwrap_or_else(|e| fail(e));
+    cfg.check_sampling(sys.ts).unwrap_or_else(|e| fail(e));
     let (trim, model_taps) = controller_setup(&sys, cfg.feedthrough.model_taps);
     let fir_path = a
         .fir

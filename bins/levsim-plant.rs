@@ -1,6 +1,7 @@
 //! `levsim-plant`: the plant process. Streams ζ1–ζ6 and truth at 5 kHz over iceoryx2 and
 //! integrates the model with the commands it receives.
 use clap::Parser;
+use levsim::cli::{positive_seconds, seconds, u64_in, MAX_RUN_S, MAX_WAIT_S};
 use levsim::engine::{EngineKind, Initial};
 use levsim::ipc::clock::RtRequest;
 use levsim::model::params::Params;
@@ -26,35 +27,36 @@ struct Args {
     #[arg(long)]
     lockstep: bool,
     /// Run length in seconds of simulated time (default: until Ctrl-C).
-    #[arg(long)]
+    #[arg(long, value_parser = positive_seconds(MAX_RUN_S))]
     duration: Option<f64>,
     /// Initial offsets from equilibrium, e.g. `z=2e-6,phi=1e-5` (m, rad).
     #[arg(long, default_value = "")]
     initial: Initial,
     /// Command deadline after each tick (µs); later commands count as missed.
-    #[arg(long, default_value_t = 150)]
+    /// At most the sample period.
+    #[arg(long, default_value_t = 150, value_parser = u64_in(1, 1_000_000, "number of µs"))]
     deadline_us: u64,
     #[arg(long, value_enum, default_value = "hold")]
     on_missing: MissingPolicy,
     #[arg(long, value_enum, default_value = "skip")]
     overrun: OverrunPolicy,
     /// Lockstep: fail when no command arrives for this long (s).
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = 10.0, value_parser = positive_seconds(MAX_WAIT_S))]
     liveness_timeout: f64,
     /// Real time: wait this long for a controller before starting anyway (s).
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = 10.0, value_parser = seconds(MAX_WAIT_S))]
     wait_controller: f64,
     /// Do not start before this many ζ subscribers are connected (e.g. 2 with a recorder).
-    #[arg(long, default_value_t = 1)]
-    min_subscribers: usize,
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(0..=8))]
+    min_subscribers: u64,
     /// Lockstep: stay at most 256 ticks ahead of a recorder (no sample lost to it).
     #[arg(long)]
     wait_recorder: bool,
     /// Spin tail before each tick (µs).
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = 10, value_parser = u64_in(0, 1_000_000, "number of µs"))]
     spin_us: u64,
     /// Spin while awaiting the command, before sleeping in 10 µs steps (µs).
-    #[arg(long, default_value_t = 30)]
+    #[arg(long, default_value_t = 30, value_parser = u64_in(0, 1_000_000, "number of µs"))]
     command_spin_us: u64,
     /// SCHED_FIFO priority asked for in real time (best effort; the plant says what it got).
     #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(i32).range(1..=99))]
@@ -78,15 +80,11 @@ fn main() {
 
 /// The whole program for an argument vector (also run as `levsim __plant`).
 pub fn cli_main(argv: Vec<String>) {
-    let a = Args::parse_from(argv);
+    let a: Args = levsim::cli::parse_or_exit("levsim-plant", argv);
     let stop = levsim::runtime::stop_on_signal().unwrap_or_else(|e| {
         eprintln!("levsim-plant: {e}");
         std::process::exit(2);
     });
-    if a.duration.is_some_and(|d| !(d.is_finite() && d > 0.0)) {
-        eprintln!("levsim-plant: --duration must be a positive number of seconds");
-        std::process::exit(2);
-    }
     let params = match Params::load(a.config.as_deref()) {
         Ok(p) => p,
         Err(e) => {
@@ -94,6 +92,20 @@ pub fn cli_main(argv: Vec<String>) {
             std::process::exit(2);
         }
     };
+    // The deadline and the spins are times inside one sample period.
+    let period_us = (params.ts_s() * 1e6).floor() as u64;
+    for (flag, v) in [
+        ("--deadline-us", a.deadline_us),
+        ("--spin-us", a.spin_us),
+        ("--command-spin-us", a.command_spin_us),
+    ] {
+        if v > period_us {
+            eprintln!(
+                "levsim-plant: {flag} {v} is longer than the sample period: at most {period_us} µs"
+            );
+            std::process::exit(2);
+        }
+    }
     let opts = PlantOptions {
         instance: a.instance,
         engine: a.engine,
@@ -105,7 +117,7 @@ pub fn cli_main(argv: Vec<String>) {
         overrun: a.overrun,
         liveness_timeout_s: a.liveness_timeout,
         wait_controller_s: a.wait_controller,
-        min_subscribers: a.min_subscribers,
+        min_subscribers: a.min_subscribers as usize,
         spin_us: a.spin_us,
         command_spin_us: a.command_spin_us,
         wait_recorder: a.wait_recorder,

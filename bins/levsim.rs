@@ -40,7 +40,7 @@ struct RunArgs {
     #[arg(long)]
     lockstep: bool,
     /// Simulated seconds (the paper's experiment: 6 s).
-    #[arg(long, default_value_t = 6.0)]
+    #[arg(long, default_value_t = 6.0, value_parser = levsim::cli::positive_seconds(levsim::cli::MAX_RUN_S))]
     duration: f64,
     /// Recording file (default: recordings/run-<timestamp>.mcap).
     #[arg(long, value_name = "FILE")]
@@ -76,13 +76,13 @@ struct IdentifyArgs {
     #[arg(long, value_enum, default_value = "carrier")]
     engine: levsim::engine::EngineKind,
     /// Number of FIR taps.
-    #[arg(long, default_value_t = 40)]
-    taps: usize,
+    #[arg(long, default_value_t = 40, value_parser = levsim::cli::u64_in(1, 10_000, "number of taps"))]
+    taps: u64,
     /// PRBS samples.
-    #[arg(long, default_value_t = 8000)]
-    samples: usize,
+    #[arg(long, default_value_t = 8000, value_parser = levsim::cli::u64_in(5, 10_000_000, "number of samples"))]
+    samples: u64,
     /// PRBS amplitude (V).
-    #[arg(long, default_value_t = 0.05)]
+    #[arg(long, default_value_t = 0.05, value_parser = levsim::cli::f64_in(0.0, true, 1.0, "number of volts"))]
     amplitude: f64,
     /// Where to write the taps (JSON, loaded by `levsim-controller --fir`).
     #[arg(long, short, default_value = "fir.json")]
@@ -97,13 +97,13 @@ struct BenchArgs {
     #[arg(long, default_value = "levsim-bench")]
     instance: String,
     /// Ticks of each real-time run (5000 = 1 s).
-    #[arg(long, default_value_t = 50_000)]
+    #[arg(long, default_value_t = 50_000, value_parser = levsim::cli::u64_in(1, 1_000_000_000, "number of ticks"))]
     ticks: u64,
     /// Ticks of the lockstep runs.
-    #[arg(long, default_value_t = 50_000)]
+    #[arg(long, default_value_t = 50_000, value_parser = levsim::cli::u64_in(1, 1_000_000_000, "number of ticks"))]
     lockstep_ticks: u64,
     /// Engine steps timed (the nonlinear engines use a quarter).
-    #[arg(long, default_value_t = 20_000)]
+    #[arg(long, default_value_t = 20_000, value_parser = levsim::cli::u64_in(1, 1_000_000_000, "number of steps"))]
     engine_steps: u64,
     /// Also run with a CPU-bound process on the other core.
     #[arg(long)]
@@ -162,6 +162,7 @@ fn model(args: &ModelArgs) -> Result<()> {
     let params = Params::load(args.config.as_deref())?;
     let ctrl = levsim::control::config::ControllerConfig::load(args.controller_config.as_deref())?;
     let sys = CoupledSystem::new(&params)?;
+    ctrl.check_sampling(sys.ts)?;
     let a = analysis::analyse(&sys, &ctrl.loops, !args.no_gain_intervals);
     if let Some(path) = &args.export {
         let doc = report::export(&a, &sys);
@@ -236,9 +237,6 @@ fn timestamp() -> String {
 
 fn run(a: &RunArgs) -> Result<()> {
     let stop = levsim::runtime::stop_on_signal().map_err(anyhow::Error::msg)?;
-    if !(a.duration.is_finite() && a.duration > 0.0) {
-        anyhow::bail!("--duration must be a positive number of seconds");
-    }
     a.initial
         .parse::<levsim::engine::Initial>()
         .map_err(anyhow::Error::msg)?;
@@ -280,15 +278,12 @@ fn identify(a: &IdentifyArgs) -> Result<()> {
             a.taps
         );
     }
-    if !(a.amplitude.is_finite() && a.amplitude > 0.0 && a.amplitude < 1.0) {
-        anyhow::bail!("--amplitude must be between 0 and 1 V");
-    }
     let params = levsim::model::params::Params::load(a.config.as_deref())?;
     let sys = levsim::model::system::CoupledSystem::new(&params)?;
     let opts = IdentifyOptions {
         engine: a.engine,
-        taps: a.taps,
-        samples: a.samples,
+        taps: a.taps as usize,
+        samples: a.samples as usize,
         amplitude_v: a.amplitude,
         ..Default::default()
     };
@@ -371,7 +366,7 @@ fn main() {
         ),
         _ => {}
     }
-    let cli = Cli::parse();
+    let cli: Cli = levsim::cli::parse_or_exit("levsim", argv);
     let result = match &cli.command {
         Command::Run(a) => run(a),
         Command::Model(a) => model(a),

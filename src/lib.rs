@@ -4,6 +4,7 @@
 #![allow(clippy::needless_range_loop)]
 pub mod bridge;
 pub mod cli;
+pub mod config_text;
 pub mod control;
 pub mod engine;
 pub mod faults;

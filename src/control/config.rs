@@ -138,7 +138,7 @@ impl Disturbance {
     }
 }
 
-fn channel_index(name: &str) -> Option<usize> {
+pub(crate) fn channel_index(name: &str) -> Option<usize> {
     match name {
         "z" => Some(0),
         "phi" => Some(1),
@@ -232,7 +232,7 @@ impl ControllerConfig {
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ConfigError> {
         let c: ControllerConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
             path: origin.into(),
-            message: e.message().to_string(),
+            message: crate::config_text::describe(&e, text),
         })?;
         c.validate()?;
         Ok(c)
@@ -249,63 +249,6 @@ impl ControllerConfig {
                 Self::from_toml_str(&text, &p.display().to_string())
             }
         }
-    }
-
-    pub fn validate(&self) -> Result<(), ConfigError> {
-        let inv = |field: &str, reason: String| ConfigError::Invalid {
-            field: field.into(),
-            reason,
-        };
-        for (name, tf) in [
-            ("loops.g_z", &self.loops.g_z),
-            ("loops.g_phi", &self.loops.g_phi),
-            ("loops.g_theta", &self.loops.g_theta),
-        ] {
-            tf.validate(name).map_err(|e| inv(name, e.to_string()))?;
-        }
-        for (name, v) in [
-            ("loops.g_x", self.loops.g_x),
-            ("loops.g_y", self.loops.g_y),
-            ("references.r_z_v", self.references.r_z_v),
-            ("references.r_x_v", self.references.r_x_v),
-            ("references.r_y_v", self.references.r_y_v),
-            ("disturbance.amplitude_v", self.disturbance.amplitude_v),
-        ] {
-            if !v.is_finite() {
-                return Err(inv(name, "must be finite".into()));
-            }
-        }
-        let lo = &self.liftoff;
-        if !(lo.ramp_s.is_finite() && lo.ramp_s > 0.0) {
-            return Err(inv("liftoff.ramp_s", "must be > 0".into()));
-        }
-        if !(lo.delay_s.is_finite() && lo.delay_s >= 0.0) {
-            return Err(inv("liftoff.delay_s", "must be ≥ 0".into()));
-        }
-        if !(self.dac_limit_v.is_finite() && self.dac_limit_v > 0.0) {
-            return Err(inv("dac_limit_v", "must be positive".into()));
-        }
-        if !(self.disturbance.width_s.is_finite() && self.disturbance.width_s >= 0.0) {
-            return Err(inv("disturbance.width_s", "must be ≥ 0".into()));
-        }
-        if self.disturbance.start_s.len() != self.disturbance.channel.len() {
-            return Err(inv(
-                "disturbance.channel",
-                "needs one channel per start time".into(),
-            ));
-        }
-        if let Some(bad) = self
-            .disturbance
-            .channel
-            .iter()
-            .find(|c| channel_index(c).is_none())
-        {
-            return Err(inv(
-                "disturbance.channel",
-                format!("unknown channel {bad:?} (z, phi, theta)"),
-            ));
-        }
-        Ok(())
     }
 }
 

@@ -29,7 +29,16 @@ pub enum LtiError {
     Improper(String),
     #[error("{0}: a coefficient is not finite")]
     NotFinite(String),
+    #[error("{0}: a numerator is empty (write [0.0] for a zero factor)")]
+    EmptyNumerator(String),
+    #[error("{0}: the order is {1}; at most {MAX_ORDER} is supported")]
+    TooLarge(String, usize),
+    #[error("{0}: a pole at s = 2/ts = {1} rad/s makes the Tustin map singular (I − A·ts/2 has no inverse); move the pole or change ts")]
+    TustinSingular(String, f64),
 }
+
+/// Largest total order (sum of the factors' denominator degrees) of a transfer function.
+pub const MAX_ORDER: usize = 64;
 
 fn poly_mul(a: &[f64], b: &[f64]) -> Vec<f64> {
     let mut r = vec![0.0; a.len() + b.len() - 1];
@@ -70,7 +79,18 @@ impl TransferFunction {
         if !self.gain.is_finite() {
             return Err(LtiError::NotFinite(name.into()));
         }
+        let order: usize = self
+            .factors
+            .iter()
+            .map(|f| f.den.len().max(f.num.len()).saturating_sub(1))
+            .fold(0, usize::saturating_add);
+        if order > MAX_ORDER {
+            return Err(LtiError::TooLarge(name.into(), order));
+        }
         for f in &self.factors {
+            if f.num.is_empty() {
+                return Err(LtiError::EmptyNumerator(name.into()));
+            }
             if f.num.iter().chain(&f.den).any(|c| !c.is_finite()) {
                 return Err(LtiError::NotFinite(name.into()));
             }
@@ -136,13 +156,30 @@ pub struct ContinuousSs {
 }
 
 impl ContinuousSs {
+    /// Whether the Tustin map at period ts exists: I − A·ts/2 is invertible, i.e. no pole
+    /// sits at s = 2/ts. `name` goes into the error.
+    pub fn check_tustin(&self, ts: f64, name: &str) -> Result<(), LtiError> {
+        let n = self.a.nrows();
+        let i = DMatrix::<f64>::identity(n, n);
+        match (&i - &self.a * (ts / 2.0)).try_inverse() {
+            // a pole within ~1e-12 (relative) of 2/ts counts as on it: the map's gain there
+            // would exceed 1e12
+            Some(m) if m.iter().all(|v| v.is_finite() && v.abs() <= 1e12) => Ok(()),
+            _ => Err(LtiError::TustinSingular(name.into(), 2.0 / ts)),
+        }
+    }
+
     /// Tustin (bilinear) discretization with period ts, s = (2/ts)(z − 1)/(z + 1).
+    ///
+    /// With a pole at s = 2/ts the map does not exist; [`Self::check_tustin`] (run at load by
+    /// `ControllerConfig::check_sampling`) reports that, and here the matrices are NaN so the
+    /// controller can never run on a silently replaced map.
     pub fn tustin(&self, ts: f64) -> DiscreteSs {
         let n = self.a.nrows();
         let i = DMatrix::<f64>::identity(n, n);
         let m = (&i - &self.a * (ts / 2.0))
             .try_inverse()
-            .unwrap_or_else(|| i.clone());
+            .unwrap_or_else(|| DMatrix::from_element(n, n, f64::NAN));
         let a = &m * (&i + &self.a * (ts / 2.0));
         let b = &m * &self.b * ts;
         let c = &self.c * &m;
@@ -270,6 +307,45 @@ mod tests {
             y = d.step(1.0);
         }
         assert!((y - 4.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn empty_numerators_huge_orders_and_a_pole_at_2_over_ts_are_errors() {
+        let empty = TransferFunction {
+            gain: 1.0,
+            factors: vec![Factor {
+                num: vec![],
+                den: vec![1.0],
+            }],
+        };
+        assert_eq!(
+            empty.validate("g"),
+            Err(LtiError::EmptyNumerator("g".into()))
+        );
+        let huge = TransferFunction {
+            gain: 1.0,
+            factors: vec![Factor {
+                num: vec![1.0],
+                den: vec![1.0; 100],
+            }],
+        };
+        assert_eq!(huge.validate("g"), Err(LtiError::TooLarge("g".into(), 99)));
+        let ts = 200e-6;
+        let on_pole = TransferFunction {
+            gain: 1.0,
+            factors: vec![Factor {
+                num: vec![1.0],
+                den: vec![1.0, -2.0 / ts],
+            }],
+        };
+        on_pole.validate("g").expect("valid as a transfer function");
+        let ss = on_pole.state_space();
+        assert!(matches!(
+            ss.check_tustin(ts, "g"),
+            Err(LtiError::TustinSingular(..))
+        ));
+        assert!(ss.tustin(ts).step(1.0).is_nan());
+        tilt().state_space().check_tustin(ts, "g").expect("regular");
     }
 
     #[test]

@@ -6,3 +6,4 @@ pub mod feedthrough;
 pub mod identify;
 pub mod lti;
 pub mod reference;
+pub mod validate;

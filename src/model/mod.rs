@@ -9,3 +9,4 @@ pub mod params;
 pub mod report;
 pub mod setup;
 pub mod system;
+pub mod validate;

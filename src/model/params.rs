@@ -1,8 +1,8 @@
 //! Every physical parameter of the plant, with the defaults of MODEL-SPEC.md.
 //!
 //! One serde tree; a TOML file overrides any subset (`levsim model --config FILE`).
-//! Unknown keys are rejected, and [`Params::validate`] rejects unphysical values with a
-//! message naming the field.
+//! Unknown keys are rejected, and [`Params::validate`] (in [`super::validate`]) rejects
+//! unphysical values with a message naming the field.
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -20,7 +20,7 @@ pub enum ParamError {
     Invalid {
         field: &'static str,
         value: f64,
-        reason: &'static str,
+        reason: std::borrow::Cow<'static, str>,
     },
 }
 
@@ -207,36 +207,12 @@ pub struct Params {
     pub faults: Vec<crate::faults::FaultSpec>,
 }
 
-fn positive(field: &'static str, value: f64) -> Result<(), ParamError> {
-    if value.is_finite() && value > 0.0 {
-        Ok(())
-    } else {
-        Err(ParamError::Invalid {
-            field,
-            value,
-            reason: "must be a positive finite number",
-        })
-    }
-}
-
-fn coupling(field: &'static str, value: f64) -> Result<(), ParamError> {
-    if value.is_finite() && value > 0.0 && value < 1.0 {
-        Ok(())
-    } else {
-        Err(ParamError::Invalid {
-            field,
-            value,
-            reason: "a coupling coefficient must lie strictly between 0 and 1",
-        })
-    }
-}
-
 impl Params {
     /// Parse a TOML text (every key optional, unknown keys rejected) and validate it.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ParamError> {
         let params: Params = toml::from_str(text).map_err(|e| ParamError::Parse {
             path: origin.to_string(),
-            message: e.message().to_string(),
+            message: crate::config_text::describe(&e, text),
         })?;
         params.validate()?;
         Ok(params)
@@ -257,97 +233,6 @@ impl Params {
             Some(p) => Self::from_file(p),
             None => Ok(Self::default()),
         }
-    }
-
-    /// Reject unphysical values, naming the field.
-    pub fn validate(&self) -> Result<(), ParamError> {
-        let d = &self.disk;
-        positive("disk.radius_m", d.radius_m)?;
-        positive("disk.thickness_m", d.thickness_m)?;
-        positive("disk.density_kg_m3", d.density_kg_m3)?;
-        positive("disk.gravity_m_s2", d.gravity_m_s2)?;
-        let e = &self.electrodes;
-        positive("electrodes.gap_m", e.gap_m)?;
-        positive("electrodes.c_null_f", e.c_null_f)?;
-        positive("electrodes.r0_m", e.r0_m)?;
-        positive("electrodes.primary_area_m2", e.primary_area_m2)?;
-        positive("electrodes.lateral_width_m", e.lateral_width_m)?;
-        positive("electrodes.lateral_overlap_m", e.lateral_overlap_m)?;
-        positive("electrodes.damping_z_n_s_m", e.damping_z_n_s_m)?;
-        positive("electrodes.damping_tilt_n_m_s", e.damping_tilt_n_m_s)?;
-        if e.r0_m >= d.radius_m {
-            return Err(ParamError::Invalid {
-                field: "electrodes.r0_m",
-                value: e.r0_m,
-                reason: "the electrode centroids must lie inside the disk radius",
-            });
-        }
-        let t = &self.transformers;
-        positive("transformers.l_half_h", t.l_half_h)?;
-        coupling("transformers.k_halves", t.k_halves)?;
-        coupling("transformers.k_secondary", t.k_secondary)?;
-        positive("transformers.turns_ratio", t.turns_ratio)?;
-        positive("transformers.r_half_ohm", t.r_half_ohm)?;
-        positive("transformers.r_secondary_ohm", t.r_secondary_ohm)?;
-        positive("transformers.r_control_ohm", t.r_control_ohm)?;
-        positive("transformers.l_coupling_h", t.l_coupling_h)?;
-        coupling("transformers.k_coupling", t.k_coupling)?;
-        positive("transformers.r_coupling_ohm", t.r_coupling_ohm)?;
-        positive("transformers.center_tap_primary_a", t.center_tap_primary_a)?;
-        positive("transformers.center_tap_lateral_a", t.center_tap_lateral_a)?;
-        positive("transformers.carrier_hz", t.carrier_hz)?;
-        let s = &self.signal_chain;
-        positive("signal_chain.smoothing_corner_hz", s.smoothing_corner_hz)?;
-        positive("signal_chain.anti_alias_corner_hz", s.anti_alias_corner_hz)?;
-        positive(
-            "signal_chain.carrier_periods_per_sample",
-            s.carrier_periods_per_sample as f64,
-        )?;
-        positive(
-            "signal_chain.sense_scale_primary_m_per_v",
-            s.sense_scale_primary_m_per_v,
-        )?;
-        positive(
-            "signal_chain.sense_scale_lateral_m_per_v",
-            s.sense_scale_lateral_m_per_v,
-        )?;
-        let n = &self.numerics;
-        for (field, v, min) in [
-            (
-                "numerics.magnus_steps_per_carrier",
-                n.magnus_steps_per_carrier,
-                8,
-            ),
-            (
-                "numerics.carrier_engine_steps_per_carrier",
-                n.carrier_engine_steps_per_carrier,
-                4,
-            ),
-            (
-                "numerics.averaged_engine_steps_per_sample",
-                n.averaged_engine_steps_per_sample,
-                1,
-            ),
-        ] {
-            if v < min {
-                return Err(ParamError::Invalid {
-                    field,
-                    value: v as f64,
-                    reason: "too few integration steps",
-                });
-            }
-        }
-        let named = |(field, value, reason)| ParamError::Invalid {
-            field,
-            value,
-            reason,
-        };
-        self.realism.validate().map_err(named)?;
-        self.contact.validate(e.gap_m).map_err(named)?;
-        for f in &self.faults {
-            f.validate().map_err(named)?;
-        }
-        Ok(())
     }
 
     /// Disk mass m (kg).

@@ -136,11 +136,23 @@ pub fn unwrap_deg(rad: &[f64]) -> Vec<f64> {
     out
 }
 
-/// (min, max) of the finite values, padded by `pad` of the span (or ±1 for a flat set).
+/// Largest axis end (absolute) [`range`] returns: values near ±f64::MAX (a stuck-at fault
+/// can record them) are clamped here, so the span and its padding stay finite and the axis
+/// can be drawn.
+pub const AXIS_LIMIT: f64 = 1e300;
+
+/// (min, max) of the finite values, clamped to ±[`AXIS_LIMIT`], padded by `pad` (at most 1)
+/// of the span (or ±1 for a flat set). Always finite with lo < hi.
 pub fn range(values: impl IntoIterator<Item = f64>, pad: f64) -> (f64, f64) {
+    let pad = if pad.is_finite() {
+        pad.clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     for v in values {
         if v.is_finite() {
+            let v = v.clamp(-AXIS_LIMIT, AXIS_LIMIT);
             lo = lo.min(v);
             hi = hi.max(v);
         }
@@ -280,6 +292,22 @@ pub fn clip_polyline(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn ranges_near_f64_max_are_finite() {
+        for vals in [
+            vec![f64::MAX, -f64::MAX],
+            vec![f64::MAX, f64::MAX],
+            vec![-f64::MAX, 0.0, f64::NAN, f64::INFINITY],
+        ] {
+            let (lo, hi) = range(vals.iter().copied(), 0.08);
+            assert!(
+                lo.is_finite() && hi.is_finite() && lo < hi,
+                "{vals:?}: {lo} {hi}"
+            );
+            assert!((hi - lo).is_finite(), "{vals:?}");
+        }
+    }
 
     #[test]
     fn clipping_cuts_at_the_border() {
