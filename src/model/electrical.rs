@@ -6,7 +6,7 @@
 //! currents. First-order state e = [x1, x2, x3, ẋ1, ẋ2, ẋ3, σ̇a, σ̇b] (C, A).
 //!
 //!   M_e Ẍ + D Ẋ + K(q) X = G_v v_c − k_c L_c e_c di_src/dt
-use super::params::Params;
+use super::params::{ParamError, Params};
 use nalgebra::{Complex, SMatrix, SVector};
 
 pub type Mat5 = SMatrix<f64, 5, 5>;
@@ -34,7 +34,8 @@ pub struct GroupCircuit {
 }
 
 impl GroupCircuit {
-    pub fn new(p: &Params) -> Self {
+    /// The circuit of `p`; an error if its inductance matrix M_e cannot be inverted.
+    pub fn new(p: &Params) -> Result<Self, ParamError> {
         let t = &p.transformers;
         let l1 = t.l_half_h;
         let ls = 4.0 * l1 / (t.turns_ratio * t.turns_ratio);
@@ -68,17 +69,29 @@ impl GroupCircuit {
             + ec * ec.transpose() * t.r_coupling_ohm;
         d[(3, 3)] += t.r_control_ohm;
         d[(4, 4)] += t.r_control_ohm;
+        // M_e is positive definite for couplings < 1 (model::validate checks the winding
+        // matrix by Cholesky); extreme ratios of the inductances can still make it singular
+        // in floating point.
         let m_inv = m_e
             .try_inverse()
-            .expect("M_e is positive definite for couplings < 1");
-        Self {
+            .filter(|m| m.iter().all(|v| v.is_finite()))
+            .ok_or_else(|| ParamError::Invalid {
+                field: "transformers.l_half_h",
+                value: t.l_half_h,
+                reason: format!(
+                    "with transformers.l_coupling_h = {} the circuit's inductance matrix M_e is singular",
+                    t.l_coupling_h
+                )
+                .into(),
+            })?;
+        Ok(Self {
             m_e,
             m_inv,
             d,
             mutual_coupling_h: t.k_coupling * t.l_coupling_h,
             r_control_ohm: t.r_control_ohm,
             omega0: p.omega0_rad_s(),
-        }
+        })
     }
 
     /// K(q) X: Tᵀ diag(S) T acting on the charges (V).

@@ -119,7 +119,7 @@ impl CoupledSystem {
         params.validate()?;
         let geo = Geometry::new(params);
         let mech = Mechanics::new(params);
-        let circuit = GroupCircuit::new(params);
+        let circuit = GroupCircuit::new(params)?;
         let setup = Setup::compute(params, &circuit, &geo, &mech);
         Ok(Self {
             params: params.clone(),

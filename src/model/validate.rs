@@ -25,15 +25,20 @@ fn invalid(field: &'static str, value: f64, reason: impl Into<Cow<'static, str>>
     }
 }
 
-/// `value` finite and in (0, hi].
+/// How far below its upper bound a positive value may go: 20 decades keeps every value a
+/// normal f64 whose products (e.g. L1·Ls) neither underflow nor overflow.
+const DECADES: f64 = 1e-20;
+
+/// `value` finite and in [hi·1e-20, hi].
 fn positive(field: &'static str, value: f64, hi: f64) -> Result<(), ParamError> {
-    if value.is_finite() && value > 0.0 && value <= hi {
+    let lo = hi * DECADES;
+    if value.is_finite() && value >= lo && value <= hi {
         Ok(())
     } else {
         Err(invalid(
             field,
             value,
-            format!("must be a finite number in (0, {hi:e}]"),
+            format!("must be a finite number in [{lo:e}, {hi:e}]"),
         ))
     }
 }
@@ -256,6 +261,8 @@ mod tests {
     fn huge_and_non_finite_values_are_named_at_load() {
         for (text, field) in [
             ("[disk]\nradius_m = 1e300", "disk.radius_m"),
+            // a denormal inductance made M_e singular and panicked (found by tests/properties.rs)
+            ("[transformers]\nl_half_h = 1e-320", "transformers.l_half_h"),
             ("[realism.adc]\nrange_v = 1e308", "realism.adc.range_v"),
             ("[realism.dac]\nrange_v = 1e308", "realism.dac.range_v"),
             (

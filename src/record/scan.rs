@@ -212,6 +212,13 @@ pub(crate) fn scan(
                         data: &data,
                     })?,
                     Record::DataEnd(_) => saw_data_end = true,
+                    // levsim writes none: a damaged opcode (a chunk whose opcode byte flipped
+                    // would otherwise vanish without a word)
+                    Record::Unknown { opcode, .. } => end.damaged.push(Damage {
+                        what: format!("a record with the unknown opcode {opcode:#04x}"),
+                        reason: "skipped".into(),
+                        lost: Default::default(),
+                    }),
                     _ => {}
                 }
             }
