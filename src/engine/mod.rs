@@ -101,8 +101,12 @@ impl std::str::FromStr for Initial {
                 .trim()
                 .parse()
                 .map_err(|_| format!("--initial: {key} = {value:?} is not a number"))?;
-            if !v.is_finite() {
-                return Err(format!("--initial: {key} must be finite"));
+            // offsets and rates of a disk in a 134 µm gap: 1 m (rad, per s) is far beyond any
+            // state the model can hold
+            if !(v.is_finite() && v.abs() <= 1.0) {
+                return Err(format!(
+                    "--initial: {key} = {value} must be a finite number in [-1, 1] (m, rad, m/s, rad/s)"
+                ));
             }
             let key = key.trim();
             let (name, rate) = match key.strip_prefix('d') {
@@ -164,5 +168,9 @@ mod tests {
             .unwrap_err()
             .contains("not a number"));
         assert!("z".parse::<Initial>().is_err());
+        for bad in ["z=1e300", "phi=nan", "dz=inf"] {
+            let e = bad.parse::<Initial>().unwrap_err();
+            assert!(e.contains("[-1, 1]"), "{bad}: {e}");
+        }
     }
 }
