@@ -13,7 +13,6 @@ use std::fmt::Debug;
 use std::marker::PhantomData;
 use std::time::{Duration, Instant};
 
-use iceoryx2::node::NodeView;
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
@@ -21,6 +20,8 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
+
+mod admission;
 
 use super::messages::{
     ActuatorCommand, ControllerTelemetry, EventRecord, PlantStatus, RecorderProgress, SensorSample,
@@ -136,8 +137,10 @@ pub trait Topic {
     fn settings() -> ServiceSettings;
 }
 
-/// ζ: [`SensorSample`], plant → controller, 5 kHz. Exactly one publisher (one plant, or
-/// one `levsim-replay --publish`/`--drive-controller` standing in for it).
+/// ζ: [`SensorSample`], plant → controller, 5 kHz. One levsim publisher at a time (one plant,
+/// or one `levsim-replay --publish`/`--drive-controller` standing in for it): the service
+/// keeps the contract's `max_publishers = 2`, so foreign clients that ask for it still open
+/// it, and [`Ipc::publisher`] refuses a second levsim plant itself.
 pub struct Zeta;
 /// u: [`ActuatorCommand`], controller → plant. Exactly one publisher (one controller).
 pub struct U;
@@ -154,10 +157,7 @@ impl Topic for Zeta {
     type Payload = SensorSample;
     const NAME: &'static str = TOPIC_ZETA;
     fn settings() -> ServiceSettings {
-        ServiceSettings {
-            max_publishers: 1,
-            ..STREAM
-        }
+        STREAM
     }
 }
 
@@ -369,6 +369,9 @@ impl Ipc {
             }
             Err(e) => return Err(self.publisher_error::<T>(&service, &factory, e)),
         };
+        if T::NAME == TOPIC_ZETA {
+            self.admit_single_plant::<T>(&service, &factory)?;
+        }
         let notifier = self
             .event::<T>()?
             .notifier_builder()
@@ -414,65 +417,6 @@ impl Ipc {
             service,
             _topic: PhantomData,
         })
-    }
-}
-
-impl Ipc {
-    fn publisher_error<T: Topic>(
-        &self,
-        service: &str,
-        factory: &Factory<T>,
-        e: PublisherCreateError,
-    ) -> IpcError {
-        match e {
-            PublisherCreateError::ExceedsMaxSupportedPublishers if T::NAME == TOPIC_U => {
-                IpcError::ControllerAlreadyConnected {
-                    service: service.into(),
-                }
-            }
-            PublisherCreateError::ExceedsMaxSupportedPublishers if T::NAME == TOPIC_ZETA => {
-                IpcError::PlantAlreadyRunning {
-                    service: service.into(),
-                    running: self.describe_publishers::<T>(factory),
-                }
-            }
-            e => IpcError::Port {
-                service: service.into(),
-                port: "publisher",
-                cause: e.to_string(),
-            },
-        }
-    }
-
-    /// `levsim-plant (pid 1234)` for each live publisher of the service, comma-separated.
-    fn describe_publishers<T: Topic>(&self, factory: &Factory<T>) -> String {
-        let mut ids = Vec::new();
-        factory.dynamic_config().list_publishers(|d| {
-            ids.push(d.node_id);
-            CallbackProgression::Continue
-        });
-        let mut names = Vec::new();
-        let listed = Node::<ipc::Service>::list(self.node.config(), |state| {
-            if let NodeState::Alive(view) = &state {
-                if ids.contains(view.id()) {
-                    let name = view
-                        .details()
-                        .as_ref()
-                        .map_or_else(|| "?".to_string(), |d| d.name().as_str().to_string());
-                    let pid = view
-                        .id()
-                        .pid::<ipc::Service>()
-                        .map_or_else(|_| "?".to_string(), |p| p.value().to_string());
-                    names.push(format!("{name} (pid {pid})"));
-                }
-            }
-            CallbackProgression::Continue
-        });
-        if listed.is_err() || names.is_empty() {
-            "a process that could not be identified".into()
-        } else {
-            names.join(", ")
-        }
     }
 }
 

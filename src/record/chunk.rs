@@ -1,8 +1,8 @@
 //! One MCAP chunk opened and checked before any of its records is used: the declared
 //! `uncompressed_size` is bounded and must equal what the compressed data decompresses to,
-//! the `uncompressed_crc` (when the writer set one, i.e. non-zero, as the MCAP spec allows)
-//! must match, and every record inside must parse and fit. A chunk that fails any check is
-//! damaged as a whole: none of its records is delivered (README, "Reliability").
+//! the `uncompressed_crc` (when the writer set one: 0 means none was computed) must match,
+//! and every record inside must parse and fit. A chunk that fails any check is damaged as a
+//! whole: none of its records is delivered (README, "Reliability").
 use std::borrow::Cow;
 use std::io::Read;
 
