@@ -1,6 +1,7 @@
 //! `levsim-controller`: the paper's reference controller as an independent process.
 use clap::Parser;
 use levsim::bridge::udp_transport::udp_transport;
+use levsim::cli::{positive_seconds, u64_in, MAX_WAIT_S};
 use levsim::control::config::ControllerConfig;
 use levsim::control::feedthrough::FirTaps;
 use levsim::control::reference::ReferenceController;
@@ -33,10 +34,10 @@ struct Args {
     #[arg(long)]
     persist: bool,
     /// Report a silent plant after this many seconds.
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, value_parser = positive_seconds(MAX_WAIT_S))]
     watchdog: f64,
     /// A fixed spin before each expected sample (µs), instead of the adaptive wake-up.
-    #[arg(long)]
+    #[arg(long, value_parser = u64_in(0, 100_000, "number of µs"))]
     spin_us: Option<u64>,
     /// CPU budget (fraction of one core) of the adaptive wake-up.
     #[arg(long, default_value_t = levsim::ipc::wake::DEFAULT_CPU_BUDGET, value_parser = levsim::ipc::wake::parse_cpu_budget)]
@@ -72,11 +73,12 @@ fn main() {
 
 /// The whole program for an argument vector (also run as `levsim __controller`).
 pub fn cli_main(argv: Vec<String>) {
-    let a = Args::parse_from(argv);
+    let a: Args = levsim::cli::parse_or_exit("levsim-controller", argv);
     let stop = levsim::runtime::stop_on_signal().unwrap_or_else(|e| fail(e));
     let cfg = ControllerConfig::load(a.config.as_deref()).unwrap_or_else(|e| fail(e));
     let params = Params::load(a.plant_config.as_deref()).unwrap_or_else(|e| fail(e));
     let sys = CoupledSystem::new(&params).unwrap_or_else(|e| fail(e));
+    cfg.check_sampling(sys.ts).unwrap_or_else(|e| fail(e));
     let (trim, model_taps) = controller_setup(&sys, cfg.feedthrough.model_taps);
     let fir_path = a
         .fir

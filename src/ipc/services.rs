@@ -21,6 +21,8 @@ use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 
+mod admission;
+
 use super::messages::{
     ActuatorCommand, ControllerTelemetry, EventRecord, PlantStatus, RecorderProgress, SensorSample,
     TruthSample,
@@ -80,6 +82,8 @@ pub enum IpcError {
     Service { service: String, cause: String },
     #[error("another controller is already connected to {service}; stop it first (only one publisher of u is allowed)")]
     ControllerAlreadyConnected { service: String },
+    #[error("another plant is already running on {service}: {running}; stop it first or use another --instance (only one publisher of zeta is allowed)")]
+    PlantAlreadyRunning { service: String, running: String },
     #[error("cannot create {port} on {service}: {cause}")]
     Port {
         service: String,
@@ -133,7 +137,10 @@ pub trait Topic {
     fn settings() -> ServiceSettings;
 }
 
-/// ζ: [`SensorSample`], plant → controller, 5 kHz.
+/// ζ: [`SensorSample`], plant → controller, 5 kHz. One levsim publisher at a time (one plant,
+/// or one `levsim-replay --publish`/`--drive-controller` standing in for it): the service
+/// keeps the contract's `max_publishers = 2`, so foreign clients that ask for it still open
+/// it, and [`Ipc::publisher`] refuses a second levsim plant itself.
 pub struct Zeta;
 /// u: [`ActuatorCommand`], controller → plant. Exactly one publisher (one controller).
 pub struct U;
@@ -346,7 +353,8 @@ impl Ipc {
     }
 
     /// A publisher of topic `T`. For [`U`], a second publisher gets
-    /// [`IpcError::ControllerAlreadyConnected`].
+    /// [`IpcError::ControllerAlreadyConnected`]; for [`Zeta`], a second plant gets
+    /// [`IpcError::PlantAlreadyRunning`] naming the running one.
     pub fn publisher<T: Topic>(&self) -> Result<Pub<T>, IpcError> {
         let (service, factory) = self.pubsub::<T>()?;
         let publisher = match factory.publisher_builder().create() {
@@ -357,10 +365,13 @@ impl Ipc {
                 factory
                     .publisher_builder()
                     .create()
-                    .map_err(|e| publisher_error::<T>(&service, e))?
+                    .map_err(|e| self.publisher_error::<T>(&service, &factory, e))?
             }
-            Err(e) => return Err(publisher_error::<T>(&service, e)),
+            Err(e) => return Err(self.publisher_error::<T>(&service, &factory, e)),
         };
+        if T::NAME == TOPIC_ZETA {
+            self.admit_single_plant::<T>(&service, &factory)?;
+        }
         let notifier = self
             .event::<T>()?
             .notifier_builder()
@@ -406,21 +417,6 @@ impl Ipc {
             service,
             _topic: PhantomData,
         })
-    }
-}
-
-fn publisher_error<T: Topic>(service: &str, e: PublisherCreateError) -> IpcError {
-    match e {
-        PublisherCreateError::ExceedsMaxSupportedPublishers if T::NAME == TOPIC_U => {
-            IpcError::ControllerAlreadyConnected {
-                service: service.into(),
-            }
-        }
-        e => IpcError::Port {
-            service: service.into(),
-            port: "publisher",
-            cause: e.to_string(),
-        },
     }
 }
 
