@@ -402,3 +402,37 @@ fn the_summary_without_a_recording_is_computed_from_every_sample() {
         assert_eq!(live[c]["peak"], with[c]["peak"], "{c}: the same figures");
     }
 }
+
+#[test]
+fn a_recording_is_never_written_through_a_planted_symlink() {
+    let _serial = serial();
+    let victim = TempFile(temp_path("symlink_victim", "txt"));
+    std::fs::write(&victim.0, b"precious").unwrap();
+    let link = TempFile(temp_path("symlink_link", "mcap"));
+    std::os::unix::fs::symlink(&victim.0, &link.0).unwrap();
+    let inst = instance("symlink");
+    let (code, _, err, _) = levsim_run(
+        &[
+            "--instance",
+            &inst,
+            "--lockstep",
+            "--duration",
+            "0.2",
+            "--record",
+            link.0.to_str().unwrap(),
+        ],
+        Duration::from_secs(60),
+    );
+    assert_eq!(code, Some(0), "{err}");
+    assert_eq!(
+        std::fs::read(&victim.0).unwrap(),
+        b"precious",
+        "the link's target is untouched"
+    );
+    let meta = std::fs::symlink_metadata(&link.0).unwrap();
+    assert!(
+        meta.file_type().is_file(),
+        "the recording is a new regular file"
+    );
+    assert_eq!(read_recording(&link.0).unwrap().zeta.len(), 1000);
+}

@@ -174,8 +174,11 @@ pub struct RecordWriter<W: Write + Seek = BufWriter<File>> {
 }
 
 impl RecordWriter<BufWriter<File>> {
-    /// Creates `path` (truncating it) and writes the header, the `levsim` start metadata and
-    /// the attachments.
+    /// Creates `path` as a new regular file and writes the header, the `levsim` start
+    /// metadata and the attachments. Whatever is at `path` already (a file, or a symbolic
+    /// link someone planted there) is removed first, never followed or truncated: the file
+    /// is opened with `O_CREAT | O_EXCL`, which refuses to follow a link. Callers decide
+    /// whether replacing is allowed (the recorder's `--force`).
     pub fn create(
         path: &Path,
         opts: &WriterOptions,
@@ -184,10 +187,20 @@ impl RecordWriter<BufWriter<File>> {
     ) -> Result<Self, RecordError> {
         opts.validate()?;
         let shown = path.display().to_string();
-        let file = File::create(path).map_err(|e| RecordError::Io {
-            path: shown.clone(),
-            cause: format!("cannot create: {e}"),
-        })?;
+        if std::fs::symlink_metadata(path).is_ok() {
+            std::fs::remove_file(path).map_err(|e| RecordError::Io {
+                path: shown.clone(),
+                cause: format!("cannot replace it: {e}"),
+            })?;
+        }
+        let file = std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(path)
+            .map_err(|e| RecordError::Io {
+                path: shown.clone(),
+                cause: format!("cannot create: {e}"),
+            })?;
         Self::new(BufWriter::new(file), shown, opts, start_meta, attachments)
     }
 }

@@ -88,9 +88,11 @@ impl ConfigFiles {
         use anyhow::Context;
         let need = opts.plant_config.is_none() || opts.controller_config.is_none();
         let dir = if need {
+            use std::os::unix::fs::PermissionsExt;
             Some(
                 tempfile::Builder::new()
                     .prefix("levsim-run-")
+                    .permissions(std::fs::Permissions::from_mode(0o700))
                     .tempdir()
                     .context("cannot create a private temporary directory")?,
             )
@@ -460,4 +462,40 @@ pub fn run(opts: &RunOptions, stop: &AtomicBool) -> anyhow::Result<RunSummary> {
         }
     }
     Ok(summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::os::unix::fs::PermissionsExt;
+
+    #[test]
+    fn effective_configs_go_to_a_private_directory_with_a_random_name() {
+        let opts = RunOptions {
+            instance: "x".into(),
+            engine: EngineKind::Sampled,
+            lockstep: true,
+            duration_s: 1.0,
+            record: None,
+            plant_config: None,
+            controller_config: None,
+            initial: String::new(),
+            plant_args: vec![],
+            live: false,
+            recorder_args: vec![],
+            allow_loss: false,
+            skip_machine_check: true,
+        };
+        let (p, c) = (Params::default(), ControllerConfig::default());
+        let a = ConfigFiles::new(&opts, &p, &c).unwrap();
+        let b = ConfigFiles::new(&opts, &p, &c).unwrap();
+        let dir = a.plant.parent().unwrap();
+        assert_ne!(dir, b.plant.parent().unwrap(), "a new directory each run");
+        let mode = std::fs::metadata(dir).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode, 0o700, "only the user can enter it");
+        assert_eq!(Params::load(Some(&a.plant)).unwrap(), p);
+        let gone = dir.to_path_buf();
+        drop(a);
+        assert!(!gone.exists(), "removed with the run");
+    }
 }
