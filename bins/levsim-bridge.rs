@@ -34,6 +34,10 @@ struct Args {
     /// Do not ask for SCHED_FIFO.
     #[arg(long)]
     no_fifo: bool,
+    /// A shared key (a file of 64 hex digits) that tags every datagram both ways; commands
+    /// without a valid tag are dropped (the peer must use the same key).
+    #[arg(long)]
+    key_file: Option<std::path::PathBuf>,
     /// Print the end-of-run summary as JSON on stdout.
     #[arg(long)]
     json: bool,
@@ -47,8 +51,17 @@ fn main() {
         eprintln!("levsim-bridge: {e}");
         std::process::exit(2);
     });
+    let key = match a.key_file.as_deref().map(levsim::bridge::auth::Key::load) {
+        None => None,
+        Some(Ok(k)) => Some(k),
+        Some(Err(e)) => {
+            eprintln!("levsim-bridge: {e}");
+            std::process::exit(2);
+        }
+    };
     let opts = BridgeOptions {
         instance: a.instance,
+        key,
         bind: a.bind,
         peer: a.peer,
         persist: a.persist,

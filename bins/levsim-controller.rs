@@ -57,9 +57,14 @@ struct Args {
     /// --peer) and answer each with a command datagram to its sender.
     #[arg(long)]
     udp: Option<SocketAddr>,
-    /// With --udp: send the commands here instead of to the sender of the ζ.
+    /// With --udp: send the commands here instead of to the sender of the ζ, and take ζ
+    /// only from there.
     #[arg(long, requires = "udp")]
     udp_peer: Option<SocketAddr>,
+    /// With --udp: a shared key (64 hex digits) that tags every datagram both ways; ζ
+    /// without a valid tag are dropped.
+    #[arg(long, requires = "udp")]
+    key_file: Option<PathBuf>,
 }
 
 fn fail(m: impl std::fmt::Display) -> ! {
@@ -111,9 +116,15 @@ pub fn cli_main(argv: Vec<String>) {
         ts: trim.ts,
         quiet: a.quiet,
     };
+    let key = a
+        .key_file
+        .as_deref()
+        .map(levsim::bridge::auth::Key::load)
+        .transpose()
+        .unwrap_or_else(|e| fail(e));
     let result = match a.udp {
         None => run_controller(&opts, &mut ctrl, &stop),
-        Some(bind) => udp_transport(bind, a.udp_peer).and_then(|(mut source, mut sink)| {
+        Some(bind) => udp_transport(bind, a.udp_peer, key).and_then(|(mut source, mut sink)| {
             serve(&opts, &mut ctrl, &mut source, &mut sink, None, &stop)
         }),
     };

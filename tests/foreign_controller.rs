@@ -259,7 +259,12 @@ struct UdpRun {
 /// Plant ⇄ bridge ⇄ UDP ⇄ `levsim-controller --udp`, started in the natural order (bridge,
 /// plant, then the controller, as a DSP that boots last), recorded by a levsim-recorder.
 /// With `drop_seq`, a lossy link between bridge and controller drops that ζ once.
-fn closed_loop_over_udp(test: &str, plant_args: &[&str], drop_seq: Option<u64>) -> UdpRun {
+fn closed_loop_over_udp(
+    test: &str,
+    plant_args: &[&str],
+    drop_seq: Option<u64>,
+    key_file: Option<&str>,
+) -> UdpRun {
     let inst = instance(test);
     let rec_file = TempFile(temp_path(test, "mcap"));
     let (bind, ctrl_addr) = (free_port(), free_port());
@@ -267,18 +272,18 @@ fn closed_loop_over_udp(test: &str, plant_args: &[&str], drop_seq: Option<u64>) 
     let peer = link.as_ref().map_or(ctrl_addr, |l| l.addr);
     let (bind_s, peer_s, ctrl_s) = (bind.to_string(), peer.to_string(), ctrl_addr.to_string());
     let recorder = spawn_recorder(&inst, &rec_file.0);
-    let bridge = spawn(
-        "levsim-bridge",
-        &[
-            "--instance",
-            &inst,
-            "--bind",
-            &bind_s,
-            "--peer",
-            &peer_s,
-            "--json",
-        ],
-    );
+    let key_args: Vec<&str> = key_file.map_or(vec![], |k| vec!["--key-file", k]);
+    let mut bridge_args = vec![
+        "--instance",
+        &inst,
+        "--bind",
+        &bind_s,
+        "--peer",
+        &peer_s,
+        "--json",
+    ];
+    bridge_args.extend(&key_args);
+    let bridge = spawn("levsim-bridge", &bridge_args);
     let mut args = vec![
         "--instance",
         &inst,
@@ -289,10 +294,9 @@ fn closed_loop_over_udp(test: &str, plant_args: &[&str], drop_seq: Option<u64>) 
     ];
     args.extend_from_slice(plant_args);
     let plant = spawn("levsim-plant", &args);
-    let ctrl = spawn(
-        "levsim-controller",
-        &["--instance", &inst, "--udp", &ctrl_s, "--json", "--quiet"],
-    );
+    let mut ctrl_args = vec!["--instance", &inst, "--udp", &ctrl_s, "--json", "--quiet"];
+    ctrl_args.extend(&key_args);
+    let ctrl = spawn("levsim-controller", &ctrl_args);
     let p = json(
         &wait_output(plant, Duration::from_secs(180)),
         "levsim-plant",
@@ -327,7 +331,12 @@ fn closed_loop_over_udp(test: &str, plant_args: &[&str], drop_seq: Option<u64>) 
 #[test]
 fn the_reference_controller_over_udp_is_stable_in_lockstep_and_starts_after_the_bridge() {
     let _serial = serial();
-    let r = closed_loop_over_udp("udp_lockstep", &["--lockstep", "--duration", "6"], None);
+    let r = closed_loop_over_udp(
+        "udp_lockstep",
+        &["--lockstep", "--duration", "6"],
+        None,
+        None,
+    );
     let (p, b, c) = (&r.plant, &r.bridge, &r.controller);
     assert_eq!(p["counters"]["missed_commands"], 0);
     assert_eq!(p["counters"]["ticks"], 30_000);
@@ -345,7 +354,12 @@ fn the_reference_controller_over_udp_is_stable_in_lockstep_and_starts_after_the_
 #[test]
 fn a_zeta_datagram_lost_in_lockstep_is_re_sent_and_the_run_completes() {
     let _serial = serial();
-    let r = closed_loop_over_udp("udp_loss", &["--lockstep", "--duration", "2"], Some(5000));
+    let r = closed_loop_over_udp(
+        "udp_loss",
+        &["--lockstep", "--duration", "2"],
+        Some(5000),
+        None,
+    );
     let (p, b, c) = (&r.plant, &r.bridge, &r.controller);
     assert_eq!(r.dropped_by_link, 1, "the link dropped one datagram");
     assert_eq!(p["counters"]["ticks"], 10_000);
@@ -359,7 +373,7 @@ fn a_zeta_datagram_lost_in_lockstep_is_re_sent_and_the_run_completes() {
 #[test]
 fn the_reference_controller_over_udp_in_real_time_accounts_for_every_tick() {
     let _serial = serial();
-    let r = closed_loop_over_udp("udp_realtime", &["--duration", "3"], None);
+    let r = closed_loop_over_udp("udp_realtime", &["--duration", "3"], None, None);
     let c = &r.plant["counters"];
     println!(
         "real time over UDP: answered {}, missed {}, late {}, overruns {}; plant turnaround p50 {} µs p99 {} µs; UDP RTT p50 {} µs p99 {} µs max {} µs",
@@ -538,4 +552,136 @@ fn a_forged_end_of_run_from_another_source_is_ignored_by_the_udp_controller() {
     assert_eq!(c["foreign"], 2, "both forged datagrams dropped");
     assert_eq!(c["answered"], 4, "samples 0–3, each stepped once");
     assert!(c["repeated"].as_u64().unwrap() >= 1);
+}
+
+#[test]
+fn with_a_shared_key_the_loop_runs_and_untagged_or_mis_tagged_datagrams_are_dropped() {
+    let _serial = serial();
+    let key = TempFile(temp_path("udp_key", "hex"));
+    std::fs::write(&key.0, format!("{}\n", "3c".repeat(32))).unwrap();
+    let key_s = key.0.to_str().unwrap();
+    let r = closed_loop_over_udp(
+        "udp_keyed",
+        &["--lockstep", "--duration", "1"],
+        None,
+        Some(key_s),
+    );
+    assert_eq!(r.plant["counters"]["missed_commands"], 0);
+    assert_eq!(r.bridge["published"], 5000);
+    assert_eq!(r.controller["answered"], 5000);
+    assert_levitated(&r.recording, 5000, false);
+    // a bridge with a key drops a plain command, and one tagged with another key, even
+    // from its peer's address
+    let inst = instance("udp_keyed_rogue");
+    let ipc = Ipc::new(&inst, "test").unwrap();
+    let zeta = ipc.publisher::<Zeta>().unwrap();
+    let peer = UdpSocket::bind("127.0.0.1:0").unwrap();
+    peer.set_read_timeout(Some(Duration::from_secs(10)))
+        .unwrap();
+    let bind = free_port();
+    let (bind_s, peer_s) = (bind.to_string(), peer.local_addr().unwrap().to_string());
+    let bridge = spawn(
+        "levsim-bridge",
+        &[
+            "--instance",
+            &inst,
+            "--bind",
+            &bind_s,
+            "--peer",
+            &peer_s,
+            "--key-file",
+            key_s,
+            "--report",
+            "0",
+            "--json",
+        ],
+    );
+    assert!(zeta
+        .wait_for_subscribers(1, Duration::from_secs(20), || false)
+        .unwrap());
+    zeta.send(&SensorSample {
+        seq: 0,
+        t_ns: 0,
+        zeta: [0.0; 6],
+        flags: FLAG_END_OF_RUN,
+    })
+    .unwrap();
+    let mut buf = [0u8; 256];
+    let (n, _) = peer.recv_from(&mut buf).unwrap();
+    assert_eq!(n, 72 + 16, "ζ goes out tagged");
+    let good = levsim::bridge::auth::Key::parse_hex(&"3c".repeat(32)).unwrap();
+    let other = levsim::bridge::auth::Key::parse_hex(&"3d".repeat(32)).unwrap();
+    assert!(good.open(&buf[..n], 72).is_some(), "with the shared key");
+    let plain = command(0, [1.77; 4]);
+    let mut wrong = [0u8; 60];
+    other.seal(&plain, &mut wrong);
+    peer.send_to(&plain, bind).unwrap();
+    peer.send_to(&wrong, bind).unwrap();
+    std::thread::sleep(Duration::from_millis(200));
+    let mut right = [0u8; 60];
+    good.seal(&plain, &mut right);
+    peer.send_to(&right, bind).unwrap();
+    let s = json(
+        &wait_output(bridge, Duration::from_secs(10)),
+        "levsim-bridge",
+    );
+    println!("{s}");
+    assert_eq!(s["dropped"]["unauthenticated"], 2, "{s}");
+    assert_eq!(s["published"], 1);
+    assert_eq!(s["end_unanswered"], false);
+}
+
+#[test]
+fn a_persistent_udp_controller_starts_each_run_from_its_initial_state() {
+    let _serial = serial();
+    let addr = free_port();
+    let addr_s = addr.to_string();
+    let ctrl = spawn(
+        "levsim-controller",
+        &[
+            "--instance",
+            &instance("udp_persist"),
+            "--udp",
+            &addr_s,
+            "--persist",
+            "--quiet",
+        ],
+    );
+    let bridge = UdpSocket::bind("127.0.0.1:0").unwrap();
+    bridge
+        .set_read_timeout(Some(Duration::from_millis(200)))
+        .unwrap();
+    let zeta = |seq: u64| {
+        SensorDatagram::from(&SensorSample {
+            seq,
+            t_ns: seq * 200_000,
+            zeta: [-0.2 + 1e-3 * seq as f64; 6],
+            flags: 0,
+        })
+        .encode()
+    };
+    let ask = |seq: u64| -> Option<[f64; 4]> {
+        bridge.send_to(&zeta(seq), addr).unwrap();
+        let mut buf = [0u8; 256];
+        let (n, _) = bridge.recv_from(&mut buf).ok()?;
+        let c = CommandDatagram::decode(&buf[..n]).unwrap();
+        (c.seq == seq).then_some(c.u)
+    };
+    let end = Instant::now() + Duration::from_secs(60);
+    let first = loop {
+        if let Some(u) = ask(0) {
+            break u;
+        }
+        assert!(Instant::now() < end, "the controller never answered");
+    };
+    for seq in 1..200 {
+        assert!(ask(seq).is_some(), "seq {seq}");
+    }
+    // a new run (seq back to 0), the same ζ: the same answer, bit for bit
+    let again = ask(0).expect("answered");
+    let bits = |u: [f64; 4]| u.map(f64::to_bits);
+    assert_eq!(bits(again), bits(first), "the filters were reset");
+    signal(&ctrl, libc::SIGINT);
+    let out = wait_output(ctrl, Duration::from_secs(10));
+    assert!(out.status.success(), "{}", text(&out.stderr));
 }

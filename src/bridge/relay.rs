@@ -46,6 +46,8 @@ pub struct BridgeOptions {
     pub resend_ms: u64,
     /// SCHED_FIFO priority asked for by both threads (best effort).
     pub fifo_priority: Option<i32>,
+    /// Shared key: every datagram both ways carries a tag (super::auth).
+    pub key: Option<super::auth::Key>,
     pub quiet: bool,
 }
 
@@ -60,6 +62,7 @@ impl Default for BridgeOptions {
             end_timeout_s: 1.0,
             resend_ms: 20,
             fifo_priority: Some(50),
+            key: None,
             quiet: false,
         }
     }
@@ -88,6 +91,8 @@ pub struct Dropped {
     pub unknown_seq: u64,
     /// Sent from an address other than the peer's.
     pub foreign_source: u64,
+    /// With a key: no tag, or a tag that does not check.
+    pub unauthenticated: u64,
 }
 
 impl Dropped {
@@ -98,6 +103,7 @@ impl Dropped {
             + self.stale_seq
             + self.unknown_seq
             + self.foreign_source
+            + self.unauthenticated
     }
 }
 
@@ -220,9 +226,9 @@ fn realtime(opts: &BridgeOptions) -> crate::ipc::clock::RtReport {
 pub fn report_line(s: &BridgeSummary) -> String {
     let d = &s.dropped;
     format!(
-        "forwarded {}, re-sent {}, published {}, dropped {} (size {}, magic {}, non-finite {}, stale {}, unknown seq {}, foreign source {}), socket errors {}; UDP RTT p50 {:.1} µs p99 {:.1} µs max {:.1} µs",
+        "forwarded {}, re-sent {}, published {}, dropped {} (size {}, magic {}, non-finite {}, stale {}, unknown seq {}, foreign source {}, unauthenticated {}), socket errors {}; UDP RTT p50 {:.1} µs p99 {:.1} µs max {:.1} µs",
         s.forwarded, s.resent, s.published, s.dropped_total, d.wrong_size, d.wrong_magic, d.non_finite,
-        d.stale_seq, d.unknown_seq, d.foreign_source, s.socket_errors, s.rtt_us.p50, s.rtt_us.p99, s.rtt_us.max
+        d.stale_seq, d.unknown_seq, d.foreign_source, d.unauthenticated, s.socket_errors, s.rtt_us.p50, s.rtt_us.p99, s.rtt_us.max
     )
 }
 
@@ -296,8 +302,36 @@ pub fn run_bridge(opts: &BridgeOptions, stop: &AtomicBool) -> Result<BridgeSumma
 /// The ζ forwarded last, kept for lockstep re-sends.
 struct Outstanding {
     seq: u64,
-    bytes: [u8; super::datagram::SENSOR_LEN],
+    bytes: Wire,
     sent_ns: u64,
+}
+
+/// A ζ datagram as sent: plain, or followed by its tag.
+#[derive(Clone, Copy)]
+struct Wire {
+    buf: [u8; super::datagram::SENSOR_LEN + super::auth::TAG_LEN],
+    len: usize,
+}
+
+impl Wire {
+    fn new(s: &crate::ipc::messages::SensorSample, key: Option<&super::auth::Key>) -> Self {
+        let plain = SensorDatagram::from(s).encode();
+        let mut buf = [0u8; super::datagram::SENSOR_LEN + super::auth::TAG_LEN];
+        let len = match key {
+            Some(k) => {
+                k.seal(&plain, &mut buf);
+                buf.len()
+            }
+            None => {
+                buf[..plain.len()].copy_from_slice(&plain);
+                plain.len()
+            }
+        };
+        Self { buf, len }
+    }
+    fn bytes(&self) -> &[u8] {
+        &self.buf[..self.len]
+    }
 }
 
 /// Main thread: block on the `zeta` event, forward every sample to the peer; in lockstep,
@@ -321,7 +355,7 @@ fn forward_samples(
         zeta.wait(wait)?;
         while let Some(s) = zeta.try_recv()? {
             seen_plant = true;
-            let bytes = SensorDatagram::from(&s).encode();
+            let bytes = Wire::new(&s, opts.key.as_ref());
             let now = now_ns();
             {
                 let mut sh = lock(shared);
@@ -339,7 +373,7 @@ fn forward_samples(
                     end_at = Some(now);
                 }
             }
-            if socket.send_to(&bytes, opts.peer).is_err() {
+            if socket.send_to(bytes.bytes(), opts.peer).is_err() {
                 lock(shared).sum.socket_errors += 1;
             }
             outstanding = (s.flags & FLAG_LOCKSTEP != 0).then_some(Outstanding {
@@ -354,7 +388,7 @@ fn forward_samples(
                 outstanding = None;
             } else if resend_ns > 0 && now.saturating_sub(o.sent_ns) >= resend_ns {
                 o.sent_ns = now;
-                let failed = socket.send_to(&o.bytes, opts.peer).is_err();
+                let failed = socket.send_to(o.bytes.bytes(), opts.peer).is_err();
                 let mut sh = lock(shared);
                 sh.sum.resent += 1;
                 if failed {
@@ -440,7 +474,17 @@ fn receive_commands(
             }
         };
         let now = now_ns();
-        let cmd = match CommandDatagram::decode(&buf[..n]) {
+        let plain = match &opts.key {
+            None => &buf[..n],
+            Some(k) => match k.open(&buf[..n], super::datagram::COMMAND_LEN) {
+                Some(p) => p,
+                None => {
+                    lock(shared).sum.dropped.unauthenticated += 1;
+                    continue;
+                }
+            },
+        };
+        let cmd = match CommandDatagram::decode(plain) {
             Ok(c) => c,
             Err(e) => {
                 let mut sh = lock(shared);

@@ -2,7 +2,8 @@
 //! [`SensorDatagram`]s on a bound socket, commands go back as [`CommandDatagram`]s to the
 //! sender (or to a fixed peer). Plugs into [`crate::runtime::controller::serve`] in place of
 //! the iceoryx2 ports.
-use super::datagram::{CommandDatagram, SensorDatagram};
+use super::auth::{Key, TAG_LEN};
+use super::datagram::{CommandDatagram, SensorDatagram, COMMAND_LEN, SENSOR_LEN};
 use crate::ipc::messages::{ActuatorCommand, SensorSample};
 use crate::ipc::services::IpcError;
 use crate::runtime::controller::{Arrival, CommandSink, Picked, SampleSource};
@@ -21,8 +22,10 @@ pub struct UdpSource {
     sender: Rc<Cell<Option<SocketAddr>>>,
     /// Datagrams that were not a valid [`SensorDatagram`].
     pub malformed: u64,
-    /// Datagrams from a source other than the bridge.
+    /// Datagrams from a source other than the bridge, or (with a key) whose tag does not
+    /// check.
     pub foreign: u64,
+    key: Option<Key>,
     timeout: Option<Duration>,
 }
 
@@ -31,6 +34,7 @@ pub struct UdpSink {
     socket: UdpSocket,
     sender: Rc<Cell<Option<SocketAddr>>>,
     peer: Option<SocketAddr>,
+    key: Option<Key>,
 }
 
 fn io_error(addr: &str, op: &'static str, e: std::io::Error) -> IpcError {
@@ -41,10 +45,12 @@ fn io_error(addr: &str, op: &'static str, e: std::io::Error) -> IpcError {
     }
 }
 
-/// Binds `bind` and returns the two halves of the transport.
+/// Binds `bind` and returns the two halves of the transport; with `key`, datagrams both
+/// ways carry a tag (super::auth) and untagged or badly tagged ζ are dropped.
 pub fn udp_transport(
     bind: SocketAddr,
     peer: Option<SocketAddr>,
+    key: Option<Key>,
 ) -> Result<(UdpSource, UdpSink), IpcError> {
     let name = bind.to_string();
     let socket = UdpSocket::bind(bind).map_err(|e| io_error(&name, "bind", e))?;
@@ -58,14 +64,26 @@ pub fn udp_transport(
             sender: sender.clone(),
             malformed: 0,
             foreign: 0,
+            key: key.clone(),
             timeout: None,
         },
         UdpSink {
             socket: tx,
             sender,
             peer,
+            key,
         },
     ))
+}
+
+impl UdpSource {
+    /// The plain datagram: as received, or (with a key) if its tag checks.
+    fn plain<'a>(&self, d: &'a [u8]) -> Option<&'a [u8]> {
+        match &self.key {
+            None => Some(d),
+            Some(k) => k.open(d, SENSOR_LEN),
+        }
+    }
 }
 
 impl SampleSource for UdpSource {
@@ -89,17 +107,20 @@ impl SampleSource for UdpSource {
                 Ok((_, from)) if self.sender.get().is_some_and(|b| b != from) => {
                     self.foreign += 1;
                 }
-                Ok((n, from)) => match SensorDatagram::decode(&buf[..n]) {
-                    Ok(d) => {
-                        self.sender.set(Some(from));
-                        return Ok(Some(Picked {
-                            sample: SensorSample::from(&d),
-                            how: Arrival::Blocked,
-                            sleep_late_ns: None,
-                        }));
-                    }
-                    // skip it and keep waiting for a valid one
-                    Err(_) => self.malformed += 1,
+                Ok((n, from)) => match self.plain(&buf[..n]).map(SensorDatagram::decode) {
+                    None => self.foreign += 1,
+                    Some(d) => match d {
+                        Ok(d) => {
+                            self.sender.set(Some(from));
+                            return Ok(Some(Picked {
+                                sample: SensorSample::from(&d),
+                                how: Arrival::Blocked,
+                                sleep_late_ns: None,
+                            }));
+                        }
+                        // skip it and keep waiting for a valid one
+                        Err(_) => self.malformed += 1,
+                    },
                 },
                 Err(e) if super::is_receive_timeout(&e) => return Ok(None),
                 // e.g. ICMP port unreachable from an earlier send: not fatal
@@ -110,6 +131,7 @@ impl SampleSource for UdpSource {
     }
 
     fn dropped(&self) -> (u64, u64) {
+        // (the trait's order: malformed, foreign)
         (self.malformed, self.foreign)
     }
 
@@ -126,8 +148,16 @@ impl CommandSink for UdpSink {
         let Some(to) = self.peer.or(self.sender.get()) else {
             return Ok(());
         };
-        let bytes = CommandDatagram::from(cmd).encode();
-        match self.socket.send_to(&bytes, to) {
+        let plain = CommandDatagram::from(cmd).encode();
+        let mut sealed = [0u8; COMMAND_LEN + TAG_LEN];
+        let bytes: &[u8] = match &self.key {
+            Some(k) => {
+                k.seal(&plain, &mut sealed);
+                &sealed
+            }
+            None => &plain,
+        };
+        match self.socket.send_to(bytes, to) {
             Ok(_) => Ok(()),
             // the bridge went away; the watchdog reports the silence
             Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => Ok(()),
