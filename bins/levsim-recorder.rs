@@ -26,7 +26,7 @@ struct Args {
     #[arg(long)]
     force: bool,
     /// Also write /viz/zeta and /viz/truth decimated to this rate (Hz of simulated time).
-    #[arg(long, value_name = "HZ", value_parser = levsim::cli::f64_in(0.0, true, 1e6, "rate in Hz"))]
+    #[arg(long, value_name = "HZ", value_parser = levsim::cli::f64_in(0.0, true, 1e6, "viz rate in Hz"))]
     viz_rate_hz: Option<f64>,
     /// Keep these topics (truth, controller) only on their /viz channel, e.g. for small
     /// example files: `--exclude truth,controller --viz-rate-hz 250`.

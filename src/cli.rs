@@ -3,7 +3,7 @@
 //! Each parser is a clap `value_parser`: a value outside its range is refused while the
 //! arguments are parsed, and [`parse_or_exit`] prints clap's message as one line naming the
 //! flag, the value and the allowed range, e.g.
-//! `levsim-plant: invalid value 'nan' for '--wait-controller <S>': must be a finite number of seconds in [0, 86400]`.
+//! `levsim-plant: error: invalid value 'nan' for '--wait-controller <S>': must be a finite number of seconds in [0, 86400]`.
 use std::time::Duration;
 
 /// Longest wait or timeout any binary accepts (s): one day.
@@ -73,8 +73,8 @@ pub fn duration(s: f64) -> Duration {
     Duration::try_from_secs_f64(s.max(0.0)).unwrap_or(Duration::MAX)
 }
 
-/// Parses `argv` into `T`; on an error prints one line `name: …` (help and version as clap
-/// prints them) and exits with status 2.
+/// Parses `argv` into `T`; on an error prints one line `name: error: …` (help and version as
+/// clap prints them) and exits with status 2.
 pub fn parse_or_exit<T: clap::Parser>(name: &str, argv: impl IntoIterator<Item = String>) -> T {
     match T::try_parse_from(argv) {
         Ok(t) => t,
@@ -86,7 +86,7 @@ pub fn parse_or_exit<T: clap::Parser>(name: &str, argv: impl IntoIterator<Item =
                 .map(str::trim)
                 .find(|l| !l.is_empty())
                 .unwrap_or("invalid arguments");
-            eprintln!("{name}: {}", line.trim_start_matches("error: "));
+            eprintln!("{name}: {line}");
             std::process::exit(2);
         }
     }
