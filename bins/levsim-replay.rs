@@ -69,22 +69,26 @@ fn main() {
     }
     let runs = segments(&rec);
     if runs.len() > 1 {
+        let note = if a.drive_controller {
+            " (each ends with the end-of-run flag: use a --persist controller)"
+        } else {
+            ""
+        };
         eprintln!(
-            "levsim-replay: {}: time goes backwards {} times (a plant restarted): replaying {} runs one after the other",
+            "levsim-replay: {}: time goes backwards {} times (a plant restarted): replaying {} runs one after the other{note}",
             a.file.display(),
             runs.len() - 1,
             runs.len()
         );
     }
+    // every run is replayed; non-zero (the largest code: 1 error, 3 beyond the tolerance) if
+    // any run failed
     let mut code = 0;
     for run in &runs {
         if stop.load(std::sync::atomic::Ordering::Relaxed) {
             break;
         }
-        code = replay_run(&a, run, &stop);
-        if code != 0 {
-            break;
-        }
+        code = code.max(replay_run(&a, run, &stop));
     }
     std::process::exit(code);
 }
