@@ -92,19 +92,16 @@ pub fn cli_main(argv: Vec<String>) {
             std::process::exit(2);
         }
     };
-    // The deadline and the spins are times inside one sample period.
-    let period_us = (params.ts_s() * 1e6).floor() as u64;
-    for (flag, v) in [
-        ("--deadline-us", a.deadline_us),
-        ("--spin-us", a.spin_us),
-        ("--command-spin-us", a.command_spin_us),
-    ] {
-        if v > period_us {
-            eprintln!(
-                "levsim-plant: {flag} {v} is longer than the sample period: at most {period_us} µs"
-            );
-            std::process::exit(2);
-        }
+    if let Err(e) = levsim::cli::within_period(
+        params.ts_s(),
+        &[
+            ("--deadline-us", a.deadline_us),
+            ("--spin-us", a.spin_us),
+            ("--command-spin-us", a.command_spin_us),
+        ],
+    ) {
+        eprintln!("levsim-plant: error: {e}");
+        std::process::exit(2);
     }
     let opts = PlantOptions {
         instance: a.instance,

@@ -67,6 +67,18 @@ pub fn u64_in(
     }
 }
 
+/// Checks that each `(flag, µs)` fits in one sample period `ts_s` (a deadline or a spin
+/// inside the period the plant ticks at).
+pub fn within_period(ts_s: f64, values: &[(&str, u64)]) -> Result<(), String> {
+    let period_us = (ts_s * 1e6).floor() as u64;
+    match values.iter().find(|(_, v)| *v > period_us) {
+        Some((flag, v)) => Err(format!(
+            "{flag} {v} is longer than the sample period: at most {period_us} µs"
+        )),
+        None => Ok(()),
+    }
+}
+
 /// `s` seconds (already range-checked by one of the parsers above) as a [`Duration`];
 /// saturates instead of panicking on a value that was not checked.
 pub fn duration(s: f64) -> Duration {
@@ -109,6 +121,12 @@ mod tests {
         let n = u64_in(1, 200, "number of µs");
         assert_eq!(n("150"), Ok(150));
         assert!(n("18446744073709551615").unwrap_err().contains("[1, 200]"));
+        assert_eq!(within_period(200e-6, &[("--deadline-us", 150)]), Ok(()));
+        let e = within_period(200e-6, &[("--spin-us", 10), ("--deadline-us", 201)]).unwrap_err();
+        assert!(
+            e.contains("--deadline-us 201") && e.contains("at most 200 µs"),
+            "{e}"
+        );
         assert_eq!(duration(f64::NAN), Duration::ZERO);
         assert_eq!(duration(1e300), Duration::MAX);
     }

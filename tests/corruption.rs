@@ -21,6 +21,26 @@ fn recording(d: &std::path::Path) -> (std::path::PathBuf, Vec<u8>) {
     (path, bytes)
 }
 
+/// Reads every message of `path` with the official Python reader (mcap 1.6, CRCs validated):
+/// `Some(true)` if it succeeds, `Some(false)` if it fails, `None` if Python or mcap is missing.
+fn python_reads(path: &std::path::Path) -> Option<bool> {
+    const SCRIPT: &str = "import sys\n\
+try:\n    from mcap.reader import make_reader\n\
+except ImportError:\n    sys.exit(2)\n\
+try:\n    with open(sys.argv[1], 'rb') as f:\n        for _ in make_reader(f, validate_crcs=True).iter_messages():\n            pass\n\
+except Exception:\n    sys.exit(1)\n";
+    let out = std::process::Command::new("python3")
+        .args(["-c", SCRIPT])
+        .arg(path)
+        .output()
+        .ok()?;
+    match out.status.code() {
+        Some(0) => Some(true),
+        Some(1) => Some(false),
+        _ => None,
+    }
+}
+
 /// What every damaged file must give: the damage named by `info` (library and CLI), never
 /// "complete"; the lost messages counted; the reader skipping exactly them; plot warning.
 fn assert_reported(d: &std::path::Path, bad: &std::path::Path, reason: &str) {
@@ -58,6 +78,15 @@ fn assert_reported(d: &std::path::Path, bad: &std::path::Path, reason: &str) {
         "{stdout}"
     );
 
+    // the official reader agrees that the file is damaged
+    if let Some(ok) = python_reads(bad) {
+        assert!(
+            !ok,
+            "the Python reader read {} without error",
+            bad.display()
+        );
+    }
+
     let png = d.join("bad.png");
     let out = bin("levsim")
         .args(["plot", "-o"])
@@ -77,6 +106,11 @@ fn a_flipped_bit_in_a_chunk_is_reported_and_its_messages_skipped() {
     let d = mcap_util::dir("bitflip");
     let (good, mut bytes) = recording(&d);
     assert!(summarize(&good).expect("good").is_complete());
+    assert_ne!(
+        python_reads(&good),
+        Some(false),
+        "the Python reader fails on the good file"
+    );
     let chunks = mcap_util::chunks(&bytes);
     assert!(chunks.len() >= 4, "{} chunks", chunks.len());
     let c = chunks[2];
