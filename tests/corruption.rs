@@ -206,6 +206,8 @@ fn backwards_time_replays_as_runs_at_speed_2_and_ends() {
     restarted(&f, 1000, 1000);
     let info = summarize(&f).expect("info");
     assert!(info.is_complete(), "{info}");
+    assert_eq!(info.topics["/zeta"].time_restarts, 1);
+    assert!(info.to_string().contains("runs:      2"), "{info}");
     let inst = common::instance("backwards");
     let t0 = Instant::now();
     let child = spawn(

@@ -19,7 +19,11 @@ pub struct TopicInfo {
     /// Samples missing between consecutive MCAP `sequence` numbers (u32, wrap-aware); 0 for
     /// topics that are not contiguous by design (see [`super::gap_checked`]).
     pub gaps: u64,
+    /// Times `log_time` went backwards (a plant restarted under a running recorder; see
+    /// [`super::timeline::segments`]).
+    pub time_restarts: u64,
     last_sequence: Option<u32>,
+    previous_log_time: Option<u64>,
 }
 
 impl TopicInfo {
@@ -37,6 +41,10 @@ impl TopicInfo {
         self.first_log_time = self.first_log_time.min(log_time);
         self.last_log_time = self.last_log_time.max(log_time);
         self.messages += 1;
+        if self.previous_log_time.is_some_and(|p| log_time < p) {
+            self.time_restarts += 1;
+        }
+        self.previous_log_time = Some(log_time);
         if let (true, Some(last)) = (super::gap_checked(topic), self.last_sequence) {
             let d = sequence.wrapping_sub(last);
             if (1..1 << 31).contains(&d) {
@@ -217,6 +225,18 @@ impl fmt::Display for Info {
             )?;
         }
         writeln!(f, "gaps:      {} total", self.total_gaps())?;
+        if let Some(z) = self
+            .topics
+            .get(super::CH_ZETA)
+            .filter(|z| z.time_restarts > 0)
+        {
+            writeln!(
+                f,
+                "runs:      {} (time goes backwards {} times on /zeta: a plant restarted; levsim-replay replays them one after another)",
+                z.time_restarts + 1,
+                z.time_restarts
+            )?;
+        }
         if let Some(m) = self.metadata.get(META_START) {
             let get = |k: &str| m.get(k).map_or("?", String::as_str);
             writeln!(
