@@ -7,7 +7,7 @@ mod mcap_util;
 
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use levsim::bridge::datagram::{CommandDatagram, SensorDatagram, COMMAND_LEN, SENSOR_LEN};
 use levsim::control::config::ControllerConfig;
@@ -17,6 +17,38 @@ use proptest::prelude::*;
 
 /// Longest any single case may take.
 const BOUND: Duration = Duration::from_secs(10);
+
+/// Runs `f` on its own thread and waits at most [`BOUND`]: a case that hangs fails instead
+/// of holding the test, and a panic in `f` (an assertion, or a panic of the code under test)
+/// fails the case.
+fn within_bound(f: impl FnOnce() + Send + 'static) -> Result<(), TestCaseError> {
+    within(BOUND, f)
+}
+
+fn within(bound: Duration, f: impl FnOnce() + Send + 'static) -> Result<(), TestCaseError> {
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        f();
+        let _ = tx.send(());
+    });
+    match rx.recv_timeout(bound) {
+        Ok(()) => Ok(()),
+        Err(std::sync::mpsc::RecvTimeoutError::Timeout) => Err(TestCaseError::fail(format!(
+            "did not finish within {bound:?}"
+        ))),
+        Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => {
+            Err(TestCaseError::fail("panicked (see the message above)"))
+        }
+    }
+}
+
+#[test]
+fn the_bound_catches_hangs_and_panics() {
+    let short = Duration::from_millis(100);
+    assert!(within(short, || std::thread::sleep(Duration::from_secs(1))).is_err());
+    assert!(within(short, || panic!("deliberate panic of the bound's own test")).is_err());
+    assert!(within(short, || ()).is_ok());
+}
 
 fn one_line(e: &dyn std::fmt::Display) -> String {
     let s = e.to_string();
@@ -145,27 +177,24 @@ proptest! {
     #[test]
     fn plant_toml_gives_a_valid_plant_or_one_line(edits in prop::collection::vec(edit(), 1..4)) {
         let text = mutate(plant_toml(), &edits);
-        let t0 = Instant::now();
-        match Params::from_toml_str(&text, "p.toml") {
+        within_bound(move || match Params::from_toml_str(&text, "p.toml") {
             Ok(p) => {
                 // what validation let through builds (or is refused in one line)
                 if let Err(e) = CoupledSystem::new(&p) {
                     one_line(&e);
                 }
-                prop_assert!(p.ts_s() > 0.0 && (p.ts_s() * 1e9).round() >= 1.0);
+                assert!(p.ts_s() > 0.0 && (p.ts_s() * 1e9).round() >= 1.0);
             }
             Err(e) => {
                 one_line(&e);
             }
-        }
-        prop_assert!(t0.elapsed() < BOUND);
+        })?;
     }
 
     #[test]
     fn controller_toml_gives_a_runnable_controller_or_one_line(edits in prop::collection::vec(edit(), 1..4)) {
         let text = mutate(controller_toml(), &edits);
-        let t0 = Instant::now();
-        match ControllerConfig::from_toml_str(&text, "c.toml") {
+        within_bound(move || match ControllerConfig::from_toml_str(&text, "c.toml") {
             Ok(c) => match c.check_sampling(200e-6) {
                 Ok(()) => {
                     for g in [&c.loops.g_z, &c.loops.g_phi, &c.loops.g_theta] {
@@ -182,8 +211,7 @@ proptest! {
             Err(e) => {
                 one_line(&e);
             }
-        }
-        prop_assert!(t0.elapsed() < BOUND);
+        })?;
     }
 
     #[test]
@@ -317,32 +345,32 @@ proptest! {
     fn damaged_mcap_gives_info_and_a_reading_or_one_line(ds in prop::collection::vec(damage(), 1..4)) {
         let (dir, bytes) = small_recording();
         let path = write_case(dir, "info", &damaged(bytes, &ds));
-        let t0 = Instant::now();
-        match levsim::record::info::summarize(&path) {
-            Ok(info) => {
-                let shown = info.to_string();
-                // never "complete" with anything missing
-                if info.total_messages() < 900 {
-                    prop_assert!(!shown.contains("state:     complete"), "{}", shown);
+        within_bound(move || {
+            match levsim::record::info::summarize(&path) {
+                Ok(info) => {
+                    let shown = info.to_string();
+                    // never "complete" with anything missing
+                    if info.total_messages() < 900 {
+                        assert!(!shown.contains("state:     complete"), "{shown}");
+                    }
+                }
+                Err(e) => {
+                    one_line(&e);
                 }
             }
-            Err(e) => {
-                one_line(&e);
-            }
-        }
-        match levsim::record::reader::read_recording(&path) {
-            Ok(rec) => {
-                if let Some(n) = rec.damage_notice() {
-                    one_line(&n);
+            match levsim::record::reader::read_recording(&path) {
+                Ok(rec) => {
+                    if let Some(n) = rec.damage_notice() {
+                        one_line(&n);
+                    }
+                    let runs = levsim::record::timeline::segments(&rec);
+                    assert_eq!(runs.iter().map(|r| r.zeta.len()).sum::<usize>(), rec.zeta.len());
                 }
-                let runs = levsim::record::timeline::segments(&rec);
-                prop_assert_eq!(runs.iter().map(|r| r.zeta.len()).sum::<usize>(), rec.zeta.len());
+                Err(e) => {
+                    one_line(&e);
+                }
             }
-            Err(e) => {
-                one_line(&e);
-            }
-        }
-        prop_assert!(t0.elapsed() < BOUND);
+        })?;
     }
 }
 
@@ -354,10 +382,10 @@ proptest! {
         let (dir, bytes) = small_recording();
         let path = write_case(dir, "plot", &damaged(bytes, &ds));
         let out = path.with_extension("png");
-        let t0 = Instant::now();
-        if let Err(e) = levsim::plot::timeseries::plot_recording(&path, &out) {
-            one_line(&e);
-        }
-        prop_assert!(t0.elapsed() < BOUND);
+        within_bound(move || {
+            if let Err(e) = levsim::plot::timeseries::plot_recording(&path, &out) {
+                one_line(&e);
+            }
+        })?;
     }
 }
