@@ -3,7 +3,7 @@
 //! Each parser is a clap `value_parser`: a value outside its range is refused while the
 //! arguments are parsed, and [`parse_or_exit`] prints clap's message as one line naming the
 //! flag, the value and the allowed range, e.g.
-//! `levsim-plant: invalid value 'nan' for '--wait-controller <S>': must be a finite number of seconds in [0, 86400]`.
+//! `levsim-plant: error: invalid value 'nan' for '--wait-controller <S>': must be a finite number of seconds in [0, 86400]`.
 use std::time::Duration;
 
 /// Longest wait or timeout any binary accepts (s): one day.
@@ -67,14 +67,26 @@ pub fn u64_in(
     }
 }
 
+/// Checks that each `(flag, µs)` fits in one sample period `ts_s` (a deadline or a spin
+/// inside the period the plant ticks at).
+pub fn within_period(ts_s: f64, values: &[(&str, u64)]) -> Result<(), String> {
+    let period_us = (ts_s * 1e6).floor() as u64;
+    match values.iter().find(|(_, v)| *v > period_us) {
+        Some((flag, v)) => Err(format!(
+            "{flag} {v} is longer than the sample period: at most {period_us} µs"
+        )),
+        None => Ok(()),
+    }
+}
+
 /// `s` seconds (already range-checked by one of the parsers above) as a [`Duration`];
 /// saturates instead of panicking on a value that was not checked.
 pub fn duration(s: f64) -> Duration {
     Duration::try_from_secs_f64(s.max(0.0)).unwrap_or(Duration::MAX)
 }
 
-/// Parses `argv` into `T`; on an error prints one line `name: …` (help and version as clap
-/// prints them) and exits with status 2.
+/// Parses `argv` into `T`; on an error prints one line `name: error: …` (help and version as
+/// clap prints them) and exits with status 2.
 pub fn parse_or_exit<T: clap::Parser>(name: &str, argv: impl IntoIterator<Item = String>) -> T {
     match T::try_parse_from(argv) {
         Ok(t) => t,
@@ -86,7 +98,7 @@ pub fn parse_or_exit<T: clap::Parser>(name: &str, argv: impl IntoIterator<Item =
                 .map(str::trim)
                 .find(|l| !l.is_empty())
                 .unwrap_or("invalid arguments");
-            eprintln!("{name}: {}", line.trim_start_matches("error: "));
+            eprintln!("{name}: {line}");
             std::process::exit(2);
         }
     }
@@ -109,6 +121,12 @@ mod tests {
         let n = u64_in(1, 200, "number of µs");
         assert_eq!(n("150"), Ok(150));
         assert!(n("18446744073709551615").unwrap_err().contains("[1, 200]"));
+        assert_eq!(within_period(200e-6, &[("--deadline-us", 150)]), Ok(()));
+        let e = within_period(200e-6, &[("--spin-us", 10), ("--deadline-us", 201)]).unwrap_err();
+        assert!(
+            e.contains("--deadline-us 201") && e.contains("at most 200 µs"),
+            "{e}"
+        );
         assert_eq!(duration(f64::NAN), Duration::ZERO);
         assert_eq!(duration(1e300), Duration::MAX);
     }
