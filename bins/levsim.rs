@@ -164,7 +164,8 @@ struct ModelArgs {
 }
 
 fn model(args: &ModelArgs) -> Result<()> {
-    use levsim::model::{analysis, params::Params, report, system::CoupledSystem};
+    use levsim::analysis::{self, report};
+    use levsim::model::{params::Params, system::CoupledSystem};
     let params = Params::load(args.config.as_deref())?;
     let ctrl = levsim::control::config::ControllerConfig::load(args.controller_config.as_deref())?;
     let sys = CoupledSystem::new(&params)?;

@@ -48,8 +48,32 @@ fn key_path(text: &str, at: usize) -> Option<String> {
 mod tests {
     use super::*;
 
+    // a document shaped like the plant parameters (sections, an array of tables)
+    #[derive(Debug, serde::Deserialize)]
+    #[allow(dead_code)]
+    struct Doc {
+        electrodes: Option<Electrodes>,
+        disk: Option<Disk>,
+        faults: Option<Vec<Fault>>,
+    }
+    #[derive(Debug, serde::Deserialize)]
+    #[allow(dead_code)]
+    struct Electrodes {
+        gap_m: f64,
+    }
+    #[derive(Debug, serde::Deserialize)]
+    #[allow(dead_code)]
+    struct Disk {
+        radius_m: f64,
+    }
+    #[derive(Debug, serde::Deserialize)]
+    #[allow(dead_code)]
+    struct Fault {
+        at_s: f64,
+    }
+
     fn err(text: &str) -> String {
-        let e = toml::from_str::<crate::model::params::Params>(text).expect_err(text);
+        let e = toml::from_str::<Doc>(text).expect_err(text);
         describe(&e, text)
     }
 

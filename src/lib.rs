@@ -2,6 +2,7 @@
 // Numerical kernels index several fixed-size arrays in lockstep (states, scales, rows);
 // explicit index loops read like the equations they implement.
 #![allow(clippy::needless_range_loop)]
+pub mod analysis;
 pub mod bridge;
 pub mod cli;
 pub mod config_text;

@@ -1,9 +1,9 @@
 //! Convergence of the linearization, agreement of the carrier-level and averaged models,
 //! and an independent dynamic check of the z instability on the nonlinear model.
 #![allow(clippy::needless_range_loop)]
+use levsim::analysis::labelled_eigenvalues;
 use levsim::engine::nonlinear::NonlinearEngine;
 use levsim::engine::{Engine, Initial};
-use levsim::model::analysis::labelled_eigenvalues;
 use levsim::model::linearize::{averaged_sampled, carrier_sampled, SampledModel};
 use levsim::model::params::Params;
 use levsim::model::system::CoupledSystem;

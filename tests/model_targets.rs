@@ -1,6 +1,6 @@
 //! MODEL-SPEC §6: every figure the model must reproduce, computed by the code.
+use levsim::analysis::{self, Analysis};
 use levsim::control::config::Loops;
-use levsim::model::analysis::{self, Analysis};
 use levsim::model::params::Params;
 use levsim::model::system::CoupledSystem;
 use std::f64::consts::PI;

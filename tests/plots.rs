@@ -6,8 +6,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::sync::OnceLock;
 
+use levsim::analysis::decoupled_plant;
 use levsim::ipc::messages::{ControllerTelemetry, PlantStatus, SensorSample, TruthSample};
-use levsim::model::analysis::decoupled_plant;
 use levsim::model::linearize::{carrier_sampled, SampledModel};
 use levsim::model::params::Params;
 use levsim::model::system::CoupledSystem;

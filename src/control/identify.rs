@@ -5,8 +5,8 @@ use super::feedthrough::FirTaps;
 use crate::engine::periodic::CarrierEngine;
 use crate::engine::sampled::SampledEngine;
 use crate::engine::{Engine, EngineKind, Initial};
-use crate::model::analysis::markov_parameters;
 use crate::model::linearize::carrier_sampled;
+use crate::model::linearize::markov_parameters;
 use crate::model::system::CoupledSystem;
 use nalgebra::DMatrix;
 

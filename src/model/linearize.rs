@@ -200,3 +200,14 @@ pub fn averaged_sampled(sys: &CoupledSystem, frozen_disk: bool) -> SampledModel 
         indices,
     }
 }
+
+/// The Markov parameters H_i = C_f Φ_f^{i−1} Γ_f, i = 1..=n, of the feedthrough model.
+pub fn markov_parameters(ft: &SampledModel, n: usize) -> Vec<DMatrix<f64>> {
+    let mut taps = Vec::with_capacity(n);
+    let mut x = ft.gamma.clone();
+    for _ in 0..n {
+        taps.push(&ft.c * &x);
+        x = &ft.phi * x;
+    }
+    taps
+}

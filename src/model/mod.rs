@@ -1,12 +1,13 @@
 //! The physical model of the levitated disk (paper Sec. IV, MODEL-SPEC.md).
-pub mod analysis;
+pub mod contact;
 pub mod electrical;
+pub mod faults;
 pub mod filters;
 pub mod geometry;
 pub mod linearize;
 pub mod mechanics;
 pub mod params;
-pub mod report;
+pub mod realism;
 pub mod setup;
 pub mod system;
 pub mod validate;

@@ -200,11 +200,11 @@ pub struct Params {
     pub signal_chain: SignalChain,
     pub numerics: Numerics,
     /// Sensor and actuator realism, all off by default (docs/faults.md).
-    pub realism: crate::engine::realism::Realism,
+    pub realism: super::realism::Realism,
     /// Contact with the plates (carrier and averaged engines).
-    pub contact: crate::engine::contact::Contact,
+    pub contact: super::contact::Contact,
     /// The fault schedule (`[[faults]]`), empty by default.
-    pub faults: Vec<crate::faults::FaultSpec>,
+    pub faults: Vec<super::faults::FaultSpec>,
 }
 
 impl Params {
@@ -328,7 +328,7 @@ mod tests {
         .unwrap();
         assert!(p.realism.adc.enabled && p.realism.adc.bits == 16);
         assert_eq!(p.contact.clearance_m, 1e-5);
-        assert_eq!(p.faults[0].kind, crate::faults::FaultKind::Stuck);
+        assert_eq!(p.faults[0].kind, crate::model::faults::FaultKind::Stuck);
         assert!(p.faults[0].restart);
         // the effective config round-trips through TOML (levsim run writes it)
         let text = toml::to_string(&p).unwrap();

@@ -11,7 +11,7 @@ use plotters::prelude::*;
 use super::csv::{csv_path, write_columns};
 use super::style::{self, colour};
 use super::PlotError;
-use crate::model::analysis::{decoupled_plant, kinematic_response, Analysis};
+use crate::analysis::{decoupled_plant, kinematic_response, Analysis};
 use crate::numerics::discrete_response;
 
 /// Lowest frequency of the Bode plots (Hz).

@@ -7,7 +7,7 @@ use plotters::prelude::*;
 use super::csv::{csv_path, write_csv, Cell};
 use super::style::{self, colour};
 use super::PlotError;
-use crate::model::analysis::Eigen;
+use crate::analysis::Eigen;
 
 /// The slow region shown: |Re λ| < 20 and |Im λ| < 20 (rad/s).
 pub const SLOW_RAD_S: f64 = 20.0;

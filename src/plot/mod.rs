@@ -11,8 +11,8 @@ pub mod timeseries;
 
 use std::path::{Path, PathBuf};
 
+use crate::analysis::Analysis;
 use crate::control::config::Loops;
-use crate::model::analysis::Analysis;
 
 /// A figure could not be made. One line, naming the file where there is one.
 #[derive(Debug, thiserror::Error)]

@@ -10,9 +10,9 @@ use plotters::prelude::*;
 use super::csv::{csv_path, write_columns};
 use super::style::{self, colour};
 use super::PlotError;
+use crate::analysis::{decoupled_plant, Analysis};
 use crate::control::closed_loop::discretize_loops;
 use crate::control::config::Loops;
-use crate::model::analysis::{decoupled_plant, Analysis};
 
 /// Lowest frequency of the Nyquist plots (Hz).
 pub const F_MIN_HZ: f64 = 0.001;

@@ -4,8 +4,8 @@ use crate::control::config::ControllerConfig;
 use crate::control::feedthrough::FirTaps;
 use crate::control::reference::{PlantTrim, ReferenceController};
 use crate::engine::{Engine, PlantOutput};
-use crate::model::analysis::markov_parameters;
 use crate::model::linearize::carrier_sampled;
+use crate::model::linearize::markov_parameters;
 use crate::model::system::CoupledSystem;
 
 /// The trim and the model's feedthrough taps for the reference controller.

@@ -1,10 +1,10 @@
 //! The analysis printed by `levsim model`: eigenvalues with labels, scale factors, the
 //! decoupled plant, feedthrough, the reference closed loop and the gain intervals.
-use super::linearize::{carrier_sampled, SampledModel};
-use super::system::{block_of, CoupledSystem};
 use crate::control::closed_loop::{closed_loop_radius, gain_interval, GainKind};
 use crate::control::config::Loops;
 use crate::control::decoupling::{m_matrix, n_matrix};
+use crate::model::linearize::{carrier_sampled, SampledModel};
+use crate::model::system::{block_of, CoupledSystem};
 use crate::numerics::{continuous_equivalent, discrete_response, eigenvalues, eigenvector};
 use nalgebra::{Complex, DMatrix};
 use serde::Serialize;
@@ -76,7 +76,7 @@ fn label_vector(
     sense_unit: &[f64; 5],
     slow: bool,
 ) -> (String, String) {
-    let averaged = model.formulation == super::linearize::Formulation::Averaged;
+    let averaged = model.formulation == crate::model::linearize::Formulation::Averaged;
     // Mechanical positions in volts of their decoupled measurement (q / scale factor),
     // every other state in its scaled unit; mechanical rates are derived and not compared.
     let mut pos = Vec::new();
@@ -95,7 +95,7 @@ fn label_vector(
         let names: Vec<&str> = pos
             .iter()
             .filter(|p| p.1 >= 0.3 * top)
-            .map(|p| super::geometry::COORD_NAMES[p.0])
+            .map(|p| crate::model::geometry::COORD_NAMES[p.0])
             .collect();
         return (names.join("+"), "mechanical".to_string());
     }
@@ -168,16 +168,7 @@ pub fn dc_gain(model: &SampledModel) -> DMatrix<f64> {
     discrete_response(&model.phi, &model.gamma, &model.c, 0.0, model.ts).map(|c| c.re)
 }
 
-/// The Markov parameters H_i = C_f Φ_f^{i−1} Γ_f, i = 1..=n, of the feedthrough model.
-pub fn markov_parameters(ft: &SampledModel, n: usize) -> Vec<DMatrix<f64>> {
-    let mut taps = Vec::with_capacity(n);
-    let mut x = ft.gamma.clone();
-    for _ in 0..n {
-        taps.push(&ft.c * &x);
-        x = &ft.phi * x;
-    }
-    taps
-}
+pub use crate::model::linearize::markov_parameters;
 
 /// Everything `levsim model --json` prints.
 #[derive(Debug, Clone, Serialize)]
@@ -347,3 +338,6 @@ pub fn analyse(sys: &CoupledSystem, loops: &Loops, with_gain_intervals: bool) ->
     };
     Analysis { plant, ft, report }
 }
+
+pub mod mismatch;
+pub mod report;

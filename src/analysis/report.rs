@@ -1,7 +1,7 @@
 //! Presentation of the model analysis: the readable summary and the export file.
-use super::analysis::{Analysis, ModelReport};
-use super::system::CoupledSystem;
+use super::{Analysis, ModelReport};
 use crate::control::decoupling::{M, N};
+use crate::model::system::CoupledSystem;
 use nalgebra::DMatrix;
 use serde_json::{json, Value};
 use std::fmt::Write;
