@@ -131,6 +131,45 @@ fn a_flipped_bit_in_a_chunk_is_reported_and_its_messages_skipped() {
 }
 
 #[test]
+fn a_damaged_first_chunk_loses_only_its_own_messages() {
+    // the first chunk holds the channel records; later messages find their topics in the
+    // summary section
+    let d = mcap_util::dir("firstchunk");
+    let (_, mut bytes) = recording(&d);
+    let c = mcap_util::chunks(&bytes)[0];
+    bytes[c.records + 40] ^= 0x01;
+    let bad = d.join("first.mcap");
+    std::fs::write(&bad, &bytes).expect("write");
+    let info = summarize(&bad).expect("summarize");
+    assert_eq!(info.damaged.len(), 1, "{info}");
+    assert!(!info.is_complete());
+    assert!(!info.topics.contains_key("?"), "{info}");
+    let lost_zeta = info.damaged[0].lost.get("/zeta").copied().unwrap_or(0);
+    let rec = read_recording(&bad).expect("read");
+    assert!(!rec.zeta.is_empty() && !rec.u.is_empty() && !rec.controller.is_empty());
+    assert_eq!(rec.zeta.len() as u64 + lost_zeta, TICKS);
+    assert_eq!(info.topics["/zeta"].messages + lost_zeta, TICKS);
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn a_chunk_with_an_impossible_compressed_size_is_damaged_and_counted() {
+    let d = mcap_util::dir("csize");
+    let (_, mut bytes) = recording(&d);
+    let c = mcap_util::chunks(&bytes)[2];
+    // compressed_size sits just before the records
+    bytes[c.records - 8..c.records].copy_from_slice(&u64::MAX.to_le_bytes());
+    let bad = d.join("csize.mcap");
+    std::fs::write(&bad, &bytes).expect("write");
+    let info = summarize(&bad).expect("summarize");
+    assert_eq!(info.damaged.len(), 1, "{info}");
+    assert!(info.damaged[0].what.starts_with("chunk 3"), "{info}");
+    assert!(info.messages_lost() > 0, "{info}");
+    assert!(!info.is_complete());
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
 fn a_chunk_declaring_zero_uncompressed_bytes_is_damaged() {
     let d = mcap_util::dir("zerosize");
     let (_, mut bytes) = recording(&d);

@@ -22,6 +22,7 @@ mod scan;
 pub use scan::Damage;
 pub mod schema;
 pub mod timeline;
+mod topics;
 pub mod writer;
 
 /// Recorded topic names (MCAP channel topics).

@@ -10,7 +10,6 @@
 //! writer puts after each chunk), and the scan goes on with the next chunk. A record outside
 //! the chunks that does not parse (e.g. an attachment whose CRC fails; mcap checks it) is
 //! skipped and reported the same way (README, "Reliability").
-use std::collections::HashMap;
 use std::fs::File;
 use std::io::{ErrorKind, Read};
 use std::path::Path;
@@ -19,6 +18,7 @@ use mcap::records::Record;
 use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 
 use super::chunk;
+use super::topics::Topics;
 use super::RecordError;
 
 /// Largest single read from the file (bytes).
@@ -101,7 +101,7 @@ pub(crate) fn scan(
             .with_emit_chunks(true)
             .with_record_length_limit(limit),
     );
-    let mut topics: HashMap<u16, String> = HashMap::new();
+    let mut topics = Topics::new(path, limit);
     let mut records = 0u64;
     let mut saw_data_end = false;
     let mut end = ScanEnd::default();
@@ -145,12 +145,17 @@ pub(crate) fn scan(
                     Err(e) => {
                         // The record is framed (its length was read), so the scan can go on
                         // after it; an attachment whose CRC fails lands here.
+                        lost_to = None;
                         let what = if opcode == mcap::records::op::ATTACHMENT {
                             "an attachment".to_string()
+                        } else if opcode == mcap::records::op::CHUNK {
+                            // its header does not parse: its message indexes still count
+                            end.chunks += 1;
+                            lost_to = Some(end.damaged.len());
+                            format!("chunk {}", end.chunks)
                         } else {
                             format!("a record (opcode {opcode:#04x})")
                         };
-                        lost_to = None;
                         end.damaged.push(Damage {
                             what,
                             reason: e.to_string(),
@@ -167,7 +172,7 @@ pub(crate) fn scan(
                         topics.insert(ch.id, ch.topic);
                     }
                     Record::Message { header, data } => {
-                        let topic = topics.get(&header.channel_id).map_or("?", String::as_str);
+                        let topic = topics.get(header.channel_id).unwrap_or("?");
                         f(Item::Message {
                             topic,
                             sequence: header.sequence,
@@ -195,10 +200,10 @@ pub(crate) fn scan(
                     }
                     Record::MessageIndex(ix) => {
                         if let Some(d) = lost_to.and_then(|i| end.damaged.get_mut(i)) {
-                            let topic = topics
-                                .get(&ix.channel_id)
-                                .cloned()
-                                .unwrap_or_else(|| format!("channel {}", ix.channel_id));
+                            let topic = topics.get(ix.channel_id).map_or_else(
+                                || format!("channel {}", ix.channel_id),
+                                str::to_string,
+                            );
                             *d.lost.entry(topic).or_insert(0) += ix.records.len() as u64;
                         }
                     }
@@ -243,7 +248,7 @@ fn read_chunk(
     header: &mcap::records::ChunkHeader,
     data: &[u8],
     limit: usize,
-    topics: &mut HashMap<u16, String>,
+    topics: &mut Topics<'_>,
     f: &mut impl FnMut(Item<'_>) -> Result<(), RecordError>,
 ) -> Result<Result<(), String>, RecordError> {
     let bytes = match chunk::decompress(header, data, limit) {
@@ -260,7 +265,7 @@ fn read_chunk(
                 topics.insert(ch.id, ch.topic);
             }
             Record::Message { header, data } => {
-                let topic = topics.get(&header.channel_id).map_or("?", String::as_str);
+                let topic = topics.get(header.channel_id).unwrap_or("?");
                 f(Item::Message {
                     topic,
                     sequence: header.sequence,
