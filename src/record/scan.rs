@@ -22,7 +22,7 @@ use super::topics::Topics;
 use super::RecordError;
 
 /// Largest single read from the file (bytes).
-const MAX_READ: usize = 1 << 20;
+pub(crate) const MAX_READ: usize = 1 << 20;
 
 /// One item of interest in the file.
 pub(crate) enum Item<'a> {

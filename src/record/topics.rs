@@ -9,8 +9,7 @@ use std::path::Path;
 
 use mcap::sans_io::{SummaryReadEvent, SummaryReader, SummaryReaderOptions};
 
-/// Largest single read from the file (bytes).
-const MAX_READ: usize = 1 << 20;
+use super::scan::MAX_READ;
 
 /// The topics of a file's channels.
 pub(crate) struct Topics<'p> {
