@@ -90,3 +90,41 @@ fn a_second_plant_process_and_a_replay_publish_are_refused() {
     assert!(out.status.success(), "{}", text(&out.stderr));
     let _ = std::fs::remove_dir_all(&d);
 }
+
+#[test]
+fn a_killed_plant_does_not_block_its_successor() {
+    let _g = common::serial();
+    let inst = common::instance("killed_plant");
+    let first = spawn(
+        "levsim-plant",
+        &[
+            "--instance",
+            &inst,
+            "--duration",
+            "30",
+            "--wait-controller",
+            "0",
+            "--no-fifo",
+            "--quiet",
+        ],
+    );
+    std::thread::sleep(Duration::from_millis(700));
+    common::signal(&first, libc::SIGKILL);
+    let out = wait_output(first, Duration::from_secs(10));
+    assert!(!out.status.success());
+    let next = spawn(
+        "levsim-plant",
+        &[
+            "--instance",
+            &inst,
+            "--duration",
+            "0.2",
+            "--wait-controller",
+            "0",
+            "--no-fifo",
+            "--quiet",
+        ],
+    );
+    let out = wait_output(next, Duration::from_secs(20));
+    assert!(out.status.success(), "{}", text(&out.stderr));
+}
