@@ -22,7 +22,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let sys = CoupledSystem::new(&Params::default())?;
     let cfg = ControllerConfig::default();
     let mut ctrl = default_controller(&sys, &cfg);
-    let mut eng = build(EngineKind::Sampled, &sys, None, &Initial::default());
+    let mut eng = build(EngineKind::Sampled, &sys, &Initial::default());
     let meta = BTreeMap::from([
         ("engine".to_string(), "sampled".to_string()),
         (

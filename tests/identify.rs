@@ -29,7 +29,7 @@ fn identified_taps_match_the_model_and_stabilize_the_carrier_engine() {
     let sys = CoupledSystem::new(&Params::default()).unwrap();
     let (trim, _) = controller_setup(&sys, 40);
     let mut ctrl = ReferenceController::new(&ControllerConfig::default(), trim, &taps);
-    let mut eng = build(EngineKind::Carrier, &sys, None, &Initial::default());
+    let mut eng = build(EngineKind::Carrier, &sys, &Initial::default());
     let log = run_closed_loop(eng.as_mut(), &mut ctrl, 30000);
     let zmax = log.iter().map(|t| t.out.q[2].abs()).fold(0.0, f64::max);
     let zend = log.last().unwrap().out.q[2].abs();
@@ -51,4 +51,27 @@ fn identify_rejects_bad_settings_with_one_line() {
     let err = text(&out.stderr);
     assert_eq!(err.lines().count(), 1, "{err}");
     assert!(err.contains("--samples"), "{err}");
+}
+
+#[test]
+fn identify_sees_the_plant_through_the_configured_dac() {
+    // a DAC whose channel 1 gives 1 % more than commanded: the fitted DC ζ1/u1 is 1 % larger
+    // than the nominal model's, as it would be on such a rig
+    let mut p = Params::default();
+    p.realism.mismatch.u_gain = [0.01, 0.0, 0.0, 0.0];
+    let cfg = TempFile(temp_path("identify_dac", "toml"));
+    std::fs::write(&cfg.0, toml::to_string(&p).unwrap()).unwrap();
+    let out_file = TempFile(temp_path("identify_dac_fir", "json"));
+    let out = bin("levsim")
+        .args(["identify", "--engine", "sampled", "--json", "--config"])
+        .arg(&cfg.0)
+        .arg("-o")
+        .arg(&out_file.0)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let rep: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    println!("{rep}");
+    let ratio = rep["dc_fit"].as_f64().unwrap() / rep["dc_model"].as_f64().unwrap();
+    assert!((ratio - 1.01).abs() < 1e-3, "fit / model = {ratio}");
 }

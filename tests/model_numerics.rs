@@ -174,7 +174,7 @@ fn structured_carrier_engine_agrees_with_an_independent_integrator_and_converges
         ..Default::default()
     };
     let lin = run(
-        levsim::engine::build(levsim::engine::EngineKind::Sampled, &s8, None, &small).as_mut(),
+        levsim::engine::build(levsim::engine::EngineKind::Sampled, &s8, &small).as_mut(),
         &s8,
     );
     let car = run(&mut CarrierEngine::new(&s8, &small), &s8);

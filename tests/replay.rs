@@ -120,6 +120,40 @@ fn resimulate_reproduces_zeta_of_a_lockstep_recording() {
 }
 
 #[test]
+fn resimulate_reproduces_zeta_of_a_lockstep_recording_made_with_realism() {
+    let _s = serial();
+    let mut p = levsim::model::params::Params::default();
+    p.realism = levsim::engine::realism::Realism::realistic(9);
+    let cfg = TempFile(temp_path("resim_realism", "toml"));
+    std::fs::write(&cfg.0, toml::to_string(&p).unwrap()).unwrap();
+    let rec = TempFile(temp_path("resim_realism", "mcap"));
+    let out = bin("levsim")
+        .args(["run", "--lockstep", "--duration", "1", "--instance"])
+        .arg(instance("resim_realism"))
+        .arg("--config")
+        .arg(&cfg.0)
+        .arg("--record")
+        .arg(&rec.0)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let out = bin("levsim-replay")
+        .arg(&rec.0)
+        .arg("--resimulate")
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out.stdout));
+    // the noise, quantization, drift, delay and mismatch are replayed too: bit for bit
+    assert!(
+        text(&out.stdout).contains(
+            "resimulated 5000 samples on the sampled engine; max |ζ_sim − ζ_recorded| = 0.000e0 V"
+        ),
+        "{}",
+        text(&out.stdout)
+    );
+}
+
+#[test]
 fn publish_plays_a_recording_to_a_subscriber() {
     let _s = serial();
     let rec = record_lockstep("publish", "0.5");

@@ -68,21 +68,25 @@ pub fn identify(
 ) -> Result<(FirTaps, IdentifyReport), String> {
     let steps = sys.params.numerics.magnus_steps_per_carrier as usize;
     let ft_model = carrier_sampled(sys, steps, true);
-    let mut engine: Box<dyn Engine> = match opts.engine {
-        EngineKind::Sampled => Box::new(SampledEngine::new(
-            sys,
-            ft_model.clone(),
-            &Initial::default(),
-        )),
-        EngineKind::Carrier => {
-            let mut e = CarrierEngine::new(sys, &Initial::default());
-            e.freeze_disk();
-            Box::new(e)
+    if opts.engine == EngineKind::Averaged {
+        return Err("identify runs on the sampled or the carrier engine".into());
+    }
+    // the frozen-disk plant seen through the configured ADC, DAC and mismatch, as on the rig
+    let kind = opts.engine;
+    let mut engine = crate::engine::realism::with_realism(sys, |s| -> Box<dyn Engine> {
+        match kind {
+            EngineKind::Sampled => Box::new(SampledEngine::new(
+                s,
+                carrier_sampled(s, steps, true),
+                &Initial::default(),
+            )),
+            _ => {
+                let mut e = CarrierEngine::new(s, &Initial::default());
+                e.freeze_disk();
+                Box::new(e)
+            }
         }
-        EngineKind::Averaged => {
-            return Err("identify runs on the sampled or the carrier engine".into())
-        }
-    };
+    });
     let n = opts.taps;
     let total = opts.samples + n;
     let mut gens: Vec<Prbs> = (0..4)

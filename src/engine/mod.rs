@@ -127,8 +127,15 @@ impl std::str::FromStr for Initial {
     }
 }
 
-/// Build an engine. The sampled engine needs the sampled model.
-pub fn build(
+/// Build the plant engine of `kind`, as the plant process runs it: with the sensor and
+/// actuator realism of `sys.params.realism` (and, on the nonlinear engines, the landing
+/// stops of `[contact]`). Replay's resimulation and identification use the same.
+pub fn build(kind: EngineKind, sys: &CoupledSystem, initial: &Initial) -> Box<dyn Engine> {
+    realism::build(kind, sys, initial)
+}
+
+/// The ideal engine (no realism); `sampled`: a sampled model to use instead of linearizing.
+pub fn build_ideal(
     kind: EngineKind,
     sys: &CoupledSystem,
     sampled: Option<&SampledModel>,

@@ -70,14 +70,24 @@ impl Realistic {
 }
 
 /// Build the plant engine with the realism of `sys.params.realism` (the ideal engine when
-/// it is all off).
+/// it is all off). Prefer [`super::build`], which is this.
 pub fn build(kind: EngineKind, sys: &CoupledSystem, initial: &Initial) -> Box<dyn Engine> {
+    with_realism(sys, |s| super::build_ideal(kind, s, None, initial))
+}
+
+/// Any engine seen through the realistic signal chain of `sys.params.realism`: `inner`
+/// builds the ideal engine on the system it is given (the demodulator-mismatched one when
+/// mismatch is on). With realism off this is `inner(sys)`.
+pub fn with_realism(
+    sys: &CoupledSystem,
+    inner: impl FnOnce(&CoupledSystem) -> Box<dyn Engine>,
+) -> Box<dyn Engine> {
     let cfg = sys.params.realism.clone();
     if cfg.is_off() {
-        return super::build(kind, sys, None, initial);
+        return inner(sys);
     }
     let plant_sys = mismatched_system(sys, &cfg.mismatch);
-    let inner = super::build(kind, &plant_sys, None, initial);
+    let inner = inner(&plant_sys);
     let offset_fix =
         std::array::from_fn(|k| plant_sys.setup.zeta_trim_v[k] - sys.setup.zeta_trim_v[k]);
     let fs = 1.0 / sys.ts;

@@ -173,24 +173,25 @@ pub fn publish(
             }
             rep.unpaced += u64::from(!paced);
         }
+        // a controller present when ζ goes out owes its answer (which stays readable even
+        // if it exits right after answering the last sample)
+        let controller = answers.as_ref().filter(|u| u.publisher_count() > 0);
         zeta.send(z)?;
         rep.zeta += 1;
-        if let Some(u) = &answers {
-            if u.publisher_count() > 0 {
-                let since = now_ns();
-                let mut got = false;
-                while !got && !stopped() {
-                    u.drain(|c| got |= c.seq == z.seq)?;
-                    if got || now_ns().saturating_sub(since) > timeout_ns {
-                        break;
-                    }
-                    u.wait(Duration::from_millis(5))?;
+        if let Some(u) = controller {
+            let since = now_ns();
+            let mut got = false;
+            while !got && !stopped() {
+                u.drain(|c| got |= c.seq == z.seq)?;
+                if got || now_ns().saturating_sub(since) > timeout_ns {
+                    break;
                 }
-                if got {
-                    rep.answered += 1;
-                } else {
-                    rep.unpaced += 1;
-                }
+                u.wait(Duration::from_millis(5))?;
+            }
+            if got {
+                rep.answered += 1;
+            } else {
+                rep.unpaced += 1;
             }
         }
         if let Some(&i) = by_seq_truth.get(&z.seq) {
@@ -334,12 +335,12 @@ pub fn recorded_plant(rec: &Recording) -> Result<(Params, EngineKind, Initial), 
     Ok((params, engine, initial))
 }
 
-/// Re-run the recorded engine on the recorded commands (the applied ones from `/truth`
-/// when present) and compare ζ.
+/// Re-run the recorded engine, with the recorded realism, on the recorded commands (the
+/// applied ones from `/truth` when present) and compare ζ.
 pub fn resimulate(rec: &Recording) -> Result<ResimReport, RecordError> {
     let (params, kind, initial) = recorded_plant(rec)?;
     let sys = CoupledSystem::new(&params).map_err(|e| RecordError::Invalid(e.to_string()))?;
-    let mut eng = engine::build(kind, &sys, None, &initial);
+    let mut eng = engine::build(kind, &sys, &initial);
     let applied: HashMap<u64, [f64; 4]> = if rec.truth.is_empty() {
         rec.u.iter().map(|c| (c.seq, c.u)).collect()
     } else {

@@ -398,7 +398,7 @@ pub fn realtime_run(
 
 /// Mean cost of one engine step (after 100 warm-up steps).
 fn engine_cost(kind: EngineKind, sys: &CoupledSystem, steps: u64) -> EngineFigures {
-    let mut eng = build(kind, sys, None, &Initial::default());
+    let mut eng = build(kind, sys, &Initial::default());
     let u = sys.trim_command();
     for _ in 0..steps.min(100) {
         eng.step(&u);
@@ -543,7 +543,7 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> anyhow::Result<Bench
     rep.lockstep_realtime_factor
         .insert("ipc".into(), lockstep_ipc(opts)?);
     let mut ctrl = default_controller(&sys, &ControllerConfig::default());
-    let mut eng = build(EngineKind::Sampled, &sys, None, &Initial::default());
+    let mut eng = build(EngineKind::Sampled, &sys, &Initial::default());
     let t = Instant::now();
     run_closed_loop(eng.as_mut(), &mut ctrl, opts.lockstep_ticks);
     let wall = t.elapsed().as_secs_f64();

@@ -509,7 +509,7 @@ pub fn run_plant(
     };
     // started before the real-time setup, so it keeps the default scheduling policy
     let stats = TickStats::start(&opts.instance)?;
-    let engine = engine::realism::build(opts.engine, &sys, &opts.initial);
+    let engine = engine::build(opts.engine, &sys, &opts.initial);
     if !params.realism.is_off() {
         say("sensor/actuator realism on (see [realism])".into());
     }
