@@ -1,5 +1,6 @@
 //! `levsim identify`: the FIR fitted from a PRBS experiment with the disk frozen matches the
 //! model's feedthrough, and the controller levitates the disk with it.
+#![allow(clippy::field_reassign_with_default)]
 mod common;
 use common::*;
 use levsim::control::config::ControllerConfig;

@@ -122,8 +122,10 @@ fn resimulate_reproduces_zeta_of_a_lockstep_recording() {
 #[test]
 fn resimulate_reproduces_zeta_of_a_lockstep_recording_made_with_realism() {
     let _s = serial();
-    let mut p = levsim::model::params::Params::default();
-    p.realism = levsim::engine::realism::Realism::realistic(9);
+    let p = levsim::model::params::Params {
+        realism: levsim::engine::realism::Realism::realistic(9),
+        ..Default::default()
+    };
     let cfg = TempFile(temp_path("resim_realism", "toml"));
     std::fs::write(&cfg.0, toml::to_string(&p).unwrap()).unwrap();
     let rec = TempFile(temp_path("resim_realism", "mcap"));
