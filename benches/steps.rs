@@ -18,7 +18,6 @@ fn engines(c: &mut Criterion) {
         let mut eng = build(
             kind,
             &sys,
-            None,
             &Initial {
                 q: [0.0, 0.0, 1e-8, 0.0, 0.0],
                 q_dot: [0.0; 5],
