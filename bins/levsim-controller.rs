@@ -82,9 +82,13 @@ pub fn cli_main(argv: Vec<String>) {
     let stop = levsim::runtime::stop_on_signal().unwrap_or_else(|e| fail(e));
     let cfg = ControllerConfig::load(a.config.as_deref()).unwrap_or_else(|e| fail(e));
     let params = Params::load(a.plant_config.as_deref()).unwrap_or_else(|e| fail(e));
-    let sys = CoupledSystem::new(&params).unwrap_or_else(|e| fail(e));
+    let (sys, (trim, model_taps)) =
+        levsim::runtime::during_setup(&stop, "levsim-controller", || {
+            let sys = CoupledSystem::new(&params).unwrap_or_else(|e| fail(e));
+            let setup = controller_setup(&sys, cfg.feedthrough.model_taps);
+            (sys, setup)
+        });
     cfg.check_sampling(sys.ts).unwrap_or_else(|e| fail(e));
-    let (trim, model_taps) = controller_setup(&sys, cfg.feedthrough.model_taps);
     let fir_path = a
         .fir
         .or(cfg.feedthrough.taps_file.as_ref().map(PathBuf::from));

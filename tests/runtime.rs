@@ -436,3 +436,38 @@ fn a_recording_is_never_written_through_a_planted_symlink() {
     );
     assert_eq!(read_recording(&link.0).unwrap().zeta.len(), 1000);
 }
+
+#[test]
+fn ctrl_c_during_a_long_setup_ends_the_plant_and_the_controller_at_once() {
+    let _serial = serial();
+    // the largest Magnus step count: seconds of linearization before anything runs
+    let cfg = TempFile(temp_path("slow_setup", "toml"));
+    std::fs::write(&cfg.0, "[numerics]\nmagnus_steps_per_carrier = 4096\n").unwrap();
+    for program in ["levsim-plant", "levsim-controller"] {
+        let inst = instance("slow_setup");
+        let flag = if program == "levsim-plant" {
+            "--config"
+        } else {
+            "--plant-config"
+        };
+        let child = spawn(
+            program,
+            &["--instance", &inst, flag, cfg.0.to_str().unwrap()],
+        );
+        std::thread::sleep(Duration::from_millis(300));
+        signal(&child, libc::SIGINT);
+        let t = std::time::Instant::now();
+        let out = wait_output(child, Duration::from_secs(20));
+        let err = text(&out.stderr);
+        println!(
+            "{program}: {:.2} s after SIGINT: {err}",
+            t.elapsed().as_secs_f64()
+        );
+        assert!(err.contains("interrupted during setup"), "{program}: {err}");
+        assert_eq!(out.status.code(), Some(130));
+        assert!(
+            t.elapsed() < Duration::from_millis(500),
+            "{program} stopped at once"
+        );
+    }
+}

@@ -21,3 +21,25 @@ pub fn stop_on_signal() -> Result<Arc<AtomicBool>, String> {
         .map_err(|e| format!("cannot install the signal handler: {e}"))?;
     Ok(stop)
 }
+
+/// Runs `f`, a long pure computation (building and linearizing the model, seconds at the
+/// largest settings), while a watcher thread ends the process at once if Ctrl-C/SIGTERM
+/// sets `stop` meanwhile: nothing is open yet that needs a clean end. It prints
+/// "`program`: interrupted during setup" and exits with 130.
+pub fn during_setup<T>(stop: &AtomicBool, program: &str, f: impl FnOnce() -> T) -> T {
+    let done = AtomicBool::new(false);
+    std::thread::scope(|scope| {
+        scope.spawn(|| {
+            while !done.load(Ordering::Relaxed) {
+                if stop.load(Ordering::Relaxed) {
+                    eprintln!("{program}: interrupted during setup");
+                    std::process::exit(130);
+                }
+                std::thread::sleep(std::time::Duration::from_millis(10));
+            }
+        });
+        let r = f();
+        done.store(true, Ordering::Relaxed);
+        r
+    })
+}

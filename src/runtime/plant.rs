@@ -485,10 +485,17 @@ pub fn run_plant(
     params: &Params,
     stop: &AtomicBool,
 ) -> Result<PlantSummary, PlantError> {
-    let sys = CoupledSystem::new(params)?;
     if opts.initial.rest && opts.engine == EngineKind::Sampled {
         return Err(PlantError::RestNeedsNonlinear);
     }
+    // the model and the engine first: seconds of pure computation that Ctrl-C/SIGTERM
+    // interrupts at once (nothing is open yet)
+    let (sys, engine) = super::during_setup(stop, "levsim-plant", || {
+        CoupledSystem::new(params).map(|sys| {
+            let engine = engine::build(opts.engine, &sys, &opts.initial);
+            (sys, engine)
+        })
+    })?;
     let ipc = Ipc::new(&opts.instance, "levsim-plant")?;
     let cleaned = ipc.cleanup_stale()?;
     let say = |m: String| {
@@ -509,7 +516,6 @@ pub fn run_plant(
     };
     // started before the real-time setup, so it keeps the default scheduling policy
     let stats = TickStats::start(&opts.instance)?;
-    let engine = engine::build(opts.engine, &sys, &opts.initial);
     if !params.realism.is_off() {
         say("sensor/actuator realism on (see [realism])".into());
     }
