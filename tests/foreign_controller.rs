@@ -479,23 +479,22 @@ fn the_bridge_is_refused_when_a_controller_is_already_connected() {
     assert!(!err.contains("panicked"), "{err}");
 }
 
+/// A `levsim-controller --udp` on a free port, its address, and a socket that plays its
+/// bridge.
+fn udp_controller(test: &str, extra: &[&str]) -> (Child, SocketAddr, UdpSocket) {
+    let addr = free_port();
+    let addr_s = addr.to_string();
+    let inst = instance(test);
+    let mut args = vec!["--instance", &inst, "--udp", &addr_s, "--quiet"];
+    args.extend_from_slice(extra);
+    let ctrl = spawn("levsim-controller", &args);
+    (ctrl, addr, UdpSocket::bind("127.0.0.1:0").unwrap())
+}
+
 #[test]
 fn a_forged_end_of_run_from_another_source_is_ignored_by_the_udp_controller() {
     let _serial = serial();
-    let addr = free_port();
-    let addr_s = addr.to_string();
-    let ctrl = spawn(
-        "levsim-controller",
-        &[
-            "--instance",
-            &instance("udp_forged"),
-            "--udp",
-            &addr_s,
-            "--json",
-            "--quiet",
-        ],
-    );
-    let bridge = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let (ctrl, addr, bridge) = udp_controller("udp_forged", &["--json"]);
     bridge
         .set_read_timeout(Some(Duration::from_secs(30)))
         .unwrap();
@@ -634,20 +633,7 @@ fn with_a_shared_key_the_loop_runs_and_untagged_or_mis_tagged_datagrams_are_drop
 #[test]
 fn a_persistent_udp_controller_starts_each_run_from_its_initial_state() {
     let _serial = serial();
-    let addr = free_port();
-    let addr_s = addr.to_string();
-    let ctrl = spawn(
-        "levsim-controller",
-        &[
-            "--instance",
-            &instance("udp_persist"),
-            "--udp",
-            &addr_s,
-            "--persist",
-            "--quiet",
-        ],
-    );
-    let bridge = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let (ctrl, addr, bridge) = udp_controller("udp_persist", &["--persist"]);
     bridge
         .set_read_timeout(Some(Duration::from_millis(200)))
         .unwrap();

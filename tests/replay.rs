@@ -100,23 +100,25 @@ fn drive_controller_reproduces_u_exactly_and_flags_a_changed_controller() {
     assert!(text(&out.stdout).contains("first difference beyond the tolerance"));
 }
 
-#[test]
-fn resimulate_reproduces_zeta_of_a_lockstep_recording() {
-    let _s = serial();
-    let rec = record_lockstep("resim", "1.0");
+/// `levsim-replay --resimulate` reproduces every ζ of `file` to 0 V.
+fn assert_resimulates_exactly(file: &std::path::Path, samples: u64) {
     let out = bin("levsim-replay")
-        .arg(&rec.0)
+        .arg(file)
         .arg("--resimulate")
         .output()
         .unwrap();
     assert!(out.status.success(), "{}", text(&out.stdout));
-    assert!(
-        text(&out.stdout).contains(
-            "resimulated 5000 samples on the sampled engine; max |ζ_sim − ζ_recorded| = 0.000e0 V"
-        ),
-        "{}",
-        text(&out.stdout)
+    let want = format!(
+        "resimulated {samples} samples on the sampled engine; max |ζ_sim − ζ_recorded| = 0.000e0 V"
     );
+    assert!(text(&out.stdout).contains(&want), "{}", text(&out.stdout));
+}
+
+#[test]
+fn resimulate_reproduces_zeta_of_a_lockstep_recording() {
+    let _s = serial();
+    let rec = record_lockstep("resim", "1.0");
+    assert_resimulates_exactly(&rec.0, 5000);
 }
 
 #[test]
@@ -139,20 +141,8 @@ fn resimulate_reproduces_zeta_of_a_lockstep_recording_made_with_realism() {
         .output()
         .unwrap();
     assert!(out.status.success(), "{}", text(&out.stderr));
-    let out = bin("levsim-replay")
-        .arg(&rec.0)
-        .arg("--resimulate")
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "{}", text(&out.stdout));
     // the noise, quantization, drift, delay and mismatch are replayed too: bit for bit
-    assert!(
-        text(&out.stdout).contains(
-            "resimulated 5000 samples on the sampled engine; max |ζ_sim − ζ_recorded| = 0.000e0 V"
-        ),
-        "{}",
-        text(&out.stdout)
-    );
+    assert_resimulates_exactly(&rec.0, 5000);
 }
 
 #[test]

@@ -2,15 +2,20 @@
 //! (clock_nanosleep TIMER_ABSTIME) with a short spin tail, and best-effort real-time setup.
 use std::time::Duration;
 
-/// Monotonic time in nanoseconds.
-pub fn now_ns() -> u64 {
+/// The time of a POSIX clock in nanoseconds.
+fn clock_ns(clock: libc::clockid_t) -> u64 {
     let mut ts = libc::timespec {
         tv_sec: 0,
         tv_nsec: 0,
     };
     // SAFETY: clock_gettime writes into the valid timespec we pass.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    unsafe { libc::clock_gettime(clock, &mut ts) };
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// Monotonic time in nanoseconds.
+pub fn now_ns() -> u64 {
+    clock_ns(libc::CLOCK_MONOTONIC)
 }
 
 /// Sleep until the absolute monotonic time `t_ns` (no-op if it has passed).
@@ -37,13 +42,7 @@ pub fn sleep_until_ns(t_ns: u64) {
 
 /// CPU time consumed by the calling thread (ns).
 pub fn thread_cpu_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: clock_gettime writes into the valid timespec we pass.
-    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+    clock_ns(libc::CLOCK_THREAD_CPUTIME_ID)
 }
 
 /// How one [`wait_until_ns`] went.
