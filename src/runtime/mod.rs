@@ -2,10 +2,12 @@
 //! in-process lockstep loop (for tests and benchmarks).
 pub mod bench;
 pub mod children;
+pub mod config_files;
 pub mod controller;
 pub mod in_process;
 pub mod launcher;
 pub mod plant;
+pub mod plant_types;
 pub mod run_summary;
 pub mod tick_stats;
 
