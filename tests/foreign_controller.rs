@@ -313,9 +313,14 @@ fn closed_loop_over_udp(
     assert_every_tick_accounted(&p);
     assert_eq!(p["touched"], false);
     assert_eq!(p["levitation_lost_at_s"], serde_json::Value::Null);
-    assert_eq!(b["dropped_total"], 0);
-    assert_eq!(b["end_of_run"], true);
     let n = |v: &serde_json::Value| v.as_u64().unwrap();
+    // nothing is dropped but duplicate answers: a re-sent ζ (a stall longer than the
+    // re-send interval, or a lost datagram) is answered again, and the second answer is
+    // stale
+    let d = &b["dropped"];
+    assert_eq!(n(&b["dropped_total"]), n(&d["stale_seq"]), "{d}");
+    assert!(n(&d["stale_seq"]) <= n(&b["resent"]), "{b}");
+    assert_eq!(b["end_of_run"], true);
     // the controller steps once per ζ it gets, and answers re-sends without stepping
     assert!(n(&c["answered"]) <= n(&b["forwarded"]));
     assert!(n(&b["published"]) <= n(&c["answered"]) + n(&c["repeated"]));
