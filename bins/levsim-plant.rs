@@ -18,7 +18,7 @@ struct Args {
     /// iceoryx2 services are levsim/<instance>/<topic>.
     #[arg(long, default_value = "levsim")]
     instance: String,
-    /// Plant parameters (TOML); defaults from MODEL-SPEC.
+    /// Plant parameters (TOML); defaults as in the README.
     #[arg(long)]
     config: Option<PathBuf>,
     #[arg(long, value_enum, default_value = "sampled")]

@@ -143,7 +143,7 @@ struct PlotArgs {
 
 #[derive(clap::Args)]
 struct ModelArgs {
-    /// Plant parameters (TOML); every value defaults to MODEL-SPEC.
+    /// Plant parameters (TOML); every value defaults as in the README.
     #[arg(long)]
     config: Option<PathBuf>,
     /// Reference controller configuration (TOML) for the closed-loop analysis.

@@ -3,7 +3,7 @@
 (docs/writing-your-own-controller.md): the official iceoryx2 Python bindings 0.10.0 and
 ctypes, no levsim code.
 
-It implements the paper's reference controller (MODEL-SPEC §5):
+It implements the paper's reference controller (README, "The reference controller"):
   offset removal with zeta_trim, decoupling M, feedthrough cancellation with the FIR taps
   H_i = C_ft Phi_ft^(i-1) Gamma_ft (Markov parameters of P_ft), the loops G_z, G_phi,
   G_theta discretized with Tustin at 1/ts, the lateral gains G_x = 1, G_y = -1 feeding the

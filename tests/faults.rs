@@ -1,4 +1,4 @@
-//! Faults, sensor realism and contact (issue 8): robustness guarantees of the plant and
+//! Faults, sensor realism and contact: robustness guarantees of the plant and
 //! the runtime, one test each. Process tests, serialized, each with its own instance.
 // Configs are built up field by field, as a user edits a TOML file.
 #![allow(clippy::field_reassign_with_default)]

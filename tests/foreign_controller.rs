@@ -1,4 +1,4 @@
-//! Swapping in a foreign controller (issue 5): the UDP bridge with malformed datagrams, the
+//! Swapping in a foreign controller: the UDP bridge with malformed datagrams, the
 //! reference controller over UDP in lockstep and in real time, and the Python controller.
 //! Every test uses its own instance and its own UDP ports.
 mod common;

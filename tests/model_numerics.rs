@@ -163,7 +163,7 @@ fn structured_carrier_engine_agrees_with_an_independent_integrator_and_converges
     println!("8 vs 32 sub-steps: max |Δζ| {dz:.2e} V, max relative Δq {dq:.2e}");
     assert!(dz < 2e-5 && dq < 2e-3, "8 vs 32 sub-steps: {dz} V, {dq}");
     // The generic ETDRK4 integrator carries a known ζ offset error (~1e-3 V at 64 steps per
-    // period, MODEL-SPEC §2); it is an independent check of the disk motion.
+    // period, README, "The model"); it is an independent check of the disk motion.
     let (dz, dq) = worst(&b, &c);
     println!("structured (32) vs ETDRK4 (64): max |Δζ| {dz:.2e} V, max relative Δq {dq:.2e}");
     assert!(dq < 5e-3, "structured vs ETDRK4 disk motion: {dq}");

@@ -1,4 +1,4 @@
-//! MODEL-SPEC §6: every figure the model must reproduce, computed by the code.
+//! README, "Targets": every figure the model must reproduce, computed by the code.
 use levsim::analysis::{self, Analysis};
 use levsim::control::config::Loops;
 use levsim::model::params::Params;

@@ -223,7 +223,7 @@ pub struct GainIntervals {
     pub lateral: Option<[f64; 2]>,
 }
 
-/// The non-zero pattern of P̃ (MODEL-SPEC §6): (1,1),(2,2),(3,3),(4,2),(5,3), 0-based.
+/// The non-zero pattern of P̃ (README, "Targets"): (1,1),(2,2),(3,3),(4,2),(5,3), 0-based.
 pub const DECOUPLED_PATTERN: [(usize, usize); 5] = [(0, 0), (1, 1), (2, 2), (3, 1), (4, 2)];
 
 /// Largest off-pattern entry of |P̃| relative to its row's largest entry.

@@ -1,4 +1,4 @@
-//! The UDP datagrams between `levsim-bridge` and a controller (issue 5): little-endian,
+//! The UDP datagrams between `levsim-bridge` and a controller: little-endian,
 //! packed, no padding. Encoded and decoded field by field with `to_le_bytes`/`from_le_bytes`.
 //!
 //! ```text

@@ -1,4 +1,4 @@
-//! Connecting an instance to a controller over UDP (issue 5): the datagram formats, the
+//! Connecting an instance to a controller over UDP: the datagram formats, the
 //! bridge (`levsim-bridge`) and the controller's UDP transport (`levsim-controller --udp`).
 pub mod auth;
 pub mod datagram;

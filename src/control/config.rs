@@ -1,4 +1,4 @@
-//! The reference controller's configuration (TOML), defaults from MODEL-SPEC §5.
+//! The reference controller's configuration (TOML), defaults as in the README, "The reference controller".
 use super::lti::{Factor, TransferFunction};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
@@ -69,7 +69,7 @@ pub fn vertical_compensator(k: f64) -> TransferFunction {
 impl Default for Loops {
     fn default() -> Self {
         // K_tilt = 5: with the printed K = 1 the tilt loops of this model are unstable
-        // (MODEL-SPEC §5); the paper reports "minor adjustments to the gains".
+        // (README, "The reference controller"); the paper reports "minor adjustments to the gains".
         Self {
             g_z: vertical_compensator(4.0),
             g_phi: tilt_compensator(5.0),
@@ -167,7 +167,7 @@ impl Default for Feedthrough {
     }
 }
 
-/// The lift-off sequence (issue 8): start from the resting measurements and ramp the
+/// The lift-off sequence: start from the resting measurements and ramp the
 /// references to the configured set points.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]

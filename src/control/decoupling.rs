@@ -1,4 +1,4 @@
-//! The decoupling transformations of Fig. 6 (MODEL-SPEC §5).
+//! The decoupling transformations of Fig. 6 (README, "The reference controller").
 
 /// M (5×6): v_z = ¼(ζ1+ζ2+ζ3+ζ4), v_φ = ½(ζ1−ζ3), v_θ = ½(ζ4−ζ2), v_x = ζ5, v_y = ζ6.
 pub const M: [[f64; 6]; 5] = [

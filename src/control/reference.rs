@@ -1,4 +1,4 @@
-//! The reference controller of MODEL-SPEC §5 (Figs. 6 and 8), one sample at a time:
+//! The reference controller (Figs. 6 and 8; README, "The reference controller"), one sample at a time:
 //! offset removal, M, feedthrough cancellation, G_z, G_φ, G_θ, the lateral loops through
 //! the tilt references, the disturbance pulses, N, the trim offset ū and DAC saturation.
 use super::closed_loop::discretize_loops;

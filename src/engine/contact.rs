@@ -1,4 +1,4 @@
-//! Contact with the electrode plates (issue 8): the disk may come no closer than
+//! Contact with the electrode plates: the disk may come no closer than
 //! `clearance_m` to either plate at any electrode centroid or at the rim (8 points,
 //! z ± R·tilt). A violated constraint is resolved by projection (no penetration) and a
 //! normal impulse with restitution e; lateral motion in contact is braked by Coulomb

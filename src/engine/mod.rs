@@ -1,4 +1,4 @@
-//! Plant engines behind one trait (DESIGN.md "Plant engines"): `sampled` (Φ, Γ, C),
+//! Plant engines behind one trait (docs/design.md): `sampled` (Φ, Γ, C),
 //! `averaged` (the dynamic-phasor nonlinear twin) and `carrier` (the nonlinear coupled
 //! system at sub-carrier resolution). Every engine produces ζ exactly as the DSP samples
 //! it, measurement offsets included, plus the truth a DSP cannot see.

@@ -1,5 +1,5 @@
 //! The real-time `carrier` engine: the coupled system (8) at sub-carrier resolution,
-//! exploiting its structure (MODEL-SPEC §2, last paragraph).
+//! exploiting its structure (README, "The model", last paragraph).
 //!
 //! At q = 0 the fast subsystem z = [smoothing, electrical, anti-alias] (64 states) is linear
 //! and carrier-periodic: ż = A(t) z + B u_c + f_src(t). Its transition over each of the N

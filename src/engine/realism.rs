@@ -1,4 +1,4 @@
-//! Sensor and actuator realism (issue 8), all off by default, seeded: ADC and DAC
+//! Sensor and actuator realism, all off by default, seeded: ADC and DAC
 //! (range, resolution, saturation), white measurement noise and offset drift on ζ,
 //! extra actuation delay, and per-pair transduction mismatch (DAC gain errors, demodulator
 //! gain and phase errors).

@@ -1,4 +1,4 @@
-//! The payloads exchanged over iceoryx2 (DESIGN.md, "IPC contract").
+//! The payloads exchanged over iceoryx2 (docs/design.md, "Services").
 //!
 //! `SensorSample` and `ActuatorCommand` are the contract a foreign controller implements;
 //! their layout and iceoryx2 type names are fixed. `TruthSample`, `ControllerTelemetry` and

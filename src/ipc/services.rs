@@ -1,4 +1,4 @@
-//! Service names, per-topic service settings and typed ports (DESIGN.md, "IPC contract").
+//! Service names, per-topic service settings and typed ports (docs/design.md, "Services").
 //!
 //! Every process opens a topic through [`Ipc::publisher`] / [`Ipc::subscriber`] with the
 //! topic's marker type ([`Zeta`], [`U`], [`Truth`], [`Controller`], [`Status`], [`Events`]).

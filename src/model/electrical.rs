@@ -1,4 +1,4 @@
-//! One transformer group (eq. 5, Fig. 2, MODEL-SPEC §2): two pair transformers whose
+//! One transformer group (eq. 5, Fig. 2, README, "The model"): two pair transformers whose
 //! centre taps are linked by a 1:1 coupling transformer driven by an ideal current source.
 //!
 //! Generalized coordinates X = [x1, x2, x3, σa, σb]: x1 = Q_top,a, x2 = Q_bot,a,

@@ -75,7 +75,7 @@ impl Geometry {
     }
 
     /// Lateral elastances [S5, S15, S6, S16] (1/F): a top and a bottom element in parallel,
-    /// S = (h² − z_l²)/(2h·ε_l·w_l·(a_l ± x)) with z_l the local disk height (MODEL-SPEC §1).
+    /// S = (h² − z_l²)/(2h·ε_l·w_l·(a_l ± x)) with z_l the local disk height (README, "The model").
     pub fn lateral_elastances(&self, q: &[f64; 5]) -> [f64; 4] {
         let h = self.gap_m;
         let r = self.radius_m;

@@ -3,7 +3,7 @@
 //!
 //! The carrier-level variational equations δ̇ = A(t)δ + B(t)u are integrated over one
 //! carrier period with a 4th-order Magnus scheme (the electrical subsystem is stiff,
-//! ρ(A) ≈ 1.3e7 s⁻¹; MODEL-SPEC §4), in scaled state units so the matrix exponentials
+//! ρ(A) ≈ 1.3e7 s⁻¹; README, "The model"), in scaled state units so the matrix exponentials
 //! are well conditioned. A(t) has the carrier period, so Φ = Θ₁⁵ and Γ = Σ Θ₁ⁱ Γ₁ exactly.
 use super::system::{averaged_state_labels, layout, state_labels, CoupledSystem};
 use crate::numerics::{magnus4_nodes, magnus4_step, scaled_jacobian, zoh};

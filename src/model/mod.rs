@@ -1,4 +1,4 @@
-//! The physical model of the levitated disk (paper Sec. IV, MODEL-SPEC.md).
+//! The physical model of the levitated disk (paper Sec. IV, README, "The model").
 pub mod contact;
 pub mod electrical;
 pub mod faults;

@@ -1,4 +1,4 @@
-//! Every physical parameter of the plant, with the defaults of MODEL-SPEC.md.
+//! Every physical parameter of the plant, with the defaults of README, "The model".
 //!
 //! One serde tree; a TOML file overrides any subset (`levsim model --config FILE`).
 //! Unknown keys are rejected, and [`Params::validate`] (in [`super::validate`]) rejects
@@ -24,7 +24,7 @@ pub enum ParamError {
     },
 }
 
-/// Disk geometry and mass properties (MODEL-SPEC §1).
+/// Disk geometry and mass properties (README, "The model").
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Disk {
@@ -49,7 +49,7 @@ impl Default for Disk {
     }
 }
 
-/// Electrode geometry and squeeze-film damping (MODEL-SPEC §1).
+/// Electrode geometry and squeeze-film damping (README, "The model").
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Electrodes {
@@ -86,7 +86,7 @@ impl Default for Electrodes {
     }
 }
 
-/// The transformers of one group and its current source (MODEL-SPEC §2).
+/// The transformers of one group and its current source (README, "The model").
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Transformers {
@@ -138,7 +138,7 @@ impl Default for Transformers {
     }
 }
 
-/// Smoothing, anti-alias filters and the DSP (MODEL-SPEC §3).
+/// Smoothing, anti-alias filters and the DSP (README, "The model").
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SignalChain {
@@ -170,7 +170,7 @@ impl Default for SignalChain {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Numerics {
-    /// Magnus steps per carrier period for the sampled model (MODEL-SPEC §4: ≥ 256).
+    /// Magnus steps per carrier period for the sampled model (README, "The model": ≥ 256).
     pub magnus_steps_per_carrier: u32,
     /// Sub-steps per carrier period of the carrier engine (its operators are exact for the
     /// linear periodic part; this sets the resolution of the q-dependent remainder and of

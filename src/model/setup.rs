@@ -1,4 +1,4 @@
-//! Setup derived from the parameters (MODEL-SPEC §2–§4): the source-current calibration,
+//! Setup derived from the parameters (README, "The model"): the source-current calibration,
 //! the modulation and demodulation phases, the demodulator gains, the trim ū and the
 //! measurement offsets. Nothing here is copied from the paper: it is all computed.
 use super::electrical::{CVec5, GroupCircuit};

@@ -1,6 +1,6 @@
 //! The full coupled system (eq. 8): smoothing filters → modulation → transformer groups ↔
 //! disk mechanics → demodulation → anti-alias filters, at carrier level; and its
-//! carrier-averaged (dynamic-phasor) twin (MODEL-SPEC §4).
+//! carrier-averaged (dynamic-phasor) twin (README, "The model").
 use super::electrical::{GroupCircuit, GROUP_STATES};
 use super::filters::Butterworth4;
 use super::geometry::{Geometry, COORD_NAMES};

@@ -1,8 +1,8 @@
 //! [`Params::validate`]: every plant parameter is finite, in a physical range, and the
 //! parameters are consistent (README, "Reliability"). Ranges are generous, orders of
-//! magnitude around the MODEL-SPEC values, so a typo (`1e300`, `nan`, a wrong sign) is named
+//! magnitude around the default values, so a typo (`1e300`, `nan`, a wrong sign) is named
 //! at load instead of surfacing as "disk state became non-finite" later; bounded step counts
-//! keep the setup computation (MODEL-SPEC §4) bounded in time and memory.
+//! keep the setup computation (README, "The model") bounded in time and memory.
 use std::borrow::Cow;
 
 use nalgebra::{Cholesky, SMatrix};
@@ -187,7 +187,7 @@ impl Params {
             1e3,
         )?;
         positive("transformers.carrier_hz", t.carrier_hz, 1e9)?;
-        // The plant's clock ticks in whole ns (DESIGN.md, "IPC contract": t_ns).
+        // The plant's clock ticks in whole ns (docs/design.md, "Services": t_ns).
         let period_ns = 1e9 / t.carrier_hz;
         if period_ns.round() < 1.0 || (period_ns - period_ns.round()).abs() > 1e-6 * period_ns {
             return Err(invalid(
@@ -196,7 +196,7 @@ impl Params {
                 format!("the carrier period 1/f0 = {period_ns} ns must be a whole, non-zero number of ns"),
             ));
         }
-        // The winding inductance matrix of one group (MODEL-SPEC §2, as built in
+        // The winding inductance matrix of one group (README, "The model", as built in
         // electrical::GroupCircuit) must be positive definite: its magnetic energy ½ iᵀ L i
         // is positive for every current.
         let l1 = t.l_half_h;
