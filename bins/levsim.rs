@@ -344,18 +344,6 @@ fn info(a: &InfoArgs) -> Result<()> {
     Ok(())
 }
 
-// `cargo run --bin levsim` builds only this binary, so `levsim run` can also start the plant,
-// controller and recorder as `levsim __plant|__controller|__recorder` (the same programs).
-#[allow(dead_code)]
-#[path = "levsim-controller.rs"]
-mod controller_bin;
-#[allow(dead_code)]
-#[path = "levsim-plant.rs"]
-mod plant_bin;
-#[allow(dead_code)]
-#[path = "levsim-recorder.rs"]
-mod recorder_bin;
-
 fn main() {
     let argv: Vec<String> = std::env::args().collect();
     let rest = |name: &str| {
@@ -364,10 +352,12 @@ fn main() {
             .collect::<Vec<_>>()
     };
     match argv.get(1).map(String::as_str) {
-        Some("__plant") => return plant_bin::cli_main(rest("levsim-plant")),
-        Some("__controller") => return controller_bin::cli_main(rest("levsim-controller")),
+        Some("__plant") => return levsim::app::plant::main(rest("levsim-plant")),
+        Some("__controller") => return levsim::app::controller::main(rest("levsim-controller")),
         Some("__recorder") => std::process::exit(
-            if recorder_bin::cli_main(rest("levsim-recorder")) == std::process::ExitCode::SUCCESS {
+            if levsim::app::recorder::main(rest("levsim-recorder"))
+                == std::process::ExitCode::SUCCESS
+            {
                 0
             } else {
                 1

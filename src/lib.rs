@@ -3,6 +3,7 @@
 // explicit index loops read like the equations they implement.
 #![allow(clippy::needless_range_loop)]
 pub mod analysis;
+pub mod app;
 pub mod bridge;
 pub mod cli;
 pub mod config_text;

@@ -149,20 +149,20 @@ fn the_bridge_forward_path_does_not_allocate() {
 
 #[test]
 fn the_averaged_engine_re_linearizes_off_the_tick_during_a_lift_off() {
-    use levsim::engine::nonlinear::NonlinearEngine;
+    use levsim::engine::averaged::AveragedEngine;
     use levsim::engine::Engine;
     let sys = CoupledSystem::new(&Params::default()).unwrap();
     let rest = Initial {
         rest: true,
         ..Initial::default()
     };
-    let mut e = NonlinearEngine::averaged(&sys, &rest);
+    let mut e = AveragedEngine::new(&sys, &rest);
     let mut cfg = ControllerConfig::default();
     cfg.liftoff.enabled = true;
     cfg.disturbance = levsim::control::config::Disturbance::none();
     let mut c = levsim::runtime::in_process::default_controller(&sys, &cfg);
     let z0 = e.output().q[2];
-    let mut step = |k: u64, e: &mut NonlinearEngine| {
+    let mut step = |k: u64, e: &mut AveragedEngine| {
         let (u, _) = c.step(k, &e.output().zeta);
         e.step(&u);
     };

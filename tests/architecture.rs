@@ -17,6 +17,7 @@ const LAYERS: &[&[&str]] = &[
     &["runtime"],
     &["bridge"],
     &["plot"],
+    &["app"],
 ];
 
 fn layer_of(module: &str) -> Option<usize> {

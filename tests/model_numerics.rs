@@ -2,13 +2,16 @@
 //! and an independent dynamic check of the z instability on the nonlinear model.
 #![allow(clippy::needless_range_loop)]
 use levsim::analysis::labelled_eigenvalues;
-use levsim::engine::nonlinear::NonlinearEngine;
 use levsim::engine::{Engine, Initial};
 use levsim::model::linearize::{averaged_sampled, carrier_sampled, SampledModel};
 use levsim::model::params::Params;
 use levsim::model::system::CoupledSystem;
 use levsim::numerics::discrete_response;
 use std::f64::consts::PI;
+
+#[path = "support/etdrk4_carrier.rs"]
+mod etdrk4_carrier;
+use etdrk4_carrier::Etdrk4Carrier;
 
 fn sys() -> CoupledSystem {
     CoupledSystem::new(&Params::default()).unwrap()
@@ -87,7 +90,7 @@ fn nonlinear_carrier_model_diverges_at_the_z_eigenvalue() {
         q_dot: [0.0; 5],
         ..Default::default()
     };
-    let mut eng = NonlinearEngine::carrier(&s, &init);
+    let mut eng = Etdrk4Carrier::new(&s, &init);
     let u = s.trim_command();
     let mut z = Vec::new();
     for k in 1..=2000 {
@@ -122,7 +125,7 @@ fn structured_carrier_engine_agrees_with_an_independent_integrator_and_converges
     // The real-time carrier engine (precomputed periodic operators, 8 sub-steps per carrier
     // period) against itself at 32 sub-steps and against the generic ETDRK4 integrator at
     // 64 steps per period, over 0.2 s of open-loop divergence from z = 1 µm, θ = 20 µrad.
-    use levsim::engine::periodic::CarrierEngine;
+    use levsim::engine::carrier::CarrierEngine;
     let init = Initial {
         q: [0.0, 0.0, 1e-6, 2e-5, 0.0],
         q_dot: [0.0; 5],
@@ -145,7 +148,7 @@ fn structured_carrier_engine_agrees_with_an_independent_integrator_and_converges
     let b = run(&mut CarrierEngine::new(&s32, &init), &s32);
     p.numerics.carrier_engine_steps_per_carrier = 64;
     let s64 = CoupledSystem::new(&p).unwrap();
-    let c = run(&mut NonlinearEngine::carrier(&s64, &init), &s64);
+    let c = run(&mut Etdrk4Carrier::new(&s64, &init), &s64);
     let worst = |x: &[levsim::engine::PlantOutput], y: &[levsim::engine::PlantOutput]| {
         let mut dz = 0.0f64;
         let mut dq = 0.0f64;

@@ -2,7 +2,7 @@
 //! The plant runs with the disk frozen, u is excited with independent PRBS sequences, and
 //! the MIMO FIR ζ[k] − ζ̄ = Σ_{i=1..n} H_i u[k−i] is fitted by least squares.
 use super::feedthrough::FirTaps;
-use crate::engine::periodic::CarrierEngine;
+use crate::engine::carrier::CarrierEngine;
 use crate::engine::sampled::SampledEngine;
 use crate::engine::{Engine, EngineKind, Initial};
 use crate::model::linearize::carrier_sampled;

@@ -2,12 +2,12 @@
 //! `averaged` (the dynamic-phasor nonlinear twin) and `carrier` (the nonlinear coupled
 //! system at sub-carrier resolution). Every engine produces ζ exactly as the DSP samples
 //! it, measurement offsets included, plus the truth a DSP cannot see.
+pub mod averaged;
+pub mod carrier;
 pub mod contact;
 pub mod etd;
 pub mod kernel;
 pub mod levitation;
-pub mod nonlinear;
-pub mod periodic;
 pub mod realism;
 pub mod sampled;
 
@@ -152,8 +152,8 @@ pub fn build_ideal(
             });
             Box::new(sampled::SampledEngine::new(sys, model, initial))
         }
-        EngineKind::Averaged => Box::new(nonlinear::NonlinearEngine::averaged(sys, initial)),
-        EngineKind::Carrier => Box::new(periodic::CarrierEngine::new(sys, initial)),
+        EngineKind::Averaged => Box::new(averaged::AveragedEngine::new(sys, initial)),
+        EngineKind::Carrier => Box::new(carrier::CarrierEngine::new(sys, initial)),
     }
 }
 

@@ -1,17 +1,13 @@
-//! The nonlinear engines: `carrier` integrates the coupled system (8) at sub-carrier
-//! resolution, `averaged` its dynamic-phasor twin; both with ETDRK4 around the stiff
-//! electrical dynamics at q = 0.
+//! The `averaged` engine: the dynamic-phasor twin of the coupled system (8) (the carrier
+//! envelopes of the electrical states instead of the carrier itself, docs/model.md,
+//! "Engines"), integrated with ETDRK4 around its stiff electrical dynamics, re-linearized
+//! off the tick as the disk moves.
 use super::contact::ContactModel;
 use super::etd::Etdrk4;
 use super::{Engine, EngineKind, Initial, PlantOutput};
 use crate::model::electrical::GROUP_STATES;
 use crate::model::system::{layout, CoupledSystem, Electrodes};
 use nalgebra::DMatrix;
-
-/// The constant electrical matrix A0 of one group at q = 0 (8×8).
-fn electrical_block(sys: &CoupledSystem, group: usize) -> DMatrix<f64> {
-    electrical_block_at(sys, group, &[0.0; 5])
-}
 
 /// The electrical matrix of one group with the elastances at q (8×8).
 fn electrical_block_at(sys: &CoupledSystem, group: usize, q: &[f64; 5]) -> DMatrix<f64> {
@@ -42,10 +38,9 @@ fn averaged_block(sys: &CoupledSystem, group: usize, q: &[f64; 5]) -> DMatrix<f6
     a
 }
 
-/// A nonlinear engine (carrier-level or averaged).
-pub struct NonlinearEngine {
+/// The averaged nonlinear engine.
+pub struct AveragedEngine {
     sys: CoupledSystem,
-    kind: EngineKind,
     state: Vec<f64>,
     etd: Etdrk4,
     steps_per_tick: usize,
@@ -89,7 +84,7 @@ enum Job {
 }
 
 impl Relinearizer {
-    fn new(sys: &CoupledSystem, kind: EngineKind, n: usize, h: f64) -> Self {
+    fn new(sys: &CoupledSystem, n: usize, h: f64) -> Self {
         let (request, jobs) = std::sync::mpsc::sync_channel::<Job>(2);
         let (finished, done) = std::sync::mpsc::sync_channel::<Etdrk4>(1);
         let sys = sys.clone();
@@ -99,7 +94,7 @@ impl Relinearizer {
             .spawn(move || {
                 for job in jobs {
                     if let Job::Build(q) = job {
-                        if finished.send(integrator(&sys, kind, n, h, &q)).is_err() {
+                        if finished.send(integrator(&sys, n, h, &q)).is_err() {
                             break;
                         }
                     }
@@ -134,18 +129,17 @@ impl Relinearizer {
 }
 
 /// The ETDRK4 integrator with the stiff electrical part linearized at q.
-fn integrator(sys: &CoupledSystem, kind: EngineKind, n: usize, h: f64, q: &[f64; 5]) -> Etdrk4 {
+fn integrator(sys: &CoupledSystem, n: usize, h: f64, q: &[f64; 5]) -> Etdrk4 {
     let blocks: Vec<_> = (0..3)
-        .map(|g| match kind {
-            EngineKind::Averaged => (layout::AVG_EL + 16 * g, averaged_block(sys, g, q)),
-            _ => (layout::EL + 8 * g, electrical_block_at(sys, g, q)),
-        })
+        .map(|g| (layout::AVG_EL + 16 * g, averaged_block(sys, g, q)))
         .collect();
     Etdrk4::new(n, h, &blocks)
 }
 
-impl NonlinearEngine {
-    fn new(sys: &CoupledSystem, kind: EngineKind, mut state: Vec<f64>, initial: &Initial) -> Self {
+impl AveragedEngine {
+    /// The averaged engine, starting at the averaged equilibrium offset by `initial`.
+    pub fn new(sys: &CoupledSystem, initial: &Initial) -> Self {
+        let mut state = sys.averaged_equilibrium();
         state[..5].copy_from_slice(&initial.q);
         state[5..10].copy_from_slice(&initial.q_dot);
         let contact = ContactModel::new(sys);
@@ -153,27 +147,11 @@ impl NonlinearEngine {
             state[2] += contact.rest_z_m();
         }
         let n = state.len();
-        let periods = sys.params.signal_chain.carrier_periods_per_sample as usize;
-        let (h, steps, blocks) = match kind {
-            EngineKind::Averaged => {
-                let steps = sys.params.numerics.averaged_engine_steps_per_sample as usize;
-                let blocks: Vec<_> = (0..3)
-                    .map(|g| (layout::AVG_EL + 16 * g, averaged_block(sys, g, &[0.0; 5])))
-                    .collect();
-                (sys.ts / steps as f64, steps, blocks)
-            }
-            _ => {
-                let per = sys.params.numerics.carrier_engine_steps_per_carrier as usize;
-                let blocks: Vec<_> = (0..3)
-                    .map(|g| (layout::EL + 8 * g, electrical_block(sys, g)))
-                    .collect();
-                (sys.carrier_period_s() / per as f64, per * periods, blocks)
-            }
-        };
+        let steps = sys.params.numerics.averaged_engine_steps_per_sample as usize;
+        let h = sys.ts / steps as f64;
         let mut eng = Self {
             sys: sys.clone(),
-            kind,
-            etd: Etdrk4::new(n, h, &blocks),
+            etd: integrator(sys, n, h, &[0.0; 5]),
             state,
             steps_per_tick: steps,
             t: 0.0,
@@ -181,40 +159,22 @@ impl NonlinearEngine {
             contact,
             touching: false,
             lin_q: [0.0; 5],
-            relin: Relinearizer::new(sys, kind, n, h),
+            relin: Relinearizer::new(sys, n, h),
         };
         eng.touching = eng.enforce_contact();
         // linearize at the start (e.g. resting on a plate), not at the centre
         let q0: [f64; 5] = eng.state[0..5].try_into().unwrap_or_default();
         if eng.drift(&q0) > RELIN_REQUEST_DRIFT {
-            eng.etd = integrator(sys, kind, n, h, &q0);
+            eng.etd = integrator(sys, n, h, &q0);
             eng.lin_q = q0;
         }
         eng.last = eng.evaluate(&sys.trim_command());
         eng
     }
 
-    /// The carrier-level engine, starting on the trim orbit with the disk offset by `initial`.
-    pub fn carrier(sys: &CoupledSystem, initial: &Initial) -> Self {
-        Self::new(sys, EngineKind::Carrier, sys.orbit_state(0.0), initial)
-    }
-
-    /// The averaged engine, starting at the averaged equilibrium offset by `initial`.
-    pub fn averaged(sys: &CoupledSystem, initial: &Initial) -> Self {
-        Self::new(
-            sys,
-            EngineKind::Averaged,
-            sys.averaged_equilibrium(),
-            initial,
-        )
-    }
-
     fn evaluate(&self, u_c: &[f64; 4]) -> Electrodes {
         let mut ds = vec![0.0; self.state.len()];
-        match self.kind {
-            EngineKind::Averaged => self.sys.averaged_derivative(&self.state, u_c, &mut ds),
-            _ => self.sys.derivative(self.t, &self.state, u_c, &mut ds),
-        }
+        self.sys.averaged_derivative(&self.state, u_c, &mut ds)
     }
 
     /// The largest relative change of the elastances between q and the linearization point.
@@ -245,7 +205,7 @@ impl NonlinearEngine {
                 let next = self
                     .relin
                     .take()
-                    .unwrap_or_else(|| integrator(&self.sys, self.kind, n, h, &q_req));
+                    .unwrap_or_else(|| integrator(&self.sys, n, h, &q_req));
                 self.swap(next, q_req);
                 self.relin.pending = None;
                 self.relin.swapped += 1;
@@ -259,7 +219,7 @@ impl NonlinearEngine {
                     let _ = self.relin.request.try_send(Job::Free(stale));
                 }
             }
-            let next = integrator(&self.sys, self.kind, n, h, &q);
+            let next = integrator(&self.sys, n, h, &q);
             self.swap(next, q);
             self.relin.forced += 1;
         } else if drift > RELIN_REQUEST_DRIFT
@@ -297,15 +257,15 @@ impl NonlinearEngine {
         t
     }
 
-    /// The full state vector (carrier: 74 states, averaged: 98).
+    /// The full state vector (98 states).
     pub fn state(&self) -> &[f64] {
         &self.state
     }
 }
 
-impl Engine for NonlinearEngine {
+impl Engine for AveragedEngine {
     fn kind(&self) -> EngineKind {
-        self.kind
+        EngineKind::Averaged
     }
 
     fn step(&mut self, u_c: &[f64; 4]) {
@@ -316,18 +276,13 @@ impl Engine for NonlinearEngine {
         let switch = (frac * self.steps_per_tick as f64).round() as usize;
         self.maybe_relinearize();
         let sys = &self.sys;
-        let averaged = self.kind == EngineKind::Averaged;
         let mut calls = 0usize;
         let mut force_sum = [0.0; 4];
         let mut amp = [0.0f64; 8];
         let t_switch = self.t + switch as f64 * self.etd.step_size() - 1e-12;
         let mut f = |t: f64, s: &[f64], ds: &mut [f64]| {
             let u_c = if t < t_switch { first } else { second };
-            let e = if averaged {
-                sys.averaged_derivative(s, u_c, ds)
-            } else {
-                sys.derivative(t, s, u_c, ds)
-            };
+            let e = sys.averaged_derivative(s, u_c, ds);
             if calls.is_multiple_of(4) {
                 for k in 0..4 {
                     force_sum[k] += e.pair_force_n[k];
@@ -361,10 +316,7 @@ impl Engine for NonlinearEngine {
     }
 
     fn output(&self) -> PlantOutput {
-        let zeta = match self.kind {
-            EngineKind::Averaged => self.sys.averaged_zeta(&self.state),
-            _ => self.sys.zeta(&self.state),
-        };
+        let zeta = self.sys.averaged_zeta(&self.state);
         PlantOutput {
             zeta,
             q: self.state[0..5].try_into().unwrap_or_default(),

@@ -1,0 +1,142 @@
+//! `levsim-controller`: the paper's reference controller as an independent process.
+use crate::bridge::udp_transport::udp_transport;
+use crate::cli::{positive_seconds, u64_in, MAX_WAIT_S};
+use crate::control::config::ControllerConfig;
+use crate::control::feedthrough::FirTaps;
+use crate::control::reference::ReferenceController;
+use crate::model::params::Params;
+use crate::model::system::CoupledSystem;
+use crate::runtime::controller::{run_controller, serve, ControllerOptions};
+use crate::runtime::in_process::controller_setup;
+use clap::Parser;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+
+#[derive(Parser)]
+#[command(
+    name = "levsim-controller",
+    version,
+    about = "The reference controller (paper Sec. V): feedthrough cancellation, decoupling, loop compensation"
+)]
+struct Args {
+    #[arg(long, default_value = "levsim")]
+    instance: String,
+    /// Controller configuration (TOML): loops, references, disturbance pulses, FIR.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Plant parameters (TOML) the trim and the model FIR come from.
+    #[arg(long)]
+    plant_config: Option<PathBuf>,
+    /// FIR taps file from `levsim identify` (overrides the config's taps_file).
+    #[arg(long)]
+    fir: Option<PathBuf>,
+    /// Keep serving after the plant ends a run.
+    #[arg(long)]
+    persist: bool,
+    /// Report a silent plant after this many seconds.
+    #[arg(long, default_value_t = 1.0, value_parser = positive_seconds(MAX_WAIT_S))]
+    watchdog: f64,
+    /// A fixed spin before each expected sample (µs), instead of the adaptive wake-up.
+    #[arg(long, value_parser = u64_in(0, 100_000, "number of µs"))]
+    spin_us: Option<u64>,
+    /// CPU budget (fraction of one core) of the adaptive wake-up.
+    #[arg(long, default_value_t = crate::ipc::wake::DEFAULT_CPU_BUDGET, value_parser = crate::ipc::wake::parse_cpu_budget)]
+    cpu_budget: f64,
+    /// SCHED_FIFO priority asked for (best effort; it only sleeps and spins briefly).
+    #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(i32).range(1..=99))]
+    fifo: i32,
+    /// Do not ask for SCHED_FIFO.
+    #[arg(long)]
+    no_fifo: bool,
+    /// Print the end-of-run summary as JSON on stdout.
+    #[arg(long)]
+    json: bool,
+    #[arg(long)]
+    quiet: bool,
+    /// Speak UDP instead of iceoryx2: receive ζ datagrams on this address (the bridge's
+    /// --peer) and answer each with a command datagram to its sender.
+    #[arg(long)]
+    udp: Option<SocketAddr>,
+    /// With --udp: send the commands here instead of to the sender of the ζ, and take ζ
+    /// only from there.
+    #[arg(long, requires = "udp")]
+    udp_peer: Option<SocketAddr>,
+    /// With --udp: a shared key (64 hex digits) that tags every datagram both ways; ζ
+    /// without a valid tag are dropped.
+    #[arg(long, requires = "udp")]
+    key_file: Option<PathBuf>,
+}
+
+fn fail(m: impl std::fmt::Display) -> ! {
+    eprintln!("levsim-controller: {m}");
+    std::process::exit(2);
+}
+
+/// The whole program for an argument vector (`levsim-controller`, and `levsim __controller` as the launcher starts it).
+pub fn main(argv: Vec<String>) {
+    let a: Args = crate::cli::parse_or_exit("levsim-controller", argv);
+    let stop = crate::runtime::stop_on_signal().unwrap_or_else(|e| fail(e));
+    let cfg = ControllerConfig::load(a.config.as_deref()).unwrap_or_else(|e| fail(e));
+    let params = Params::load(a.plant_config.as_deref()).unwrap_or_else(|e| fail(e));
+    let (sys, (trim, model_taps)) =
+        crate::runtime::during_setup(&stop, "levsim-controller", || {
+            let sys = CoupledSystem::new(&params).unwrap_or_else(|e| fail(e));
+            let setup = controller_setup(&sys, cfg.feedthrough.model_taps);
+            (sys, setup)
+        });
+    cfg.check_sampling(sys.ts).unwrap_or_else(|e| fail(e));
+    let fir_path = a
+        .fir
+        .or(cfg.feedthrough.taps_file.as_ref().map(PathBuf::from));
+    let taps = match fir_path {
+        Some(p) => FirTaps::load(&p).unwrap_or_else(|e| fail(e)),
+        None => model_taps,
+    };
+    if (taps.ts - trim.ts).abs() > 1e-12 {
+        fail(format!(
+            "the FIR taps are for ts = {} s, the plant samples at {} s",
+            taps.ts, trim.ts
+        ));
+    }
+    let mut ctrl = ReferenceController::new(&cfg, trim.clone(), &taps);
+    if !a.quiet {
+        eprintln!(
+            "levsim-controller: {} FIR taps ({}), ū = {:.4} V",
+            ctrl.taps(),
+            taps.source,
+            trim.u_bar_v
+        );
+    }
+    let opts = ControllerOptions {
+        instance: a.instance,
+        exit_on_end: !a.persist,
+        watchdog_s: a.watchdog,
+        wake: crate::ipc::wake::WakeMode::from_cli(a.spin_us, a.cpu_budget),
+        fifo_priority: (!a.no_fifo).then_some(a.fifo),
+        ts: trim.ts,
+        quiet: a.quiet,
+    };
+    let key = a
+        .key_file
+        .as_deref()
+        .map(crate::bridge::auth::Key::load)
+        .transpose()
+        .unwrap_or_else(|e| fail(e));
+    let result = match a.udp {
+        None => run_controller(&opts, &mut ctrl, &stop),
+        Some(bind) => udp_transport(bind, a.udp_peer, key).and_then(|(mut source, mut sink)| {
+            serve(&opts, &mut ctrl, &mut source, &mut sink, None, &stop)
+        }),
+    };
+    match result {
+        Ok(sum) => {
+            if a.json {
+                println!("{}", serde_json::to_string(&sum).unwrap_or_default());
+            }
+        }
+        Err(e) => {
+            eprintln!("levsim-controller: {e}");
+            std::process::exit(1);
+        }
+    }
+}
