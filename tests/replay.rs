@@ -102,6 +102,10 @@ fn drive_controller_reproduces_u_exactly_and_flags_a_changed_controller() {
 
 /// `levsim-replay --resimulate` reproduces every ζ of `file` to 0 V.
 fn assert_resimulates_exactly(file: &std::path::Path, samples: u64) {
+    assert_resimulates_exactly_on(file, samples, "sampled")
+}
+
+fn assert_resimulates_exactly_on(file: &std::path::Path, samples: u64, engine: &str) {
     let out = bin("levsim-replay")
         .arg(file)
         .arg("--resimulate")
@@ -109,7 +113,7 @@ fn assert_resimulates_exactly(file: &std::path::Path, samples: u64) {
         .unwrap();
     assert!(out.status.success(), "{}", text(&out.stdout));
     let want = format!(
-        "resimulated {samples} samples on the sampled engine; max |ζ_sim − ζ_recorded| = 0.000e0 V"
+        "resimulated {samples} samples on the {engine} engine; max |ζ_sim − ζ_recorded| = 0.000e0 V"
     );
     assert!(text(&out.stdout).contains(&want), "{}", text(&out.stdout));
 }
@@ -143,6 +147,59 @@ fn resimulate_reproduces_zeta_of_a_lockstep_recording_made_with_realism() {
     assert!(out.status.success(), "{}", text(&out.stderr));
     // the noise, quantization, drift, delay and mismatch are replayed too: bit for bit
     assert_resimulates_exactly(&rec.0, 5000);
+}
+
+#[test]
+fn a_recorder_started_by_hand_gets_the_plants_configuration_and_the_recording_resimulates() {
+    // No --plant-config, no --meta: the recorder learns engine, initial condition and the
+    // plant TOML (realism on) from the plant's `plant_config` service.
+    let _s = serial();
+    let inst = instance("resim_by_hand");
+    let p = levsim::model::params::Params {
+        realism: levsim::engine::realism::Realism::realistic(4),
+        ..Default::default()
+    };
+    let cfg = TempFile(temp_path("resim_by_hand", "toml"));
+    std::fs::write(&cfg.0, toml::to_string(&p).unwrap()).unwrap();
+    let file = TempFile(temp_path("resim_by_hand", "mcap"));
+    let rec = spawn_recorder(&inst, &file.0);
+    let cfg_path = cfg.0.to_str().unwrap();
+    let ctrl = spawn(
+        "levsim-controller",
+        &["--instance", &inst, "--plant-config", cfg_path, "--quiet"],
+    );
+    let plant = bin("levsim-plant")
+        .args(["--instance", &inst, "--lockstep", "--engine", "carrier"])
+        .args([
+            "--config",
+            cfg_path,
+            "--duration",
+            "0.2",
+            "--initial",
+            "z=1e-6,dphi=1e-4",
+        ])
+        .args(["--min-subscribers", "2", "--wait-recorder", "--quiet"])
+        .output()
+        .unwrap();
+    assert!(plant.status.success(), "{}", text(&plant.stderr));
+    let _ = wait_output(ctrl, Duration::from_secs(10));
+    let r = finish_recording(rec, &file.0);
+    let plant_meta = &r.metadata[levsim::record::META_PLANT];
+    assert_eq!(plant_meta["engine"], "carrier");
+    assert_eq!(plant_meta["lockstep"], "true");
+    assert_eq!(plant_meta["initial"], "z=1e-6,dphi=1e-4");
+    let recorded = r
+        .attachment_text(levsim::record::ATTACH_PLANT_CONFIG)
+        .unwrap();
+    assert_eq!(recorded, toml::to_string(&p).unwrap());
+    assert_resimulates_exactly_on(&file.0, 1000, "carrier");
+    // and `levsim info` shows where the run's configuration came from
+    let info = bin("levsim").arg("info").arg(&file.0).output().unwrap();
+    assert!(
+        text(&info.stdout).contains("engine carrier") && text(&info.stdout).contains("plant:"),
+        "{}",
+        text(&info.stdout)
+    );
 }
 
 #[test]

@@ -354,7 +354,7 @@ impl CarrierEngine {
         psi.apply(&self.r_mean, &mut self.next[..NZ], true);
         std::mem::swap(&mut self.aug, &mut self.next);
         self.aug[NZ..].copy_from_slice(&self.next[NZ..]);
-        // the disk: squeeze-film damping (stiff: h·c_z/m ≈ 0.2) by the trapezoidal rule,
+        // the disk: squeeze-film damping (stiff: h·c_z/m ≈ 0.36) by the trapezoidal rule,
         // the other forces by a predictor–corrector on the positions
         if self.frozen {
             let (f1, v1) = self.charges_forces(&sel, true);

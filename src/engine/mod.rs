@@ -127,6 +127,26 @@ impl std::str::FromStr for Initial {
     }
 }
 
+impl std::fmt::Display for Initial {
+    /// The text [`Initial::from_str`] reads back exactly: `rest` and the non-zero offsets
+    /// and rates, each float in its shortest round-trip form.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let mut items = Vec::new();
+        if self.rest {
+            items.push("rest".to_string());
+        }
+        for (i, name) in COORD_NAMES.iter().enumerate() {
+            if self.q[i].to_bits() != 0 {
+                items.push(format!("{name}={:e}", self.q[i]));
+            }
+            if self.q_dot[i].to_bits() != 0 {
+                items.push(format!("d{name}={:e}", self.q_dot[i]));
+            }
+        }
+        f.write_str(&items.join(","))
+    }
+}
+
 /// Build the plant engine of `kind`, as the plant process runs it: with the sensor and
 /// actuator realism of `sys.params.realism` (and, on the nonlinear engines, the landing
 /// stops of `[contact]`). Replay's resimulation and identification use the same.
@@ -160,6 +180,26 @@ pub fn build_ideal(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn initial_prints_text_that_reads_back_bit_for_bit() {
+        let i = Initial {
+            q: [0.1 + 0.2, 0.0, -1.0 / 3.0 * 1e-6, 0.0, -0.0],
+            q_dot: [0.0, 7.25e-9, 0.0, 0.0, 1e-300],
+            rest: true,
+        };
+        let back: Initial = i.to_string().parse().unwrap();
+        assert_eq!(back.rest, i.rest);
+        for k in 0..5 {
+            assert_eq!(back.q[k].to_bits(), i.q[k].to_bits(), "q[{k}] from {i}");
+            assert_eq!(
+                back.q_dot[k].to_bits(),
+                i.q_dot[k].to_bits(),
+                "dq[{k}] from {i}"
+            );
+        }
+        assert_eq!(Initial::default().to_string(), "");
+    }
 
     #[test]
     fn initial_parses_and_rejects() {

@@ -2,5 +2,6 @@
 pub mod clock;
 pub mod latency;
 pub mod messages;
+pub mod plant_config;
 pub mod services;
 pub mod wake;

@@ -6,7 +6,7 @@ use std::fmt;
 use std::path::Path;
 
 use super::scan::{scan, Item};
-use super::{RecordError, META_END, META_START};
+use super::{RecordError, META_END, META_PLANT, META_START};
 
 /// One channel's statistics.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -237,8 +237,14 @@ impl fmt::Display for Info {
                 z.time_restarts
             )?;
         }
+        let plant = self.metadata.get(META_PLANT);
         if let Some(m) = self.metadata.get(META_START) {
-            let get = |k: &str| m.get(k).map_or("?", String::as_str);
+            let get = |k: &str| {
+                plant
+                    .and_then(|p| p.get(k))
+                    .or_else(|| m.get(k))
+                    .map_or("?", String::as_str)
+            };
             writeln!(
                 f,
                 "run:       levsim {}, instance {}, engine {}, started {}",
@@ -255,6 +261,10 @@ impl fmt::Display for Info {
                     writeln!(f, "  {k} = {v}")?;
                 }
             }
+        }
+        if let Some(p) = plant {
+            let shown: Vec<String> = p.iter().map(|(k, v)| format!("{k}={v}")).collect();
+            writeln!(f, "plant:     {}", shown.join(" "))?;
         }
         match self.metadata.get(META_END) {
             Some(m) => {

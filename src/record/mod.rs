@@ -24,6 +24,7 @@ pub mod schema;
 pub mod timeline;
 mod topics;
 pub mod writer;
+mod writer_types;
 
 /// Recorded topic names (MCAP channel topics).
 pub const CH_ZETA: &str = "/zeta";
@@ -42,6 +43,9 @@ pub const CH_VIZ_CONTROLLER: &str = "/viz/controller";
 pub const META_START: &str = "levsim";
 /// Name of the metadata record written at a clean end.
 pub const META_END: &str = "levsim.end";
+/// Metadata record of the plant's effective configuration (engine, mode, initial condition),
+/// written when the recorder receives it on `plant_config`.
+pub const META_PLANT: &str = "levsim.plant";
 /// Attachment name of the plant configuration.
 pub const ATTACH_PLANT_CONFIG: &str = "plant-config.toml";
 /// Attachment name of the controller configuration.

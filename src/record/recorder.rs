@@ -16,7 +16,9 @@ use iceoryx2::prelude::*;
 use super::writer::{AttachmentData, RecordWriter, WriteSummary, WriterOptions};
 use super::{rfc3339_utc, unix_now_ns, RecordError};
 use crate::ipc::messages::{RecorderProgress, FLAG_END_OF_RUN};
-use crate::ipc::services::{Controller, Events, Ipc, Progress, Status, Sub, Truth, Zeta, U};
+use crate::ipc::services::{
+    Controller, Events, Ipc, PlantConfig, Progress, Status, Sub, Truth, Zeta, U,
+};
 
 /// What to record and how.
 #[derive(Debug, Clone)]
@@ -91,6 +93,7 @@ struct Subs {
     controller: Sub<Controller>,
     status: Sub<Status>,
     events: Sub<Events>,
+    plant_config: Sub<PlantConfig>,
 }
 
 impl Subs {
@@ -102,6 +105,7 @@ impl Subs {
         let controller = ipc.subscriber::<Controller>()?;
         let status = ipc.subscriber::<Status>()?;
         let events = ipc.subscriber::<Events>()?;
+        let plant_config = ipc.subscriber::<PlantConfig>()?;
         Ok(Subs {
             zeta: ipc.subscriber::<Zeta>()?,
             u,
@@ -109,6 +113,7 @@ impl Subs {
             controller,
             status,
             events,
+            plant_config,
         })
     }
 
@@ -119,6 +124,7 @@ impl Subs {
         self.controller.clear_notifications()?;
         self.status.clear_notifications()?;
         self.events.clear_notifications()?;
+        self.plant_config.clear_notifications()?;
         Ok(())
     }
 }
@@ -160,6 +166,14 @@ fn drain_all(
         w.write_event(&v)?;
         n += 1;
     }
+    while let Some(v) = s.plant_config.try_recv()? {
+        match v.text() {
+            Ok(text) => {
+                w.write_plant_config(&text)?;
+            }
+            Err(e) => eprintln!("levsim-recorder: ignoring a malformed plant_config: {e}"),
+        }
+    }
     Ok((n, end, last))
 }
 
@@ -168,7 +182,6 @@ fn start_meta(cfg: &RecorderConfig, start_ns: u128) -> BTreeMap<String, String> 
     m.insert("levsim_version".into(), env!("CARGO_PKG_VERSION").into());
     m.insert("iceoryx2_version".into(), "0.10.0".into());
     m.insert("instance".into(), cfg.instance.clone());
-    m.insert("engine".into(), "unknown".into());
     m.insert("start_time".into(), rfc3339_utc(start_ns));
     m.insert("start_unix_ns".into(), start_ns.to_string());
     m.insert(

@@ -1,7 +1,7 @@
 //! Playing a recording back: republish it as a plant would, drive a live controller with the
 //! recorded ζ and compare its commands, or re-run the plant engine on the recorded commands.
 use super::reader::Recording;
-use super::{RecordError, ATTACH_PLANT_CONFIG, META_START};
+use super::{RecordError, ATTACH_PLANT_CONFIG, META_PLANT, META_START};
 use crate::engine::{self, EngineKind, Initial};
 use crate::ipc::clock::now_ns;
 use crate::ipc::messages::{FLAG_END_OF_RUN, FLAG_LOCKSTEP};
@@ -306,6 +306,15 @@ pub struct ResimReport {
     pub max_abs_diff_v: f64,
 }
 
+/// A run entry of the recording's metadata: as the plant published it (`levsim.plant`),
+/// else as the recorder was told at its start (`--meta`, older recordings).
+pub fn recorded_meta<'a>(rec: &'a Recording, key: &str) -> Option<&'a str> {
+    [META_PLANT, META_START]
+        .iter()
+        .find_map(|name| rec.metadata.get(*name).and_then(|m| m.get(key)))
+        .map(String::as_str)
+}
+
 /// The plant parameters, engine and initial condition a recording was made with.
 pub fn recorded_plant(rec: &Recording) -> Result<(Params, EngineKind, Initial), RecordError> {
     let params = match rec.attachment_text(ATTACH_PLANT_CONFIG) {
@@ -317,8 +326,7 @@ pub fn recorded_plant(rec: &Recording) -> Result<(Params, EngineKind, Initial), 
             )))
         }
     };
-    let meta = rec.metadata.get(META_START);
-    let engine = match meta.and_then(|m| m.get("engine")).map(String::as_str) {
+    let engine = match recorded_meta(rec, "engine") {
         Some("sampled") => EngineKind::Sampled,
         Some("averaged") => EngineKind::Averaged,
         Some("carrier") => EngineKind::Carrier,
@@ -328,8 +336,7 @@ pub fn recorded_plant(rec: &Recording) -> Result<(Params, EngineKind, Initial), 
             )))
         }
     };
-    let initial = meta
-        .and_then(|m| m.get("initial"))
+    let initial = recorded_meta(rec, "initial")
         .map_or(Ok(Initial::default()), |s| s.parse())
         .map_err(RecordError::Invalid)?;
     Ok((params, engine, initial))

@@ -16,105 +16,20 @@ use mcap::{Attachment, Compression, WriteOptions, Writer};
 use serde::Serialize;
 
 use super::schema::{self, PayloadSchema};
-use super::{RecordError, SeqTracker};
+pub use super::writer_types::{
+    status_meta, AttachmentData, TopicCounts, WriteSummary, WriterOptions,
+};
+use super::RecordError;
 use super::{
     CH_CONTROLLER, CH_EVENTS, CH_STATUS, CH_TRUTH, CH_U, CH_VIZ_TRUTH, CH_VIZ_ZETA, CH_ZETA,
 };
 use crate::ipc::messages::{
     ActuatorCommand, ControllerTelemetry, EventRecord, PlantStatus, SensorSample, TruthSample,
 };
+use crate::ipc::plant_config::PlantConfigText;
 
 /// ζ samples remembered to timestamp `/u` by `seq`.
 pub const U_TIME_RING: usize = 4096;
-
-/// How the file is written.
-#[derive(Debug, Clone)]
-pub struct WriterOptions {
-    /// Rate of the decimated `/viz/zeta`, `/viz/truth` and `/viz/controller` channels (Hz of
-    /// simulated time); `None`: no viz channels.
-    pub viz_rate_hz: Option<f64>,
-    /// Topics (`truth`, `controller`) kept only on their viz channel, to make small files.
-    pub exclude: Vec<String>,
-    /// Uncompressed chunk size target (bytes).
-    pub chunk_size: u64,
-    /// A chunk is closed and the file flushed at least this often (wall time).
-    pub flush_interval: Duration,
-}
-
-impl WriterOptions {
-    /// Checks the options (a positive viz rate, a non-zero flush interval).
-    pub fn validate(&self) -> Result<(), RecordError> {
-        if let Some(t) = self
-            .exclude
-            .iter()
-            .find(|t| !matches!(t.as_str(), "truth" | "controller"))
-        {
-            return Err(RecordError::Invalid(format!(
-                "only truth and controller can be excluded, not {t:?}"
-            )));
-        }
-        if let Some(hz) = self.viz_rate_hz {
-            if !(hz.is_finite() && hz > 0.0) {
-                return Err(RecordError::Invalid(format!(
-                    "viz rate must be a positive number of Hz, got {hz}"
-                )));
-            }
-        }
-        if self.flush_interval.is_zero() || self.chunk_size == 0 {
-            return Err(RecordError::Invalid(
-                "flush interval and chunk size must be positive".into(),
-            ));
-        }
-        Ok(())
-    }
-}
-
-impl Default for WriterOptions {
-    fn default() -> Self {
-        WriterOptions {
-            viz_rate_hz: None,
-            exclude: Vec::new(),
-            chunk_size: 1024 * 1024,
-            flush_interval: Duration::from_millis(500),
-        }
-    }
-}
-
-/// A file attached to the recording (e.g. the plant configuration).
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct AttachmentData {
-    /// Attachment name, e.g. `plant-config.toml`.
-    pub name: String,
-    /// Media type, e.g. `application/toml`.
-    pub media_type: String,
-    /// Content.
-    pub data: Vec<u8>,
-}
-
-/// Counts of one recorded topic.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct TopicCounts {
-    /// Messages written.
-    pub messages: u64,
-    /// Sequence tracking (gaps = samples missed).
-    pub seq: SeqTracker,
-}
-
-/// What was written, returned by [`RecordWriter::finish`].
-#[derive(Debug, Clone, Default)]
-pub struct WriteSummary {
-    /// Per channel topic (`/zeta`, …, `/viz/zeta`).
-    pub topics: BTreeMap<String, TopicCounts>,
-    /// The last status received, if any.
-    pub last_status: Option<PlantStatus>,
-}
-
-impl WriteSummary {
-    /// Sum of gaps over all topics.
-    pub fn total_gaps(&self) -> u64 {
-        self.topics.values().map(|t| t.seq.gaps).sum()
-    }
-}
 
 /// Decimates a stream by simulated time: passes the first sample at or after each multiple of
 /// the period.
@@ -171,6 +86,10 @@ pub struct RecordWriter<W: Write + Seek = BufWriter<File>> {
     flush_interval: Duration,
     last_flush: Instant,
     scratch: Vec<u8>,
+    /// Names of the attachments written so far.
+    attached: Vec<String>,
+    /// Whether the plant's effective configuration was written.
+    plant_config_written: bool,
 }
 
 impl RecordWriter<BufWriter<File>> {
@@ -298,6 +217,8 @@ impl<W: Write + Seek> RecordWriter<W> {
             flush_interval: opts.flush_interval,
             last_flush: Instant::now(),
             scratch: Vec::with_capacity(1024),
+            attached: attachments.iter().map(|a| a.name.clone()).collect(),
+            plant_config_written: false,
         })
     }
 
@@ -337,6 +258,53 @@ impl<W: Write + Seek> RecordWriter<W> {
             path: self.path.clone(),
             cause,
         })
+    }
+
+    /// Writes the plant's effective configuration, as the plant published it on
+    /// `plant_config`: the `levsim.plant` metadata (engine, mode, duration, initial
+    /// condition) and the plant TOML as the `plant-config.toml` attachment, unless one was
+    /// attached at the start. Only the first call writes; returns whether it did.
+    pub fn write_plant_config(&mut self, c: &PlantConfigText) -> Result<bool, RecordError> {
+        if self.plant_config_written {
+            return Ok(false);
+        }
+        let err = |e: mcap::McapError| RecordError::Mcap {
+            path: self.path.clone(),
+            cause: e.to_string(),
+        };
+        let mut m = BTreeMap::new();
+        m.insert("engine".to_string(), c.engine.clone());
+        m.insert("lockstep".into(), c.lockstep.to_string());
+        if let Some(d) = c.duration_s {
+            m.insert("duration_s".into(), d.to_string());
+        }
+        m.insert("initial".into(), c.initial.clone());
+        m.insert("plant_toml_included".into(), c.toml.is_some().to_string());
+        self.mcap
+            .write_metadata(&Metadata {
+                name: super::META_PLANT.into(),
+                metadata: m,
+            })
+            .map_err(err)?;
+        let name = super::ATTACH_PLANT_CONFIG;
+        if let Some(toml) = c
+            .toml
+            .as_ref()
+            .filter(|_| !self.attached.iter().any(|a| a == name))
+        {
+            self.mcap
+                .attach(&Attachment {
+                    log_time: self.latest_zeta_t_ns,
+                    create_time: super::unix_now_ns() as u64,
+                    name: name.into(),
+                    media_type: "application/toml".into(),
+                    data: std::borrow::Cow::Borrowed(toml.as_bytes()),
+                })
+                .map_err(err)?;
+            self.attached.push(name.into());
+        }
+        self.plant_config_written = true;
+        Ok(true)
     }
 
     /// Writes a ζ sample on `/zeta` (and `/viz/zeta` when due).
@@ -532,45 +500,6 @@ impl<W: Write + Seek> RecordWriter<W> {
         })?;
         Ok(summary)
     }
-}
-
-/// The timing counts of a status as `status.<field>` metadata entries.
-pub fn status_meta(s: &PlantStatus) -> BTreeMap<String, String> {
-    let mut m = BTreeMap::new();
-    let mut put = |k: &str, v: u64| {
-        m.insert(format!("status.{k}"), v.to_string());
-    };
-    put("tick", s.tick);
-    put("t_ns", s.t_ns);
-    put("engine", s.engine.into());
-    put("lockstep", s.lockstep.into());
-
-    put("answered_commands", s.answered_commands);
-    put("missed_commands", s.missed_commands);
-    put("late_commands", s.late_commands);
-    put("rejected_commands", s.rejected_commands);
-    put("clamped_commands", s.clamped_commands);
-    put("lost_commands", s.lost_commands);
-    put("stray_commands", s.stray_commands);
-    put("overruns", s.overruns);
-    put("skipped_ticks", s.skipped_ticks);
-    put("rtt_p50_ns", s.rtt_p50_ns);
-    put("rtt_p99_ns", s.rtt_p99_ns);
-    put("rtt_p999_ns", s.rtt_p999_ns);
-    put("rtt_max_ns", s.rtt_max_ns);
-    put("lateness_p99_ns", s.lateness_p99_ns);
-    put("lateness_max_ns", s.lateness_max_ns);
-    put("step_max_ns", s.step_max_ns);
-    put("wake_margin_ns", s.wake_margin_ns);
-    put("flags", s.flags.into());
-    let engine = match s.engine {
-        0 => "sampled",
-        1 => "averaged",
-        2 => "carrier",
-        _ => "unknown",
-    };
-    m.insert("status.engine_name".into(), engine.into());
-    m
 }
 
 #[cfg(test)]

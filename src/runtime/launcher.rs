@@ -211,14 +211,9 @@ pub fn run(opts: &RunOptions, stop: &AtomicBool) -> anyhow::Result<RunSummary> {
         let mut c = program("levsim-recorder");
         c.args(["--instance", &opts.instance, "--force", "--output"])
             .arg(rec)
-            .arg("--plant-config")
-            .arg(&files.plant)
+            // the plant's own configuration reaches the recording on `plant_config`
             .arg("--controller-config")
             .arg(&files.controller)
-            .args(["--meta", &format!("engine={}", opts.engine.name())])
-            .args(["--meta", &format!("lockstep={}", opts.lockstep)])
-            .args(["--meta", &format!("duration_s={}", opts.duration_s)])
-            .args(["--meta", &format!("initial={}", opts.initial)])
             .args(&opts.recorder_args)
             .stdout(Stdio::null());
         kids.0

@@ -364,7 +364,7 @@ pub fn run_plant(
         u: ipc.subscriber::<U>()?,
     };
     // started before the real-time setup, so it keeps the default scheduling policy
-    let stats = TickStats::start(&opts.instance)?;
+    let stats = TickStats::start(&opts.instance, opts.effective_config(params)?)?;
     if !params.realism.is_off() {
         say("sensor/actuator realism on (see [realism])".into());
     }

@@ -4,7 +4,9 @@
 use crate::engine::{EngineKind, Initial};
 use crate::ipc::clock::RtRequest;
 use crate::ipc::latency::Percentiles;
+use crate::ipc::plant_config::{PlantConfig, PlantConfigText};
 use crate::ipc::wake::{WakeMode, WakeReport};
+use crate::model::params::Params;
 
 /// What the plant does when a command misses its deadline.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
@@ -55,6 +57,21 @@ pub struct PlantOptions {
     pub quiet: bool,
 }
 
+impl PlantOptions {
+    /// The effective configuration this run publishes on `plant_config`: engine, mode,
+    /// initial condition and the plant TOML with every default filled in.
+    pub fn effective_config(&self, params: &Params) -> Result<Box<PlantConfig>, PlantError> {
+        let text = PlantConfigText {
+            engine: self.engine.name().into(),
+            lockstep: self.lockstep,
+            duration_s: self.duration_s,
+            initial: self.initial.to_string(),
+            toml: toml::to_string(params).ok(),
+        };
+        PlantConfig::new(&text).map_err(PlantError::EffectiveConfig)
+    }
+}
+
 impl Default for PlantOptions {
     fn default() -> Self {
         Self {
@@ -95,6 +112,8 @@ pub enum PlantError {
     RecorderSilent { seq: u64, seconds: f64 },
     #[error("the disk state became non-finite at tick {0}")]
     NonFinite(u64),
+    #[error("cannot publish the effective configuration: {0}")]
+    EffectiveConfig(String),
     #[error("--initial rest needs a nonlinear engine (carrier or averaged); the sampled engine is linear and has no contact")]
     RestNeedsNonlinear,
 }

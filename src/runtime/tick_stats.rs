@@ -8,7 +8,8 @@
 //! in `stats_dropped`; the tick never waits for it.
 use crate::ipc::latency::{histogram, Percentiles};
 use crate::ipc::messages::PlantStatus;
-use crate::ipc::services::{Ipc, IpcError, Pub, Status};
+use crate::ipc::plant_config::PlantConfig;
+use crate::ipc::services::{Ipc, IpcError, PlantConfig as PlantConfigTopic, Pub, Status};
 use hdrhistogram::Histogram;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
@@ -56,9 +57,10 @@ const CAPACITY: usize = 8192;
 const POLL: Duration = Duration::from_millis(2);
 
 impl TickStats {
-    /// Starts the statistics thread, which publishes `status` of `instance`. Call before the
+    /// Starts the statistics thread, which publishes `status` of `instance`, and `config` on
+    /// `plant_config` (once; it keeps delivering it to late subscribers). Call before the
     /// tick thread raises its own priority: the statistics thread keeps the default policy.
-    pub fn start(instance: &str) -> Result<Self, IpcError> {
+    pub fn start(instance: &str, config: Box<PlantConfig>) -> Result<Self, IpcError> {
         let (tx, rx) = rtrb::RingBuffer::new(CAPACITY);
         let dropped = Arc::new(AtomicU64::new(0));
         let done = Arc::new(AtomicBool::new(false));
@@ -68,9 +70,13 @@ impl TickStats {
         let thread = std::thread::Builder::new()
             .name("levsim-stats".into())
             .spawn(move || -> Result<RunTimings, IpcError> {
-                let ports = Ipc::new(&inst, "levsim-plant-status")
-                    .and_then(|ipc| ipc.publisher::<Status>().map(|p| (ipc, p)));
-                let (_ipc, status) = match ports {
+                let ports = Ipc::new(&inst, "levsim-plant-status").and_then(|ipc| {
+                    let status = ipc.publisher::<Status>()?;
+                    let cfg = ipc.publisher::<PlantConfigTopic>()?;
+                    cfg.send(&config)?;
+                    Ok((ipc, (status, cfg)))
+                });
+                let (_ipc, (status, cfg)) = match ports {
                     Ok(p) => {
                         let _ = ready_tx.send(Ok(()));
                         p
@@ -80,7 +86,7 @@ impl TickStats {
                         return Err(e);
                     }
                 };
-                consume(rx, &status, &d)
+                consume(rx, &status, &cfg, &d)
             })
             .map_err(|e| IpcError::NodeList(format!("cannot start the statistics thread: {e}")))?;
         match ready_rx.recv() {
@@ -197,13 +203,22 @@ fn fill(s: &mut PlantStatus, rtt: &Histogram<u64>, late: &Histogram<u64>, step: 
     s.step_max_ns = step.max();
 }
 
+/// Polls between two deliveries of `plant_config` to subscribers that connected since.
+const CONFIG_EVERY_POLLS: u32 = 25;
+
 fn consume(
     mut rx: rtrb::Consumer<Msg>,
     status: &Pub<Status>,
+    cfg: &Pub<PlantConfigTopic>,
     done: &AtomicBool,
 ) -> Result<RunTimings, IpcError> {
     let (mut rtt, mut late, mut step) = (Pair::new(), Pair::new(), Pair::new());
+    let mut polls = 0u32;
     loop {
+        polls += 1;
+        if polls.is_multiple_of(CONFIG_EVERY_POLLS) {
+            cfg.update_connections()?;
+        }
         let mut idle = true;
         while let Ok(m) = rx.pop() {
             idle = false;
@@ -222,6 +237,7 @@ fn consume(
                 }
                 Msg::Final(mut s) => {
                     fill(&mut s, &rtt.run, &late.run, &step.run);
+                    cfg.update_connections()?;
                     status.send(&s)?;
                     return Ok(RunTimings {
                         rtt_us: Percentiles::of(&rtt.run),
