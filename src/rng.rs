@@ -1,6 +1,13 @@
 //! A tiny seeded PRNG (xoshiro256** seeded by splitmix64) and Gaussian draws, so the
 //! realism noise and the fault bursts are bit-reproducible across runs and platforms
-//! without a crate dependency.
+//! (docs/faults.md).
+//!
+//! The integer generator and the uniform draw use only integer and IEEE-754 arithmetic
+//! (+, ×, ÷ and u64 → f64 conversion are correctly rounded everywhere). The normal draw
+//! needs ln, sqrt, sin and cos: std's `f64::ln` and `sin_cos` call the platform's C libm,
+//! whose last bits differ between platforms and libm versions, so they come from the
+//! `libm` crate, a pure-Rust port of musl's libm that gives the same bits everywhere.
+//! `tests/rng_reference.rs` pins the streams bit for bit.
 
 /// xoshiro256** (Blackman & Vigna), seeded through splitmix64.
 #[derive(Debug, Clone)]
@@ -50,8 +57,9 @@ impl Rng {
             return v;
         }
         let (u1, u2) = (self.uniform(), self.uniform());
-        let r = (-2.0 * u1.ln()).sqrt();
-        let (s, c) = (2.0 * std::f64::consts::PI * u2).sin_cos();
+        let r = libm::sqrt(-2.0 * libm::log(u1));
+        let a = 2.0 * std::f64::consts::PI * u2;
+        let (s, c) = (libm::sin(a), libm::cos(a));
         self.spare = Some(r * s);
         r * c
     }
