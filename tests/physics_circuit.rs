@@ -22,7 +22,7 @@
 //! tolerance for quantities of order of their largest, and ζ, a sum over a 1.45 V sense
 //! voltage, gets 1e-9 V.
 #![allow(clippy::needless_range_loop)]
-use levsim::engine::periodic::{CarrierEngine, CarrierOperators};
+use levsim::engine::carrier::{CarrierEngine, CarrierOperators};
 use levsim::engine::{Engine, Initial};
 use levsim::model::params::Params;
 use levsim::model::system::CoupledSystem;
@@ -290,7 +290,7 @@ fn demodulated_measurement_of_the_circuit_matches_the_models_offsets_and_slopes(
     }
 }
 
-/// ζ of the carrier engine (src/engine/periodic.rs) with the disk frozen at each q, after
+/// ζ of the carrier engine (src/engine/carrier.rs) with the disk frozen at each q, after
 /// 1000 ticks (0.2 s; the slowest fast mode, the lateral centre-tap loop at Q ≈ 240, decays
 /// in ~2 ms), with the circuit's expected ζ. Asserts that the last 100 ticks moved ζ by less
 /// than 1e-9 V (settled).
