@@ -7,6 +7,7 @@ pub mod controller;
 pub mod in_process;
 pub mod launcher;
 pub mod plant;
+pub mod plant_core;
 pub mod plant_types;
 pub mod run_summary;
 pub mod tick_stats;

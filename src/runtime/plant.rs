@@ -2,9 +2,8 @@
 //! wait for the u answering k until the command deadline, integrate [t_k, t_{k+1}] with
 //! that command held, count everything that goes wrong, publish `status` at 10 Hz.
 use crate::engine::levitation::LevitationMonitor;
-use crate::engine::{self, Engine, EngineKind, PlantOutput};
+use crate::engine::{self, EngineKind};
 use crate::faults::injector::Injector;
-use crate::faults::{EVENT_LEVITATION_LOST, EVENT_LIFTOFF, EVENT_TOUCHDOWN};
 use crate::ipc::clock::{now_ns, setup_realtime, wait_until_ns, RtReport, RtRequest};
 use crate::ipc::messages::*;
 use crate::ipc::services::{Events, Ipc, Progress, Pub, Sub, Truth, Zeta, U};
@@ -12,6 +11,8 @@ use crate::ipc::wake::WakeTuner;
 use crate::model::params::Params;
 use crate::model::system::CoupledSystem;
 use crate::runtime::tick_stats::{TickStats, TickTiming};
+
+use super::plant_core::{Answer, CommandPolicy, PlantCore, Schedule};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
@@ -31,29 +32,13 @@ struct Ports {
     u: Sub<U>,
 }
 
-/// The running plant: the per-tick steps of the timing contract, each a method.
+/// The running plant: [`PlantCore`]'s per-tick logic wired to the ports and the clock.
 struct Plant<'a> {
     opts: &'a PlantOptions,
     ports: Ports,
-    engine: Box<dyn Engine>,
-    injector: Injector,
-    levitation: LevitationMonitor,
+    core: PlantCore,
     stats: TickStats,
     tuner: WakeTuner,
-    trim: [f64; 4],
-    ts_ns: u64,
-    c: Counters,
-    touched: bool,
-    was_touching: bool,
-    /// The command held over the next interval, and how it came about.
-    u_hold: [f64; 4],
-    held: bool,
-    clamped: bool,
-}
-
-enum Await {
-    Got(ActuatorCommand, u64),
-    Missed,
 }
 
 /// How the tick ended.
@@ -63,43 +48,30 @@ enum Tick {
 }
 
 impl Plant<'_> {
-    fn truth(&self, seq: u64, out: &PlantOutput, u: &[f64; 4], flags: u32) -> TruthSample {
-        TruthSample {
-            seq,
-            t_ns: seq.saturating_mul(self.ts_ns),
-            q: out.q,
-            q_dot: out.q_dot,
-            electrode_amplitude_v: out.electrode_amplitude_v,
-            pair_force_n: out.pair_force_n,
-            u_applied_v: *u,
-            flags,
-        }
-    }
-
     /// Wait for the command answering `seq` until `deadline_ns` (monotonic).
     fn await_command(
         &mut self,
         seq: u64,
         deadline_ns: u64,
         stop: &AtomicBool,
-    ) -> Result<Await, PlantError> {
+    ) -> Result<Answer, PlantError> {
         let spin_end = now_ns() + self.opts.command_spin_us * 1000;
         loop {
             while let Some(cmd) = self.ports.u.try_recv()? {
                 if cmd.seq == seq {
-                    return Ok(Await::Got(cmd, now_ns()));
+                    return Ok(Answer::Got(cmd, now_ns()));
                 }
                 // an answer to an earlier tick that missed its deadline, or a seq from
                 // the future
                 if cmd.seq < seq {
-                    self.c.late_commands += 1;
+                    self.core.c.late_commands += 1;
                 } else {
-                    self.c.stray_commands += 1;
+                    self.core.c.stray_commands += 1;
                 }
             }
             let now = now_ns();
             if now >= deadline_ns || stop.load(Ordering::Relaxed) {
-                return Ok(Await::Missed);
+                return Ok(Answer::Missed);
             }
             if now < spin_end {
                 std::hint::spin_loop();
@@ -121,140 +93,19 @@ impl Plant<'_> {
 
     /// The status counters now (the statistics thread adds the percentiles).
     fn status(&self, seq: u64, flags: u32) -> PlantStatus {
-        let c = &self.c;
-        PlantStatus {
-            tick: c.ticks,
-            t_ns: seq.saturating_mul(self.ts_ns),
-            engine: self.opts.engine.code(),
-            lockstep: u32::from(self.opts.lockstep),
-            answered_commands: c.answered_commands,
-            missed_commands: c.missed_commands,
-            late_commands: c.late_commands,
-            rejected_commands: c.rejected_commands,
-            clamped_commands: c.clamped_commands,
-            lost_commands: c.lost_commands,
-            stray_commands: c.stray_commands,
-            overruns: c.overruns,
-            skipped_ticks: c.skipped_ticks,
-            wake_margin_ns: if self.opts.lockstep {
-                0
-            } else {
-                self.tuner.margin_ns()
-            },
-            stats_dropped: self.stats.dropped(),
-            flags,
-            ..PlantStatus::default()
-        }
-    }
-
-    /// The sample of tick `seq`: check the disk, start/end faults, publish events.
-    fn sample(&mut self, seq: u64) -> Result<PlantOutput, PlantError> {
-        let mut out = self.engine.output();
-        if let Some(cause) = self.levitation.check(seq, &out.q, out.touchdown) {
-            self.injector.event(
-                seq,
-                EVENT_LEVITATION_LOST,
-                cause.code(),
-                [self.levitation.max_height_m(&out.q), 0.0],
-            );
-        }
-        if !out.q.iter().chain(&out.zeta).all(|v| v.is_finite()) {
-            self.publish_events()?;
-            return Err(PlantError::NonFinite(seq));
-        }
-        if out.touchdown != self.was_touching {
-            let kind = if out.touchdown {
-                EVENT_TOUCHDOWN
-            } else {
-                EVENT_LIFTOFF
-            };
-            self.injector.event(seq, kind, 0, [out.q[2], 0.0]);
-            self.was_touching = out.touchdown;
-        }
-        self.touched |= out.touchdown;
-        self.injector.tick(seq);
-        self.publish_events()?;
-        self.injector.apply_zeta(&mut out.zeta);
-        Ok(out)
+        let margin = if self.opts.lockstep {
+            0
+        } else {
+            self.tuner.margin_ns()
+        };
+        self.core.status(seq, flags, margin, self.stats.dropped())
     }
 
     fn publish_events(&mut self) -> Result<(), PlantError> {
-        for ev in self.injector.take_events() {
+        for ev in self.core.take_events() {
             self.ports.events.send(&ev)?;
-            self.c.events_published += 1;
         }
         Ok(())
-    }
-
-    /// The flags of the sample about to be published.
-    fn flags(&self, out: &PlantOutput, overrun: bool, last: bool) -> u32 {
-        let mut flags = 0;
-        let mut set = |on: bool, bit: u32| {
-            if on {
-                flags |= bit;
-            }
-        };
-        set(out.touchdown, FLAG_TOUCHDOWN);
-        set(self.held, FLAG_COMMAND_HELD);
-        set(
-            self.held && self.opts.on_missing == MissingPolicy::Trim,
-            FLAG_TRIM_FALLBACK,
-        );
-        set(self.clamped, FLAG_COMMAND_CLAMPED);
-        set(overrun, FLAG_OVERRUN);
-        set(last, FLAG_END_OF_RUN);
-        set(self.opts.lockstep, FLAG_LOCKSTEP);
-        set(self.levitation.lost().is_some(), FLAG_LEVITATION_LOST);
-        flags
-    }
-
-    /// Accounts for the answer (or its absence) to tick `seq`; returns the round trip.
-    fn take_answer(&mut self, answer: Await, seq: u64, sent: u64) -> Result<u64, PlantError> {
-        let miss_hold = |p: &mut Self| {
-            p.held = true;
-            p.clamped = false;
-            if p.opts.on_missing == MissingPolicy::Trim {
-                p.u_hold = p.trim;
-            }
-        };
-        match answer {
-            Await::Got(_, at) if self.injector.commands_lost() => {
-                self.c.answered_commands += 1;
-                self.c.lost_commands += 1;
-                miss_hold(self);
-                Ok(at.saturating_sub(sent))
-            }
-            Await::Got(cmd, at) => {
-                self.c.answered_commands += 1;
-                let (ok, was_clamped) = sanitize(&cmd.u);
-                self.clamped = was_clamped;
-                if was_clamped {
-                    self.c.clamped_commands += 1;
-                }
-                match ok {
-                    Some(u) => {
-                        self.u_hold = u;
-                        self.held = false;
-                    }
-                    None => {
-                        self.c.rejected_commands += 1;
-                        self.held = true;
-                    }
-                }
-                Ok(at.saturating_sub(sent))
-            }
-            Await::Missed => {
-                if self.opts.lockstep && !self.injector.commands_lost() {
-                    return Err(PlantError::ControllerSilent {
-                        seq,
-                        seconds: self.opts.liveness_timeout_s,
-                    });
-                }
-                self.c.missed_commands += 1;
-                miss_hold(self);
-                Ok(crate::runtime::tick_stats::NONE)
-            }
-        }
     }
 
     /// One tick: sample, publish, await the answer, integrate. `tick_ns` is its wall time.
@@ -267,14 +118,13 @@ impl Plant<'_> {
         last: bool,
         stop: &AtomicBool,
     ) -> Result<(Tick, u32), PlantError> {
-        let out = self.sample(seq)?;
-        let flags = self.flags(&out, overrun, last);
-        self.ports.zeta.send(&SensorSample {
-            seq,
-            t_ns: seq.saturating_mul(self.ts_ns),
-            zeta: out.zeta,
-            flags,
-        })?;
+        let sampled = self.core.sample(seq);
+        self.publish_events()?;
+        let out = sampled?;
+        let flags = self.core.flags(&out, overrun, last);
+        self.ports
+            .zeta
+            .send(&self.core.sensor_sample(seq, &out, flags))?;
         let sent = now_ns();
         let deadline = if self.opts.lockstep {
             sent.saturating_add((self.opts.liveness_timeout_s * 1e9) as u64)
@@ -282,23 +132,18 @@ impl Plant<'_> {
             tick_ns.saturating_add(self.opts.command_deadline_us.saturating_mul(1000))
         };
         let answer = self.await_command(seq, deadline, stop)?;
-        if matches!(answer, Await::Missed) && stop.load(Ordering::Relaxed) {
+        if matches!(answer, Answer::Missed) && stop.load(Ordering::Relaxed) {
             return Ok((Tick::Stopped, flags));
         }
-        let rtt_ns = self.take_answer(answer, seq, sent)?;
-        let u_apply = self.injector.delay_command(self.u_hold);
-        self.ports
-            .truth
-            .send(&self.truth(seq, &out, &u_apply, flags))?;
-        let s0 = now_ns();
-        self.engine.step(&u_apply);
-        let step_ns = now_ns() - s0;
+        let rtt_ns = self.core.take_answer(answer, seq, sent)?;
+        let (u_apply, truth) = self.core.apply(seq, &out, flags);
+        self.ports.truth.send(&truth)?;
+        let step_ns = self.core.integrate(&u_apply);
         self.stats.tick(TickTiming {
             rtt_ns,
             lateness_ns,
             step_ns,
         });
-        self.c.ticks += 1;
         Ok((Tick::Stepped, flags))
     }
 
@@ -417,33 +262,40 @@ pub fn run_plant(
     )?;
     ports.zeta.update_connections()?;
     let ts_ns = (sys.ts * 1e9).round() as u64;
-    let mut plant = Plant {
-        opts,
-        ports,
+    let core = PlantCore::new(
         engine,
-        injector: Injector::new(&params.faults, sys.ts, params.realism.seed),
-        levitation: LevitationMonitor::new(
+        Injector::new(&params.faults, sys.ts, params.realism.seed),
+        LevitationMonitor::new(
             sys.geo,
             opts.engine == EngineKind::Sampled,
             opts.initial.rest,
         ),
+        CommandPolicy {
+            engine: opts.engine,
+            lockstep: opts.lockstep,
+            on_missing: opts.on_missing,
+            liveness_timeout_s: opts.liveness_timeout_s,
+        },
+        sys.trim_command(),
+        ts_ns,
+    );
+    let mut plant = Plant {
+        opts,
+        ports,
+        core,
         stats,
         tuner: opts.wake.tuner(ts_ns),
-        trim: sys.trim_command(),
-        ts_ns,
-        c: Counters::default(),
-        touched: false,
-        was_touching: false,
-        u_hold: sys.trim_command(),
-        held: false,
-        clamped: false,
     };
     let n_ticks = opts.duration_s.map(|d| (d / sys.ts).round() as u64);
     let status_every = ((0.1 / sys.ts).round() as u64).max(1);
     let mut overrun_flag = false;
     let wall_start = std::time::Instant::now();
-    let t0 = now_ns() + 1_000_000;
-    let mut slot: u64 = 0;
+    let mut schedule = Schedule {
+        t0_ns: now_ns() + 1_000_000,
+        ts_ns,
+        slot: 0,
+        policy: opts.overrun,
+    };
     let mut seq: u64 = 0;
     let mut last_flags = 0;
     let progress: Option<Sub<Progress>> = if opts.lockstep && opts.wait_recorder {
@@ -453,7 +305,7 @@ pub fn run_plant(
     };
     let mut acked: Option<u64> = None;
     while n_ticks.is_none_or(|n| seq < n) && !stopped() {
-        let tick_ns = t0.saturating_add(slot.saturating_mul(ts_ns));
+        let tick_ns = schedule.tick_ns();
         let mut lateness_ns = crate::runtime::tick_stats::NONE;
         if !opts.lockstep {
             let w = wait_until_ns(tick_ns, plant.tuner.margin_ns());
@@ -472,18 +324,12 @@ pub fn run_plant(
             break;
         }
         seq += 1;
-        slot += 1;
-        overrun_flag = false;
-        let end = now_ns();
-        if !opts.lockstep && end > t0.saturating_add(slot.saturating_mul(ts_ns)) {
-            plant.c.overruns += 1;
-            overrun_flag = true;
-            if opts.overrun == OverrunPolicy::Skip {
-                let next = (end - t0).div_ceil(ts_ns);
-                plant.c.skipped_ticks += next - slot;
-                slot = next;
-            }
-        }
+        overrun_flag = if opts.lockstep {
+            schedule.slot += 1;
+            false
+        } else {
+            schedule.advance(now_ns(), &mut plant.core.c)
+        };
         if seq.is_multiple_of(status_every) {
             let st = plant.status(seq, flags);
             plant.stats.status(st);
@@ -492,14 +338,11 @@ pub fn run_plant(
     let last_status = plant.status(seq, last_flags | FLAG_END_OF_RUN);
     let wake = (!opts.lockstep).then(|| plant.tuner.report());
     let stats_dropped = plant.stats.dropped();
-    let lost = plant.levitation.lost();
-    let Plant {
-        stats,
-        c,
-        touched,
-        engine,
-        ..
-    } = plant;
+    let lost = plant.core.levitation.lost();
+    let Plant { stats, core, .. } = plant;
+    let PlantCore {
+        c, touched, engine, ..
+    } = core;
     let timings = stats.finish(last_status)?;
     Ok(PlantSummary {
         engine: opts.engine.name(),
