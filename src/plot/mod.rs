@@ -5,6 +5,7 @@
 pub mod bode;
 pub mod csv;
 pub mod eigen;
+mod latency;
 pub mod nyquist;
 pub mod style;
 pub mod timeseries;

@@ -167,19 +167,10 @@ pub(crate) fn scan(
                 if !matches!(record, Record::MessageIndex(_)) {
                     lost_to = None;
                 }
+                let Some(record) = channel_or_message(record, &mut topics, &mut f)? else {
+                    continue;
+                };
                 match record {
-                    Record::Channel(ch) => {
-                        topics.insert(ch.id, ch.topic);
-                    }
-                    Record::Message { header, data } => {
-                        let topic = topics.get(header.channel_id).unwrap_or("?");
-                        f(Item::Message {
-                            topic,
-                            sequence: header.sequence,
-                            log_time: header.log_time,
-                            data: &data,
-                        })?;
-                    }
                     Record::Chunk { header, data } => {
                         end.chunks += 1;
                         let what = format!(
@@ -260,21 +251,31 @@ fn read_chunk(
         Err(reason) => return Ok(Err(reason)),
     };
     for record in open.records {
-        match record {
-            Record::Channel(ch) => {
-                topics.insert(ch.id, ch.topic);
-            }
-            Record::Message { header, data } => {
-                let topic = topics.get(header.channel_id).unwrap_or("?");
-                f(Item::Message {
-                    topic,
-                    sequence: header.sequence,
-                    log_time: header.log_time,
-                    data: &data,
-                })?;
-            }
-            _ => {}
-        }
+        // nothing else is delivered from inside a chunk
+        let _ = channel_or_message(record, topics, f)?;
     }
     Ok(Ok(()))
+}
+
+/// A channel or a message, in a chunk or not: learns the channel's topic, or delivers the
+/// message under its topic. Any other record is handed back.
+fn channel_or_message<'r>(
+    record: Record<'r>,
+    topics: &mut Topics<'_>,
+    f: &mut impl FnMut(Item<'_>) -> Result<(), RecordError>,
+) -> Result<Option<Record<'r>>, RecordError> {
+    match record {
+        Record::Channel(ch) => topics.insert(ch.id, ch.topic),
+        Record::Message { header, data } => {
+            let topic = topics.get(header.channel_id).unwrap_or("?");
+            f(Item::Message {
+                topic,
+                sequence: header.sequence,
+                log_time: header.log_time,
+                data: &data,
+            })?;
+        }
+        other => return Ok(Some(other)),
+    }
+    Ok(None)
 }
