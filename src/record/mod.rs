@@ -14,6 +14,7 @@
 //!   `--meta`), metadata `levsim.end` at a clean end (counts, gaps, timing counts);
 //! - attachments with the plant and controller configuration given to the recorder.
 mod chunk;
+pub mod decimator;
 pub mod info;
 pub mod reader;
 pub mod recorder;
@@ -24,6 +25,7 @@ pub mod schema;
 pub mod timeline;
 mod topics;
 pub mod writer;
+mod writer_meta;
 mod writer_types;
 
 /// Recorded topic names (MCAP channel topics).

@@ -15,6 +15,7 @@ use mcap::records::{MessageHeader, Metadata};
 use mcap::{Attachment, Compression, WriteOptions, Writer};
 use serde::Serialize;
 
+use super::decimator::Decimator;
 use super::schema::{self, PayloadSchema};
 pub use super::writer_types::{
     status_meta, AttachmentData, TopicCounts, WriteSummary, WriterOptions,
@@ -26,36 +27,9 @@ use super::{
 use crate::ipc::messages::{
     ActuatorCommand, ControllerTelemetry, EventRecord, PlantStatus, SensorSample, TruthSample,
 };
-use crate::ipc::plant_config::PlantConfigText;
 
 /// ζ samples remembered to timestamp `/u` by `seq`.
 pub const U_TIME_RING: usize = 4096;
-
-/// Decimates a stream by simulated time: passes the first sample at or after each multiple of
-/// the period.
-#[derive(Debug, Clone, Copy)]
-struct Decimator {
-    period_ns: u64,
-    next_ns: u64,
-}
-
-impl Decimator {
-    fn new(rate_hz: f64) -> Self {
-        let period_ns = (1e9 / rate_hz).round().max(1.0) as u64;
-        Decimator {
-            period_ns,
-            next_ns: 0,
-        }
-    }
-
-    fn pass(&mut self, t_ns: u64) -> bool {
-        if t_ns < self.next_ns {
-            return false;
-        }
-        self.next_ns = (t_ns / self.period_ns + 1) * self.period_ns;
-        true
-    }
-}
 
 struct Channel {
     id: u16,
@@ -66,8 +40,8 @@ struct Channel {
 /// Writes levsim payloads to an MCAP file. Create with [`RecordWriter::create`], write with
 /// `write_*`, call [`RecordWriter::maybe_flush`] regularly, end with [`RecordWriter::finish`].
 pub struct RecordWriter<W: Write + Seek = BufWriter<File>> {
-    mcap: Writer<W>,
-    path: String,
+    pub(super) mcap: Writer<W>,
+    pub(super) path: String,
     zeta: Channel,
     u: Channel,
     truth: Channel,
@@ -81,15 +55,15 @@ pub struct RecordWriter<W: Write + Seek = BufWriter<File>> {
     skip_truth: bool,
     skip_controller: bool,
     zeta_times: Vec<(u64, u64)>,
-    latest_zeta_t_ns: u64,
+    pub(super) latest_zeta_t_ns: u64,
     last_status: Option<PlantStatus>,
     flush_interval: Duration,
     last_flush: Instant,
     scratch: Vec<u8>,
     /// Names of the attachments written so far.
-    attached: Vec<String>,
+    pub(super) attached: Vec<String>,
     /// Whether the plant's effective configuration was written.
-    plant_config_written: bool,
+    pub(super) plant_config_written: bool,
 }
 
 impl RecordWriter<BufWriter<File>> {
@@ -258,53 +232,6 @@ impl<W: Write + Seek> RecordWriter<W> {
             path: self.path.clone(),
             cause,
         })
-    }
-
-    /// Writes the plant's effective configuration, as the plant published it on
-    /// `plant_config`: the `levsim.plant` metadata (engine, mode, duration, initial
-    /// condition) and the plant TOML as the `plant-config.toml` attachment, unless one was
-    /// attached at the start. Only the first call writes; returns whether it did.
-    pub fn write_plant_config(&mut self, c: &PlantConfigText) -> Result<bool, RecordError> {
-        if self.plant_config_written {
-            return Ok(false);
-        }
-        let err = |e: mcap::McapError| RecordError::Mcap {
-            path: self.path.clone(),
-            cause: e.to_string(),
-        };
-        let mut m = BTreeMap::new();
-        m.insert("engine".to_string(), c.engine.clone());
-        m.insert("lockstep".into(), c.lockstep.to_string());
-        if let Some(d) = c.duration_s {
-            m.insert("duration_s".into(), d.to_string());
-        }
-        m.insert("initial".into(), c.initial.clone());
-        m.insert("plant_toml_included".into(), c.toml.is_some().to_string());
-        self.mcap
-            .write_metadata(&Metadata {
-                name: super::META_PLANT.into(),
-                metadata: m,
-            })
-            .map_err(err)?;
-        let name = super::ATTACH_PLANT_CONFIG;
-        if let Some(toml) = c
-            .toml
-            .as_ref()
-            .filter(|_| !self.attached.iter().any(|a| a == name))
-        {
-            self.mcap
-                .attach(&Attachment {
-                    log_time: self.latest_zeta_t_ns,
-                    create_time: super::unix_now_ns() as u64,
-                    name: name.into(),
-                    media_type: "application/toml".into(),
-                    data: std::borrow::Cow::Borrowed(toml.as_bytes()),
-                })
-                .map_err(err)?;
-            self.attached.push(name.into());
-        }
-        self.plant_config_written = true;
-        Ok(true)
     }
 
     /// Writes a ζ sample on `/zeta` (and `/viz/zeta` when due).
@@ -499,17 +426,5 @@ impl<W: Write + Seek> RecordWriter<W> {
             cause: e.to_string(),
         })?;
         Ok(summary)
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn decimator_passes_one_per_period() {
-        let mut d = Decimator::new(250.0); // 4 ms
-        let passed = (0..1000u64).filter(|k| d.pass(k * 200_000)).count(); // 5 kHz for 0.2 s
-        assert_eq!(passed, 50);
     }
 }

@@ -10,6 +10,7 @@ pub mod plant;
 pub mod plant_core;
 pub mod plant_types;
 pub mod run_summary;
+pub mod schedule;
 pub mod tick_stats;
 
 use std::sync::atomic::{AtomicBool, Ordering};

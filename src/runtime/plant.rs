@@ -12,7 +12,8 @@ use crate::model::params::Params;
 use crate::model::system::CoupledSystem;
 use crate::runtime::tick_stats::{TickStats, TickTiming};
 
-use super::plant_core::{Answer, CommandPolicy, PlantCore, Schedule};
+use super::plant_core::{Answer, CommandPolicy, PlantCore};
+use super::schedule::Schedule;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
