@@ -43,7 +43,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         })?;
         let (u, tel) = ctrl.step(k, &o.zeta);
         w.write_u(&ActuatorCommand { seq: k, u })?;
-        w.write_controller(&tel)?;
+        w.write_controller(&levsim::runtime::controller::telemetry_payload(
+            k, t_ns, &tel,
+        ))?;
         w.write_truth(&TruthSample {
             seq: k,
             t_ns,

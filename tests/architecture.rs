@@ -7,12 +7,13 @@ use std::path::{Path, PathBuf};
 /// The layers, lowest first. A module may use its own layer's module (itself) and any
 /// module of a lower layer; the foundations at layer 0 use nothing of the crate.
 const LAYERS: &[&[&str]] = &[
-    &["numerics", "rng", "cli", "config_text", "ipc"],
+    &["numerics", "rng", "cli", "config_text"],
     &["model"],
     &["engine"],
     &["control"],
     &["analysis"],
     &["faults"],
+    &["ipc"],
     &["record"],
     &["runtime"],
     &["bridge"],
@@ -140,18 +141,18 @@ fn the_check_finds_an_upward_import() {
     std::fs::write(dir.join("lib.rs"), "pub mod model;\n").unwrap();
     std::fs::write(
         dir.join("model/mod.rs"),
-        "use crate::numerics::x; // fine\nuse crate::runtime::plant::run_plant;\n// crate::plot in a comment\nuse crate::{\n    ipc::clock,\n    bridge::{relay, auth},\n};\n",
+        "use crate::numerics::x; // fine\nuse crate::runtime::plant::run_plant;\n// crate::plot in a comment\nuse crate::{\n    rng::Rng,\n    bridge::{relay, auth},\n};\n",
     )
     .unwrap();
     let bad = upward_imports(&dir);
     let _ = std::fs::remove_dir_all(&dir);
     assert_eq!(bad.len(), 2, "{bad:?}");
     assert!(
-        bad[0].ends_with("model/mod.rs:2: model (layer 1) → runtime (layer 7)"),
+        bad[0].ends_with("model/mod.rs:2: model (layer 1) → runtime (layer 8)"),
         "{bad:?}"
     );
     assert!(
-        bad[1].ends_with("model/mod.rs:4: model (layer 1) → bridge (layer 8)"),
+        bad[1].ends_with("model/mod.rs:4: model (layer 1) → bridge (layer 9)"),
         "{bad:?}"
     );
     // every layer is named once

@@ -6,13 +6,13 @@ mod common;
 use common::*;
 use levsim::control::config::{ControllerConfig, Disturbance};
 use levsim::engine::realism::Realism;
-use levsim::faults::jitter::{jitter, JITTER_NAMES};
 use levsim::faults::{
     FaultKind, FaultSpec, END, EVENT_CONTROLLER_KILLED, EVENT_CONTROLLER_RESTARTED, EVENT_TOUCHDOWN,
 };
 use levsim::ipc::messages::*;
 use levsim::ipc::services::{Events, Ipc, Truth, Zeta, U};
 use levsim::model::params::Params;
+use levsim::record::jitter::{jitter, JITTER_NAMES};
 use levsim::record::reader::read_recording;
 use std::process::Output;
 use std::time::{Duration, Instant};

@@ -6,7 +6,6 @@ use super::config::ControllerConfig;
 use super::decoupling::{decouple, recouple};
 use super::feedthrough::{FeedthroughFilter, FirTaps};
 use super::lti::DiscreteSs;
-use crate::ipc::messages::ControllerTelemetry;
 
 /// Everything the controller needs from the plant model.
 #[derive(Debug, Clone)]
@@ -19,8 +18,28 @@ pub struct PlantTrim {
     pub ts: f64,
 }
 
-/// Bit 0 of `ControllerTelemetry::flags`: a DAC channel saturated.
+/// Bit 0 of [`Telemetry::flags`]: a DAC channel saturated.
 pub const TELEMETRY_SATURATED: u32 = 1;
+
+/// What one step of the controller computed (the runtime publishes it as the `controller`
+/// topic's payload, with the tick's seq and time).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Telemetry {
+    /// Decoupled outputs after offset and feedthrough removal, [v_z, v_φ, v_θ, v_x, v_y] (V).
+    pub v: [f64; 5],
+    /// Feedthrough estimate removed from M·(ζ − ζ_trim), [z, φ, θ, x, y] (V).
+    pub feedthrough_v: [f64; 5],
+    /// Loop outputs [u_z, u_φ, u_θ] before the disturbance is added (V).
+    pub loop_out_v: [f64; 3],
+    /// References [r_z, r_φ, r_θ, r_x, r_y] (V).
+    pub reference_v: [f64; 5],
+    /// Injected disturbance [d_z, d_φ, d_θ] (V).
+    pub disturbance_v: [f64; 3],
+    /// The command sent, trim included (V).
+    pub u_v: [f64; 4],
+    /// [`TELEMETRY_SATURATED`].
+    pub flags: u32,
+}
 
 #[derive(Clone)]
 pub struct ReferenceController {
@@ -50,7 +69,7 @@ impl ReferenceController {
     }
 
     /// One sample: ζ[k] → u[k] (total DAC voltages, trim included) and its telemetry.
-    pub fn step(&mut self, seq: u64, zeta: &[f64; 6]) -> ([f64; 4], ControllerTelemetry) {
+    pub fn step(&mut self, seq: u64, zeta: &[f64; 6]) -> ([f64; 4], Telemetry) {
         let t_s = seq as f64 * self.trim.ts;
         // offset removal, then v = M(ζ − ζ_trim − Σ H_i u[k−i])
         let ft = self.ft.estimate();
@@ -65,9 +84,7 @@ impl ReferenceController {
             self.rest = Some([v[0], v[3], v[4]]);
             let cmd = [self.cfg.liftoff.trim_start_v.unwrap_or(self.trim.u_bar_v); 4];
             self.ft.push(cmd.map(|c| c - self.trim.u_bar_v));
-            let tel = ControllerTelemetry {
-                seq,
-                t_ns: (t_s * 1e9).round() as u64,
+            let tel = Telemetry {
                 v,
                 feedthrough_v: ft_v,
                 reference_v: [v[0], 0.0, 0.0, v[3], v[4]],
@@ -110,9 +127,7 @@ impl ReferenceController {
         // the canceller is driven by what the DAC actually applies
         self.ft
             .push(std::array::from_fn(|i| cmd[i] - self.trim.u_bar_v));
-        let tel = ControllerTelemetry {
-            seq,
-            t_ns: (t_s * 1e9).round() as u64,
+        let tel = Telemetry {
             v,
             feedthrough_v: ft_v,
             loop_out_v: loop_out,

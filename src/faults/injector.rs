@@ -1,6 +1,5 @@
 //! Applies the fault schedule tick by tick inside the plant loop.
-use super::{kind_code, FaultKind, FaultSpec};
-use crate::ipc::messages::EventRecord;
+use super::{kind_code, FaultEvent, FaultKind, FaultSpec};
 use crate::rng::Rng;
 use std::collections::VecDeque;
 
@@ -16,11 +15,10 @@ struct Scheduled {
 /// The fault state of one plant run.
 pub struct Injector {
     faults: Vec<Scheduled>,
-    ts_ns: u64,
     rng: Rng,
     u_hist: VecDeque<[f64; 4]>,
     max_delay: usize,
-    events: Vec<EventRecord>,
+    events: Vec<FaultEvent>,
     next_event: u64,
 }
 
@@ -46,7 +44,6 @@ impl Injector {
                     }
                 })
                 .collect(),
-            ts_ns: (ts * 1e9).round() as u64,
             // a stream of its own, so adding a burst does not shift the realism noise
             rng: Rng::new(seed ^ 0xFA17_5EED),
             u_hist: VecDeque::new(),
@@ -58,9 +55,9 @@ impl Injector {
 
     /// Queue an event (published by the plant).
     pub fn event(&mut self, seq: u64, kind: u32, channel: u32, value: [f64; 2]) {
-        self.events.push(EventRecord {
-            seq: self.next_event,
-            t_ns: seq * self.ts_ns,
+        self.events.push(FaultEvent {
+            index: self.next_event,
+            tick: seq,
             kind,
             channel,
             value,
@@ -90,7 +87,7 @@ impl Injector {
     }
 
     /// Events queued since the last call.
-    pub fn take_events(&mut self) -> Vec<EventRecord> {
+    pub fn take_events(&mut self) -> Vec<FaultEvent> {
         std::mem::take(&mut self.events)
     }
 
@@ -187,11 +184,9 @@ mod tests {
         }
         let ev = inj.take_events();
         assert_eq!(ev.len(), 10, "{ev:?}");
-        assert_eq!((ev[0].kind, ev[0].channel, ev[0].t_ns), (1, 2, 1_000_000));
-        assert!(ev
-            .iter()
-            .any(|e| e.kind == 0x100 | 3 && e.t_ns == 3_000_000));
-        assert!(ev.windows(2).all(|w| w[1].seq == w[0].seq + 1));
+        assert_eq!((ev[0].kind, ev[0].channel, ev[0].tick), (1, 2, 5));
+        assert!(ev.iter().any(|e| e.kind == 0x100 | 3 && e.tick == 15));
+        assert!(ev.windows(2).all(|w| w[1].index == w[0].index + 1));
         assert_eq!(log[5].0, [1.0, 0.0, 4.5, 1.0, 1.0, 1.0]);
         assert_eq!(log[4].0, [1.0; 6]);
         assert_eq!(log[10].0, [1.1; 6]);

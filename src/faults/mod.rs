@@ -1,13 +1,27 @@
 //! Fault injection: a scripted schedule in the plant parameters (`[[faults]]`),
-//! applied by the plant tick by tick; every start and end is published on the `events`
-//! topic (and so lands in `/events` of a recording). Kind codes: [`kind_code`].
+//! applied by the plant tick by tick; every start and end is a [`FaultEvent`], which the
+//! plant publishes on the `events` topic (and so lands in `/events` of a recording). Kind codes: [`kind_code`].
 pub mod controller_kill;
 pub mod injector;
-pub mod jitter;
 
 pub use crate::model::faults::{FaultKind, FaultSpec};
 
-/// `EventRecord::kind` of a fault's end: `END | code`.
+/// Something that happened in the plant at a tick: a fault's start or end, a touchdown, a
+/// lift-off, the loss of levitation. The runtime publishes it as an `events` payload.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FaultEvent {
+    /// Running number of the event in the run.
+    pub index: u64,
+    /// The tick it happened at.
+    pub tick: u64,
+    /// What happened: a fault's [`kind_code`], or one of the `EVENT_*` codes.
+    pub kind: u32,
+    /// The channel it concerns, or the cause (see each code).
+    pub channel: u32,
+    pub value: [f64; 2],
+}
+
+/// `kind` of a fault's end: `END | code`.
 pub const END: u32 = 0x100;
 /// The disk touched a plate (plant).
 pub const EVENT_TOUCHDOWN: u32 = 16;

@@ -16,6 +16,7 @@
 mod chunk;
 pub mod decimator;
 pub mod info;
+pub mod jitter;
 pub mod reader;
 pub mod recorder;
 pub mod replay;

@@ -1,8 +1,10 @@
 //! The controller process: answer every ζ with exactly one u, publish telemetry, notice a
 //! silent plant (watchdog).
-use crate::control::reference::ReferenceController;
+use crate::control::reference::{ReferenceController, Telemetry};
 use crate::ipc::clock::now_ns;
-use crate::ipc::messages::{ActuatorCommand, SensorSample, FLAG_END_OF_RUN, FLAG_LOCKSTEP};
+use crate::ipc::messages::{
+    ActuatorCommand, ControllerTelemetry, SensorSample, FLAG_END_OF_RUN, FLAG_LOCKSTEP,
+};
 use crate::ipc::services::{Controller, Ipc, IpcError, Pub, Sub, Zeta, U};
 use crate::ipc::wake::{WakeMode, WakeReport};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -328,7 +330,7 @@ pub fn serve(
         sink.send(&cmd)?;
         last = Some(cmd);
         if let Some(t) = telemetry {
-            t.send(&tel)?;
+            t.send(&telemetry_payload(s.seq, s.t_ns, &tel))?;
         }
         if tel.flags != 0 {
             sum.saturated += 1;
@@ -342,4 +344,20 @@ pub fn serve(
     sum.wake = (!lockstep_like).then(|| tuner.report());
     (sum.malformed, sum.foreign) = zeta.dropped();
     Ok(sum)
+}
+
+/// The `controller` payload of one step: the controller's telemetry with the seq and time of
+/// the ζ it answers.
+pub fn telemetry_payload(seq: u64, t_ns: u64, t: &Telemetry) -> ControllerTelemetry {
+    ControllerTelemetry {
+        seq,
+        t_ns,
+        v: t.v,
+        feedthrough_v: t.feedthrough_v,
+        loop_out_v: t.loop_out_v,
+        reference_v: t.reference_v,
+        disturbance_v: t.disturbance_v,
+        u_v: t.u_v,
+        flags: t.flags,
+    }
 }

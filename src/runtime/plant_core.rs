@@ -118,9 +118,21 @@ impl PlantCore {
         }
     }
 
-    /// The events queued since the last call, counted as published.
+    /// The events queued since the last call as `events` payloads, counted as published.
     pub fn take_events(&mut self) -> Vec<EventRecord> {
-        let ev = self.injector.take_events();
+        let ts_ns = self.ts_ns;
+        let ev: Vec<EventRecord> = self
+            .injector
+            .take_events()
+            .into_iter()
+            .map(|e| EventRecord {
+                seq: e.index,
+                t_ns: e.tick.saturating_mul(ts_ns),
+                kind: e.kind,
+                channel: e.channel,
+                value: e.value,
+            })
+            .collect();
         self.c.events_published += ev.len() as u64;
         ev
     }

@@ -198,7 +198,7 @@ impl Tracker {
         s.touched = self.touched;
         s.jitter = self
             .window
-            .and_then(|[a, b]| crate::faults::jitter::jitter(&self.quiet, a, b));
+            .and_then(|[a, b]| crate::record::jitter::jitter(&self.quiet, a, b));
         s.jitter_window_s = self.window;
     }
 }
