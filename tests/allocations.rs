@@ -63,7 +63,7 @@ fn no_engine_allocates_per_tick_with_realism_and_contact_on() {
             rest: kind != EngineKind::Sampled,
             ..Initial::default()
         };
-        let mut e = levsim::engine::realism::build(kind, &sys, &initial);
+        let mut e = levsim::engine::build(kind, &sys, &initial);
         let trim = sys.trim_command();
         let lift = [9.5, 9.5, 9.5, 9.5];
         for k in 0..50 {
@@ -108,14 +108,14 @@ fn the_reference_controller_step_does_not_allocate() {
 #[test]
 fn the_bridge_forward_path_does_not_allocate() {
     use levsim::bridge::datagram::{CommandDatagram, SensorDatagram};
-    use levsim::bridge::relay::SeqTracker;
+    use levsim::bridge::relay::ForwardLog;
     use levsim::ipc::messages::SensorSample;
     let tx = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
     let rx = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
     let to = rx.local_addr().unwrap();
-    let mut tracker = SeqTracker::default();
+    let mut tracker = ForwardLog::default();
     let mut buf = [0u8; 256];
-    let mut forward = |seq: u64, tracker: &mut SeqTracker| {
+    let mut forward = |seq: u64, tracker: &mut ForwardLog| {
         let s = SensorSample {
             seq,
             t_ns: seq * 200_000,

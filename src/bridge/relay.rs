@@ -26,7 +26,7 @@ use std::time::Duration;
 pub const DEFAULT_BIND: &str = "127.0.0.1:47001";
 /// Default address of the controller the bridge sends ζ to.
 pub const DEFAULT_PEER: &str = "127.0.0.1:47002";
-pub use super::seq::{Dropped, SeqRefusal, SeqTracker, RECENT};
+pub use super::seq::{Dropped, ForwardLog, SeqRefusal, RECENT};
 
 /// Options of one bridge run.
 #[derive(Debug, Clone)]
@@ -107,7 +107,7 @@ pub struct BridgeSummary {
 
 /// What both threads share.
 struct Shared {
-    tracker: SeqTracker,
+    tracker: ForwardLog,
     sum: BridgeSummary,
     rtt: Histogram<u64>,
     /// seq of the end-of-run ζ forwarded, not yet answered.
@@ -170,7 +170,7 @@ pub fn run_bridge(opts: &BridgeOptions, stop: &AtomicBool) -> Result<BridgeSumma
     let ipc = Ipc::new(&opts.instance, "levsim-bridge")?;
     let zeta = ipc.subscriber::<Zeta>()?;
     let shared = Mutex::new(Shared {
-        tracker: SeqTracker::default(),
+        tracker: ForwardLog::default(),
         sum: BridgeSummary {
             instance: opts.instance.clone(),
             bind: bound.to_string(),

@@ -42,14 +42,14 @@ pub enum SeqRefusal {
 
 /// Which ζ were forwarded recently and which seq was published last.
 #[derive(Debug, Clone, Default)]
-pub struct SeqTracker {
+pub struct ForwardLog {
     /// (seq, forward time ns), oldest first.
     recent: VecDeque<(u64, u64)>,
     last_published: Option<u64>,
     last_forwarded: Option<u64>,
 }
 
-impl SeqTracker {
+impl ForwardLog {
     /// Notes a forwarded ζ. A seq that does not increase means the plant started a new run:
     /// the history is forgotten.
     pub fn forwarded(&mut self, seq: u64, at_ns: u64) {
@@ -92,7 +92,7 @@ mod tests {
 
     #[test]
     fn tracker_accepts_each_forwarded_seq_once_and_in_order() {
-        let mut t = SeqTracker::default();
+        let mut t = ForwardLog::default();
         for s in 0..5 {
             t.forwarded(s, 100 + s);
         }
@@ -105,7 +105,7 @@ mod tests {
 
     #[test]
     fn tracker_forgets_answers_older_than_the_window() {
-        let mut t = SeqTracker::default();
+        let mut t = ForwardLog::default();
         for s in 0..(RECENT as u64 + 10) {
             t.forwarded(s, s);
         }
@@ -115,7 +115,7 @@ mod tests {
 
     #[test]
     fn tracker_restarts_with_a_new_run() {
-        let mut t = SeqTracker::default();
+        let mut t = ForwardLog::default();
         t.forwarded(10, 1);
         assert_eq!(t.accept(10), Ok(1));
         t.forwarded(0, 2);

@@ -6,7 +6,7 @@ use super::contact::ContactModel;
 use super::etd::Etdrk4;
 use super::{Engine, EngineKind, Initial, PlantOutput};
 use crate::model::electrical::GROUP_STATES;
-use crate::model::system::{layout, CoupledSystem, Electrodes};
+use crate::model::system::{layout, CoupledSystem, ElectrodeState};
 use nalgebra::DMatrix;
 
 /// The electrical matrix of one group with the elastances at q (8×8).
@@ -45,7 +45,7 @@ pub struct AveragedEngine {
     etd: Etdrk4,
     steps_per_tick: usize,
     t: f64,
-    last: Electrodes,
+    last: ElectrodeState,
     contact: ContactModel,
     touching: bool,
     /// Where the stiff linear part is linearized (far from the centre, e.g. resting on a
@@ -155,7 +155,7 @@ impl AveragedEngine {
             state,
             steps_per_tick: steps,
             t: 0.0,
-            last: Electrodes::default(),
+            last: ElectrodeState::default(),
             contact,
             touching: false,
             lin_q: [0.0; 5],
@@ -172,7 +172,7 @@ impl AveragedEngine {
         eng
     }
 
-    fn evaluate(&self, u_c: &[f64; 4]) -> Electrodes {
+    fn evaluate(&self, u_c: &[f64; 4]) -> ElectrodeState {
         let mut ds = vec![0.0; self.state.len()];
         self.sys.averaged_derivative(&self.state, u_c, &mut ds)
     }
@@ -309,7 +309,7 @@ impl Engine for AveragedEngine {
         self.touching = touching;
         self.t += self.steps_per_tick as f64 * h;
         let n = self.steps_per_tick as f64;
-        self.last = Electrodes {
+        self.last = ElectrodeState {
             pair_force_n: force_sum.map(|v| v / n),
             electrode_v: amp,
         };

@@ -151,7 +151,7 @@ impl std::fmt::Display for Initial {
 /// actuator realism of `sys.params.realism` (and, on the nonlinear engines, the landing
 /// stops of `[contact]`). Replay's resimulation and identification use the same.
 pub fn build(kind: EngineKind, sys: &CoupledSystem, initial: &Initial) -> Box<dyn Engine> {
-    realism::build(kind, sys, initial)
+    realism::with_realism(sys, |s| build_ideal(kind, s, None, initial))
 }
 
 /// The ideal engine (no realism); `sampled`: a sampled model to use instead of linearizing.

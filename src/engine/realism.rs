@@ -16,7 +16,7 @@
 //!   φ_s,k. The plant is built with the mismatched demodulators; the controller keeps the
 //!   nominal model. The measurement offsets are taken as calibrated at the real trim (as
 //!   the rig's offset removal is): only the dynamic effect of the mismatch remains.
-use super::{Engine, EngineKind, Initial, PlantOutput};
+use super::{Engine, EngineKind, PlantOutput};
 use crate::model::system::CoupledSystem;
 use crate::rng::Rng;
 use std::collections::VecDeque;
@@ -67,12 +67,6 @@ impl Realistic {
     pub fn dac(&self, u_c: &[f64; 4]) -> [f64; 4] {
         std::array::from_fn(|i| self.cfg.dac.convert(u_c[i]) * (1.0 + self.cfg.mismatch.u_gain[i]))
     }
-}
-
-/// Build the plant engine with the realism of `sys.params.realism` (the ideal engine when
-/// it is all off). Prefer [`super::build`], which is this.
-pub fn build(kind: EngineKind, sys: &CoupledSystem, initial: &Initial) -> Box<dyn Engine> {
-    with_realism(sys, |s| super::build_ideal(kind, s, None, initial))
 }
 
 /// Any engine seen through the realistic signal chain of `sys.params.realism`: `inner`

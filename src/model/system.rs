@@ -91,7 +91,7 @@ pub fn block_of(index: usize, averaged: bool) -> &'static str {
 
 /// Instantaneous electrical quantities of one evaluation (for `truth`).
 #[derive(Debug, Clone, Copy, Default)]
-pub struct Electrodes {
+pub struct ElectrodeState {
     /// ΔF_k = F_k − F_1k per primary pair (N).
     pub pair_force_n: [f64; 4],
     /// Electrode voltages (instantaneous or carrier amplitude) [E1, E11, …, E4, E14] (V).
@@ -153,7 +153,7 @@ impl CoupledSystem {
 
     // eq. (8): the full coupled system at carrier level, ṡ = f(t, s, u_c).
     /// `u_c` are the DAC voltages u_c = ū + u (V). Returns the pair forces as a by-product.
-    pub fn derivative(&self, t: f64, s: &[f64], u_c: &[f64; 4], ds: &mut [f64]) -> Electrodes {
+    pub fn derivative(&self, t: f64, s: &[f64], u_c: &[f64; 4], ds: &mut [f64]) -> ElectrodeState {
         let q: [f64; 5] = s[0..5].try_into().expect("5 coordinates");
         let qd: [f64; 5] = s[5..10].try_into().expect("5 rates");
         let su = &self.setup;
@@ -166,7 +166,7 @@ impl CoupledSystem {
             v_c[k] = Butterworth4::output(x) * (wt + su.phi_u[k]).cos();
         }
         let sel = self.geo.group_elastances(&q);
-        let mut out = Electrodes::default();
+        let mut out = ElectrodeState::default();
         let mut v_s = [0.0; 6];
         for g in 0..3 {
             let e = &s[EL + 8 * g..EL + 8 * g + 8];
@@ -238,7 +238,7 @@ impl CoupledSystem {
 
     // The carrier-averaged twin (dynamic phasors): ê̇ = (A_el(q) − jω0)ê + b̂,
     // ⟨F⟩ = |Q̂|²/(4εA), baseband a_s = G·Re(V̂_s e^{−jφ_s})/2.
-    pub fn averaged_derivative(&self, s: &[f64], u_c: &[f64; 4], ds: &mut [f64]) -> Electrodes {
+    pub fn averaged_derivative(&self, s: &[f64], u_c: &[f64; 4], ds: &mut [f64]) -> ElectrodeState {
         let q: [f64; 5] = s[0..5].try_into().expect("5 coordinates");
         let qd: [f64; 5] = s[5..10].try_into().expect("5 rates");
         let su = &self.setup;
@@ -253,7 +253,7 @@ impl CoupledSystem {
             vc_im[k] = a * su.phi_u[k].sin();
         }
         let sel = self.geo.group_elastances(&q);
-        let mut out = Electrodes::default();
+        let mut out = ElectrodeState::default();
         let mut a_s = [0.0; 6];
         for g in 0..3 {
             let base = AVG_EL + 16 * g;

@@ -8,7 +8,7 @@
 use levsim::engine::etd::Etdrk4;
 use levsim::engine::{Engine, EngineKind, Initial, PlantOutput};
 use levsim::model::electrical::GROUP_STATES;
-use levsim::model::system::{layout, CoupledSystem, Electrodes};
+use levsim::model::system::{layout, CoupledSystem, ElectrodeState};
 use nalgebra::DMatrix;
 
 /// Elastance drift from the linearization point past which the stiff part is rebuilt.
@@ -21,7 +21,7 @@ pub struct Etdrk4Carrier {
     steps_per_tick: usize,
     t: f64,
     lin_q: [f64; 5],
-    last: Electrodes,
+    last: ElectrodeState,
 }
 
 /// The electrical matrix of one group with the elastances at q (8×8), column by column
