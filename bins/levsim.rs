@@ -1,4 +1,4 @@
-//! `levsim`: the umbrella command (run, model, identify, plot, info, bench).
+//! `levsim`: the umbrella command (run, model, margins, identify, plot, info, bench).
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
@@ -28,6 +28,9 @@ enum Command {
     Bench(BenchArgs),
     /// Plot a recording (Fig. 10 analogue) and its turnaround latency.
     Plot(PlotArgs),
+    /// Stability margins of the loop: gain, phase and disk margins at the plant input and
+    /// output, loop at a time and all channels at once; σ(S) and σ(T).
+    Margins(MarginsArgs),
 }
 
 #[derive(clap::Args)]
@@ -163,6 +166,54 @@ struct ModelArgs {
     plots: Option<PathBuf>,
 }
 
+#[derive(clap::Args)]
+struct MarginsArgs {
+    /// Plant parameters (TOML).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Controller configuration (TOML): the loops whose margins are computed.
+    #[arg(long)]
+    controller_config: Option<PathBuf>,
+    /// Skew σ of the disks (0: balanced; > 0 allows more gain increase than decrease).
+    #[arg(long, default_value_t = 0.0, value_parser = levsim::cli::f64_in(-1.0, true, 1.0, "skew"))]
+    skew: f64,
+    /// Points of the log-spaced frequency grid (0.001 Hz to Nyquist); maxima are refined.
+    #[arg(long, default_value_t = 1200, value_parser = clap::value_parser!(u64).range(50..=100_000))]
+    points: u64,
+    /// Print one JSON object instead of the summary.
+    #[arg(long)]
+    json: bool,
+    /// Write the figures (loop-at-a-time Nyquist with the disks, σ(S) and σ(T)) to DIR.
+    #[arg(long, value_name = "DIR")]
+    plots: Option<PathBuf>,
+}
+
+fn margins(args: &MarginsArgs) -> Result<()> {
+    use levsim::analysis::{self, margins, margins_report};
+    use levsim::model::{params::Params, system::CoupledSystem};
+    let params = Params::load(args.config.as_deref())?;
+    let ctrl = levsim::control::config::ControllerConfig::load(args.controller_config.as_deref())?;
+    let sys = CoupledSystem::new(&params)?;
+    ctrl.check_sampling(sys.ts)?;
+    let a = analysis::analyse(&sys, &ctrl.loops, false);
+    let grid = margins::Grid {
+        points: args.points as usize,
+        ..Default::default()
+    };
+    let m = margins::margins(&a.plant, &a.ft, &ctrl.loops, args.skew, grid);
+    if args.json {
+        emit(&format!("{}\n", serde_json::to_string_pretty(&m)?));
+    } else {
+        emit(&margins_report::summary(&m));
+    }
+    if let Some(dir) = &args.plots {
+        for p in levsim::plot::margins::figures(&a, &ctrl.loops, &m, dir)? {
+            eprintln!("wrote {} (+ .csv)", p.display());
+        }
+    }
+    Ok(())
+}
+
 fn model(args: &ModelArgs) -> Result<()> {
     use levsim::analysis::{self, report};
     use levsim::model::{params::Params, system::CoupledSystem};
@@ -172,7 +223,7 @@ fn model(args: &ModelArgs) -> Result<()> {
     ctrl.check_sampling(sys.ts)?;
     let a = analysis::analyse(&sys, &ctrl.loops, !args.no_gain_intervals);
     if let Some(path) = &args.export {
-        let doc = report::export(&a, &sys);
+        let doc = report::export(&a, &sys, &ctrl.loops);
         std::fs::write(path, serde_json::to_vec(&doc)?)
             .with_context(|| format!("cannot write {}", path.display()))?;
     }
@@ -373,6 +424,7 @@ fn main() {
         Command::Info(a) => info(a),
         Command::Bench(a) => bench(a),
         Command::Plot(a) => plot(a),
+        Command::Margins(a) => margins(a),
     };
     if let Err(e) = result {
         eprintln!("levsim: {e:#}");

@@ -339,5 +339,7 @@ pub fn analyse(sys: &CoupledSystem, loops: &Loops, with_gain_intervals: bool) ->
     Analysis { plant, ft, report }
 }
 
+pub mod margins;
+pub mod margins_report;
 pub mod mismatch;
 pub mod report;

@@ -1,5 +1,7 @@
 //! Presentation of the model analysis: the readable summary and the export file.
 use super::{Analysis, ModelReport};
+use crate::control::closed_loop::MimoController;
+use crate::control::config::Loops;
 use crate::control::decoupling::{M, N};
 use crate::model::system::CoupledSystem;
 use nalgebra::DMatrix;
@@ -12,9 +14,15 @@ fn nested(m: &DMatrix<f64>) -> Vec<Vec<f64>> {
         .collect()
 }
 
-/// The `--export` document: everything needed to design a controller elsewhere.
-pub fn export(a: &Analysis, sys: &CoupledSystem) -> Value {
+/// The `--export` document: everything needed to design a controller elsewhere, and the
+/// reference loops of `loops` discretized (u = K v, negative feedback included).
+pub fn export(a: &Analysis, sys: &CoupledSystem, loops: &Loops) -> Value {
+    let k = MimoController::new(loops, a.plant.ts);
     json!({
+        "k_a": nested(&k.a),
+        "k_b": nested(&k.b),
+        "k_c": nested(&k.c),
+        "k_d": nested(&k.d),
         "ts": a.plant.ts,
         "phi": nested(&a.plant.phi),
         "gamma": nested(&a.plant.gamma),
@@ -30,7 +38,9 @@ pub fn export(a: &Analysis, sys: &CoupledSystem) -> Value {
         "n": N,
         "notes": "delta[k+1] = phi delta[k] + gamma (u[k] - u_bar); zeta[k] = c delta[k] + zeta_trim. \
                   States in SI units (m, rad, m/s, rad/s, C, A, V). The *_ft model is the feedthrough \
-                  P_ft: the disk frozen, mechanical states removed.",
+                  P_ft: the disk frozen, mechanical states removed. k_*: the reference loops (Fig. 8) \
+                  as one discrete system x_k[k+1] = k_a x_k + k_b v, [u_z, u_phi, u_theta] = k_c x_k + k_d v \
+                  with v = M (zeta - zeta_trim - feedthrough) and u = u_bar + N [u_z, u_phi, u_theta].",
     })
 }
 

@@ -6,6 +6,7 @@ pub mod bode;
 pub mod csv;
 pub mod eigen;
 mod latency;
+pub mod margins;
 pub mod nyquist;
 pub mod style;
 pub mod timeseries;
