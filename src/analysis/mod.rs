@@ -339,7 +339,10 @@ pub fn analyse(sys: &CoupledSystem, loops: &Loops, with_gain_intervals: bool) ->
     Analysis { plant, ft, report }
 }
 
+pub mod hessenberg;
 pub mod margins;
 pub mod margins_report;
 pub mod mismatch;
 pub mod report;
+pub mod robust;
+pub mod robust_report;

@@ -10,4 +10,5 @@ pub mod params;
 pub mod realism;
 pub mod setup;
 pub mod system;
+pub mod uncertainty;
 pub mod validate;

@@ -16,6 +16,8 @@ pub enum ParamError {
     },
     #[error("config {path}: {message}")]
     Parse { path: String, message: String },
+    #[error("{0}")]
+    Uncertainty(String),
     #[error("invalid parameter `{field}` = {value}: {reason}")]
     Invalid {
         field: &'static str,
@@ -205,6 +207,10 @@ pub struct Params {
     pub contact: super::contact::Contact,
     /// The fault schedule (`[[faults]]`), empty by default.
     pub faults: Vec<super::faults::FaultSpec>,
+    /// Parameter uncertainty for `levsim robust` (`[uncertainty]`), empty by default; the
+    /// plant process ignores it.
+    #[serde(skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub uncertainty: std::collections::BTreeMap<String, super::uncertainty::Dist>,
 }
 
 impl Params {

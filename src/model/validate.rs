@@ -85,6 +85,9 @@ fn bounded(field: &'static str, value: f64, hi: f64) -> Result<(), ParamError> {
 impl Params {
     /// Reject unphysical or inconsistent values, naming the field, its value and the range.
     pub fn validate(&self) -> Result<(), ParamError> {
+        for (name, dist) in &self.uncertainty {
+            dist.check(name).map_err(ParamError::Uncertainty)?;
+        }
         let d = &self.disk;
         positive("disk.radius_m", d.radius_m, 1.0)?;
         positive("disk.thickness_m", d.thickness_m, 0.1)?;

@@ -1,0 +1,161 @@
+//! `levsim robust`: shards merge to exactly one run's result, the printed tilt gain is
+//! found (near) never stable while the reference gain is, samples that fail validation are
+//! counted, and a bad `[uncertainty]` is refused by name.
+mod common;
+use common::*;
+use levsim::control::config::ControllerConfig;
+
+fn robust(args: &[&str], out: &std::path::Path) -> serde_json::Value {
+    let o = bin("levsim")
+        .arg("robust")
+        .args(args)
+        .arg("-o")
+        .arg(out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    serde_json::from_slice(&std::fs::read(out).unwrap()).unwrap()
+}
+
+#[test]
+fn shards_merge_to_exactly_the_result_of_one_run() {
+    let full = TempFile(temp_path("robust_full", "json"));
+    let one = robust(
+        &["--samples", "12", "--seed", "5", "--validate-every", "5"],
+        &full.0,
+    );
+    let parts: Vec<TempFile> = (1..=3)
+        .map(|k| {
+            let p = TempFile(temp_path(&format!("robust_part{k}"), "json"));
+            let v = robust(
+                &[
+                    "--samples",
+                    "12",
+                    "--seed",
+                    "5",
+                    "--validate-every",
+                    "5",
+                    "--shard",
+                    &format!("{k}/3"),
+                ],
+                &p.0,
+            );
+            assert!(v["summary"].is_null(), "a shard has no summary");
+            assert_eq!(v["samples"].as_array().unwrap().len(), 4);
+            p
+        })
+        .collect();
+    let merged = TempFile(temp_path("robust_merged", "json"));
+    // given out of order: the merge sorts by sample index
+    let o = bin("levsim")
+        .args(["robust", "merge"])
+        .arg(&parts[2].0)
+        .arg(&parts[0].0)
+        .arg(&parts[1].0)
+        .arg("-o")
+        .arg(&merged.0)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let m: serde_json::Value = serde_json::from_slice(&std::fs::read(&merged.0).unwrap()).unwrap();
+    assert_eq!(m, one, "merged shards differ from one run");
+    assert_eq!(one["summary"]["evaluated"], 12);
+    // a missing shard is an error naming the gap, not a silently smaller study
+    let o = bin("levsim")
+        .args(["robust", "merge"])
+        .arg(&parts[0].0)
+        .arg(&parts[2].0)
+        .arg("-o")
+        .arg(&merged.0)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(text(&o.stderr).contains("missing"), "{}", text(&o.stderr));
+}
+
+#[test]
+fn the_printed_tilt_gain_is_not_robustly_stable_and_the_reference_gain_is() {
+    let mut c = ControllerConfig::default();
+    c.loops.g_phi.gain = 1.0;
+    c.loops.g_theta.gain = 1.0;
+    let cfg = TempFile(temp_path("robust_ktilt1", "toml"));
+    std::fs::write(&cfg.0, toml::to_string(&c).unwrap()).unwrap();
+    let out = TempFile(temp_path("robust_ktilt1", "json"));
+    let k1 = robust(
+        &[
+            "--samples",
+            "40",
+            "--validate-every",
+            "0",
+            "--controller-config",
+            cfg.0.to_str().unwrap(),
+        ],
+        &out.0,
+    );
+    let f1 = k1["summary"]["stable_fraction"].as_f64().unwrap();
+    assert!(f1 <= 0.05, "K_tilt = 1: stable fraction {f1}");
+    let k5 = robust(&["--samples", "40", "--validate-every", "0"], &out.0);
+    let f5 = k5["summary"]["stable_fraction"].as_f64().unwrap();
+    assert!(f5 >= 0.9, "K_tilt = 5: stable fraction {f5}");
+    let w = k5["summary"]["stable_fraction_wilson95"]
+        .as_array()
+        .unwrap();
+    assert!(w[0].as_f64().unwrap() <= f5 && f5 <= w[1].as_f64().unwrap());
+}
+
+#[test]
+fn samples_that_fail_validation_are_counted_and_a_bad_entry_is_refused_by_name() {
+    let cfg = TempFile(temp_path("robust_reject", "toml"));
+    // k_halves = 0.998 ± 1 %: about 40 % of the draws pass 1
+    std::fs::write(
+        &cfg.0,
+        "[uncertainty]\nk_halves = { dist = \"uniform\", width = 0.01 }\n",
+    )
+    .unwrap();
+    let out = TempFile(temp_path("robust_reject", "json"));
+    let v = robust(
+        &[
+            "--samples",
+            "30",
+            "--validate-every",
+            "0",
+            "--config",
+            cfg.0.to_str().unwrap(),
+        ],
+        &out.0,
+    );
+    let s = &v["summary"];
+    let (ev, rej) = (
+        s["evaluated"].as_u64().unwrap(),
+        s["rejected"].as_u64().unwrap(),
+    );
+    assert_eq!(ev + rej, 30);
+    assert!(rej > 0 && ev > 0, "{s}");
+    let rejected: Vec<_> = v["samples"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|x| !x["rejected"].is_null())
+        .collect();
+    assert!(rejected
+        .iter()
+        .all(|x| x["rejected"].as_str().unwrap().contains("k_halves")));
+    std::fs::write(
+        &cfg.0,
+        "[uncertainty]\ngapp = { dist = \"uniform\", width = 0.01 }\n",
+    )
+    .unwrap();
+    let o = bin("levsim")
+        .args(["robust", "--samples", "2", "--config"])
+        .arg(&cfg.0)
+        .arg("-o")
+        .arg(&out.0)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let e = text(&o.stderr);
+    assert!(
+        e.contains("gapp") && e.contains("unknown parameter") && e.lines().count() == 1,
+        "{e}"
+    );
+}
