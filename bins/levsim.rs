@@ -223,6 +223,9 @@ struct RobustArgs {
     /// Result file (JSON).
     #[arg(long, short)]
     output: Option<PathBuf>,
+    /// Write the figures (margin histogram, the two most influential parameters) to DIR.
+    #[arg(long, value_name = "DIR")]
+    plots: Option<PathBuf>,
 }
 
 #[derive(Subcommand)]
@@ -238,7 +241,22 @@ enum RobustCommand {
         controller_config: Option<PathBuf>,
         #[arg(long, short)]
         output: PathBuf,
+        /// Write the figures to DIR.
+        #[arg(long, value_name = "DIR")]
+        plots: Option<PathBuf>,
     },
+}
+
+fn robust_figures(
+    r: &levsim::analysis::robust::StudyResult,
+    dir: Option<&std::path::Path>,
+) -> Result<()> {
+    if let Some(dir) = dir {
+        for p in levsim::plot::robust::figures(r, dir)? {
+            eprintln!("wrote {} (+ .csv)", p.display());
+        }
+    }
+    Ok(())
 }
 
 fn robust(args: &RobustArgs) -> Result<()> {
@@ -249,6 +267,7 @@ fn robust(args: &RobustArgs) -> Result<()> {
         config,
         controller_config,
         output,
+        plots,
     }) = &args.merge
     {
         let params = Params::load(config.as_deref())?;
@@ -264,7 +283,7 @@ fn robust(args: &RobustArgs) -> Result<()> {
         let r = robust::merge(&params, &ctrl.loops, v).map_err(anyhow::Error::msg)?;
         write_json(output, &r)?;
         emit(&levsim::analysis::robust_report::summary(&r));
-        return Ok(());
+        return robust_figures(&r, plots.as_deref());
     }
     let output = args
         .output
@@ -300,6 +319,9 @@ fn robust(args: &RobustArgs) -> Result<()> {
     bar.finish_and_clear();
     write_json(output, &r)?;
     emit(&levsim::analysis::robust_report::summary(&r));
+    if r.summary.is_some() {
+        robust_figures(&r, args.plots.as_deref())?;
+    }
     Ok(())
 }
 

@@ -8,6 +8,7 @@ pub mod eigen;
 mod latency;
 pub mod margins;
 pub mod nyquist;
+pub mod robust;
 pub mod style;
 pub mod timeseries;
 
