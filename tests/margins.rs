@@ -188,9 +188,24 @@ fn disk_margins_agree_with_a_direct_sweep_in_numpy_from_the_export() {
         .output()
         .unwrap();
     assert!(out.status.success(), "{}", text(&out.stderr));
-    let out = bin("levsim").args(["margins", "--json"]).output().unwrap();
+    let figs = std::env::temp_dir().join(format!("levsim-margins-figs-{}", std::process::id()));
+    let out = bin("levsim")
+        .args(["margins", "--json", "--plots"])
+        .arg(&figs)
+        .output()
+        .unwrap();
     assert!(out.status.success(), "{}", text(&out.stderr));
     let ours: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    for f in [
+        "margins_nyquist.png",
+        "margins_nyquist.csv",
+        "margins_sigma.png",
+        "margins_sigma.csv",
+    ] {
+        let len = std::fs::metadata(figs.join(f)).map_or(0, |m| m.len());
+        assert!(len > 1000, "{f}: {len} bytes");
+    }
+    let _ = std::fs::remove_dir_all(&figs);
     let script =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/disk_margin_sweep.py");
     let out = std::process::Command::new("python3")
