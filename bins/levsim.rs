@@ -30,10 +30,10 @@ enum Command {
     Plot(PlotArgs),
     /// Stability margins of the loop: gain, phase and disk margins at the plant input and
     /// output, loop at a time and all channels at once; σ(S) and σ(T).
-    Margins(MarginsArgs),
+    Margins(levsim::app::margins::MarginsArgs),
     /// Robustness to parameter uncertainty: the loop on plants drawn from `[uncertainty]`
     /// (or the default tolerances); `levsim robust merge part-*.json` joins shards.
-    Robust(RobustArgs),
+    Robust(levsim::app::robust::RobustArgs),
 }
 
 #[derive(clap::Args)]
@@ -167,196 +167,6 @@ struct ModelArgs {
     /// Write the figures (Fig. 5, 7, 9 analogues, s-plane eigenvalues) as PNG + CSV to DIR.
     #[arg(long, value_name = "DIR")]
     plots: Option<PathBuf>,
-}
-
-#[derive(clap::Args)]
-struct MarginsArgs {
-    /// Plant parameters (TOML).
-    #[arg(long)]
-    config: Option<PathBuf>,
-    /// Controller configuration (TOML): the loops whose margins are computed.
-    #[arg(long)]
-    controller_config: Option<PathBuf>,
-    /// Skew σ of the disks (0: balanced; > 0 allows more gain increase than decrease).
-    #[arg(long, default_value_t = 0.0, value_parser = levsim::cli::f64_in(-1.0, true, 1.0, "skew"))]
-    skew: f64,
-    /// Points of the log-spaced frequency grid (0.001 Hz to Nyquist); maxima are refined.
-    #[arg(long, default_value_t = 1200, value_parser = clap::value_parser!(u64).range(50..=100_000))]
-    points: u64,
-    /// Print one JSON object instead of the summary.
-    #[arg(long)]
-    json: bool,
-    /// Write the figures (loop-at-a-time Nyquist with the disks, σ(S) and σ(T)) to DIR.
-    #[arg(long, value_name = "DIR")]
-    plots: Option<PathBuf>,
-}
-
-#[derive(clap::Args)]
-#[command(args_conflicts_with_subcommands = true)]
-struct RobustArgs {
-    #[command(subcommand)]
-    merge: Option<RobustCommand>,
-    /// Number of samples of the whole study.
-    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..=100_000_000))]
-    samples: u64,
-    /// Seed: sample i depends only on (seed, i).
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
-    /// Plant parameters (TOML) with an optional `[uncertainty]` section.
-    #[arg(long)]
-    config: Option<PathBuf>,
-    /// Controller configuration (TOML).
-    #[arg(long)]
-    controller_config: Option<PathBuf>,
-    /// Evaluate only share K of N (1-based), e.g. `--shard 3/8`.
-    #[arg(long, value_name = "K/N")]
-    shard: Option<levsim::analysis::robust::Shard>,
-    /// Frequency points of the margin sweep.
-    #[arg(long, default_value_t = 300, value_parser = clap::value_parser!(u64).range(20..=100_000))]
-    points: u64,
-    /// Check every N-th sample on the carrier-level linearization too (0: never).
-    #[arg(long, default_value_t = 1000)]
-    validate_every: u64,
-    /// Worker threads (default: every core).
-    #[arg(long)]
-    threads: Option<usize>,
-    /// Result file (JSON).
-    #[arg(long, short)]
-    output: Option<PathBuf>,
-    /// Write the figures (margin histogram, the two most influential parameters) to DIR.
-    #[arg(long, value_name = "DIR")]
-    plots: Option<PathBuf>,
-}
-
-#[derive(Subcommand)]
-enum RobustCommand {
-    /// Join the shards of one study into the result of one run.
-    Merge {
-        /// The shards' result files.
-        #[arg(required = true)]
-        parts: Vec<PathBuf>,
-        #[arg(long)]
-        config: Option<PathBuf>,
-        #[arg(long)]
-        controller_config: Option<PathBuf>,
-        #[arg(long, short)]
-        output: PathBuf,
-        /// Write the figures to DIR.
-        #[arg(long, value_name = "DIR")]
-        plots: Option<PathBuf>,
-    },
-}
-
-fn robust_figures(
-    r: &levsim::analysis::robust::StudyResult,
-    dir: Option<&std::path::Path>,
-) -> Result<()> {
-    if let Some(dir) = dir {
-        for p in levsim::plot::robust::figures(r, dir)? {
-            eprintln!("wrote {} (+ .csv)", p.display());
-        }
-    }
-    Ok(())
-}
-
-fn robust(args: &RobustArgs) -> Result<()> {
-    use levsim::analysis::robust::{self, StudyConfig, StudyResult};
-    use levsim::model::{params::Params, uncertainty};
-    if let Some(RobustCommand::Merge {
-        parts,
-        config,
-        controller_config,
-        output,
-        plots,
-    }) = &args.merge
-    {
-        let params = Params::load(config.as_deref())?;
-        let ctrl = levsim::control::config::ControllerConfig::load(controller_config.as_deref())?;
-        let mut v: Vec<StudyResult> = Vec::new();
-        for p in parts {
-            let text = std::fs::read(p).with_context(|| format!("cannot read {}", p.display()))?;
-            v.push(
-                serde_json::from_slice(&text)
-                    .with_context(|| format!("{} is not a levsim robust result", p.display()))?,
-            );
-        }
-        let r = robust::merge(&params, &ctrl.loops, v).map_err(anyhow::Error::msg)?;
-        write_json(output, &r)?;
-        emit(&levsim::analysis::robust_report::summary(&r));
-        return robust_figures(&r, plots.as_deref());
-    }
-    let output = args
-        .output
-        .as_ref()
-        .context("--output FILE is needed (the result file)")?;
-    let params = Params::load(args.config.as_deref())?;
-    let ctrl = levsim::control::config::ControllerConfig::load(args.controller_config.as_deref())?;
-    let cfg = StudyConfig {
-        samples: args.samples,
-        seed: args.seed,
-        uncertainty: if params.uncertainty.is_empty() {
-            uncertainty::default_tolerances()
-        } else {
-            params.uncertainty.clone()
-        },
-        k_z: ctrl.loops.g_z.gain,
-        k_tilt: ctrl.loops.g_phi.gain,
-        grid_points: args.points as usize,
-        validate_every: args.validate_every,
-    };
-    if let Some(n) = args.threads {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(n.max(1))
-            .build_global()
-            .context("cannot start the worker threads")?;
-    }
-    let todo = args.shard.map_or(args.samples, |s| {
-        (0..args.samples).filter(|i| i % s.n == s.k - 1).count() as u64
-    });
-    let bar = indicatif::ProgressBar::new(todo);
-    let r = robust::run(&params, &ctrl.loops, &cfg, args.shard, &|| bar.inc(1))
-        .map_err(anyhow::Error::msg)?;
-    bar.finish_and_clear();
-    write_json(output, &r)?;
-    emit(&levsim::analysis::robust_report::summary(&r));
-    if r.summary.is_some() {
-        robust_figures(&r, args.plots.as_deref())?;
-    }
-    Ok(())
-}
-
-fn write_json<T: serde::Serialize>(path: &std::path::Path, v: &T) -> Result<()> {
-    let tmp = path.with_extension("json.partial");
-    std::fs::write(&tmp, serde_json::to_vec_pretty(v)?)
-        .with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))?;
-    Ok(())
-}
-
-fn margins(args: &MarginsArgs) -> Result<()> {
-    use levsim::analysis::{self, margins, margins_report};
-    use levsim::model::{params::Params, system::CoupledSystem};
-    let params = Params::load(args.config.as_deref())?;
-    let ctrl = levsim::control::config::ControllerConfig::load(args.controller_config.as_deref())?;
-    let sys = CoupledSystem::new(&params)?;
-    ctrl.check_sampling(sys.ts)?;
-    let a = analysis::analyse(&sys, &ctrl.loops, false);
-    let grid = margins::Grid {
-        points: args.points as usize,
-        ..Default::default()
-    };
-    let m = margins::margins(&a.plant, &a.ft, &ctrl.loops, args.skew, grid);
-    if args.json {
-        emit(&format!("{}\n", serde_json::to_string_pretty(&m)?));
-    } else {
-        emit(&margins_report::summary(&m));
-    }
-    if let Some(dir) = &args.plots {
-        for p in levsim::plot::margins::figures(&a, &ctrl.loops, &m, dir)? {
-            eprintln!("wrote {} (+ .csv)", p.display());
-        }
-    }
-    Ok(())
 }
 
 fn model(args: &ModelArgs) -> Result<()> {
@@ -569,8 +379,8 @@ fn main() {
         Command::Info(a) => info(a),
         Command::Bench(a) => bench(a),
         Command::Plot(a) => plot(a),
-        Command::Margins(a) => margins(a),
-        Command::Robust(a) => robust(a),
+        Command::Margins(a) => levsim::app::margins::run(a),
+        Command::Robust(a) => levsim::app::robust::run(a),
     };
     if let Err(e) = result {
         eprintln!("levsim: {e:#}");

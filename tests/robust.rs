@@ -20,26 +20,44 @@ fn robust(args: &[&str], out: &std::path::Path) -> serde_json::Value {
 #[test]
 fn shards_merge_to_exactly_the_result_of_one_run() {
     let full = TempFile(temp_path("robust_full", "json"));
-    let one = robust(
-        &["--samples", "12", "--seed", "5", "--validate-every", "5"],
-        &full.0,
-    );
+    let figs = std::env::temp_dir().join(format!("levsim-robust-figs-{}", std::process::id()));
+    let study = [
+        "--samples",
+        "12",
+        "--seed",
+        "5",
+        "--validate-every",
+        "5",
+        "--kz",
+        "4,8",
+        "--ktilt",
+        "5",
+    ];
+    let mut args: Vec<&str> = study.to_vec();
+    args.extend(["--plots", figs.to_str().unwrap()]);
+    let one = robust(&args, &full.0);
+    for f in [
+        "robust_margin_histogram.png",
+        "robust_scatter.png",
+        "robust_scatter.csv",
+    ] {
+        let len = std::fs::metadata(figs.join(f)).map_or(0, |m| m.len());
+        assert!(len > 100, "{f}: {len} bytes");
+    }
+    let _ = std::fs::remove_dir_all(&figs);
+    // the carrier-level check ran on samples 0, 5 and 10 and agrees with the averaged model
+    let s = &one["summary"];
+    assert_eq!(s["carrier_checks"], 3);
+    assert!(s["carrier_max_radius_diff"].as_f64().unwrap() < 1e-6, "{s}");
+    assert!(s["carrier_max_margin_diff"].as_f64().unwrap() < 1e-3, "{s}");
+    assert_eq!(s["gain_grid"].as_array().unwrap().len(), 2);
     let parts: Vec<TempFile> = (1..=3)
         .map(|k| {
             let p = TempFile(temp_path(&format!("robust_part{k}"), "json"));
-            let v = robust(
-                &[
-                    "--samples",
-                    "12",
-                    "--seed",
-                    "5",
-                    "--validate-every",
-                    "5",
-                    "--shard",
-                    &format!("{k}/3"),
-                ],
-                &p.0,
-            );
+            let shard = format!("{k}/3");
+            let mut args: Vec<&str> = study.to_vec();
+            args.extend(["--shard", &shard]);
+            let v = robust(&args, &p.0);
             assert!(v["summary"].is_null(), "a shard has no summary");
             assert_eq!(v["samples"].as_array().unwrap().len(), 4);
             p
@@ -94,9 +112,34 @@ fn the_printed_tilt_gain_is_not_robustly_stable_and_the_reference_gain_is() {
     );
     let f1 = k1["summary"]["stable_fraction"].as_f64().unwrap();
     assert!(f1 <= 0.05, "K_tilt = 1: stable fraction {f1}");
-    let k5 = robust(&["--samples", "40", "--validate-every", "0"], &out.0);
+    let k5 = robust(
+        &[
+            "--samples",
+            "40",
+            "--validate-every",
+            "0",
+            "--kz",
+            "4",
+            "--ktilt",
+            "1,5",
+        ],
+        &out.0,
+    );
     let f5 = k5["summary"]["stable_fraction"].as_f64().unwrap();
     assert!(f5 >= 0.9, "K_tilt = 5: stable fraction {f5}");
+    // the gain plane says the same of the same samples: K_tilt = 1 never, K_tilt = 5 as above
+    let grid = k5["summary"]["gain_grid"].as_array().unwrap();
+    assert_eq!(grid.len(), 2);
+    assert_eq!(grid[0]["k_tilt"], 1.0);
+    assert!(
+        grid[0]["stable"].as_u64().unwrap() as f64 <= 0.05 * 40.0,
+        "{grid:?}"
+    );
+    assert_eq!(
+        grid[1]["stable"].as_u64().unwrap(),
+        k5["summary"]["stable"].as_u64().unwrap(),
+        "{grid:?}"
+    );
     let w = k5["summary"]["stable_fraction_wilson95"]
         .as_array()
         .unwrap();

@@ -339,6 +339,7 @@ pub fn analyse(sys: &CoupledSystem, loops: &Loops, with_gain_intervals: bool) ->
     Analysis { plant, ft, report }
 }
 
+pub mod disk;
 pub mod hessenberg;
 pub mod margins;
 pub mod margins_report;
@@ -346,3 +347,5 @@ pub mod mismatch;
 pub mod report;
 pub mod robust;
 pub mod robust_report;
+pub mod robust_sample;
+pub mod statistics;

@@ -12,24 +12,15 @@
 //! gives exactly the result of one run.
 use std::collections::BTreeMap;
 
-use nalgebra::{Complex, DMatrix};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::hessenberg::HessenbergModel;
-use super::margins::{mu_upper_bound, Grid};
-use crate::control::closed_loop::{closed_loop_radius, MimoController};
+use super::robust_sample::{mix, Shared};
+use super::statistics::{quantile, spearman, wilson95};
 use crate::control::config::Loops;
-use crate::control::decoupling::{m_matrix, n_matrix};
-use crate::engine::realism::mismatched_system;
-use crate::model::linearize::{averaged_sampled, carrier_sampled, SampledModel};
 use crate::model::params::Params;
-use crate::model::system::CoupledSystem;
 use crate::model::uncertainty::{self, Dist, Draws};
-use crate::numerics::discrete_response;
 use crate::rng::Rng;
-
-type C = Complex<f64>;
 
 /// What a study evaluates.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -45,6 +36,26 @@ pub struct StudyConfig {
     pub grid_points: usize,
     /// Every this many samples is also checked on the carrier-level linearization (0: none).
     pub validate_every: u64,
+    /// Also the stability of every sample over a plane of (K_z, K_tilt).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gain_grid: Option<GainGrid>,
+}
+
+/// The gains of the (K_z, K_tilt) plane: K_z is G_z's gain, K_tilt those of G_φ and G_θ.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct GainGrid {
+    pub k_z: Vec<f64>,
+    pub k_tilt: Vec<f64>,
+}
+
+/// The stable fraction at one point of the gain plane.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct GridCell {
+    pub k_z: f64,
+    pub k_tilt: f64,
+    pub stable: u64,
+    pub evaluated: u64,
+    pub stable_fraction_wilson95: [f64; 2],
 }
 
 /// Which share of the samples one process evaluates: K of N (1-based).
@@ -93,6 +104,9 @@ pub struct SampleResult {
     pub unstable_poles_rad_s: Vec<f64>,
     /// The carrier-level check of this sample: (spectral radius, disk margin).
     pub carrier_check: Option<[f64; 2]>,
+    /// Stability at each point of the gain plane, K_z-major (with a gain grid).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub grid_stable: Vec<bool>,
 }
 
 /// A parameter's influence on the margin.
@@ -128,6 +142,9 @@ pub struct Summary {
     pub carrier_checks: u64,
     pub carrier_max_radius_diff: f64,
     pub carrier_max_margin_diff: f64,
+    /// The stable fraction over the gain plane (with a gain grid), K_z-major.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub gain_grid: Vec<GridCell>,
 }
 
 /// The output file of a run, a shard or a merge.
@@ -139,231 +156,6 @@ pub struct StudyResult {
     /// `None` in a shard's file (merge computes it).
     pub summary: Option<Summary>,
     pub samples: Vec<SampleResult>,
-}
-
-/// The nominal parts every sample shares: the canceller's P_ft, the controller, the grid.
-struct Shared {
-    base: Params,
-    loops: Loops,
-    ft: SampledModel,
-    /// M P_ft N and K on the grid.
-    omegas: Vec<f64>,
-    mft_n: Vec<DMatrix<C>>,
-    k: Vec<DMatrix<C>>,
-    km: MimoController,
-    ft_carrier: Option<SampledModel>,
-}
-
-fn mix(seed: u64, i: u64) -> u64 {
-    // splitmix64 of seed and index: neighbouring indices get unrelated streams
-    let mut x = seed ^ i.wrapping_mul(0x9E37_79B9_7F4A_7C15);
-    x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    x ^ (x >> 31)
-}
-
-impl Shared {
-    fn new(base: &Params, loops: &Loops, cfg: &StudyConfig) -> Result<Self, String> {
-        let sys = CoupledSystem::new(base).map_err(|e| e.to_string())?;
-        let ft = averaged_sampled(&sys, true);
-        let omegas = Grid {
-            f_min_hz: 1e-5,
-            points: cfg.grid_points,
-        }
-        .omegas(sys.ts);
-        let km = MimoController::new(loops, sys.ts);
-        let (m, n) = (
-            m_matrix().map(|v| C::new(v, 0.0)),
-            n_matrix().map(|v| C::new(v, 0.0)),
-        );
-        let mft_n = omegas
-            .iter()
-            .map(|&w| &m * discrete_response(&ft.phi, &ft.gamma, &ft.c, w, ft.ts) * &n)
-            .collect();
-        let k = omegas
-            .iter()
-            .map(|&w| {
-                discrete_response(&km.a, &km.b, &km.c, w, sys.ts) + km.d.map(|v| C::new(v, 0.0))
-            })
-            .collect();
-        let ft_carrier = (cfg.validate_every > 0).then(|| {
-            carrier_sampled(
-                &sys,
-                sys.params.numerics.magnus_steps_per_carrier as usize,
-                true,
-            )
-        });
-        Ok(Shared {
-            base: base.clone(),
-            loops: loops.clone(),
-            ft,
-            omegas,
-            mft_n,
-            k,
-            km,
-            ft_carrier,
-        })
-    }
-
-    /// (multi-loop α, its ω, loop-at-a-time α) at the input of `plant` (Γ scaled by `gain`).
-    fn input_margins(&self, plant: &SampledModel, gain: &[f64; 4]) -> (f64, f64, [f64; 3]) {
-        let h = HessenbergModel::new(plant, gain);
-        let (m, n) = (
-            m_matrix().map(|v| C::new(v, 0.0)),
-            n_matrix().map(|v| C::new(v, 0.0)),
-        );
-        let mut peaks = [0.0f64; 3];
-        let mut cands: Vec<(f64, usize, DMatrix<C>)> = Vec::with_capacity(self.omegas.len());
-        for (i, &w) in self.omegas.iter().enumerate() {
-            let p = &m * h.response(w) * &n - &self.mft_n[i];
-            let x = DMatrix::identity(3, 3) - &self.k[i] * p;
-            let Some(s) = x.try_inverse() else {
-                return (0.0, w, [0.0; 3]);
-            };
-            let sh = s - DMatrix::identity(3, 3) * C::new(0.5, 0.0);
-            for j in 0..3 {
-                peaks[j] = peaks[j].max(sh[(j, j)].norm());
-            }
-            cands.push((sh.singular_values().max(), i, sh));
-        }
-        // μ ≤ σ̄: visit the frequencies by σ̄, stop when σ̄ cannot beat the best μ
-        cands.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
-        let (mut best, mut at) = (0.0f64, 0usize);
-        for (sv, i, sh) in &cands {
-            if *sv <= best {
-                break;
-            }
-            let mu = mu_upper_bound(sh);
-            if mu > best {
-                best = mu;
-                at = *i;
-            }
-        }
-        // refine between the grid neighbours of the worst point (golden section on log ω)
-        let mu_at = |w: f64| -> f64 {
-            let p = &m * h.response(w) * &n - &m * self.ft_response(w) * &n;
-            let x = DMatrix::identity(3, 3) - self.k_response(w) * p;
-            x.try_inverse().map_or(f64::INFINITY, |s| {
-                mu_upper_bound(&(s - DMatrix::identity(3, 3) * C::new(0.5, 0.0)))
-            })
-        };
-        let (mut a, mut b) = (
-            self.omegas[at.saturating_sub(1)].ln(),
-            self.omegas[(at + 1).min(self.omegas.len() - 1)].ln(),
-        );
-        let g = 0.618_033_988_75;
-        let (mut x1, mut x2) = (b - g * (b - a), a + g * (b - a));
-        let (mut f1, mut f2) = (mu_at(x1.exp()), mu_at(x2.exp()));
-        for _ in 0..24 {
-            if f1 > f2 {
-                b = x2;
-                x2 = x1;
-                f2 = f1;
-                x1 = b - g * (b - a);
-                f1 = mu_at(x1.exp());
-            } else {
-                a = x1;
-                x1 = x2;
-                f1 = f2;
-                x2 = a + g * (b - a);
-                f2 = mu_at(x2.exp());
-            }
-        }
-        let (mut w_best, mut mu_best) = (self.omegas[at], best);
-        for (x, f) in [(x1, f1), (x2, f2)] {
-            if f > mu_best {
-                mu_best = f;
-                w_best = x.exp();
-            }
-        }
-        (1.0 / mu_best, w_best, peaks.map(|p| 1.0 / p))
-    }
-
-    fn ft_response(&self, w: f64) -> DMatrix<C> {
-        discrete_response(&self.ft.phi, &self.ft.gamma, &self.ft.c, w, self.ft.ts)
-    }
-
-    fn k_response(&self, w: f64) -> DMatrix<C> {
-        discrete_response(&self.km.a, &self.km.b, &self.km.c, w, self.ft.ts)
-            + self.km.d.map(|v| C::new(v, 0.0))
-    }
-
-    fn evaluate(&self, index: u64, draws: Draws, with_carrier: bool) -> SampleResult {
-        let mut r = SampleResult {
-            index,
-            draws,
-            rejected: None,
-            stable: false,
-            spectral_radius: f64::NAN,
-            disk_margin: 0.0,
-            disk_margin_hz: 0.0,
-            channel_disk_margins: [0.0; 3],
-            unstable_poles_rad_s: Vec::new(),
-            carrier_check: None,
-        };
-        let p = uncertainty::apply(&self.base, &r.draws);
-        if let Err(e) = p.validate() {
-            r.rejected = Some(e.to_string());
-            return r;
-        }
-        let sys = match CoupledSystem::new(&p) {
-            Ok(s) => s,
-            Err(e) => {
-                r.rejected = Some(e.to_string());
-                return r;
-            }
-        };
-        let mm = &p.realism.mismatch;
-        let sys = if mm.is_zero() {
-            sys
-        } else {
-            mismatched_system(&sys, mm)
-        };
-        let gain: [f64; 4] = std::array::from_fn(|i| 1.0 + mm.u_gain[i]);
-        let plant = scaled_inputs(averaged_sampled(&sys, false), &gain);
-        r.spectral_radius = closed_loop_radius(&plant, &self.ft, &self.loops);
-        r.stable = r.spectral_radius < 1.0;
-        r.unstable_poles_rad_s = unstable_poles(&plant);
-        if r.stable {
-            let (a, w, ch) = self.input_margins(&plant, &[1.0; 4]);
-            r.disk_margin = a;
-            r.disk_margin_hz = w / (2.0 * std::f64::consts::PI);
-            r.channel_disk_margins = ch;
-        }
-        if with_carrier {
-            if let Some(ftc) = &self.ft_carrier {
-                let steps = sys.params.numerics.magnus_steps_per_carrier as usize;
-                let pc = scaled_inputs(carrier_sampled(&sys, steps, false), &gain);
-                let rc = closed_loop_radius(&pc, ftc, &self.loops);
-                let ac = if rc < 1.0 {
-                    self.input_margins(&pc, &[1.0; 4]).0
-                } else {
-                    0.0
-                };
-                r.carrier_check = Some([rc, ac]);
-            }
-        }
-        r
-    }
-}
-
-fn scaled_inputs(mut m: SampledModel, gain: &[f64; 4]) -> SampledModel {
-    for (j, g) in gain.iter().enumerate() {
-        m.gamma.column_mut(j).scale_mut(*g);
-    }
-    m
-}
-
-fn unstable_poles(m: &SampledModel) -> Vec<f64> {
-    let mut v: Vec<f64> = m
-        .scaled_phi()
-        .complex_eigenvalues()
-        .iter()
-        .filter(|l| l.norm() > 1.0)
-        .map(|l| l.norm().ln() / m.ts)
-        .collect();
-    v.sort_by(|a, b| b.total_cmp(a));
-    v
 }
 
 /// Evaluates the samples of `shard` (all when `None`); `progress` is called after each.
@@ -444,68 +236,6 @@ pub fn merge(base: &Params, loops: &Loops, parts: Vec<StudyResult>) -> Result<St
     })
 }
 
-/// The Wilson score interval of s successes in n trials at z = 1.96.
-pub fn wilson95(s: u64, n: u64) -> [f64; 2] {
-    if n == 0 {
-        return [0.0, 1.0];
-    }
-    let (p, n, z) = (s as f64 / n as f64, n as f64, 1.959_963_984_540_054);
-    let d = 1.0 + z * z / n;
-    let c = (p + z * z / (2.0 * n)) / d;
-    let h = z / d * (p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt();
-    [(c - h).max(0.0), (c + h).min(1.0)]
-}
-
-fn quantile(sorted: &[f64], q: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    let x = q * (sorted.len() - 1) as f64;
-    let (i, f) = (x.floor() as usize, x - x.floor());
-    if i + 1 < sorted.len() {
-        sorted[i] * (1.0 - f) + sorted[i + 1] * f
-    } else {
-        sorted[i]
-    }
-}
-
-fn ranks(v: &[f64]) -> Vec<f64> {
-    let mut idx: Vec<usize> = (0..v.len()).collect();
-    idx.sort_by(|&a, &b| v[a].total_cmp(&v[b]).then(a.cmp(&b)));
-    let mut r = vec![0.0; v.len()];
-    let mut i = 0;
-    while i < idx.len() {
-        let mut j = i;
-        while j + 1 < idx.len() && v[idx[j + 1]] == v[idx[i]] {
-            j += 1;
-        }
-        let avg = (i + j) as f64 / 2.0;
-        for &k in &idx[i..=j] {
-            r[k] = avg;
-        }
-        i = j + 1;
-    }
-    r
-}
-
-/// Spearman's ρ of two equally long series (0 if either is constant).
-pub fn spearman(x: &[f64], y: &[f64]) -> f64 {
-    let (rx, ry) = (ranks(x), ranks(y));
-    let n = rx.len() as f64;
-    let (mx, my) = (rx.iter().sum::<f64>() / n, ry.iter().sum::<f64>() / n);
-    let (mut sxy, mut sxx, mut syy) = (0.0, 0.0, 0.0);
-    for (a, b) in rx.iter().zip(&ry) {
-        sxy += (a - mx) * (b - my);
-        sxx += (a - mx) * (a - mx);
-        syy += (b - my) * (b - my);
-    }
-    if sxx == 0.0 || syy == 0.0 {
-        0.0
-    } else {
-        sxy / (sxx * syy).sqrt()
-    }
-}
-
 fn summarize(shared: &Shared, cfg: &StudyConfig, samples: &[SampleResult]) -> Summary {
     let ev: Vec<&SampleResult> = samples.iter().filter(|s| s.rejected.is_none()).collect();
     let stable = ev.iter().filter(|s| s.stable).count() as u64;
@@ -567,7 +297,27 @@ fn summarize(shared: &Shared, cfg: &StudyConfig, samples: &[SampleResult]) -> Su
         .iter()
         .filter_map(|s| s.carrier_check.map(|c| (*s, c)))
         .collect();
+    let mut gain_grid = Vec::new();
+    if let Some(g) = &cfg.gain_grid {
+        for (a, &k_z) in g.k_z.iter().enumerate() {
+            for (b, &k_tilt) in g.k_tilt.iter().enumerate() {
+                let at = a * g.k_tilt.len() + b;
+                let stable = ev
+                    .iter()
+                    .filter(|s| s.grid_stable.get(at).copied().unwrap_or(false))
+                    .count() as u64;
+                gain_grid.push(GridCell {
+                    k_z,
+                    k_tilt,
+                    stable,
+                    evaluated: n,
+                    stable_fraction_wilson95: wilson95(stable, n),
+                });
+            }
+        }
+    }
     Summary {
+        gain_grid,
         evaluated: n,
         rejected: samples.len() as u64 - n,
         stable,
@@ -592,27 +342,6 @@ fn summarize(shared: &Shared, cfg: &StudyConfig, samples: &[SampleResult]) -> Su
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn wilson_interval_matches_the_textbook_values() {
-        // 81 of 263 (Wilson 1927 style check): [0.2553, 0.3662]
-        let [lo, hi] = wilson95(81, 263);
-        assert!(
-            (lo - 0.2553).abs() < 5e-4 && (hi - 0.3662).abs() < 5e-4,
-            "{lo} {hi}"
-        );
-        let [lo, hi] = wilson95(0, 100);
-        assert!(lo.abs() < 1e-15, "{lo}");
-        assert!((hi - 0.0370).abs() < 5e-4, "{hi}");
-    }
-
-    #[test]
-    fn spearman_of_monotone_and_reversed_series() {
-        let x = [1.0, 2.0, 3.0, 4.0, 5.0];
-        assert!((spearman(&x, &[10.0, 20.0, 25.0, 80.0, 81.0]) - 1.0).abs() < 1e-12);
-        assert!((spearman(&x, &[5.0, 4.0, 3.0, 2.0, 1.0]) + 1.0).abs() < 1e-12);
-        assert_eq!(spearman(&x, &[1.0; 5]), 0.0);
-    }
 
     #[test]
     fn shards_parse_and_refuse_nonsense() {

@@ -62,6 +62,20 @@ pub fn summary(r: &StudyResult) -> String {
             if x.stable { "" } else { " UNSTABLE" }
         );
     }
+    if !s.gain_grid.is_empty() {
+        let _ = writeln!(w, "stable fraction over the gain plane (Wilson 95 %):");
+        for c in &s.gain_grid {
+            let _ = writeln!(
+                w,
+                "  K_z {:>8} K_tilt {:>8}: {:>6.2} % [{:.2}, {:.2}]",
+                c.k_z,
+                c.k_tilt,
+                100.0 * c.stable as f64 / c.evaluated.max(1) as f64,
+                100.0 * c.stable_fraction_wilson95[0],
+                100.0 * c.stable_fraction_wilson95[1]
+            );
+        }
+    }
     if s.carrier_checks > 0 {
         let _ = writeln!(
             w,

@@ -269,7 +269,15 @@ mod tests {
         let f = 1.0 + a["gap"][0];
         let base = Params::default();
         assert!((p.electrodes.gap_m / base.electrodes.gap_m - f).abs() < 1e-15);
-        assert!((p.electrodes.c_null_f * f / base.electrodes.c_null_f - 1.0).abs() < 1e-12);
+        // the gap keeps the area (C0 ∝ 1/h); the area scales C0 itself
+        let area = 1.0 + a["electrode_area"][0];
+        assert!(
+            (p.electrodes.c_null_f * f / (area * base.electrodes.c_null_f) - 1.0).abs() < 1e-12
+        );
+        assert!(
+            (p.electrodes.primary_area_m2 / (area * base.electrodes.primary_area_m2) - 1.0).abs()
+                < 1e-12
+        );
         assert_eq!(p.realism.mismatch.u_gain[3], a["dac_gain"][3]);
     }
 

@@ -1,0 +1,164 @@
+//! `levsim robust` and `levsim robust merge`: arguments, the progress bar and the result
+//! file (the study is `analysis::robust`).
+use anyhow::{Context, Result};
+use std::path::PathBuf;
+
+fn emit(text: &str) {
+    use std::io::Write;
+    let _ = std::io::stdout().write_all(text.as_bytes());
+}
+
+#[derive(clap::Args)]
+#[command(args_conflicts_with_subcommands = true)]
+pub struct RobustArgs {
+    #[command(subcommand)]
+    merge: Option<RobustCommand>,
+    /// Number of samples of the whole study.
+    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..=100_000_000))]
+    samples: u64,
+    /// Seed: sample i depends only on (seed, i).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Plant parameters (TOML) with an optional `[uncertainty]` section.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Controller configuration (TOML).
+    #[arg(long)]
+    controller_config: Option<PathBuf>,
+    /// Evaluate only share K of N (1-based), e.g. `--shard 3/8`.
+    #[arg(long, value_name = "K/N")]
+    shard: Option<crate::analysis::robust::Shard>,
+    /// Frequency points of the margin sweep.
+    #[arg(long, default_value_t = 300, value_parser = clap::value_parser!(u64).range(20..=100_000))]
+    points: u64,
+    /// Check every N-th sample on the carrier-level linearization too (0: never).
+    #[arg(long, default_value_t = 1000)]
+    validate_every: u64,
+    /// Also the stable fraction over a plane of gains: K_z values (with --ktilt), e.g.
+    /// `--kz 2,4,8,16`.
+    #[arg(long, value_delimiter = ',', requires = "ktilt", value_parser = crate::cli::f64_in(0.0, true, 1e6, "gain"))]
+    kz: Vec<f64>,
+    /// K_tilt values of the gain plane (with --kz), e.g. `--ktilt 1,2,5,10`.
+    #[arg(long, value_delimiter = ',', requires = "kz", value_parser = crate::cli::f64_in(0.0, true, 1e6, "gain"))]
+    ktilt: Vec<f64>,
+    /// Worker threads (default: every core).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Result file (JSON).
+    #[arg(long, short)]
+    output: Option<PathBuf>,
+    /// Write the figures (margin histogram, the two most influential parameters) to DIR.
+    #[arg(long, value_name = "DIR")]
+    plots: Option<PathBuf>,
+}
+
+#[derive(clap::Subcommand)]
+pub enum RobustCommand {
+    /// Join the shards of one study into the result of one run.
+    Merge {
+        /// The shards' result files.
+        #[arg(required = true)]
+        parts: Vec<PathBuf>,
+        #[arg(long)]
+        config: Option<PathBuf>,
+        #[arg(long)]
+        controller_config: Option<PathBuf>,
+        #[arg(long, short)]
+        output: PathBuf,
+        /// Write the figures to DIR.
+        #[arg(long, value_name = "DIR")]
+        plots: Option<PathBuf>,
+    },
+}
+
+fn robust_figures(
+    r: &crate::analysis::robust::StudyResult,
+    dir: Option<&std::path::Path>,
+) -> Result<()> {
+    if let Some(dir) = dir {
+        for p in crate::plot::robust::figures(r, dir)? {
+            eprintln!("wrote {} (+ .csv)", p.display());
+        }
+    }
+    Ok(())
+}
+
+/// Runs `levsim robust` (or its `merge`).
+pub fn run(args: &RobustArgs) -> Result<()> {
+    use crate::analysis::robust::{self, StudyConfig, StudyResult};
+    use crate::model::{params::Params, uncertainty};
+    if let Some(RobustCommand::Merge {
+        parts,
+        config,
+        controller_config,
+        output,
+        plots,
+    }) = &args.merge
+    {
+        let params = Params::load(config.as_deref())?;
+        let ctrl = crate::control::config::ControllerConfig::load(controller_config.as_deref())?;
+        let mut v: Vec<StudyResult> = Vec::new();
+        for p in parts {
+            let text = std::fs::read(p).with_context(|| format!("cannot read {}", p.display()))?;
+            v.push(
+                serde_json::from_slice(&text)
+                    .with_context(|| format!("{} is not a levsim robust result", p.display()))?,
+            );
+        }
+        let r = robust::merge(&params, &ctrl.loops, v).map_err(anyhow::Error::msg)?;
+        write_json(output, &r)?;
+        emit(&crate::analysis::robust_report::summary(&r));
+        return robust_figures(&r, plots.as_deref());
+    }
+    let output = args
+        .output
+        .as_ref()
+        .context("--output FILE is needed (the result file)")?;
+    let params = Params::load(args.config.as_deref())?;
+    let ctrl = crate::control::config::ControllerConfig::load(args.controller_config.as_deref())?;
+    let cfg = StudyConfig {
+        samples: args.samples,
+        seed: args.seed,
+        uncertainty: if params.uncertainty.is_empty() {
+            uncertainty::default_tolerances()
+        } else {
+            params.uncertainty.clone()
+        },
+        k_z: ctrl.loops.g_z.gain,
+        k_tilt: ctrl.loops.g_phi.gain,
+        grid_points: args.points as usize,
+        validate_every: args.validate_every,
+        gain_grid: (!args.kz.is_empty()).then(|| robust::GainGrid {
+            k_z: args.kz.clone(),
+            k_tilt: args.ktilt.clone(),
+        }),
+    };
+    if let Some(n) = args.threads {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n.max(1))
+            .build_global()
+            .context("cannot start the worker threads")?;
+    }
+    let todo = args.shard.map_or(args.samples, |s| {
+        (0..args.samples).filter(|i| i % s.n == s.k - 1).count() as u64
+    });
+    let bar = indicatif::ProgressBar::new(todo);
+    let r = robust::run(&params, &ctrl.loops, &cfg, args.shard, &|| bar.inc(1))
+        .map_err(anyhow::Error::msg)?;
+    bar.finish_and_clear();
+    write_json(output, &r)?;
+    emit(&crate::analysis::robust_report::summary(&r));
+    if r.summary.is_some() {
+        robust_figures(&r, args.plots.as_deref())?;
+    }
+    Ok(())
+}
+
+/// Writes `v` to `path` through a temporary file: a failed run leaves no half file.
+fn write_json<T: serde::Serialize>(path: &std::path::Path, v: &T) -> Result<()> {
+    let tmp = path.with_extension("json.partial");
+    std::fs::write(&tmp, serde_json::to_vec_pretty(v)?)
+        .with_context(|| format!("cannot write {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(())
+}
