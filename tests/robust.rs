@@ -89,6 +89,27 @@ fn shards_merge_to_exactly_the_result_of_one_run() {
         .unwrap();
     assert!(!o.status.success());
     assert!(text(&o.stderr).contains("missing"), "{}", text(&o.stderr));
+    // and a shard of another study (another seed) is refused, not mixed in
+    let other = TempFile(temp_path("robust_other", "json"));
+    let mut args: Vec<&str> = study.to_vec();
+    args[3] = "6";
+    args.extend(["--shard", "2/3"]);
+    robust(&args, &other.0);
+    let o = bin("levsim")
+        .args(["robust", "merge"])
+        .arg(&parts[0].0)
+        .arg(&other.0)
+        .arg(&parts[2].0)
+        .arg("-o")
+        .arg(&merged.0)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(
+        text(&o.stderr).contains("different studies"),
+        "{}",
+        text(&o.stderr)
+    );
 }
 
 #[test]

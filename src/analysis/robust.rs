@@ -36,6 +36,10 @@ pub struct StudyConfig {
     pub grid_points: usize,
     /// Every this many samples is also checked on the carrier-level linearization (0: none).
     pub validate_every: u64,
+    /// The nominal plant (TOML, every default filled in) and the loops (TOML) of the study,
+    /// so a merge needs nothing but the shards.
+    pub plant_toml: String,
+    pub loops_toml: String,
     /// Also the stability of every sample over a plane of (K_z, K_tilt).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub gain_grid: Option<GainGrid>,
@@ -193,9 +197,13 @@ pub fn run(
 }
 
 /// Joins the shards of one study into the result one run would have given.
-pub fn merge(base: &Params, loops: &Loops, parts: Vec<StudyResult>) -> Result<StudyResult, String> {
+pub fn merge(parts: Vec<StudyResult>) -> Result<StudyResult, String> {
     let first = parts.first().ok_or("nothing to merge")?;
     let cfg = first.config.clone();
+    let base = Params::from_toml_str(&cfg.plant_toml, "the study's plant configuration")
+        .map_err(|e| e.to_string())?;
+    let loops: Loops =
+        toml::from_str(&cfg.loops_toml).map_err(|e| format!("the study's loops: {e}"))?;
     let mut samples = Vec::new();
     for p in parts {
         if p.config != cfg {
@@ -226,7 +234,7 @@ pub fn merge(base: &Params, loops: &Loops, parts: Vec<StudyResult>) -> Result<St
             cfg.samples
         ));
     }
-    let shared = Shared::new(base, loops, &cfg)?;
+    let shared = Shared::new(&base, &loops, &cfg)?;
     let summary = Some(summarize(&shared, &cfg, &samples));
     Ok(StudyResult {
         config: cfg,

@@ -59,10 +59,6 @@ pub enum RobustCommand {
         /// The shards' result files.
         #[arg(required = true)]
         parts: Vec<PathBuf>,
-        #[arg(long)]
-        config: Option<PathBuf>,
-        #[arg(long)]
-        controller_config: Option<PathBuf>,
         #[arg(long, short)]
         output: PathBuf,
         /// Write the figures to DIR.
@@ -89,14 +85,10 @@ pub fn run(args: &RobustArgs) -> Result<()> {
     use crate::model::{params::Params, uncertainty};
     if let Some(RobustCommand::Merge {
         parts,
-        config,
-        controller_config,
         output,
         plots,
     }) = &args.merge
     {
-        let params = Params::load(config.as_deref())?;
-        let ctrl = crate::control::config::ControllerConfig::load(controller_config.as_deref())?;
         let mut v: Vec<StudyResult> = Vec::new();
         for p in parts {
             let text = std::fs::read(p).with_context(|| format!("cannot read {}", p.display()))?;
@@ -105,7 +97,7 @@ pub fn run(args: &RobustArgs) -> Result<()> {
                     .with_context(|| format!("{} is not a levsim robust result", p.display()))?,
             );
         }
-        let r = robust::merge(&params, &ctrl.loops, v).map_err(anyhow::Error::msg)?;
+        let r = robust::merge(v).map_err(anyhow::Error::msg)?;
         write_json(output, &r)?;
         emit(&crate::analysis::robust_report::summary(&r));
         return robust_figures(&r, plots.as_deref());
@@ -128,6 +120,8 @@ pub fn run(args: &RobustArgs) -> Result<()> {
         k_tilt: ctrl.loops.g_phi.gain,
         grid_points: args.points as usize,
         validate_every: args.validate_every,
+        plant_toml: toml::to_string(&params).context("cannot write the plant configuration")?,
+        loops_toml: toml::to_string(&ctrl.loops).context("cannot write the loops")?,
         gain_grid: (!args.kz.is_empty()).then(|| robust::GainGrid {
             k_z: args.kz.clone(),
             k_tilt: args.ktilt.clone(),
