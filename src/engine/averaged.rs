@@ -9,24 +9,9 @@ use crate::model::electrical::GROUP_STATES;
 use crate::model::system::{layout, CoupledSystem, ElectrodeState};
 use nalgebra::DMatrix;
 
-/// The electrical matrix of one group with the elastances at q (8×8).
-fn electrical_block_at(sys: &CoupledSystem, group: usize, q: &[f64; 5]) -> DMatrix<f64> {
-    let s0 = sys.geo.group_elastances(q);
-    let mut a = DMatrix::zeros(GROUP_STATES, GROUP_STATES);
-    for j in 0..GROUP_STATES {
-        let mut e = [0.0; GROUP_STATES];
-        e[j] = 1.0;
-        let col = sys.circuit.derivative(&e, &s0[group], [0.0; 2], 0.0);
-        for i in 0..GROUP_STATES {
-            a[(i, j)] = col[i];
-        }
-    }
-    a
-}
-
 /// The averaged twin's electrical block [[A0, ω0 I], [−ω0 I, A0]] (16×16), at q.
 fn averaged_block(sys: &CoupledSystem, group: usize, q: &[f64; 5]) -> DMatrix<f64> {
-    let a0 = electrical_block_at(sys, group, q);
+    let a0 = sys.electrical_matrix(group, q);
     let n = GROUP_STATES;
     let mut a = DMatrix::zeros(2 * n, 2 * n);
     a.view_mut((0, 0), (n, n)).copy_from(&a0);

@@ -115,6 +115,22 @@ pub struct CoupledSystem {
 }
 
 impl CoupledSystem {
+    /// The constant-coefficient electrical matrix of one group (8×8) with the elastances
+    /// at the disk position q: the stiff part an exponential integrator treats exactly.
+    pub fn electrical_matrix(&self, group: usize, q: &[f64; 5]) -> nalgebra::DMatrix<f64> {
+        let s0 = self.geo.group_elastances(q);
+        let mut a = nalgebra::DMatrix::zeros(GROUP_STATES, GROUP_STATES);
+        for j in 0..GROUP_STATES {
+            let mut e = [0.0; GROUP_STATES];
+            e[j] = 1.0;
+            let col = self.circuit.derivative(&e, &s0[group], [0.0; 2], 0.0);
+            for i in 0..GROUP_STATES {
+                a[(i, j)] = col[i];
+            }
+        }
+        a
+    }
+
     pub fn new(params: &Params) -> Result<Self, ParamError> {
         params.validate()?;
         let geo = Geometry::new(params);

@@ -7,9 +7,7 @@
 //! the two checks the engine's numerics.
 use levsim::engine::etd::Etdrk4;
 use levsim::engine::{Engine, EngineKind, Initial, PlantOutput};
-use levsim::model::electrical::GROUP_STATES;
 use levsim::model::system::{layout, CoupledSystem, ElectrodeState};
-use nalgebra::DMatrix;
 
 /// Elastance drift from the linearization point past which the stiff part is rebuilt.
 const RELIN_DRIFT: f64 = 0.01;
@@ -24,25 +22,9 @@ pub struct Etdrk4Carrier {
     last: ElectrodeState,
 }
 
-/// The electrical matrix of one group with the elastances at q (8×8), column by column
-/// from the circuit's own derivative.
-fn electrical_block(sys: &CoupledSystem, group: usize, q: &[f64; 5]) -> DMatrix<f64> {
-    let s0 = sys.geo.group_elastances(q);
-    let mut a = DMatrix::zeros(GROUP_STATES, GROUP_STATES);
-    for j in 0..GROUP_STATES {
-        let mut e = [0.0; GROUP_STATES];
-        e[j] = 1.0;
-        let col = sys.circuit.derivative(&e, &s0[group], [0.0; 2], 0.0);
-        for i in 0..GROUP_STATES {
-            a[(i, j)] = col[i];
-        }
-    }
-    a
-}
-
 fn integrator(sys: &CoupledSystem, n: usize, h: f64, q: &[f64; 5]) -> Etdrk4 {
     let blocks: Vec<_> = (0..3)
-        .map(|g| (layout::EL + 8 * g, electrical_block(sys, g, q)))
+        .map(|g| (layout::EL + 8 * g, sys.electrical_matrix(g, q)))
         .collect();
     Etdrk4::new(n, h, &blocks)
 }
