@@ -196,33 +196,49 @@ pub struct Margins {
     pub grid: Grid,
 }
 
-/// Refines the maximum of `f` over log ω between the grid neighbours of index `k`.
-fn refine_max(f: &dyn Fn(f64) -> f64, omegas: &[f64], k: usize) -> (f64, f64) {
-    let lo = omegas[k.saturating_sub(1)].ln();
-    let hi = omegas[(k + 1).min(omegas.len() - 1)].ln();
-    let (mut a, mut b) = (lo, hi);
+/// The maximum of `f` between the grid neighbours of index `k`, by golden section on log ω
+/// (`iters` steps, one evaluation each), or the grid point itself if it is higher; `at_k` is
+/// f(omegas[k]). Returns (ω, value).
+pub fn refine_max(
+    f: &dyn Fn(f64) -> f64,
+    omegas: &[f64],
+    k: usize,
+    at_k: f64,
+    iters: usize,
+) -> (f64, f64) {
+    let mut a = omegas[k.saturating_sub(1)].ln();
+    let mut b = omegas[(k + 1).min(omegas.len() - 1)].ln();
     let g = 0.618_033_988_75;
-    for _ in 0..50 {
-        let x1 = b - g * (b - a);
-        let x2 = a + g * (b - a);
-        if f(x1.exp()) > f(x2.exp()) {
+    let (mut x1, mut x2) = (b - g * (b - a), a + g * (b - a));
+    let (mut f1, mut f2) = (f(x1.exp()), f(x2.exp()));
+    for _ in 0..iters {
+        if f1 > f2 {
             b = x2;
+            x2 = x1;
+            f2 = f1;
+            x1 = b - g * (b - a);
+            f1 = f(x1.exp());
         } else {
             a = x1;
+            x1 = x2;
+            f1 = f2;
+            x2 = a + g * (b - a);
+            f2 = f(x2.exp());
         }
     }
-    let w = (0.5 * (a + b)).exp();
-    let v = f(w);
-    if v >= f(omegas[k]) {
-        (w, v)
-    } else {
-        (omegas[k], f(omegas[k]))
+    let (mut w, mut v) = (omegas[k], at_k);
+    for (x, fx) in [(x1, f1), (x2, f2)] {
+        if fx > v {
+            v = fx;
+            w = x.exp();
+        }
     }
+    (w, v)
 }
 
 /// The maximum of `f` over the grid, refined; returns (ω, value).
 fn sup(f: &dyn Fn(f64) -> f64, omegas: &[f64]) -> (f64, f64) {
-    let (k, _) = omegas.iter().map(|&w| f(w)).enumerate().fold(
+    let (k, v) = omegas.iter().map(|&w| f(w)).enumerate().fold(
         (0, f64::NEG_INFINITY),
         |(bk, bv), (k, v)| {
             if v > bv {
@@ -232,7 +248,7 @@ fn sup(f: &dyn Fn(f64) -> f64, omegas: &[f64]) -> (f64, f64) {
             }
         },
     );
-    refine_max(f, omegas, k)
+    refine_max(f, omegas, k, v, 50)
 }
 
 /// Bisection of a sign change of `g` over log ω in [w0, w1].

@@ -3,7 +3,7 @@
 use nalgebra::{Complex, DMatrix};
 
 use super::hessenberg::HessenbergModel;
-use super::margins::{mu_upper_bound, Grid};
+use super::margins::{mu_upper_bound, refine_max, Grid};
 use super::robust::{SampleResult, StudyConfig};
 use crate::control::closed_loop::{closed_loop_radius, MimoController};
 use crate::control::config::Loops;
@@ -139,35 +139,7 @@ impl Shared {
                 mu_upper_bound(&(s - DMatrix::identity(3, 3) * C::new(0.5, 0.0)))
             })
         };
-        let (mut a, mut b) = (
-            self.omegas[at.saturating_sub(1)].ln(),
-            self.omegas[(at + 1).min(self.omegas.len() - 1)].ln(),
-        );
-        let g = 0.618_033_988_75;
-        let (mut x1, mut x2) = (b - g * (b - a), a + g * (b - a));
-        let (mut f1, mut f2) = (mu_at(x1.exp()), mu_at(x2.exp()));
-        for _ in 0..24 {
-            if f1 > f2 {
-                b = x2;
-                x2 = x1;
-                f2 = f1;
-                x1 = b - g * (b - a);
-                f1 = mu_at(x1.exp());
-            } else {
-                a = x1;
-                x1 = x2;
-                f1 = f2;
-                x2 = a + g * (b - a);
-                f2 = mu_at(x2.exp());
-            }
-        }
-        let (mut w_best, mut mu_best) = (self.omegas[at], best);
-        for (x, f) in [(x1, f1), (x2, f2)] {
-            if f > mu_best {
-                mu_best = f;
-                w_best = x.exp();
-            }
-        }
+        let (w_best, mu_best) = refine_max(&mu_at, &self.omegas, at, best, 24);
         (1.0 / mu_best, w_best, peaks.map(|p| 1.0 / p))
     }
 

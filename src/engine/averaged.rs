@@ -164,15 +164,7 @@ impl AveragedEngine {
 
     /// The largest relative change of the elastances between q and the linearization point.
     fn drift(&self, q: &[f64; 5]) -> f64 {
-        let (a, b) = (
-            self.sys.geo.group_elastances(q),
-            self.sys.geo.group_elastances(&self.lin_q),
-        );
-        a.iter()
-            .flatten()
-            .zip(b.iter().flatten())
-            .map(|(x, y)| ((x - y) / y).abs())
-            .fold(0.0, f64::max)
+        self.sys.geo.elastance_drift(q, &self.lin_q)
     }
 
     /// Keep the stiff electrical part linearized near the current q: past 1 % of elastance

@@ -74,6 +74,17 @@ impl Geometry {
         ]
     }
 
+    /// The largest relative change of any elastance between the positions `from` and `q`
+    /// (how far a linearization made at `from` has drifted).
+    pub fn elastance_drift(&self, q: &[f64; 5], from: &[f64; 5]) -> f64 {
+        let (a, b) = (self.group_elastances(q), self.group_elastances(from));
+        a.iter()
+            .flatten()
+            .zip(b.iter().flatten())
+            .map(|(x, y)| ((x - y) / y).abs())
+            .fold(0.0, f64::max)
+    }
+
     /// Lateral elastances [S5, S15, S6, S16] (1/F): a top and a bottom element in parallel,
     /// S = (h² − z_l²)/(2h·ε_l·w_l·(a_l ± x)) with z_l the local disk height (README, "The model").
     pub fn lateral_elastances(&self, q: &[f64; 5]) -> [f64; 4] {

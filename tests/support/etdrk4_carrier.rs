@@ -55,15 +55,7 @@ impl Etdrk4Carrier {
     }
 
     fn drift(&self, q: &[f64; 5]) -> f64 {
-        let (a, b) = (
-            self.sys.geo.group_elastances(q),
-            self.sys.geo.group_elastances(&self.lin_q),
-        );
-        a.iter()
-            .flatten()
-            .zip(b.iter().flatten())
-            .map(|(x, y)| ((x - y) / y).abs())
-            .fold(0.0, f64::max)
+        self.sys.geo.elastance_drift(q, &self.lin_q)
     }
 }
 
