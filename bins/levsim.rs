@@ -21,7 +21,7 @@ enum Command {
     /// Build, trim and linearize the plant model and print its analysis.
     Model(ModelArgs),
     /// Identify the feedthrough FIR H_fwd (disk frozen, PRBS excitation, least squares).
-    Identify(IdentifyArgs),
+    Identify(levsim::app::identify::IdentifyArgs),
     /// Summarise a recording.
     Info(InfoArgs),
     /// Measure the real-time budget: turnaround, lateness, engines, lockstep, recorder.
@@ -78,30 +78,6 @@ struct RunArgs {
     /// Extra arguments passed to levsim-plant (after --).
     #[arg(last = true)]
     plant_args: Vec<String>,
-}
-
-#[derive(clap::Args)]
-struct IdentifyArgs {
-    /// Plant parameters (TOML).
-    #[arg(long)]
-    config: Option<PathBuf>,
-    #[arg(long, value_enum, default_value = "carrier")]
-    engine: levsim::engine::EngineKind,
-    /// Number of FIR taps.
-    #[arg(long, default_value_t = 40, value_parser = levsim::cli::u64_in(1, 10_000, "number of taps"))]
-    taps: u64,
-    /// PRBS samples.
-    #[arg(long, default_value_t = 8000, value_parser = levsim::cli::u64_in(5, 10_000_000, "number of samples"))]
-    samples: u64,
-    /// PRBS amplitude (V).
-    #[arg(long, default_value_t = 0.05, value_parser = levsim::cli::f64_in(0.0, true, 1.0, "number of volts"))]
-    amplitude: f64,
-    /// Where to write the taps (JSON, loaded by `levsim-controller --fir`).
-    #[arg(long, short, default_value = "fir.json")]
-    output: PathBuf,
-    /// Print the report as JSON.
-    #[arg(long)]
-    json: bool,
 }
 
 #[derive(clap::Args)]
@@ -284,38 +260,6 @@ fn run(a: &RunArgs) -> Result<()> {
     Ok(())
 }
 
-fn identify(a: &IdentifyArgs) -> Result<()> {
-    use levsim::control::identify::{identify, IdentifyOptions};
-    if a.taps == 0 || a.samples < 4 * a.taps + 1 {
-        anyhow::bail!(
-            "--samples must exceed 4 × --taps (got {} samples for {} taps)",
-            a.samples,
-            a.taps
-        );
-    }
-    let params = levsim::model::params::Params::load(a.config.as_deref())?;
-    let sys = levsim::model::system::CoupledSystem::new(&params)?;
-    let opts = IdentifyOptions {
-        engine: a.engine,
-        taps: a.taps as usize,
-        samples: a.samples as usize,
-        amplitude_v: a.amplitude,
-        ..Default::default()
-    };
-    let (taps, rep) = identify(&sys, &opts).map_err(anyhow::Error::msg)?;
-    std::fs::write(&a.output, serde_json::to_vec_pretty(&taps)?)
-        .with_context(|| format!("cannot write {}", a.output.display()))?;
-    if a.json {
-        emit(&format!("{}\n", serde_json::to_string_pretty(&rep)?));
-    } else {
-        emit(&format!(
-            "identified {} taps on the {} engine from {} PRBS samples; wrote {}\n  max tap error vs the model's P_ft: {:.2e} of the largest tap\n  DC ζ1/u1: fit {:.5}, model {:.5}; residual RMS {:.2e} V\n",
-            rep.taps, rep.engine, rep.samples, a.output.display(), rep.max_rel_tap_error, rep.dc_fit, rep.dc_model, rep.residual_rms_v
-        ));
-    }
-    Ok(())
-}
-
 fn bench(a: &BenchArgs) -> Result<()> {
     use levsim::runtime::bench::{run, BenchOptions};
     if a.ticks == 0 || a.lockstep_ticks == 0 || a.engine_steps == 0 {
@@ -375,7 +319,7 @@ fn main() {
     let result = match &cli.command {
         Command::Run(a) => run(a),
         Command::Model(a) => model(a),
-        Command::Identify(a) => identify(a),
+        Command::Identify(a) => levsim::app::identify::run(a),
         Command::Info(a) => info(a),
         Command::Bench(a) => bench(a),
         Command::Plot(a) => plot(a),

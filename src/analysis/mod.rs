@@ -340,10 +340,15 @@ pub fn analyse(sys: &CoupledSystem, loops: &Loops, with_gain_intervals: bool) ->
 }
 
 pub mod disk;
+pub mod fd_subspace;
+pub mod frf;
 pub mod hessenberg;
 pub mod margins;
 pub mod margins_report;
 pub mod mismatch;
+pub mod plant_id;
+pub mod plant_id_compare;
+pub mod plant_id_report;
 pub mod report;
 pub mod robust;
 pub mod robust_report;

@@ -5,6 +5,7 @@
 //! start a whole run. And the arguments and output of the analysis subcommands `levsim
 //! margins` and `levsim robust`, so the umbrella binary stays a dispatcher.
 pub mod controller;
+pub mod identify;
 pub mod margins;
 pub mod plant;
 pub mod recorder;

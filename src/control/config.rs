@@ -211,6 +211,8 @@ pub struct ControllerConfig {
     pub disturbance: Disturbance,
     pub feedthrough: Feedthrough,
     pub liftoff: Liftoff,
+    /// Identification signals added inside the loop (off by default).
+    pub excitation: super::excitation::Excitation,
     /// DAC range ±dac_limit_v (V).
     pub dac_limit_v: f64,
 }
@@ -223,6 +225,7 @@ impl Default for ControllerConfig {
             disturbance: Disturbance::default(),
             feedthrough: Feedthrough::default(),
             liftoff: Liftoff::default(),
+            excitation: Default::default(),
             dac_limit_v: 10.0,
         }
     }

@@ -2,6 +2,7 @@
 pub mod closed_loop;
 pub mod config;
 pub mod decoupling;
+pub mod excitation;
 pub mod feedthrough;
 pub mod identify;
 pub mod lti;

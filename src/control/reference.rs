@@ -4,6 +4,7 @@
 use super::closed_loop::discretize_loops;
 use super::config::ControllerConfig;
 use super::decoupling::{decouple, recouple};
+use super::excitation::{ExcitationPlan, ExcitationSample, Point};
 use super::feedthrough::{FeedthroughFilter, FirTaps};
 use super::lti::DiscreteSs;
 
@@ -20,6 +21,8 @@ pub struct PlantTrim {
 
 /// Bit 0 of [`Telemetry::flags`]: a DAC channel saturated.
 pub const TELEMETRY_SATURATED: u32 = 1;
+/// Bit 1 of [`Telemetry::flags`]: the excitation is in a settle period (not to be measured).
+pub const TELEMETRY_EXCITATION_SETTLING: u32 = 1 << 1;
 
 /// What one step of the controller computed (the runtime publishes it as the `controller`
 /// topic's payload, with the tick's seq and time).
@@ -37,8 +40,16 @@ pub struct Telemetry {
     pub disturbance_v: [f64; 3],
     /// The command sent, trim included (V).
     pub u_v: [f64; 4],
-    /// [`TELEMETRY_SATURATED`].
+    /// The identification signal injected this sample, per channel of its point (V).
+    pub excitation_v: [f64; 4],
+    /// [`TELEMETRY_SATURATED`], [`TELEMETRY_EXCITATION_SETTLING`].
     pub flags: u32,
+    /// Where the excitation is injected ([`Point::code`]; 0 = none).
+    pub excitation_point: u32,
+    /// Excitation block index.
+    pub excitation_block: u32,
+    /// Samples per excitation period; 0 when no block is running.
+    pub excitation_period: u32,
 }
 
 #[derive(Clone)]
@@ -47,6 +58,7 @@ pub struct ReferenceController {
     trim: PlantTrim,
     loops: [DiscreteSs; 3],
     ft: FeedthroughFilter,
+    excitation: ExcitationPlan,
     /// Lift-off: the decoupled measurements [v_z, v_x, v_y] at rest (V), taken at the
     /// first sample.
     rest: Option<[f64; 3]>,
@@ -55,6 +67,7 @@ pub struct ReferenceController {
 impl ReferenceController {
     pub fn new(cfg: &ControllerConfig, trim: PlantTrim, taps: &FirTaps) -> Self {
         Self {
+            excitation: ExcitationPlan::new(&cfg.excitation, trim.ts),
             loops: discretize_loops(&cfg.loops, trim.ts),
             cfg: cfg.clone(),
             trim,
@@ -104,21 +117,31 @@ impl ReferenceController {
             }
         }
         let l = &self.cfg.loops;
+        let ex = self.excitation.at(seq);
+        let at = |p: Point, i: usize| {
+            if self.cfg.excitation.point == p {
+                ex.value_v[i]
+            } else {
+                0.0
+            }
+        };
         // Fig. 8: u_z = G_z(r_z − v_z), u_φ = G_φ(G_x(r_x − v_x) − v_φ), u_θ = G_θ(G_y(r_y − v_y) − v_θ)
-        let r_phi = l.g_x * (r.r_x_v - v[3]);
-        let r_theta = l.g_y * (r.r_y_v - v[4]);
+        let r_z = r.r_z_v + at(Point::Reference, 0);
+        let r_phi = l.g_x * (r.r_x_v - v[3]) + at(Point::Reference, 1);
+        let r_theta = l.g_y * (r.r_y_v - v[4]) + at(Point::Reference, 2);
         let loop_out = [
-            self.loops[0].step(r.r_z_v - v[0]),
+            self.loops[0].step(r_z - v[0]),
             self.loops[1].step(r_phi - v[1]),
             self.loops[2].step(r_theta - v[2]),
         ];
         let dist = self.cfg.disturbance.at(t_s);
-        let total: [f64; 3] = std::array::from_fn(|i| loop_out[i] + dist[i]);
+        let total: [f64; 3] =
+            std::array::from_fn(|i| loop_out[i] + dist[i] + at(Point::Decoupled, i));
         let u = recouple(&total);
         let lim = self.cfg.dac_limit_v;
         let mut flags = 0;
         let cmd: [f64; 4] = std::array::from_fn(|i| {
-            let c = u_bar + u[i];
+            let c = u_bar + u[i] + at(Point::Dac, i);
             if c.abs() > lim {
                 flags |= TELEMETRY_SATURATED;
             }
@@ -131,11 +154,26 @@ impl ReferenceController {
             v,
             feedthrough_v: ft_v,
             loop_out_v: loop_out,
-            reference_v: [r.r_z_v, r_phi, r_theta, r.r_x_v, r.r_y_v],
+            reference_v: [r_z, r_phi, r_theta, r.r_x_v, r.r_y_v],
             disturbance_v: dist,
             u_v: cmd,
             flags,
+            ..Default::default()
         };
-        (cmd, tel)
+        (cmd, self.with_excitation(tel, &ex))
+    }
+
+    /// The telemetry's excitation fields.
+    fn with_excitation(&self, mut tel: Telemetry, ex: &ExcitationSample) -> Telemetry {
+        if ex.period_samples > 0 {
+            tel.excitation_v = ex.value_v;
+            tel.excitation_point = self.cfg.excitation.point.code();
+            tel.excitation_block = ex.block;
+            tel.excitation_period = ex.period_samples;
+            if ex.settling {
+                tel.flags |= TELEMETRY_EXCITATION_SETTLING;
+            }
+        }
+        tel
     }
 }

@@ -97,7 +97,7 @@ impl ControllerConfig {
                 format!("{taps} must be a whole number in [0, {MAX_MODEL_TAPS}]"),
             ));
         }
-        Ok(())
+        self.excitation.validate()
     }
 
     /// The loops' Tustin maps exist at the plant's sample period `ts`: no pole at s = 2/ts.
@@ -112,7 +112,7 @@ impl ControllerConfig {
                 .check_tustin(ts, name)
                 .map_err(|e| inv(name, e.to_string()))?;
         }
-        Ok(())
+        self.excitation.check_sampling(ts)
     }
 }
 

@@ -107,8 +107,21 @@ pub struct ControllerTelemetry {
     /// The command sent, trim included (V).
     #[serde(deserialize_with = "nullable_f64_array")]
     pub u_v: [f64; 4],
-    /// Bit 0: a DAC channel saturated at ±10 V.
+    /// The identification signal injected this sample, per channel of its point:
+    /// [z, φ, θ, 0] or [u1, u2, u3, u4] (V). Absent in recordings made before it existed.
+    #[serde(default, deserialize_with = "nullable_f64_array")]
+    pub excitation_v: [f64; 4],
+    /// Bit 0: a DAC channel saturated at ±10 V. Bit 1: the excitation is in a settle period.
     pub flags: u32,
+    /// Where the excitation is injected: 0 none, 1 decoupled inputs, 2 DAC, 3 references.
+    #[serde(default)]
+    pub excitation_point: u32,
+    /// Excitation block (experiment) index.
+    #[serde(default)]
+    pub excitation_block: u32,
+    /// Samples per excitation period; 0 when no block is running.
+    #[serde(default)]
+    pub excitation_period: u32,
 }
 
 /// Plant timing and health, 10 Hz.

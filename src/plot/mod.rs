@@ -5,6 +5,7 @@
 pub mod bode;
 pub mod csv;
 pub mod eigen;
+pub mod identify;
 mod latency;
 pub mod margins;
 pub mod nyquist;

@@ -145,7 +145,24 @@ pub const CONTROLLER_TELEMETRY: PayloadSchema = PayloadSchema {
             "injected disturbance d_z, d_phi, d_theta (V)",
         ),
         F64s("u_v", 4, "command sent, trim included (V)"),
-        U32("flags", "bit 0: a DAC channel saturated"),
+        F64s(
+            "excitation_v",
+            4,
+            "identification signal injected, per channel of its point (V)",
+        ),
+        U32(
+            "flags",
+            "bit 0: a DAC channel saturated; bit 1: excitation settling",
+        ),
+        U32(
+            "excitation_point",
+            "0 none, 1 decoupled inputs, 2 DAC, 3 references",
+        ),
+        U32("excitation_block", "excitation block (experiment) index"),
+        U32(
+            "excitation_period",
+            "samples per excitation period, 0 when none",
+        ),
     ],
 };
 

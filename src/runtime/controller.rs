@@ -358,6 +358,10 @@ pub fn telemetry_payload(seq: u64, t_ns: u64, t: &Telemetry) -> ControllerTeleme
         reference_v: t.reference_v,
         disturbance_v: t.disturbance_v,
         u_v: t.u_v,
+        excitation_v: t.excitation_v,
         flags: t.flags,
+        excitation_point: t.excitation_point,
+        excitation_block: t.excitation_block,
+        excitation_period: t.excitation_period,
     }
 }

@@ -56,6 +56,7 @@ pub fn write(
             disturbance_v: [0.0; 3],
             u_v: [v; 4],
             flags: 0,
+            ..Default::default()
         })
         .expect("controller");
     }
