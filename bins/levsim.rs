@@ -45,9 +45,10 @@ struct RunArgs {
     /// Deterministic, as fast as possible.
     #[arg(long)]
     lockstep: bool,
-    /// Simulated seconds (the paper's experiment: 6 s).
-    #[arg(long, default_value_t = 6.0, value_parser = levsim::cli::positive_seconds(levsim::cli::MAX_RUN_S))]
-    duration: f64,
+    /// Simulated seconds [default: the paper's experiment, 6 s, or with an `[excitation]` in
+    /// the controller configuration to its end].
+    #[arg(long, value_parser = levsim::cli::positive_seconds(levsim::cli::MAX_RUN_S))]
+    duration: Option<f64>,
     /// Recording file (default: recordings/run-<timestamp>.mcap).
     #[arg(long, value_name = "FILE")]
     record: Option<PathBuf>,

@@ -72,9 +72,10 @@ pub enum OrderRule {
     /// Smallest n with V(n) ≤ N_r·(1 + 3·√(2/N_r)) (chi-square test). For [`fit_order`]:
     /// the fixed order passes this test.
     ChiSquare,
-    /// No order passed; n minimises AIC = N_r·ln(V/N_r) + 2·(n(m+p) + mp). For
-    /// [`fit_order`]: the fixed order fails the chi-square test.
-    Aic,
+    /// No order passed; n minimises the MDL (BIC) criterion N_r·ln(V/N_r) + ln(N_r)·k with
+    /// k = n(m+p) + mp parameters (AIC's 2k overfits the noise of a few periods' estimates).
+    /// For [`fit_order`]: the fixed order fails the chi-square test.
+    Mdl,
 }
 
 /// Identified model (kept in the warped, scaled domain) plus order-selection record.
@@ -362,13 +363,13 @@ impl StateSpaceFit {
         let (o, t, nr) = (self.order, self.threshold, self.data_values);
         match self.rule {
             OrderRule::ChiSquare => format!("order {o}: V={v:.4e} <= chi2 limit {t:.4e}, N_r={nr}"),
-            OrderRule::Aic => format!("order {o}: min AIC; V={v:.4e} > chi2 limit {t:.4e}"),
+            OrderRule::Mdl => format!("order {o}: min MDL; V={v:.4e} > chi2 limit {t:.4e}"),
         }
     }
 }
 
 /// Identify with automatic order selection over n = 1..=`opts.max_order` (chi-square test,
-/// AIC fallback). The SVD is computed once; order n uses its first n singular vectors.
+/// MDL fallback). The SVD is computed once; order n uses its first n singular vectors.
 pub fn fit(data: &FrfData, opts: &FitOptions) -> Result<StateSpaceFit, String> {
     ensure! { opts.max_order >= 1, "max_order must be >= 1" }
     let pr = prepare(data, opts, opts.max_order)?;
@@ -380,16 +381,16 @@ pub fn fit(data: &FrfData, opts: &FitOptions) -> Result<StateSpaceFit, String> {
         models.push(res.map(|r| r.0));
     }
     let ((p, m, _), nr) = (pr.dims, 2 * pr.zt.len() * pr.dims.0 * pr.dims.1);
-    let npar = |n: usize| 2.0 * (n * (m + p) + m * p) as f64;
-    let aic = |c: &OrderCost| nr as f64 * (c.cost.max(1e-300) / nr as f64).ln() + npar(c.order);
+    let npar = |n: usize| (nr as f64).ln() * (n * (m + p) + m * p) as f64;
+    let mdl = |c: &OrderCost| nr as f64 * (c.cost.max(1e-300) / nr as f64).ln() + npar(c.order);
     let sel = match costs.iter().find(|c| c.cost <= chi2(nr)) {
         Some(c) => (c.order, OrderRule::ChiSquare),
         None => {
             let fin = costs.iter().filter(|c| c.cost.is_finite());
-            let c = fin.min_by(|x, y| aic(x).total_cmp(&aic(y)));
+            let c = fin.min_by(|x, y| mdl(x).total_cmp(&mdl(y)));
             (
                 c.ok_or("no model order could be realised")?.order,
-                OrderRule::Aic,
+                OrderRule::Mdl,
             )
         }
     };
@@ -404,7 +405,7 @@ pub fn fit_order(data: &FrfData, opts: &FitOptions, order: usize) -> Result<Stat
     let pr = prepare(data, opts, order)?;
     let (mdl, cost) = realize(&pr, order)?;
     let pass = cost <= chi2(2 * pr.zt.len() * pr.dims.0 * pr.dims.1);
-    let rule = [OrderRule::Aic, OrderRule::ChiSquare][pass as usize];
+    let rule = [OrderRule::Mdl, OrderRule::ChiSquare][pass as usize];
     let costs = vec![OrderCost { order, cost }];
     Ok(finish(pr, mdl, (order, rule), costs))
 }
@@ -542,7 +543,7 @@ mod tests {
         assert_eq!((f.order, f.rule), (10, OrderRule::ChiSquare));
         assert!(e64 < 0.01 && e70 < 0.025 && ef < 0.02, "{e64} {e70} {ef}");
         let f9 = fit_order(&dn, &FitOptions::default(), 9).unwrap();
-        assert!(f9.costs[0].cost > f.threshold && f9.rule == OrderRule::Aic);
+        assert!(f9.costs[0].cost > f.threshold && f9.rule == OrderRule::Mdl);
     }
 
     #[test]

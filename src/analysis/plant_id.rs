@@ -110,7 +110,7 @@ pub struct Pole {
 #[derive(Debug, Clone, Serialize)]
 pub struct Parametric {
     pub order: usize,
-    /// "chi_square" (the smallest order that explains the data to its noise) or "aic".
+    /// "chi_square" (the smallest order that explains the data to its noise) or "mdl".
     pub rule: &'static str,
     /// Weighted cost per order (1 …), and the number of real data values.
     pub costs: Vec<f64>,
@@ -382,7 +382,7 @@ fn fit_poles(
         order: fit.order,
         rule: match fit.rule {
             OrderRule::ChiSquare => "chi_square",
-            OrderRule::Aic => "aic",
+            OrderRule::Mdl => "mdl",
         },
         costs: fit.costs.iter().map(|c| c.cost).collect(),
         data_values: fit.data_values,

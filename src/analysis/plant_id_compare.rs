@@ -141,16 +141,27 @@ fn match_poles(id: &PlantId, model: &[Eigen]) -> Vec<PoleMatch> {
             "lightly_damped"
         }
     };
-    let ident: Vec<&super::plant_id::Pole> = id
+    // each listed pole, and the conjugate of a complex one (a nearly repeated real pair may
+    // be identified as a complex pair)
+    let ident: Vec<(&super::plant_id::Pole, f64)> = id
         .parametric
         .as_ref()
-        .map(|p| p.poles.iter().collect())
+        .map(|p| {
+            p.poles
+                .iter()
+                .flat_map(|q| {
+                    let conj = (q.im > 0.0).then_some((q, -1.0));
+                    std::iter::once((q, 1.0)).chain(conj)
+                })
+                .collect()
+        })
         .unwrap_or_default();
     let mut pairs: Vec<(f64, usize, usize)> = vec![];
     for (i, e) in model.iter().enumerate() {
-        for (j, q) in ident.iter().enumerate() {
+        for (j, (q, sign)) in ident.iter().enumerate() {
             if q.kind == kind(e) {
-                pairs.push(((C64::new(q.re, q.im) - C64::new(e.re, e.im)).norm(), i, j));
+                let d = (C64::new(q.re, sign * q.im) - C64::new(e.re, e.im)).norm();
+                pairs.push((d, i, j));
             }
         }
     }
@@ -169,7 +180,8 @@ fn match_poles(id: &PlantId, model: &[Eigen]) -> Vec<PoleMatch> {
         .map(|(e, a)| {
             let s = C64::new(e.re, e.im);
             let found = a.map(|j| ident[j]);
-            let q = found.map(|q| C64::new(q.re, q.im));
+            let q = found.map(|(q, sign)| C64::new(q.re, sign * q.im));
+            let found = found.map(|(q, _)| q);
             PoleMatch {
                 kind: kind(e),
                 label: e.label.clone(),

@@ -416,3 +416,77 @@ impl ModelRef {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ipc::messages::{ActuatorCommand, SensorSample};
+
+    /// Ten samples of a block with period 5; the commands are u = seq.
+    fn recording(flags: &[(u64, u32)], missing_zeta: &[u64]) -> Recording {
+        let mut rec = Recording::default();
+        for k in 0..10u64 {
+            let f = flags
+                .iter()
+                .find(|(s, _)| *s == k)
+                .map(|(_, f)| *f)
+                .unwrap_or(0);
+            if !missing_zeta.contains(&k) {
+                rec.zeta.push(SensorSample {
+                    seq: k,
+                    t_ns: k * 200_000,
+                    zeta: [k as f64; 6],
+                    flags: f,
+                });
+            }
+            rec.u.push(ActuatorCommand {
+                seq: k,
+                u: [k as f64; 4],
+            });
+            rec.controller.push(ControllerTelemetry {
+                seq: k,
+                excitation_v: [1.0, 0.0, 0.0, 0.0],
+                excitation_point: Point::Dac.code(),
+                excitation_period: 5,
+                ..Default::default()
+            });
+        }
+        rec
+    }
+
+    #[test]
+    fn held_commands_are_replaced_by_what_the_plant_held() {
+        // ζ[4] says the command for tick 3 was missing: the plant held tick 2's
+        let (t, point, acc) =
+            ticks_from_recording(&recording(&[(4, FLAG_COMMAND_HELD)], &[]), None, 0).unwrap();
+        assert_eq!(point, Point::Dac);
+        assert_eq!(acc.held_reconstructed, 1);
+        assert_eq!(t[3].input_v, [2.0; 4]);
+        assert!(t[3].valid && t[4].valid);
+        assert_eq!(t[4].input_v, [4.0; 4]);
+        // the last sample has no successor to say what happened to its command
+        assert!(!t[9].valid);
+        assert_eq!(acc.untrusted, 1);
+    }
+
+    #[test]
+    fn trim_fallback_clamping_and_gaps_are_not_trusted() {
+        let rec = recording(&[(2, FLAG_TRIM_FALLBACK), (7, FLAG_COMMAND_CLAMPED)], &[]);
+        let (t, _, _) = ticks_from_recording(&rec, None, 0).unwrap();
+        assert!(!t[1].valid, "the trim was applied, not the command");
+        assert!(!t[6].valid, "the command was clamped");
+        assert!(t[0].valid && t[2].valid && t[5].valid);
+        // a missing ζ sample: its predecessor's fate is unknown and the seq has a gap
+        let (t, _, _) = ticks_from_recording(&recording(&[], &[3]), None, 0).unwrap();
+        assert!(!t[2].valid);
+        assert_eq!(t[3].seq, 4);
+    }
+
+    #[test]
+    fn a_recording_without_excitation_says_so() {
+        let mut rec = recording(&[], &[]);
+        rec.controller.clear();
+        let e = ticks_from_recording(&rec, None, 0).unwrap_err().to_string();
+        assert!(e.contains("no excitation"), "{e}");
+    }
+}

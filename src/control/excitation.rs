@@ -139,17 +139,17 @@ impl Default for Excitation {
             channels: vec![],
             pattern: Pattern::Hadamard,
             amplitude_v: 0.02,
-            period_samples: 50_000,
-            f_min_hz: 0.1,
+            period_samples: 25_000,
+            f_min_hz: 0.2,
             f_max_hz: 1000.0,
-            lines: 100,
+            lines: 80,
             harmonics: Harmonics::All,
             phases: Phases::Random,
             prbs_order: 12,
             prbs_clock: 1,
             seed: 1,
-            periods: 2,
-            settle_periods: 4,
+            periods: 4,
+            settle_periods: 8,
             start_s: 1.0,
         }
     }
@@ -369,7 +369,9 @@ pub fn mls(order: u32) -> Vec<f64> {
     (0..len)
         .map(|_| {
             // tap t (1 = newest bit) of the table is bit order − t of a right-shifting register
-            let bit = taps.iter().fold(0, |acc, &t| acc ^ ((reg >> (order - t)) & 1));
+            let bit = taps
+                .iter()
+                .fold(0, |acc, &t| acc ^ ((reg >> (order - t)) & 1));
             let out = reg & 1;
             reg = (reg >> 1) | (bit << (order - 1));
             if out == 1 {
@@ -449,7 +451,7 @@ impl ExcitationPlan {
                             .zip(&phases)
                             .map(|(&k, &p)| {
                                 let arg = 2.0 * PI * ((k * n) % period) as f64 / period as f64;
-                                amp * (arg + p).cos()
+                                amp * libm::cos(arg + p)
                             })
                             .sum()
                     })
@@ -509,7 +511,7 @@ impl ExcitationPlan {
                 let e = b % self.experiments();
                 let k = self.step_bins[b / self.experiments()];
                 let arg = 2.0 * PI * ((k * n) % self.period) as f64 / self.period as f64;
-                (e, self.cfg.amplitude_v * arg.cos())
+                (e, self.cfg.amplitude_v * libm::cos(arg))
             }
             _ => (b, self.wave[n]),
         };

@@ -79,7 +79,7 @@ mod tests {
             instance: "x".into(),
             engine: EngineKind::Sampled,
             lockstep: true,
-            duration_s: 1.0,
+            duration_s: Some(1.0),
             record: None,
             plant_config: None,
             controller_config: None,

@@ -33,7 +33,9 @@ pub struct RunOptions {
     pub instance: String,
     pub engine: EngineKind,
     pub lockstep: bool,
-    pub duration_s: f64,
+    /// Simulated seconds; None: to the end of the controller's excitation plus 0.1 s, or the
+    /// paper's 6 s.
+    pub duration_s: Option<f64>,
     /// `None`: do not record.
     pub record: Option<PathBuf>,
     pub plant_config: Option<PathBuf>,
@@ -150,6 +152,17 @@ impl Watch {
     }
 }
 
+/// The run's length when none is given: the controller's excitation to its end (and 0.1 s),
+/// else the paper's 6 s pulse experiment.
+pub fn default_duration_s(ctrl: &ControllerConfig, ts_s: f64) -> f64 {
+    if ctrl.excitation.enabled {
+        let plan = crate::control::excitation::ExcitationPlan::new(&ctrl.excitation, ts_s);
+        plan.end_sample() as f64 * ts_s + 0.1
+    } else {
+        6.0
+    }
+}
+
 /// Run plant, controller and (optionally) recorder; returns the summary or the first failure.
 pub fn run(opts: &RunOptions, stop: &AtomicBool) -> anyhow::Result<RunSummary> {
     use anyhow::{bail, Context};
@@ -157,6 +170,9 @@ pub fn run(opts: &RunOptions, stop: &AtomicBool) -> anyhow::Result<RunSummary> {
     let ctrl_cfg = ControllerConfig::load(opts.controller_config.as_deref())?;
     let files = ConfigFiles::new(opts, &params, &ctrl_cfg)?;
     let ts_s = params.ts_s();
+    let duration_s = opts
+        .duration_s
+        .unwrap_or_else(|| default_duration_s(&ctrl_cfg, ts_s));
     let mut summary = RunSummary::default();
     if !opts.lockstep && !opts.skip_machine_check {
         let deadline_us = 150.0;
@@ -233,7 +249,7 @@ pub fn run(opts: &RunOptions, stop: &AtomicBool) -> anyhow::Result<RunSummary> {
     kids.0.push(spawn_controller()?);
     let mut c = program("levsim-plant");
     c.args(["--instance", &opts.instance, "--engine", opts.engine.name()])
-        .args(["--duration", &opts.duration_s.to_string()])
+        .args(["--duration", &duration_s.to_string()])
         .arg("--config")
         .arg(&files.plant)
         .args(["--initial", &opts.initial])
@@ -248,7 +264,7 @@ pub fn run(opts: &RunOptions, stop: &AtomicBool) -> anyhow::Result<RunSummary> {
     kids.0
         .push(Kid::spawn("plant", &mut c, false).context("cannot start levsim-plant")?);
     let mut seen = Seen {
-        tracker: Tracker::new(quiet_window(&ctrl_cfg.disturbance, opts.duration_s)),
+        tracker: Tracker::new(quiet_window(&ctrl_cfg.disturbance, duration_s)),
         last_status: None,
         lost: None,
         event_seq: 0,
