@@ -256,7 +256,7 @@ fn a_different_plant_is_identified_as_itself() {
 
 /// The naive estimate S_ζu S_uu⁻¹ is biased in closed loop: where only noise moves the loop
 /// it estimates −1/C (for v_z/u_z: −1/G_z plus the feedthrough the canceller adds back),
-/// not the plant; the indirect estimate at the same experiment is not.
+/// not the plant; the indirect estimate from the same recording is the plant.
 #[test]
 fn the_naive_estimate_is_biased_toward_minus_one_over_c() {
     use levsim::analysis::decoupled_response;
@@ -306,23 +306,20 @@ fn the_naive_estimate_is_biased_toward_minus_one_over_c() {
     println!("naive v_z/u_z at {n} noise-only bins: median distance to −1/C {mc:.3}, to P {mp:.3}");
     assert!(mc < 0.1, "naive vs −1/C: {mc}");
     assert!(mp > 0.5, "naive vs P: {mp}");
-    // at the excited lines the indirect estimate is the better one
+    // the same data at the excited lines: the indirect estimate is the plant's
     let lines = id["lines"].as_array().unwrap();
-    let (mut worse, mut total) = (0, 0);
-    for l in lines {
-        let fr = f(&l["freq_hz"]);
-        let w = 2.0 * std::f64::consts::PI * fr;
-        let truth = decoupled_response(&p, w)[(0, 0)];
-        let ind = (c(&l["decoupled"], 0, 0) - truth).norm();
-        let nai = (c(&l["naive_decoupled"], 0, 0) - truth).norm();
-        total += 1;
-        if nai > ind {
-            worse += 1;
-        }
-    }
+    let inside = lines
+        .iter()
+        .filter(|l| {
+            let w = 2.0 * std::f64::consts::PI * f(&l["freq_hz"]);
+            let err = (c(&l["decoupled"], 0, 0) - decoupled_response(&p, w)[(0, 0)]).norm();
+            err <= 3.0 * f(&l["decoupled"]["sigma"][0][0])
+        })
+        .count();
     assert!(
-        worse * 10 >= total * 7,
-        "naive worse at {worse} of {total} lines"
+        inside * 10 >= lines.len() * 9,
+        "indirect v_z/u_z inside ±3σ at {inside} of {} lines",
+        lines.len()
     );
 }
 

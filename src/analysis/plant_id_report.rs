@@ -105,10 +105,25 @@ impl<'a> IdReport<'a> {
                 naive_decoupled: id.naive_decoupled[i].as_ref().map(|n| mat(n, None)),
             })
             .collect();
-        let n = id.noise_freq_hz.len();
-        let step = n.div_ceil(200).max(1);
-        let noise_lines = (0..n)
-            .step_by(step)
+        // at most 200 bins, log-spaced: the first bin at or above each of 200 geometric steps
+        let fr = &id.noise_freq_hz;
+        let (lo, hi) = (
+            fr.first().copied().unwrap_or(1.0),
+            fr.last().copied().unwrap_or(1.0),
+        );
+        let ratio = (hi / lo).powf(1.0 / 199.0);
+        let mut next = lo;
+        let mut keep = vec![];
+        for (i, &f) in fr.iter().enumerate() {
+            if f >= next {
+                keep.push(i);
+                while next <= f {
+                    next *= ratio;
+                }
+            }
+        }
+        let noise_lines = keep
+            .into_iter()
             .map(|i| NoiseOut {
                 freq_hz: id.noise_freq_hz[i],
                 naive_decoupled: mat(&id.noise_naive_decoupled[i], None),
@@ -156,8 +171,13 @@ pub fn summary(id: &PlantId, cmp: Option<&Comparison>, written: &Path) -> String
         .filter(|(_, r)| r.is_empty())
         .map(|(l, _)| l.coherence_all)
         .fold(1.0, f64::min);
+    let coh = if reliable > 0 {
+        format!(", coherence ≥ {coh:.4}")
+    } else {
+        String::new()
+    };
     let mut s = format!(
-        "closed-loop identification, inputs {}: {} lines ({} reliable, coherence ≥ {:.4}) from {} blocks × {} periods of {} samples ({} periods dropped)\n",
+        "closed-loop identification, inputs {}: {} lines ({} reliable{}) from {} blocks × {} periods of {} samples ({} periods dropped)\n",
         match id.basis {
             InputBasis::Dac => "u1…u4",
             InputBasis::Decoupled => "u_z, u_φ, u_θ",
@@ -190,6 +210,9 @@ pub fn summary(id: &PlantId, cmp: Option<&Comparison>, written: &Path) -> String
         s += "compared with the model:\n";
         s += &errors_line("plant ζ/u", &c.plant);
         s += &errors_line("decoupled M P N", &c.decoupled);
+        if let Some(m) = &c.plant_mech {
+            s += &errors_line("P − P_ft (measured FIR)", m);
+        }
         for p in &c.poles {
             match (p.identified, p.rel_error) {
                 (Some(q), Some(r)) => {

@@ -8,11 +8,12 @@ use crate::control::config::ControllerConfig;
 use crate::control::excitation::{ExcitationPlan, Point};
 use crate::control::feedthrough::FirTaps;
 use crate::control::reference::TELEMETRY_EXCITATION_SETTLING;
+use crate::engine::EngineKind;
 use crate::ipc::messages::{
     ControllerTelemetry, FLAG_COMMAND_CLAMPED, FLAG_COMMAND_HELD, FLAG_LEVITATION_LOST,
     FLAG_TOUCHDOWN, FLAG_TRIM_FALLBACK,
 };
-use crate::model::linearize::{carrier_sampled, SampledModel};
+use crate::model::linearize::{averaged_sampled, carrier_sampled, SampledModel};
 use crate::model::params::Params;
 use crate::model::system::CoupledSystem;
 use crate::record::reader::{read_recording, Recording};
@@ -33,7 +34,7 @@ pub struct IdentifyArgs {
     #[arg(long)]
     pub config: Option<PathBuf>,
     #[arg(long, value_enum, default_value = "carrier")]
-    pub engine: crate::engine::EngineKind,
+    pub engine: EngineKind,
     /// Number of FIR taps.
     #[arg(long, default_value_t = 40, value_parser = crate::cli::u64_in(1, 10_000, "number of taps"))]
     pub taps: u64,
@@ -332,7 +333,7 @@ fn closed_loop(a: &IdentifyArgs) -> Result<()> {
     };
     let id = identify_plant(est, &opts);
     let model = match (&params, a.compare_model) {
-        (Some(p), true) => Some(ModelRef::new(p)?),
+        (Some(p), true) => Some(ModelRef::new(p, recorded_engine(first.as_ref()))?),
         (None, true) => {
             bail!("the recording has no {ATTACH_PLANT_CONFIG}: pass --config PLANT.toml to compare")
         }
@@ -406,14 +407,28 @@ pub struct ModelRef {
 }
 
 impl ModelRef {
-    pub fn new(params: &Params) -> Result<Self> {
+    /// The linearization of the engine's formulation: the averaged engine integrates the
+    /// carrier-averaged equations, the others the carrier-level ones.
+    pub fn new(params: &Params, engine: EngineKind) -> Result<Self> {
         let sys = CoupledSystem::new(params)?;
         let steps = sys.params.numerics.magnus_steps_per_carrier as usize;
-        Ok(ModelRef {
-            plant: carrier_sampled(&sys, steps, false),
-            ft: carrier_sampled(&sys, steps, true),
-            sys,
-        })
+        let (plant, ft) = match engine {
+            EngineKind::Averaged => (averaged_sampled(&sys, false), averaged_sampled(&sys, true)),
+            _ => (
+                carrier_sampled(&sys, steps, false),
+                carrier_sampled(&sys, steps, true),
+            ),
+        };
+        Ok(ModelRef { plant, ft, sys })
+    }
+}
+
+/// The engine a recording was made with (carrier-level when it does not say).
+fn recorded_engine(rec: Option<&Recording>) -> EngineKind {
+    match rec.and_then(|r| crate::record::replay::recorded_meta(r, "engine")) {
+        Some("averaged") => EngineKind::Averaged,
+        Some("sampled") => EngineKind::Sampled,
+        _ => EngineKind::Carrier,
     }
 }
 

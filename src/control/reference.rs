@@ -177,3 +177,75 @@ impl ReferenceController {
         tel
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::excitation::Excitation;
+
+    fn controller(point: Point, enabled: bool) -> ReferenceController {
+        let cfg = ControllerConfig {
+            disturbance: super::super::config::Disturbance::none(),
+            excitation: Excitation {
+                enabled,
+                point,
+                period_samples: 100,
+                f_min_hz: 100.0,
+                f_max_hz: 1000.0,
+                lines: 5,
+                start_s: 0.0,
+                ..Excitation::default()
+            },
+            ..ControllerConfig::default()
+        };
+        let trim = PlantTrim {
+            u_bar_v: 1.77,
+            zeta_trim_v: [0.0; 6],
+            ts: 200e-6,
+        };
+        let taps = FirTaps {
+            ts: 200e-6,
+            taps: vec![],
+            source: String::new(),
+        };
+        ReferenceController::new(&cfg, trim, &taps)
+    }
+
+    /// The first sample (no feedback yet): with and without the excitation, the command
+    /// differs by exactly what the injection point implies.
+    #[test]
+    fn each_injection_point_adds_the_signal_where_it_says() {
+        let zeta = [1e-3, -2e-3, 0.5e-3, 1e-3, 3e-3, -1e-3];
+        for point in [Point::Dac, Point::Decoupled, Point::Reference] {
+            let (u0, t0) = controller(point, false).step(0, &zeta);
+            let (u1, t1) = controller(point, true).step(0, &zeta);
+            let e = t1.excitation_v;
+            assert!(e.iter().any(|v| v.abs() > 1e-3), "{point:?}: {e:?}");
+            assert_eq!(t1.excitation_point, point.code());
+            assert_eq!(t1.excitation_period, 100);
+            assert_ne!(t1.flags & TELEMETRY_EXCITATION_SETTLING, 0);
+            let du: [f64; 4] = std::array::from_fn(|i| u1[i] - u0[i]);
+            let want = match point {
+                Point::Dac => e,
+                Point::Decoupled => recouple(&[e[0], e[1], e[2]]),
+                Point::Reference => {
+                    // through the loops' direct feedthrough D of the Tustin maps
+                    let d: [f64; 3] = std::array::from_fn(|i| t1.loop_out_v[i] - t0.loop_out_v[i]);
+                    assert!(d.iter().all(|v| v.abs() > 1e-6), "the loops respond: {d:?}");
+                    assert_eq!(t1.reference_v[0] - t0.reference_v[0], e[0]);
+                    assert_eq!(t1.reference_v[1] - t0.reference_v[1], e[1]);
+                    recouple(&d)
+                }
+            };
+            for i in 0..4 {
+                assert!(
+                    (du[i] - want[i]).abs() < 1e-12,
+                    "{point:?} u{}: {} vs {}",
+                    i + 1,
+                    du[i],
+                    want[i]
+                );
+            }
+        }
+    }
+}

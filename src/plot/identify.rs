@@ -67,6 +67,8 @@ fn magnitude_chart(
         .copied()
         .filter(|v| *v > 0.0 && v.is_finite());
     let (lo, hi) = style::log_range(vals);
+    // six decades below the largest value: the model's vanishing entries would squash the rest
+    let lo = lo.max(hi * 1e-6);
     style::init_fonts();
     let root = BitMapBackend::new(png, style::SIZE).into_drawing_area();
     root.fill(&WHITE)?;
@@ -154,7 +156,7 @@ fn poles_chart(png: &Path, id: &PlantId, model: &[C64]) -> Result<(), PlotError>
         .filter(slow)
         .collect();
     let (xlo, xhi) = style::range(all.iter().map(|s| s.re).chain([0.0]), 0.1);
-    let (ylo, yhi) = style::range(all.iter().map(|s| s.im).chain([0.0]), 0.1);
+    let ymax = all.iter().map(|s| s.im.abs()).fold(0.5, f64::max) * 1.15;
     style::init_fonts();
     let root = BitMapBackend::new(png, style::SIZE).into_drawing_area();
     root.fill(&WHITE)?;
@@ -169,7 +171,7 @@ fn poles_chart(png: &Path, id: &PlantId, model: &[C64]) -> Result<(), PlotError>
         .margin(16)
         .x_label_area_size(50)
         .y_label_area_size(80)
-        .build_cartesian_2d(xlo..xhi, ylo.min(-0.5)..yhi.max(0.5))?;
+        .build_cartesian_2d(xlo..xhi, -ymax..ymax)?;
     chart
         .configure_mesh()
         .x_desc("Re s (rad/s)")
@@ -197,7 +199,7 @@ fn poles_chart(png: &Path, id: &PlantId, model: &[C64]) -> Result<(), PlotError>
         .legend(move |(x, y)| Circle::new((x + 12, y), 5, ic.stroke_width(2)));
     chart
         .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
+        .position(SeriesLabelPosition::UpperRight)
         .label_font(style::tick())
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK)
