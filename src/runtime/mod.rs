@@ -8,6 +8,7 @@ pub mod in_process;
 pub mod launcher;
 pub mod plant;
 pub mod plant_core;
+pub mod plant_sim;
 pub mod plant_types;
 pub mod run_summary;
 pub mod schedule;

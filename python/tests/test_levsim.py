@@ -1,0 +1,138 @@
+"""The Python package against the levsim programs and the official MCAP reader."""
+import json
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import levsim
+
+ROOT = Path(__file__).resolve().parents[2]
+LEVSIM = os.environ.get("LEVSIM_BIN", str(ROOT / "target" / "release" / "levsim"))
+EXAMPLE = ROOT / "recordings" / "example-pulse.mcap"
+
+
+def need(module):
+    """An oracle module: skipped locally when missing, a failure under CI=true."""
+    if os.environ.get("CI") == "true":
+        return __import__(module, fromlist=["_"])
+    return pytest.importorskip(module)
+
+
+def run(*args):
+    out = subprocess.run([LEVSIM, *args], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    return out.stdout
+
+
+def test_export_matches_levsim_model_export_exactly(tmp_path):
+    f = tmp_path / "model.json"
+    run("model", "--export", str(f))
+    cli = json.loads(f.read_text())
+    m = levsim.Model()
+    assert json.loads(m.export_json()) == cli
+    e = m.export()
+    assert e["phi"].shape == (74, 74) and e["gamma"].shape == (74, 4) and e["c"].shape == (6, 74)
+    assert np.array_equal(e["phi"], np.asarray(cli["phi"]))
+    assert e["u_bar"] == cli["u_bar"]
+
+
+def test_analysis_is_levsim_model_json():
+    cli = json.loads(run("model", "--json"))
+    assert levsim.Model().analysis() == cli
+
+
+def test_sampled_plant_is_the_exported_phi_gamma_c():
+    e = levsim.Model().export()
+    p = levsim.Plant("sampled")
+    rng = np.random.default_rng(1)
+    x = np.zeros(e["phi"].shape[0])
+    for _ in range(50):
+        z = e["c"] @ x + e["zeta_trim"]
+        assert np.allclose(p.zeta(), z, rtol=1e-9, atol=1e-13)
+        du = rng.normal(0.0, 0.01, 4)
+        p.step(e["u_bar"] + du)
+        x = e["phi"] @ x + e["gamma"] @ du
+
+
+def test_reference_controller_in_process_reproduces_a_lockstep_run_bit_for_bit(tmp_path):
+    rec = tmp_path / "run.mcap"
+    run("run", "--lockstep", "--duration", "6", "--instance", f"py{os.getpid()}", "--record", str(rec), "--json")
+    r = levsim.read_recording(rec, topics=["zeta", "u", "truth"])
+    sim = levsim.Plant("sampled").run(levsim.ReferenceController(), 30000)
+    assert r["zeta"]["zeta"].shape == (30000, 6)
+    assert np.array_equal(sim["zeta"], r["zeta"]["zeta"])
+    assert np.array_equal(sim["u"], r["u"]["u"])
+    assert np.array_equal(sim["q"], r["truth"]["q"])
+
+
+def test_read_recording_matches_the_official_mcap_reader():
+    mcap_reader = need("mcap.reader")
+    ours = levsim.read_recording(EXAMPLE)
+    want = {}
+    with open(EXAMPLE, "rb") as f:
+        for schema, channel, message in mcap_reader.make_reader(f).iter_messages():
+            topic = channel.topic.lstrip("/")
+            if topic in ours:
+                want.setdefault(topic, []).append(json.loads(message.data))
+    assert set(want) <= set(ours)
+    assert {"zeta", "u", "status"} <= set(want)
+    for topic, msgs in want.items():
+        for field in msgs[0]:
+            col = np.asarray([m[field] for m in msgs], dtype=float)
+            got = ours[topic][field].astype(float)
+            assert got.shape == col.shape, (topic, field)
+            assert np.array_equal(got, col), (topic, field)
+
+
+def test_a_truncated_recording_reads_as_far_as_it_is_complete(tmp_path):
+    cut = tmp_path / "cut.mcap"
+    data = EXAMPLE.read_bytes()
+    cut.write_bytes(data[: len(data) // 2])
+    with pytest.warns(UserWarning, match="truncated"):
+        r = levsim.read_recording(cut, topics=["zeta"])
+    n = len(r["zeta"]["seq"])
+    assert 0 < n < 30000
+    assert np.array_equal(r["zeta"]["seq"], np.arange(n))
+
+
+def test_bad_configs_raise_value_errors_that_name_the_field():
+    with pytest.raises(ValueError, match="electrodes.gap_mm"):
+        levsim.Model({"electrodes": {"gap_mm": 1.0}})
+    with pytest.raises(ValueError, match="gap_m"):
+        levsim.Plant("sampled", config={"electrodes": {"gap_m": -1.0}})
+    with pytest.raises(ValueError, match="engine"):
+        levsim.Plant("quantum")
+    with pytest.raises(ValueError, match="dac_limit_v"):
+        levsim.ReferenceController("dac_limit_v = -1.0\n")
+    with pytest.raises(OSError):
+        levsim.read_recording("/nonexistent/file.mcap")
+    with pytest.raises(ValueError, match="shape"):
+        levsim.Plant().simulate(np.zeros((3, 5)))
+
+
+def test_simulate_and_a_python_controller_agree_with_stepping():
+    p1, p2 = levsim.Plant("sampled"), levsim.Plant("sampled")
+    u = np.full((200, 4), 1.77) + 1e-3 * np.sin(np.arange(800)).reshape(200, 4)
+    sim = p1.simulate(u)
+    by_hand = [p2.zeta()]
+    for row in u:
+        by_hand.append(p2.step(row))
+    assert np.array_equal(sim["zeta"], np.asarray(by_hand[:-1]))
+    p3 = levsim.Plant("sampled")
+    out = p3.run(lambda seq, z: u[seq], 200)
+    assert np.array_equal(out["zeta"], sim["zeta"])
+
+
+def test_to_control_gives_state_space_models():
+    need("control")
+    ss = levsim.Model().to_control()
+    assert ss["plant"].nstates == 74 and ss["plant"].dt == 2e-4
+    # the unstable poles of the discrete plant are the model's
+    poles = np.log(np.asarray(ss["plant"].poles(), dtype=complex)) / 2e-4
+    unstable = sorted(p.real for p in poles if p.real > 0)
+    assert np.allclose(unstable, sorted(levsim.Model().analysis()["unstable_rad_s"]), rtol=1e-6)
