@@ -136,3 +136,19 @@ def test_to_control_gives_state_space_models():
     poles = np.log(np.asarray(ss["plant"].poles(), dtype=complex)) / 2e-4
     unstable = sorted(p.real for p in poles if p.real > 0)
     assert np.allclose(unstable, sorted(levsim.Model().analysis()["unstable_rad_s"]), rtol=1e-6)
+
+
+def test_the_lqg_example_designs_a_stabilizing_tilt_controller(tmp_path):
+    need("control")
+    import sys
+
+    script = ROOT / "python" / "examples" / "lqg.py"
+    out = subprocess.run(
+        [sys.executable, str(script), "--engine", "sampled", "--seconds", "0.3", "--plot", str(tmp_path / "lqg.png")],
+        capture_output=True, text=True, cwd=tmp_path,
+    )
+    assert out.returncode == 0, out.stdout + out.stderr
+    radius = {l.split(",")[1].split(":")[0].strip(): float(l.rsplit(":", 1)[1]) for l in out.stdout.splitlines() if l.startswith("closed-loop spectral radius")}
+    assert radius["LQG tilt"] < 1.0 and abs(radius["reference"] - 0.9999756) < 1e-7, radius
+    # its Python reference controller is the Rust one
+    assert float(out.stdout.split("max |Δφ|")[1].split()[0]) < 1e-15
