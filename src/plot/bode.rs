@@ -98,13 +98,7 @@ where
     let Some(legend) = legend else {
         return Ok(());
     };
-    chart
-        .configure_series_labels()
-        .position(legend)
-        .label_font(style::tick())
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()?;
+    style::legend(&mut chart, legend)?;
     Ok(())
 }
 

@@ -136,13 +136,7 @@ pub fn eigen_splane(eig: &[Eigen], png: &Path) -> Result<(), PlotError> {
         .draw_series(Vec::<Cross<(f64, f64), i32>>::new())?
         .label("unstable (Re λ > 0)")
         .legend(move |(x, y)| Cross::new((x + 8, y), 6, unstable.stroke_width(3)));
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::LowerLeft)
-        .label_font(style::tick())
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()?;
+    style::legend(&mut chart, SeriesLabelPosition::LowerLeft)?;
     root.present()?;
     Ok(())
 }

@@ -122,13 +122,7 @@ fn magnitude_chart(
             .label(format!("{name} identified ± 2σ"))
             .legend(move |(x, y)| Circle::new((x + 12, y), 4, col.filled()));
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::LowerLeft)
-        .label_font(style::tick())
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()?;
+    style::legend(&mut chart, SeriesLabelPosition::LowerLeft)?;
     root.present()?;
     Ok(())
 }
@@ -197,13 +191,7 @@ fn poles_chart(png: &Path, id: &PlantId, model: &[C64]) -> Result<(), PlotError>
         )?
         .label("identified")
         .legend(move |(x, y)| Circle::new((x + 12, y), 5, ic.stroke_width(2)));
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .label_font(style::tick())
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()?;
+    style::legend(&mut chart, SeriesLabelPosition::UpperRight)?;
     root.present()?;
     Ok(())
 }

@@ -59,6 +59,23 @@ pub const COLOURS: [RGBColor; 7] = [
     RGBColor(0, 0, 0),       // black
 ];
 
+/// The legend of every levsim chart: tick-sized labels on a translucent white box with a
+/// black border, at `position`.
+pub fn legend<'a, 'b: 'a, CT: plotters::coord::CoordTranslate>(
+    chart: &mut plotters::chart::ChartContext<'a, plotters::prelude::BitMapBackend<'b>, CT>,
+    position: plotters::chart::SeriesLabelPosition,
+) -> Result<(), super::PlotError> {
+    use plotters::prelude::*;
+    chart
+        .configure_series_labels()
+        .position(position)
+        .label_font(tick())
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()?;
+    Ok(())
+}
+
 /// Colour of series `i` (wraps).
 pub fn colour(i: usize) -> RGBColor {
     COLOURS[i % COLOURS.len()]
