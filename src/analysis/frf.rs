@@ -96,8 +96,8 @@ pub enum FrfError {
     MixedPeriods(usize, usize),
     #[error("block {block} has no complete measured period ({dropped} dropped)")]
     NoPeriod { block: u32, dropped: usize },
-    #[error("the excitation does not reach every input: U·Rᴴ is singular at all lines (excite all {0} channels of the injection point)")]
-    Rank(usize),
+    #[error("U·Rᴴ is singular at every line: {blocks} experiment block(s) cannot separate {inputs} inputs (a truncated recording, or not every channel of the injection point excited)")]
+    Rank { inputs: usize, blocks: usize },
 }
 
 /// The spectra of one measured period: rows = bins 0..=kmax, columns = 6 ζ, inputs, 4 r.
@@ -377,7 +377,10 @@ pub fn estimate(ticks: &[IdTick], layout: &FrfLayout, ts: f64) -> Result<FrfEsti
         });
     }
     if lines.is_empty() && singular > 0 {
-        return Err(FrfError::Rank(layout.inputs));
+        return Err(FrfError::Rank {
+            inputs: layout.inputs,
+            blocks: blocks.len(),
+        });
     }
     Ok(FrfEstimate {
         ts,
