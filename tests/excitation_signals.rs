@@ -36,13 +36,7 @@ fn worst_line_error(ex: Excitation) -> (usize, f64) {
         ticks.push(IdTick {
             seq: k,
             zeta_v: out.zeta,
-            // N⁺u
-            input_v: [
-                0.25 * (u[0] + u[1] + u[2] + u[3]),
-                0.5 * (u[0] - u[2]),
-                0.5 * (u[3] - u[1]),
-                0.0,
-            ],
+            input_v: InputBasis::Decoupled.input_of(&u),
             r_v: tel.excitation_v,
             block: tel.excitation_block,
             period: tel.excitation_period,

@@ -35,10 +35,24 @@ impl InputBasis {
     }
 
     /// Right factor taking this basis to the decoupled inputs: N (4×3) or I (3×3).
-    fn to_decoupled(self) -> DMatrix<C64> {
+    pub fn to_decoupled(self) -> DMatrix<C64> {
         match self {
             InputBasis::Dac => n_matrix().map(|v| C64::new(v, 0.0)),
             InputBasis::Decoupled => DMatrix::identity(3, 3),
+        }
+    }
+
+    /// The plant input in this basis: u1…u4, or N⁺u = [(u1+u2+u3+u4)/4, (u1−u3)/2,
+    /// (u4−u2)/2, 0] (N has orthogonal columns, so N⁺ = (NᵀN)⁻¹Nᵀ is this).
+    pub fn input_of(self, u: &[f64; 4]) -> [f64; 4] {
+        match self {
+            InputBasis::Dac => *u,
+            InputBasis::Decoupled => [
+                0.25 * (u[0] + u[1] + u[2] + u[3]),
+                0.5 * (u[0] - u[2]),
+                0.5 * (u[3] - u[1]),
+                0.0,
+            ],
         }
     }
 

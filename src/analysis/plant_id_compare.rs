@@ -115,10 +115,7 @@ pub fn compare(
 ) -> Comparison {
     let b = id.basis;
     let m = m_matrix().map(|v| C64::new(v, 0.0));
-    let to_dec = match b {
-        InputBasis::Dac => crate::control::decoupling::n_matrix().map(|v| C64::new(v, 0.0)),
-        InputBasis::Decoupled => DMatrix::identity(3, 3),
-    };
+    let to_dec = b.to_decoupled();
     let p = |w: f64| model_plant(plant, b, w);
     let dec = |w: f64| &m * model_plant(plant, b, w) * &to_dec;
     let mech = |w: f64| model_plant(plant, b, w) - model_plant(ft, b, w);

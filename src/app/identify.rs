@@ -222,7 +222,7 @@ pub fn ticks_from_recording(
     };
     let basis = basis_of(point);
     for t in &mut ticks {
-        t.input_v = to_basis(basis, &t.input_v);
+        t.input_v = basis.input_of(&t.input_v);
     }
     Ok((ticks, point, acc))
 }
@@ -231,19 +231,6 @@ fn basis_of(point: Point) -> InputBasis {
     match point {
         Point::Dac => InputBasis::Dac,
         _ => InputBasis::Decoupled,
-    }
-}
-
-/// u1…u4, or N⁺u = [(u1+u2+u3+u4)/4, (u1−u3)/2, (u4−u2)/2, 0].
-fn to_basis(basis: InputBasis, u: &[f64; 4]) -> [f64; 4] {
-    match basis {
-        InputBasis::Dac => *u,
-        InputBasis::Decoupled => [
-            0.25 * (u[0] + u[1] + u[2] + u[3]),
-            0.5 * (u[0] - u[2]),
-            0.5 * (u[3] - u[1]),
-            0.0,
-        ],
     }
 }
 

@@ -12,7 +12,7 @@ use super::style::{self, colour};
 use super::PlotError;
 use crate::analysis::plant_id::{Frf, PlantId};
 use crate::analysis::plant_id_compare::model_plant;
-use crate::control::decoupling::{m_matrix, n_matrix};
+use crate::control::decoupling::m_matrix;
 use crate::model::linearize::SampledModel;
 
 type C64 = Complex<f64>;
@@ -208,10 +208,7 @@ pub fn figures(
     })?;
     let b = id.basis;
     let m = m_matrix().map(|v| C64::new(v, 0.0));
-    let to_dec = match b {
-        crate::analysis::plant_id::InputBasis::Dac => n_matrix().map(|v| C64::new(v, 0.0)),
-        crate::analysis::plant_id::InputBasis::Decoupled => DMatrix::identity(3, 3),
-    };
+    let to_dec = b.to_decoupled();
     let input = match b {
         crate::analysis::plant_id::InputBasis::Dac => "u1",
         crate::analysis::plant_id::InputBasis::Decoupled => "u_z",
