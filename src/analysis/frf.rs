@@ -278,27 +278,6 @@ pub fn estimate(ticks: &[IdTick], layout: &FrfLayout, ts: f64) -> Result<FrfEsti
     let excited = |b: usize, k: usize| r_mag(b, k) > 1e-9 * r_peak;
     let is_line = |k: usize| (0..blocks.len()).any(|b| excited(b, k));
     let f0 = 1.0 / (n as f64 * ts);
-    let mean_cols = |b: usize, k: usize| {
-        let mut acc: Option<(Vec<C64>, Vec<C64>, Vec<C64>)> = None;
-        for s in &spec[b] {
-            let (y, u, r) = at(s, k, layout.inputs, &r_idx);
-            acc = Some(match acc {
-                None => (y, u, r),
-                Some((a, bb, c)) => (
-                    a.iter().zip(&y).map(|(p, q)| p + q).collect(),
-                    bb.iter().zip(&u).map(|(p, q)| p + q).collect(),
-                    c.iter().zip(&r).map(|(p, q)| p + q).collect(),
-                ),
-            });
-        }
-        let (y, u, r) = acc.unwrap_or_default();
-        let s = 1.0 / np as f64;
-        (
-            y.iter().map(|v| v * s).collect::<Vec<_>>(),
-            u.iter().map(|v| v * s).collect::<Vec<_>>(),
-            r.iter().map(|v| v * s).collect::<Vec<_>>(),
-        )
-    };
     let mut lines = vec![];
     let mut noise_lines = vec![];
     let mut singular = 0;
@@ -313,10 +292,27 @@ pub fn estimate(ticks: &[IdTick], layout: &FrfLayout, ts: f64) -> Result<FrfEsti
             }
             continue;
         }
-        let means: Vec<_> = bl.iter().map(|&b| mean_cols(b, k)).collect();
-        let y = stack(&means.iter().map(|m| m.0.clone()).collect::<Vec<_>>());
-        let u = stack(&means.iter().map(|m| m.1.clone()).collect::<Vec<_>>());
-        let r = stack(&means.iter().map(|m| m.2.clone()).collect::<Vec<_>>());
+        // Y, U, R of each measured period (one column per block exciting line k)
+        let periods: Vec<[DMatrix<C64>; 3]> = (0..np)
+            .map(|p_i| {
+                let cols: Vec<_> = bl
+                    .iter()
+                    .map(|&b| at(&spec[b][p_i], k, layout.inputs, &r_idx))
+                    .collect();
+                [
+                    stack(&cols.iter().map(|c| c.0.clone()).collect::<Vec<_>>()),
+                    stack(&cols.iter().map(|c| c.1.clone()).collect::<Vec<_>>()),
+                    stack(&cols.iter().map(|c| c.2.clone()).collect::<Vec<_>>()),
+                ]
+            })
+            .collect();
+        let mean = |j: usize| {
+            let sum = periods[1..]
+                .iter()
+                .fold(periods[0][j].clone(), |acc, p| acc + &p[j]);
+            sum * C64::new(1.0 / np as f64, 0.0)
+        };
+        let (y, u, r) = (mean(0), mean(1), mean(2));
         let Some(p) = indirect(&y, &u, &r) else {
             singular += 1;
             continue;
@@ -327,19 +323,12 @@ pub fn estimate(ticks: &[IdTick], layout: &FrfLayout, ts: f64) -> Result<FrfEsti
             DMatrix::<C64>::zeros(layout.inputs, layout.inputs),
         );
         let mut total = [0.0; 6];
-        for p_i in 0..np {
-            let cols: Vec<_> = bl
-                .iter()
-                .map(|&b| at(&spec[b][p_i], k, layout.inputs, &r_idx))
-                .collect();
-            let yp = stack(&cols.iter().map(|c| c.0.clone()).collect::<Vec<_>>());
-            let up = stack(&cols.iter().map(|c| c.1.clone()).collect::<Vec<_>>());
-            let rp = stack(&cols.iter().map(|c| c.2.clone()).collect::<Vec<_>>());
-            if let Some(e) = indirect(&yp, &up, &rp) {
+        for [yp, up, rp] in &periods {
+            if let Some(e) = indirect(yp, up, rp) {
                 per_period.push(e);
             }
-            syu += &yp * up.adjoint();
-            suu += &up * up.adjoint();
+            syu += yp * up.adjoint();
+            suu += up * up.adjoint();
             for (i, t) in total.iter_mut().enumerate() {
                 *t += yp.row(i).iter().map(|v| v.norm_sqr()).sum::<f64>() / np as f64;
             }

@@ -5,7 +5,7 @@ use crate::analysis::frf::{estimate, FrfLayout, IdTick};
 use crate::analysis::plant_id::{identify as identify_plant, IdOptions, InputBasis};
 use crate::analysis::plant_id_compare::{compare, Comparison};
 use crate::control::config::ControllerConfig;
-use crate::control::excitation::{ExcitationPlan, Point};
+use crate::control::excitation::{ExcitationPlan, ExcitationSample, Point};
 use crate::control::feedthrough::FirTaps;
 use crate::control::reference::TELEMETRY_EXCITATION_SETTLING;
 use crate::engine::EngineKind;
@@ -131,31 +131,27 @@ pub struct SampleAccounting {
     pub untrusted: usize,
 }
 
-/// The excitation of one sample: from the controller's telemetry, or from a plan.
+/// The excitation of one sample and its injection point: from a plan, or from the
+/// controller's telemetry.
 fn excitation_of(
     seq: u64,
     tel: Option<&ControllerTelemetry>,
     plan: Option<&(ExcitationPlan, Point)>,
-) -> ([f64; 4], u32, u32, bool, u32) {
+) -> (ExcitationSample, Option<Point>) {
     if let Some((p, point)) = plan {
-        let e = p.at(seq);
-        return (
-            e.value_v,
-            e.block,
-            e.period_samples,
-            e.settling,
-            point.code(),
-        );
+        return (p.at(seq), Some(*point));
     }
     match tel {
         Some(t) => (
-            t.excitation_v,
-            t.excitation_block,
-            t.excitation_period,
-            t.flags & TELEMETRY_EXCITATION_SETTLING != 0,
-            t.excitation_point,
+            ExcitationSample {
+                value_v: t.excitation_v,
+                block: t.excitation_block,
+                period_samples: t.excitation_period,
+                settling: t.flags & TELEMETRY_EXCITATION_SETTLING != 0,
+            },
+            Point::from_code(t.excitation_point),
         ),
-        None => ([0.0; 4], 0, 0, false, 0),
+        None => (ExcitationSample::default(), None),
     }
 }
 
@@ -178,10 +174,8 @@ pub fn ticks_from_recording(
     let mut applied: Option<[f64; 4]> = None;
     for (i, s) in zeta.iter().enumerate() {
         let t = tel.get(&s.seq).copied();
-        let (r_v, block, period, settling, code) = excitation_of(s.seq, t, plan);
-        if code != 0 {
-            point = point.or(Point::from_code(code));
-        }
+        let (ex, at) = excitation_of(s.seq, t, plan);
+        point = point.or(at);
         // the flags of the next sample tell what the plant did with this tick's command
         let next = zeta
             .get(i + 1)
@@ -209,10 +203,10 @@ pub fn ticks_from_recording(
             seq: s.seq,
             zeta_v: s.zeta,
             input_v: u.unwrap_or([0.0; 4]),
-            r_v,
-            block: block + block_offset,
-            period,
-            settling,
+            r_v: ex.value_v,
+            block: ex.block + block_offset,
+            period: ex.period_samples,
+            settling: ex.settling,
             valid,
         });
     }
