@@ -76,6 +76,18 @@ struct RunArgs {
     /// An argument passed to levsim-recorder (repeatable), e.g. `--recorder-arg=--viz-rate-hz=250`.
     #[arg(long, allow_hyphen_values = true)]
     recorder_arg: Vec<String>,
+    /// Message encoding of the recording (and the live view).
+    #[arg(long, value_enum, default_value_t = levsim::record::Encoding::Protobuf)]
+    encoding: levsim::record::Encoding,
+    /// Serve a Foxglove WebSocket live view on ADDR while the run goes on (default
+    /// 127.0.0.1:8765; docs/live-view.md).
+    #[arg(long, value_name = "ADDR", num_args = 0..=1,
+          default_missing_value = levsim::view::live::DEFAULT_ADDR)]
+    live: Option<std::net::SocketAddr>,
+    /// Rate of the 5 kHz topics in the live view (Hz of simulated time).
+    #[arg(long, value_name = "HZ", default_value_t = levsim::view::live::DEFAULT_RATE_HZ,
+          value_parser = levsim::cli::f64_in(0.0, true, 5000.0, "live rate in Hz"))]
+    live_rate_hz: f64,
     /// Extra arguments passed to levsim-plant (after --).
     #[arg(last = true)]
     plant_args: Vec<String>,
@@ -249,6 +261,9 @@ fn run(a: &RunArgs) -> Result<()> {
         // SAFETY: isatty on a standard descriptor.
         live: !a.json && unsafe { libc::isatty(2) } == 1,
         recorder_args: a.recorder_arg.clone(),
+        encoding: a.encoding,
+        live_view: a.live,
+        live_rate_hz: a.live_rate_hz,
         allow_loss: a.allow_loss,
         skip_machine_check: a.no_machine_check,
     };

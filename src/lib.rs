@@ -17,3 +17,4 @@ pub mod plot;
 pub mod record;
 pub mod rng;
 pub mod runtime;
+pub mod view;

@@ -15,6 +15,7 @@ const LAYERS: &[&[&str]] = &[
     &["faults"],
     &["ipc"],
     &["record"],
+    &["view"],
     &["runtime"],
     &["bridge"],
     &["plot"],

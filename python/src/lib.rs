@@ -9,6 +9,7 @@ use levsim::control::reference::ReferenceController as RustController;
 use levsim::engine::{EngineKind, Initial};
 use levsim::model::params::Params;
 use levsim::model::system::CoupledSystem;
+use levsim::record::columns::{Column, Columnar};
 use levsim::runtime::in_process::controller_setup;
 use levsim::runtime::plant_sim::PlantSim;
 use pyo3::exceptions::{PyOSError, PyRuntimeError, PyValueError};
@@ -382,54 +383,17 @@ fn read_recording<'py>(
 }
 
 /// Column-wise: each field of the messages as (little-endian bytes, dtype, shape).
-fn columns<'py, T: serde::Serialize>(py: Python<'py>, msgs: &[T]) -> PyResult<Bound<'py, PyDict>> {
+fn columns<'py, T: Columnar>(py: Python<'py>, msgs: &[T]) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
-    let rows: Vec<serde_json::Map<String, serde_json::Value>> = msgs
-        .iter()
-        .filter_map(|m| match serde_json::to_value(m) {
-            Ok(serde_json::Value::Object(o)) => Some(o),
-            _ => None,
-        })
-        .collect();
-    let Some(first) = rows.first() else {
-        return Ok(d);
-    };
-    for (key, v0) in first {
-        let n = rows.len();
-        match v0 {
-            serde_json::Value::Array(a) => {
-                let w = a.len();
-                let mut col = Vec::with_capacity(n * w);
-                for r in &rows {
-                    let arr = r.get(key).and_then(|v| v.as_array());
-                    for i in 0..w {
-                        col.push(
-                            arr.and_then(|a| a.get(i))
-                                .and_then(|x| x.as_f64())
-                                .unwrap_or(f64::NAN),
-                        );
-                    }
-                }
-                d.set_item(key, (f64_bytes(py, &col), "<f8", (n, w)))?;
+    let n = msgs.len();
+    for (key, col) in T::columns(msgs) {
+        match col {
+            Column::F64s { width, values } => {
+                d.set_item(key, (f64_bytes(py, &values), "<f8", (n, width)))?;
             }
-            serde_json::Value::Number(num) if num.is_u64() => {
-                let col: Vec<u8> = rows
-                    .iter()
-                    .flat_map(|r| {
-                        r.get(key)
-                            .and_then(|v| v.as_u64())
-                            .unwrap_or(0)
-                            .to_le_bytes()
-                    })
-                    .collect();
-                d.set_item(key, (PyBytes::new(py, &col), "<u8", (n,)))?;
-            }
-            _ => {
-                let col: Vec<f64> = rows
-                    .iter()
-                    .map(|r| r.get(key).and_then(|v| v.as_f64()).unwrap_or(f64::NAN))
-                    .collect();
-                d.set_item(key, (f64_bytes(py, &col), "<f8", (n,)))?;
+            Column::U64(values) => {
+                let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+                d.set_item(key, (PyBytes::new(py, &bytes), "<u8", (n,)))?;
             }
         }
     }

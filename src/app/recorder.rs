@@ -1,4 +1,5 @@
-//! levsim-recorder: subscribes to every topic of an instance and writes an MCAP recording.
+//! levsim-recorder: subscribes to every topic of an instance and writes an MCAP recording,
+//! and serves the live view (`--live`).
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -6,10 +7,12 @@ use std::process::ExitCode;
 use crate::ipc::services::DEFAULT_INSTANCE;
 use crate::record::recorder::{self, RecorderConfig};
 use crate::record::writer::AttachmentData;
-use crate::record::{ATTACH_CONTROLLER_CONFIG, ATTACH_PLANT_CONFIG};
+use crate::record::{Encoding, ATTACH_CONTROLLER_CONFIG, ATTACH_PLANT_CONFIG};
+use crate::view::live::{self, LiveOptions, LiveServer};
 use clap::Parser;
 
-/// Record the topics of a levsim instance (zeta, u, truth, controller, status, events) to MCAP.
+/// Record the topics of a levsim instance (zeta, u, truth, controller, status, events) to MCAP,
+/// and/or serve them live to Foxglove (`--live`).
 ///
 /// Stops on Ctrl-C/SIGTERM, or when the plant publishes its end-of-run sample; either way the
 /// file is finished and valid. Message times are the run's simulated time.
@@ -19,9 +22,30 @@ struct Args {
     /// Instance to record (services levsim/<instance>/<topic>).
     #[arg(long, default_value = DEFAULT_INSTANCE)]
     instance: String,
-    /// MCAP file to write.
-    #[arg(long, short)]
-    output: PathBuf,
+    /// MCAP file to write (optional with --live).
+    #[arg(long, short, required_unless_present = "live")]
+    output: Option<PathBuf>,
+    /// Message encoding of the file and the live view.
+    #[arg(long, value_enum, default_value_t = Encoding::Protobuf)]
+    encoding: Encoding,
+    /// zstd level of the file's chunks (1-19).
+    #[arg(long, default_value_t = crate::record::writer::DEFAULT_ZSTD_LEVEL,
+          value_parser = clap::value_parser!(u32).range(1..=19))]
+    zstd_level: u32,
+    /// Serve a Foxglove WebSocket live view on ADDR (default 127.0.0.1:8765).
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = live::DEFAULT_ADDR)]
+    live: Option<std::net::SocketAddr>,
+    /// Rate of the 5 kHz topics in the live view (Hz of simulated time).
+    #[arg(long, value_name = "HZ", default_value_t = live::DEFAULT_RATE_HZ,
+          value_parser = crate::cli::f64_in(0.0, true, 5000.0, "live rate in Hz"))]
+    live_rate_hz: f64,
+    /// Frames queued per live client before its oldest is dropped.
+    #[arg(long, value_name = "FRAMES", default_value_t = live::DEFAULT_CLIENT_BACKLOG)]
+    live_backlog: usize,
+    /// Wait for this many live clients before subscribing (a plant that waits for its
+    /// subscribers then starts once they are connected).
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    live_wait_clients: usize,
     /// Overwrite the output file if it exists.
     #[arg(long)]
     force: bool,
@@ -66,13 +90,15 @@ fn attachment(name: &str, path: &PathBuf) -> Result<AttachmentData, String> {
 }
 
 fn config(args: &Args) -> Result<RecorderConfig, String> {
-    if args.output.exists() && !args.force {
+    if let Some(out) = args.output.as_ref().filter(|o| o.exists() && !args.force) {
         return Err(format!(
             "{} exists (use --force to overwrite)",
-            args.output.display()
+            out.display()
         ));
     }
     let mut cfg = RecorderConfig::new(&args.instance, args.output.clone());
+    cfg.writer.encoding = args.encoding;
+    cfg.writer.zstd_level = args.zstd_level;
     cfg.writer.viz_rate_hz = args.viz_rate_hz;
     cfg.writer.exclude = args.exclude.clone();
     cfg.writer.flush_interval = std::time::Duration::from_millis(args.flush_ms);
@@ -110,18 +136,57 @@ pub fn main(argv: Vec<String>) -> ExitCode {
             return ExitCode::FAILURE;
         }
     };
+    let mut view = match args.live {
+        Some(addr) => {
+            let opts = LiveOptions {
+                addr,
+                rate_hz: args.live_rate_hz,
+                encoding: args.encoding,
+                client_backlog: args.live_backlog,
+                wait_clients: args.live_wait_clients,
+            };
+            match LiveServer::start(&opts, &stop) {
+                Ok(v) => {
+                    eprintln!(
+                        "levsim-recorder: live view on ws://{} (Foxglove: Open connection, Foxglove WebSocket)",
+                        v.local_addr()
+                    );
+                    Some(v)
+                }
+                Err(e) => {
+                    eprintln!("levsim-recorder: error: {e}");
+                    return ExitCode::FAILURE;
+                }
+            }
+        }
+        None => None,
+    };
+    let shown = cfg
+        .output
+        .as_ref()
+        .map_or_else(|| "no file".to_string(), |p| p.display().to_string());
     eprintln!(
-        "levsim-recorder: recording instance {} to {}",
-        cfg.instance,
-        cfg.output.display()
+        "levsim-recorder: recording instance {} to {shown}",
+        cfg.instance
     );
-    match recorder::run(&cfg, &stop) {
+    let result = recorder::run(
+        &cfg,
+        &stop,
+        view.as_mut().map(|v| v as &mut dyn recorder::Tap),
+    );
+    if let Some(v) = view {
+        let s = v.finish(std::time::Duration::from_secs(1));
+        println!(
+            "levsim-recorder: live view: {} frames sent, {} dropped (queue full), at most {} clients",
+            s.sent, s.dropped, s.max_clients
+        );
+    }
+    match result {
         Ok(report) => {
             println!(
-                "levsim-recorder: stopped ({:?}) after {:.1} s wall; {}",
+                "levsim-recorder: stopped ({:?}) after {:.1} s wall; {shown}",
                 report.stop_reason,
                 report.wall.as_secs_f64(),
-                cfg.output.display()
             );
             for (topic, c) in &report.summary.topics {
                 println!(

@@ -4,7 +4,8 @@
 //! File layout (see also the README, "Recordings"):
 //! - one channel per topic: `/zeta`, `/u`, `/truth`, `/controller`, `/status`, `/events`, and
 //!   optionally the decimated `/viz/zeta`, `/viz/truth`;
-//! - message encoding `json`, schema encoding `jsonschema` (schemas in [`schema`]);
+//! - message encoding `protobuf` with `FileDescriptorSet` schemas ([`proto`]), or `json` with
+//!   `jsonschema` schemas ([`schema`]), as [`Encoding`] says;
 //! - **time convention:** `log_time` = `publish_time` = the sample's simulated time `t_ns`
 //!   since the run started (ns), *not* wall-clock time. `/u` has no `t_ns`; it gets the `t_ns`
 //!   of the ζ sample it answers (same `seq`), or the latest ζ time if that is unknown;
@@ -14,6 +15,7 @@
 //!   `--meta`), metadata `levsim.end` at a clean end (counts, gaps, timing counts);
 //! - attachments with the plant and controller configuration given to the recorder.
 mod chunk;
+pub mod columns;
 pub mod decimator;
 pub mod info;
 pub mod jitter;
@@ -22,12 +24,85 @@ pub mod recorder;
 pub mod replay;
 mod scan;
 pub use scan::Damage;
+pub mod proto;
 pub mod schema;
 pub mod timeline;
 mod topics;
 pub mod writer;
 mod writer_meta;
 mod writer_types;
+
+/// How the messages of a recording are encoded (MCAP message and schema encodings).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum Encoding {
+    /// `json` messages with `jsonschema` schemas: readable as text, about twice the size.
+    Json,
+    /// `protobuf` messages with `FileDescriptorSet` schemas ([`proto`]): the default, chosen by
+    /// measurement (docs/recording.md).
+    #[default]
+    Protobuf,
+}
+
+impl Encoding {
+    /// The MCAP channel's `message_encoding`.
+    pub fn message_encoding(self) -> &'static str {
+        match self {
+            Encoding::Json => "json",
+            Encoding::Protobuf => "protobuf",
+        }
+    }
+
+    /// The MCAP schema's `encoding`.
+    pub fn schema_encoding(self) -> &'static str {
+        match self {
+            Encoding::Json => "jsonschema",
+            Encoding::Protobuf => "protobuf",
+        }
+    }
+
+    /// The schema record's data for a payload.
+    pub fn schema_data(self, s: &schema::PayloadSchema) -> Vec<u8> {
+        match self {
+            Encoding::Json => s.to_json_bytes(),
+            Encoding::Protobuf => proto::descriptor_set(s),
+        }
+    }
+
+    /// The encoding of a channel whose `message_encoding` is `name`.
+    pub fn from_message_encoding(name: &str) -> Option<Encoding> {
+        match name {
+            "json" => Some(Encoding::Json),
+            "protobuf" => Some(Encoding::Protobuf),
+            _ => None,
+        }
+    }
+
+    /// Appends `payload` in this encoding to `buf`.
+    pub fn encode<P: serde::Serialize + proto::ProtoPayload>(
+        self,
+        payload: &P,
+        buf: &mut Vec<u8>,
+    ) -> Result<(), String> {
+        match self {
+            Encoding::Json => serde_json::to_writer(&mut *buf, payload).map_err(|e| e.to_string()),
+            Encoding::Protobuf => {
+                payload.encode_proto(buf);
+                Ok(())
+            }
+        }
+    }
+
+    /// Decodes one message of this encoding.
+    pub fn decode<P: serde::de::DeserializeOwned + proto::ProtoPayload>(
+        self,
+        data: &[u8],
+    ) -> Result<P, String> {
+        match self {
+            Encoding::Json => serde_json::from_slice(data).map_err(|e| e.to_string()),
+            Encoding::Protobuf => P::decode_proto(data),
+        }
+    }
+}
 
 /// Recorded topic names (MCAP channel topics).
 pub const CH_ZETA: &str = "/zeta";
@@ -71,7 +146,7 @@ pub enum RecordError {
     Mcap { path: String, cause: String },
     #[error("{path}: not an MCAP file or unreadable start: {cause}")]
     NotMcap { path: String, cause: String },
-    #[error("{path}: bad JSON on {topic} (message {index}): {cause}")]
+    #[error("{path}: bad message on {topic} (message {index}): {cause}")]
     Json {
         path: String,
         topic: String,

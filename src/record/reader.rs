@@ -4,6 +4,8 @@ use std::path::Path;
 
 use serde::de::DeserializeOwned;
 
+use super::proto::ProtoPayload;
+
 use super::scan::{scan, Item};
 use super::writer::AttachmentData;
 use super::{
@@ -82,43 +84,61 @@ impl Recording {
     }
 }
 
-fn decode<T: DeserializeOwned>(
-    path: &Path,
-    topic: &str,
+/// Where a message is: the file, its topic and encoding, its index on the topic.
+struct At<'a> {
+    path: &'a Path,
+    topic: &'a str,
+    encoding: &'a str,
     index: u64,
+}
+
+fn decode<T: DeserializeOwned + ProtoPayload>(
+    at: &At<'_>,
     data: &[u8],
     out: &mut Vec<T>,
 ) -> Result<(), RecordError> {
-    let v = serde_json::from_slice(data).map_err(|e| RecordError::Json {
-        path: path.display().to_string(),
-        topic: topic.into(),
-        index,
-        cause: e.to_string(),
-    })?;
-    out.push(v);
+    let bad = |cause: String| RecordError::Json {
+        path: at.path.display().to_string(),
+        topic: at.topic.into(),
+        index: at.index,
+        cause,
+    };
+    let encoding = super::Encoding::from_message_encoding(at.encoding)
+        .ok_or_else(|| bad(format!("unknown message encoding {:?}", at.encoding)))?;
+    out.push(encoding.decode(data).map_err(bad)?);
     Ok(())
 }
 
 /// Reads a recording made by `levsim-recorder`. A truncated file is not an error: the result
 /// has `truncated = true` and every message of the complete chunks. A file that is not MCAP,
-/// or a message whose JSON does not match its payload, is an error.
+/// or a message that does not decode as its payload, is an error.
 pub fn read_recording(path: &Path) -> Result<Recording, RecordError> {
     let mut rec = Recording::default();
     let end = scan(path, |item| {
         match item {
-            Item::Message { topic, data, .. } => {
+            Item::Message {
+                topic,
+                encoding,
+                data,
+                ..
+            } => {
                 let count = rec.message_counts.entry(topic.to_string()).or_insert(0);
-                let i = *count;
+                let at = At {
+                    path,
+                    topic,
+                    encoding,
+                    index: *count,
+                };
                 *count += 1;
                 match topic {
-                    CH_ZETA => decode(path, topic, i, data, &mut rec.zeta)?,
-                    CH_U => decode(path, topic, i, data, &mut rec.u)?,
-                    CH_TRUTH => decode(path, topic, i, data, &mut rec.truth)?,
-                    CH_CONTROLLER => decode(path, topic, i, data, &mut rec.controller)?,
-                    CH_STATUS => decode(path, topic, i, data, &mut rec.status)?,
-                    CH_EVENTS => decode(path, topic, i, data, &mut rec.events)?,
-                    CH_VIZ_TRUTH => decode(path, topic, i, data, &mut rec.viz_truth)?,
-                    CH_VIZ_CONTROLLER => decode(path, topic, i, data, &mut rec.viz_controller)?,
+                    CH_ZETA => decode(&at, data, &mut rec.zeta)?,
+                    CH_U => decode(&at, data, &mut rec.u)?,
+                    CH_TRUTH => decode(&at, data, &mut rec.truth)?,
+                    CH_CONTROLLER => decode(&at, data, &mut rec.controller)?,
+                    CH_STATUS => decode(&at, data, &mut rec.status)?,
+                    CH_EVENTS => decode(&at, data, &mut rec.events)?,
+                    CH_VIZ_TRUTH => decode(&at, data, &mut rec.viz_truth)?,
+                    CH_VIZ_CONTROLLER => decode(&at, data, &mut rec.viz_controller)?,
                     _ => {}
                 }
             }

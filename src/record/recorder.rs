@@ -6,6 +6,9 @@
 //! topic each time; the 1024-sample buffers (~200 ms) leave ample margin. It stops when `stop`
 //! is set (Ctrl-C/SIGTERM in the binary) or, after a ζ with `FLAG_END_OF_RUN`, once no data
 //! has arrived for [`RecorderConfig::end_grace`]; either way the file is finished properly.
+//!
+//! Besides the file, every drained message can go to a [`Tap`] (the live view, `view::live`);
+//! with a tap, the file is optional.
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -15,7 +18,10 @@ use iceoryx2::prelude::*;
 
 use super::writer::{AttachmentData, RecordWriter, WriteSummary, WriterOptions};
 use super::{rfc3339_utc, unix_now_ns, RecordError};
-use crate::ipc::messages::{RecorderProgress, FLAG_END_OF_RUN};
+use crate::ipc::messages::{
+    ActuatorCommand, ControllerTelemetry, EventRecord, PlantStatus, RecorderProgress, SensorSample,
+    TruthSample, FLAG_END_OF_RUN,
+};
 use crate::ipc::services::{
     Controller, Events, Ipc, PlantConfig, Progress, Status, Sub, Truth, Zeta, U,
 };
@@ -25,8 +31,8 @@ use crate::ipc::services::{
 pub struct RecorderConfig {
     /// The instance whose topics are recorded.
     pub instance: String,
-    /// The MCAP file written (created or truncated).
-    pub output: PathBuf,
+    /// The MCAP file written (created or truncated); `None`: no file (a tap only).
+    pub output: Option<PathBuf>,
     /// File options (viz rate, chunk size, flush interval).
     pub writer: WriterOptions,
     /// Extra `key=value` entries for the `levsim` start metadata (e.g. `engine=carrier`).
@@ -43,7 +49,7 @@ pub struct RecorderConfig {
 
 impl RecorderConfig {
     /// Defaults for `instance` writing `output`.
-    pub fn new(instance: &str, output: PathBuf) -> Self {
+    pub fn new(instance: &str, output: Option<PathBuf>) -> Self {
         RecorderConfig {
             instance: instance.into(),
             output,
@@ -54,6 +60,78 @@ impl RecorderConfig {
             end_grace: Duration::from_millis(300),
             batch: Duration::from_millis(2),
         }
+    }
+}
+
+/// One drained message, as a [`Tap`] sees it. `/u` has no time of its own: `t_ns` is the latest
+/// ζ's.
+#[derive(Debug, Clone, Copy)]
+pub enum Drained<'a> {
+    Zeta(&'a SensorSample),
+    U(&'a ActuatorCommand, u64),
+    Truth(&'a TruthSample),
+    Controller(&'a ControllerTelemetry),
+    Status(&'a PlantStatus),
+    Event(&'a EventRecord),
+}
+
+/// A consumer of every message the recorder drains, besides the file. It is called on the
+/// recorder's thread, so it must not block.
+pub trait Tap {
+    /// One message.
+    fn message(&mut self, m: Drained<'_>);
+}
+
+/// Where drained messages go: the file, a tap, or both.
+struct Outputs<'t> {
+    file: Option<RecordWriter>,
+    tap: Option<&'t mut dyn Tap>,
+    /// The latest ζ time, for `/u` on the tap.
+    zeta_t_ns: u64,
+}
+
+impl Outputs<'_> {
+    fn zeta(&mut self, z: &SensorSample) -> Result<(), RecordError> {
+        self.zeta_t_ns = z.t_ns;
+        if let Some(t) = self.tap.as_mut() {
+            t.message(Drained::Zeta(z));
+        }
+        self.file.as_mut().map_or(Ok(()), |w| w.write_zeta(z))
+    }
+
+    fn u(&mut self, c: &ActuatorCommand) -> Result<(), RecordError> {
+        if let Some(t) = self.tap.as_mut() {
+            t.message(Drained::U(c, self.zeta_t_ns));
+        }
+        self.file.as_mut().map_or(Ok(()), |w| w.write_u(c))
+    }
+
+    fn truth(&mut self, v: &TruthSample) -> Result<(), RecordError> {
+        if let Some(t) = self.tap.as_mut() {
+            t.message(Drained::Truth(v));
+        }
+        self.file.as_mut().map_or(Ok(()), |w| w.write_truth(v))
+    }
+
+    fn controller(&mut self, v: &ControllerTelemetry) -> Result<(), RecordError> {
+        if let Some(t) = self.tap.as_mut() {
+            t.message(Drained::Controller(v));
+        }
+        self.file.as_mut().map_or(Ok(()), |w| w.write_controller(v))
+    }
+
+    fn status(&mut self, v: &PlantStatus) -> Result<(), RecordError> {
+        if let Some(t) = self.tap.as_mut() {
+            t.message(Drained::Status(v));
+        }
+        self.file.as_mut().map_or(Ok(()), |w| w.write_status(v))
+    }
+
+    fn event(&mut self, v: &EventRecord) -> Result<(), RecordError> {
+        if let Some(t) = self.tap.as_mut() {
+            t.message(Drained::Event(v));
+        }
+        self.file.as_mut().map_or(Ok(()), |w| w.write_event(v))
     }
 }
 
@@ -134,8 +212,8 @@ impl Subs {
 /// Returns (samples drained, whether an end-of-run ζ was seen, the last ζ seq drained).
 fn drain_all(
     s: &Subs,
-    w: &mut RecordWriter,
-    u_buf: &mut Vec<crate::ipc::messages::ActuatorCommand>,
+    w: &mut Outputs<'_>,
+    u_buf: &mut Vec<ActuatorCommand>,
 ) -> Result<(usize, bool, Option<u64>), RecordError> {
     u_buf.clear();
     let mut n = s.u.drain_into(u_buf)?;
@@ -144,32 +222,34 @@ fn drain_all(
     while let Some(z) = s.zeta.try_recv()? {
         end |= z.flags & FLAG_END_OF_RUN != 0;
         last = Some(z.seq);
-        w.write_zeta(&z)?;
+        w.zeta(&z)?;
         n += 1;
     }
     for c in u_buf.iter() {
-        w.write_u(c)?;
+        w.u(c)?;
     }
     while let Some(v) = s.truth.try_recv()? {
-        w.write_truth(&v)?;
+        w.truth(&v)?;
         n += 1;
     }
     while let Some(v) = s.controller.try_recv()? {
-        w.write_controller(&v)?;
+        w.controller(&v)?;
         n += 1;
     }
     while let Some(v) = s.status.try_recv()? {
-        w.write_status(&v)?;
+        w.status(&v)?;
         n += 1;
     }
     while let Some(v) = s.events.try_recv()? {
-        w.write_event(&v)?;
+        w.event(&v)?;
         n += 1;
     }
     while let Some(v) = s.plant_config.try_recv()? {
         match v.text() {
             Ok(text) => {
-                w.write_plant_config(&text)?;
+                if let Some(f) = w.file.as_mut() {
+                    f.write_plant_config(&text)?;
+                }
             }
             Err(e) => eprintln!("levsim-recorder: ignoring a malformed plant_config: {e}"),
         }
@@ -199,8 +279,17 @@ fn start_meta(cfg: &RecorderConfig, start_ns: u128) -> BTreeMap<String, String> 
     m
 }
 
-/// Records `cfg.instance` into `cfg.output` until `stop` is set or the run ends.
-pub fn run(cfg: &RecorderConfig, stop: &AtomicBool) -> Result<RecorderReport, RecordError> {
+/// Records `cfg.instance` into `cfg.output` (and `tap`) until `stop` is set or the run ends.
+pub fn run(
+    cfg: &RecorderConfig,
+    stop: &AtomicBool,
+    tap: Option<&mut dyn Tap>,
+) -> Result<RecorderReport, RecordError> {
+    if cfg.output.is_none() && tap.is_none() {
+        return Err(RecordError::Invalid(
+            "nothing to do: no output file and no live view".into(),
+        ));
+    }
     let ipc = Ipc::with_config(
         &cfg.instance,
         "levsim-recorder",
@@ -211,12 +300,20 @@ pub fn run(cfg: &RecorderConfig, stop: &AtomicBool) -> Result<RecorderReport, Re
     let mut written: u64 = 0;
     let start_ns = unix_now_ns();
     let started = Instant::now();
-    let mut w = RecordWriter::create(
-        &cfg.output,
-        &cfg.writer,
-        &start_meta(cfg, start_ns),
-        &cfg.attachments,
-    )?;
+    let file = match &cfg.output {
+        Some(path) => Some(RecordWriter::create(
+            path,
+            &cfg.writer,
+            &start_meta(cfg, start_ns),
+            &cfg.attachments,
+        )?),
+        None => None,
+    };
+    let mut w = Outputs {
+        file,
+        tap,
+        zeta_t_ns: 0,
+    };
     let ws_err = |e: &dyn std::fmt::Display| {
         RecordError::Invalid(format!(
             "cannot wait on the services of instance {}: {e}",
@@ -260,7 +357,9 @@ pub fn run(cfg: &RecorderConfig, stop: &AtomicBool) -> Result<RecorderReport, Re
                 messages: written,
             })?;
         }
-        w.maybe_flush()?;
+        if let Some(f) = w.file.as_mut() {
+            f.maybe_flush()?;
+        }
         if n > 0 {
             last_data = Instant::now();
             std::thread::sleep(cfg.batch);
@@ -277,7 +376,10 @@ pub fn run(cfg: &RecorderConfig, stop: &AtomicBool) -> Result<RecorderReport, Re
         "wall_duration_ms".into(),
         started.elapsed().as_millis().to_string(),
     );
-    let summary = w.finish(end_meta)?;
+    let summary = match w.file {
+        Some(f) => f.finish(end_meta)?,
+        None => WriteSummary::default(),
+    };
     Ok(RecorderReport {
         summary,
         stop_reason: reason,

@@ -29,6 +29,8 @@ pub(crate) enum Item<'a> {
     /// A message on `topic`.
     Message {
         topic: &'a str,
+        /// The channel's message encoding (`protobuf`, `json`, or `""` if unknown).
+        encoding: &'a str,
         sequence: u32,
         log_time: u64,
         data: &'a [u8],
@@ -193,7 +195,7 @@ pub(crate) fn scan(
                         if let Some(d) = lost_to.and_then(|i| end.damaged.get_mut(i)) {
                             let topic = topics.get(ix.channel_id).map_or_else(
                                 || format!("channel {}", ix.channel_id),
-                                str::to_string,
+                                |(t, _)| t.to_string(),
                             );
                             *d.lost.entry(topic).or_insert(0) += ix.records.len() as u64;
                         }
@@ -265,11 +267,12 @@ fn channel_or_message<'r>(
     f: &mut impl FnMut(Item<'_>) -> Result<(), RecordError>,
 ) -> Result<Option<Record<'r>>, RecordError> {
     match record {
-        Record::Channel(ch) => topics.insert(ch.id, ch.topic),
+        Record::Channel(ch) => topics.insert(ch.id, ch.topic, ch.message_encoding),
         Record::Message { header, data } => {
-            let topic = topics.get(header.channel_id).unwrap_or("?");
+            let (topic, encoding) = topics.get(header.channel_id).unwrap_or(("?", ""));
             f(Item::Message {
                 topic,
+                encoding,
                 sequence: header.sequence,
                 log_time: header.log_time,
                 data: &data,

@@ -1,4 +1,4 @@
-//! Channel id → topic while scanning. The channel records come inside the chunks (the first
+//! Channel id → topic and message encoding while scanning. The channel records come inside the chunks (the first
 //! chunk that uses a channel defines it), so a damaged early chunk would leave every later
 //! message without a topic; the file's summary section lists all channels again and is read,
 //! once, for an id the scan has not seen (README, "Reliability").
@@ -15,9 +15,9 @@ use super::scan::MAX_READ;
 pub(crate) struct Topics<'p> {
     path: &'p Path,
     limit: usize,
-    seen: HashMap<u16, String>,
+    seen: HashMap<u16, (String, String)>,
     /// From the summary section, read on the first unknown id (empty if the file has none).
-    summary: Option<HashMap<u16, String>>,
+    summary: Option<HashMap<u16, (String, String)>>,
 }
 
 impl<'p> Topics<'p> {
@@ -31,26 +31,27 @@ impl<'p> Topics<'p> {
         }
     }
 
-    /// A channel record read by the scan.
-    pub(crate) fn insert(&mut self, id: u16, topic: String) {
-        self.seen.insert(id, topic);
+    /// A channel record read by the scan: its topic and message encoding.
+    pub(crate) fn insert(&mut self, id: u16, topic: String, encoding: String) {
+        self.seen.insert(id, (topic, encoding));
     }
 
-    /// The topic of channel `id`, `None` if neither the scan nor the summary knows it.
-    pub(crate) fn get(&mut self, id: u16) -> Option<&str> {
+    /// The topic and message encoding of channel `id`, `None` if neither the scan nor the
+    /// summary knows it.
+    pub(crate) fn get(&mut self, id: u16) -> Option<(&str, &str)> {
         if self.seen.contains_key(&id) {
-            return self.seen.get(&id).map(String::as_str);
+            return self.seen.get(&id).map(|(t, e)| (t.as_str(), e.as_str()));
         }
         let (path, limit) = (self.path, self.limit);
         self.summary
             .get_or_insert_with(|| summary_topics(path, limit).unwrap_or_default())
             .get(&id)
-            .map(String::as_str)
+            .map(|(t, e)| (t.as_str(), e.as_str()))
     }
 }
 
 /// The channels of the summary section of `path`; `None` if it has none or it is unreadable.
-fn summary_topics(path: &Path, limit: usize) -> Option<HashMap<u16, String>> {
+fn summary_topics(path: &Path, limit: usize) -> Option<HashMap<u16, (String, String)>> {
     let mut file = File::open(path).ok()?;
     let len = file.metadata().ok()?.len();
     let mut reader = SummaryReader::new_with_options(
@@ -82,7 +83,7 @@ fn summary_topics(path: &Path, limit: usize) -> Option<HashMap<u16, String>> {
         summary
             .channels
             .iter()
-            .map(|(id, ch)| (*id, ch.topic.clone()))
+            .map(|(id, ch)| (*id, (ch.topic.clone(), ch.message_encoding.clone())))
             .collect(),
     )
 }

@@ -1,10 +1,11 @@
-//! [`RecordWriter`]: payloads → MCAP (JSON messages, JSON Schema, zstd chunks).
+//! [`RecordWriter`]: payloads → MCAP (protobuf or JSON messages with their schemas, zstd
+//! chunks).
 //!
 //! Time convention: `log_time` = `publish_time` = the payload's simulated `t_ns` since the
 //! run started (ns) — the run's clock, identical in real-time and lockstep runs, so two
 //! lockstep runs give identical messages. `/u` takes the `t_ns` of the ζ with the same `seq`
 //! (from a ring of the last [`U_TIME_RING`] ζ samples), else the latest ζ `t_ns`.
-//! `sequence` = `seq as u32` (truncated; the full value is in the JSON).
+//! `sequence` = `seq as u32` (truncated; the full value is in the payload).
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::{BufWriter, Seek, Write};
@@ -16,9 +17,10 @@ use mcap::{Attachment, Compression, WriteOptions, Writer};
 use serde::Serialize;
 
 use super::decimator::Decimator;
+use super::proto::ProtoPayload;
 use super::schema::{self, PayloadSchema};
 pub use super::writer_types::{
-    status_meta, AttachmentData, TopicCounts, WriteSummary, WriterOptions,
+    status_meta, AttachmentData, TopicCounts, WriteSummary, WriterOptions, DEFAULT_ZSTD_LEVEL,
 };
 use super::RecordError;
 use super::{
@@ -56,6 +58,7 @@ pub struct RecordWriter<W: Write + Seek = BufWriter<File>> {
     skip_controller: bool,
     zeta_times: Vec<(u64, u64)>,
     pub(super) latest_zeta_t_ns: u64,
+    encoding: super::Encoding,
     last_status: Option<PlantStatus>,
     flush_interval: Duration,
     last_flush: Instant,
@@ -114,18 +117,20 @@ impl<W: Write + Seek> RecordWriter<W> {
         };
         let mut mcap = WriteOptions::new()
             .compression(Some(Compression::Zstd))
+            .compression_level(opts.zstd_level)
             .chunk_size(Some(opts.chunk_size))
             .compression_threads(0)
             .library(format!("levsim {}", env!("CARGO_PKG_VERSION")))
             .create(sink)
             .map_err(err)?;
+        let enc = opts.encoding;
         let mut channel =
             |topic: &'static str, s: &PayloadSchema| -> Result<Channel, RecordError> {
                 let sid = mcap
-                    .add_schema(s.name, "jsonschema", &s.to_json_bytes())
+                    .add_schema(s.name, enc.schema_encoding(), &enc.schema_data(s))
                     .map_err(err)?;
                 let id = mcap
-                    .add_channel(sid, topic, "json", &BTreeMap::new())
+                    .add_channel(sid, topic, enc.message_encoding(), &BTreeMap::new())
                     .map_err(err)?;
                 Ok(Channel {
                     id,
@@ -187,6 +192,7 @@ impl<W: Write + Seek> RecordWriter<W> {
             skip_controller: opts.exclude.iter().any(|t| t == "controller"),
             zeta_times: vec![(u64::MAX, 0); U_TIME_RING],
             latest_zeta_t_ns: 0,
+            encoding: opts.encoding,
             last_status: None,
             flush_interval: opts.flush_interval,
             last_flush: Instant::now(),
@@ -203,17 +209,17 @@ impl<W: Write + Seek> RecordWriter<W> {
         }
     }
 
-    /// Serializes `payload` to JSON and writes it on `ch` (by reference into `self`).
-    fn put<P: Serialize>(
+    /// Encodes `payload` and writes it on `ch` (by reference into `self`).
+    fn put<P: Serialize + ProtoPayload>(
         mcap: &mut Writer<W>,
-        scratch: &mut Vec<u8>,
+        (scratch, encoding): (&mut Vec<u8>, super::Encoding),
         ch: &mut Channel,
         seq: u64,
         t_ns: u64,
         payload: &P,
     ) -> Result<(), String> {
         scratch.clear();
-        serde_json::to_writer(&mut *scratch, payload).map_err(|e| e.to_string())?;
+        encoding.encode(payload, scratch)?;
         let header = MessageHeader {
             channel_id: ch.id,
             sequence: seq as u32,
@@ -240,7 +246,7 @@ impl<W: Write + Seek> RecordWriter<W> {
         self.zeta_times[(s.seq % U_TIME_RING as u64) as usize] = (s.seq, s.t_ns);
         let r = Self::put(
             &mut self.mcap,
-            &mut self.scratch,
+            (&mut self.scratch, self.encoding),
             &mut self.zeta,
             s.seq,
             s.t_ns,
@@ -249,7 +255,14 @@ impl<W: Write + Seek> RecordWriter<W> {
         self.wrap(r)?;
         if let Some((vz, _, dz, _)) = &mut self.viz {
             if dz.pass(s.t_ns) {
-                let r = Self::put(&mut self.mcap, &mut self.scratch, vz, s.seq, s.t_ns, s);
+                let r = Self::put(
+                    &mut self.mcap,
+                    (&mut self.scratch, self.encoding),
+                    vz,
+                    s.seq,
+                    s.t_ns,
+                    s,
+                );
                 self.wrap(r)?;
             }
         }
@@ -269,7 +282,14 @@ impl<W: Write + Seek> RecordWriter<W> {
     /// Writes a command on `/u`. Write the ζ it answers first (see the time convention).
     pub fn write_u(&mut self, c: &ActuatorCommand) -> Result<(), RecordError> {
         let t = self.u_time(c.seq);
-        let r = Self::put(&mut self.mcap, &mut self.scratch, &mut self.u, c.seq, t, c);
+        let r = Self::put(
+            &mut self.mcap,
+            (&mut self.scratch, self.encoding),
+            &mut self.u,
+            c.seq,
+            t,
+            c,
+        );
         self.wrap(r)
     }
 
@@ -278,7 +298,7 @@ impl<W: Write + Seek> RecordWriter<W> {
         if !self.skip_truth {
             let r = Self::put(
                 &mut self.mcap,
-                &mut self.scratch,
+                (&mut self.scratch, self.encoding),
                 &mut self.truth,
                 s.seq,
                 s.t_ns,
@@ -288,7 +308,14 @@ impl<W: Write + Seek> RecordWriter<W> {
         }
         if let Some((_, vt, _, dt)) = &mut self.viz {
             if dt.pass(s.t_ns) {
-                let r = Self::put(&mut self.mcap, &mut self.scratch, vt, s.seq, s.t_ns, s);
+                let r = Self::put(
+                    &mut self.mcap,
+                    (&mut self.scratch, self.encoding),
+                    vt,
+                    s.seq,
+                    s.t_ns,
+                    s,
+                );
                 self.wrap(r)?;
             }
         }
@@ -300,7 +327,7 @@ impl<W: Write + Seek> RecordWriter<W> {
         if !self.skip_controller {
             let r = Self::put(
                 &mut self.mcap,
-                &mut self.scratch,
+                (&mut self.scratch, self.encoding),
                 &mut self.controller,
                 s.seq,
                 s.t_ns,
@@ -310,7 +337,14 @@ impl<W: Write + Seek> RecordWriter<W> {
         }
         if let Some((vc, dc)) = &mut self.viz_controller {
             if dc.pass(s.t_ns) {
-                let r = Self::put(&mut self.mcap, &mut self.scratch, vc, s.seq, s.t_ns, s);
+                let r = Self::put(
+                    &mut self.mcap,
+                    (&mut self.scratch, self.encoding),
+                    vc,
+                    s.seq,
+                    s.t_ns,
+                    s,
+                );
                 self.wrap(r)?;
             }
         }
@@ -323,7 +357,7 @@ impl<W: Write + Seek> RecordWriter<W> {
         self.last_status = Some(*s);
         let r = Self::put(
             &mut self.mcap,
-            &mut self.scratch,
+            (&mut self.scratch, self.encoding),
             &mut self.status,
             s.tick,
             s.t_ns,
@@ -336,7 +370,7 @@ impl<W: Write + Seek> RecordWriter<W> {
     pub fn write_event(&mut self, e: &EventRecord) -> Result<(), RecordError> {
         let r = Self::put(
             &mut self.mcap,
-            &mut self.scratch,
+            (&mut self.scratch, self.encoding),
             &mut self.events,
             e.seq,
             e.t_ns,

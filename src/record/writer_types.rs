@@ -6,6 +6,9 @@ use std::time::Duration;
 use super::{RecordError, SeqTracker};
 use crate::ipc::messages::PlantStatus;
 
+/// The chunks' zstd level (docs/recording.md has the measurement behind it).
+pub const DEFAULT_ZSTD_LEVEL: u32 = 6;
+
 /// How the file is written.
 #[derive(Debug, Clone)]
 pub struct WriterOptions {
@@ -18,6 +21,10 @@ pub struct WriterOptions {
     pub chunk_size: u64,
     /// A chunk is closed and the file flushed at least this often (wall time).
     pub flush_interval: Duration,
+    /// Message encoding.
+    pub encoding: super::Encoding,
+    /// zstd level of the chunks.
+    pub zstd_level: u32,
 }
 
 impl WriterOptions {
@@ -39,6 +46,12 @@ impl WriterOptions {
                 )));
             }
         }
+        if !(1..=19).contains(&self.zstd_level) {
+            return Err(RecordError::Invalid(format!(
+                "zstd level must be 1 to 19, got {}",
+                self.zstd_level
+            )));
+        }
         if self.flush_interval.is_zero() || self.chunk_size == 0 {
             return Err(RecordError::Invalid(
                 "flush interval and chunk size must be positive".into(),
@@ -55,6 +68,8 @@ impl Default for WriterOptions {
             exclude: Vec::new(),
             chunk_size: 1024 * 1024,
             flush_interval: Duration::from_millis(500),
+            encoding: super::Encoding::default(),
+            zstd_level: DEFAULT_ZSTD_LEVEL,
         }
     }
 }

@@ -87,6 +87,9 @@ mod tests {
             plant_args: vec![],
             live: false,
             recorder_args: vec![],
+            encoding: crate::record::Encoding::default(),
+            live_view: None,
+            live_rate_hz: 250.0,
             allow_loss: false,
             skip_machine_check: true,
         };

@@ -47,6 +47,12 @@ pub struct RunOptions {
     pub live: bool,
     /// Extra arguments for the recorder (e.g. `--viz-rate-hz 250`).
     pub recorder_args: Vec<String>,
+    /// The recording's message encoding.
+    pub encoding: crate::record::Encoding,
+    /// Serve the live view on this address (docs/live-view.md), at `live_rate_hz`.
+    pub live_view: Option<std::net::SocketAddr>,
+    /// Rate of the 5 kHz topics in the live view (Hz of simulated time).
+    pub live_rate_hz: f64,
     /// A lost levitation does not fail the run.
     pub allow_loss: bool,
     /// Real time: skip the one-second machine check.
@@ -193,7 +199,9 @@ pub fn run(opts: &RunOptions, stop: &AtomicBool) -> anyhow::Result<RunSummary> {
     } else {
         ControllerKill::schedule(&params.faults, ts_s)
     };
-    let hold_plant = opts.lockstep && opts.record.is_none();
+    // the recorder runs for a file, a live view, or both
+    let recorder_on = opts.record.is_some() || opts.live_view.is_some();
+    let hold_plant = opts.lockstep && !recorder_on;
     let watch = Watch {
         truth: ipc.subscriber::<Truth>()?,
         status: ipc.subscriber::<Status>()?,
@@ -219,19 +227,32 @@ pub fn run(opts: &RunOptions, stop: &AtomicBool) -> anyhow::Result<RunSummary> {
     };
     let mut kids = Kids::default();
     let quiet = ["--quiet"];
-    if let Some(rec) = &opts.record {
-        if let Some(dir) = rec.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir)
-                .with_context(|| format!("cannot create {}", dir.display()))?;
-        }
+    if recorder_on {
         let mut c = program("levsim-recorder");
-        c.args(["--instance", &opts.instance, "--force", "--output"])
-            .arg(rec)
-            // the plant's own configuration reaches the recording on `plant_config`
-            .arg("--controller-config")
-            .arg(&files.controller)
-            .args(&opts.recorder_args)
-            .stdout(Stdio::null());
+        c.args(["--instance", &opts.instance, "--force"]);
+        if let Some(rec) = &opts.record {
+            if let Some(dir) = rec.parent().filter(|d| !d.as_os_str().is_empty()) {
+                std::fs::create_dir_all(dir)
+                    .with_context(|| format!("cannot create {}", dir.display()))?;
+            }
+            c.arg("--output").arg(rec);
+        }
+        if let Some(addr) = opts.live_view {
+            c.arg(format!("--live={addr}"))
+                .arg(format!("--live-rate-hz={}", opts.live_rate_hz));
+        }
+        c.arg(format!(
+            "--encoding={}",
+            match opts.encoding {
+                crate::record::Encoding::Json => "json",
+                crate::record::Encoding::Protobuf => "protobuf",
+            }
+        ))
+        // the plant's own configuration reaches the recording on `plant_config`
+        .arg("--controller-config")
+        .arg(&files.controller)
+        .args(&opts.recorder_args)
+        .stdout(Stdio::null());
         kids.0
             .push(Kid::spawn("recorder", &mut c, false).context("cannot start levsim-recorder")?);
     }
@@ -255,7 +276,7 @@ pub fn run(opts: &RunOptions, stop: &AtomicBool) -> anyhow::Result<RunSummary> {
         .args(["--initial", &opts.initial])
         .args([
             "--min-subscribers",
-            &(1 + usize::from(opts.record.is_some())).to_string(),
+            &(1 + usize::from(recorder_on)).to_string(),
         ]);
     if opts.lockstep {
         c.arg("--lockstep").arg("--wait-recorder");
