@@ -191,14 +191,14 @@ fn wait_exit(mut child: Child, limit: Duration) -> std::process::Output {
 /// `mcap` Python package is missing.
 fn python_check(path: &Path) -> Option<serde_json::Value> {
     let has_mcap = Command::new("python3")
-        .args(["-c", "import mcap"])
+        .args(["-c", "import mcap, mcap_protobuf"])
         .stderr(Stdio::null())
         .status()
         .is_ok_and(|s| s.success());
     if !has_mcap {
         oracle_missing(
-            "the Python mcap package",
-            "python3 -m pip install mcap==1.6.0",
+            "the Python mcap and mcap-protobuf-support packages",
+            "python3 -m pip install mcap==1.6.0 mcap-protobuf-support==0.6.0",
         );
         return None;
     }
@@ -222,10 +222,21 @@ fn py_count(v: &serde_json::Value, topic: &str) -> u64 {
 
 #[test]
 fn sigint_finishes_a_valid_file_with_all_messages() {
+    sigint_finishes_a_valid_file("protobuf", "protobuf");
+}
+
+#[test]
+fn sigint_finishes_a_valid_json_file_with_all_messages() {
+    sigint_finishes_a_valid_file("json", "jsonschema");
+}
+
+/// The recorder with `--encoding encoding`: every message back, the official reader agrees,
+/// and the schemas have `schema_encoding`.
+fn sigint_finishes_a_valid_file(encoding: &str, schema_encoding: &str) {
     let _serial = common::serial();
     const N: u64 = 10_000;
-    let inst = instance("sigint");
-    let dir = out_dir("sigint");
+    let inst = instance(&format!("sigint_{encoding}"));
+    let dir = out_dir(&format!("sigint_{encoding}"));
     let path = dir.join("run.mcap");
     let plant_cfg = dir.join("plant.toml");
     std::fs::write(&plant_cfg, "engine = \"carrier\"\nts_us = 200\n").expect("config");
@@ -240,6 +251,8 @@ fn sigint_finishes_a_valid_file_with_all_messages() {
             plant_cfg.to_str().expect("utf8"),
             "--meta",
             "engine=carrier",
+            "--encoding",
+            encoding,
         ],
     );
     synth.wait_for_recorder();
@@ -299,7 +312,7 @@ fn sigint_finishes_a_valid_file_with_all_messages() {
     if let Some(py) = python_check(&path) {
         eprintln!("python: {py}");
         assert_eq!(py["truncated"], false, "{py}");
-        assert_eq!(py["bad_json"], 0, "{py}");
+        assert_eq!(py["bad_messages"], 0, "{py}");
         for (topic, n) in &r.message_counts {
             assert_eq!(py_count(&py, topic), *n, "{topic}: {py}");
             assert_eq!(
@@ -307,7 +320,8 @@ fn sigint_finishes_a_valid_file_with_all_messages() {
                 Some(*n),
                 "{topic}: {py}"
             );
-            assert_eq!(py["schemas"][topic], "jsonschema");
+            assert_eq!(py["schemas"][topic], schema_encoding);
+            assert_eq!(py["encodings"][topic], encoding);
         }
     }
     let _ = std::fs::remove_dir_all(&dir);

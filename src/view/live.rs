@@ -5,8 +5,8 @@
 //! - **Rates:** the 5 kHz topics are decimated by simulated time to [`LiveOptions::rate_hz`]
 //!   (the same ticks on every topic); `/status` and `/events` pass at full rate.
 //! - **Time:** a message's log time is its simulated `t_ns` since the run started, as in the
-//!   recordings, and the server broadcasts that time (the `time` capability), so a viewer's
-//!   clock is the simulation's.
+//!   recordings, and the server broadcasts that time (the `time` capability, at
+//!   [`TIME_BROADCAST_HZ`]), so a viewer's clock is the simulation's.
 //! - **Never blocking:** the recorder's thread only pushes a copy of a message into a bounded
 //!   ring ([`QUEUE_FRAMES`]); when the ring is full the frame is dropped and counted. A
 //!   publisher thread encodes and hands frames to the SDK, whose queue per client
@@ -35,6 +35,10 @@ pub const DEFAULT_ADDR: &str = "127.0.0.1:8765";
 pub const DEFAULT_RATE_HZ: f64 = 250.0;
 /// Frames the ring between the recorder and the publisher holds (about 4 s at the default rate).
 pub const QUEUE_FRAMES: usize = 4096;
+/// How often the server broadcasts the simulated time (Hz of simulated time). Time messages
+/// share a client's control queue, which the SDK does not drop from: a client that stops
+/// reading is disconnected when that queue is full, so they are kept rare.
+pub const TIME_BROADCAST_HZ: f64 = 20.0;
 /// Frames the SDK queues per client by default before it drops that client's oldest.
 pub const DEFAULT_CLIENT_BACKLOG: usize = 1024;
 
@@ -97,8 +101,10 @@ struct Shared {
     max_clients: AtomicUsize,
 }
 
-/// The channels, in [`Frame`] order.
+/// The channels, in [`Frame`] order, and their context (which must outlive them: it routes
+/// the clients' subscriptions to them).
 struct Channels {
+    _ctx: Arc<Context>,
     zeta: Arc<RawChannel>,
     u: Arc<RawChannel>,
     truth: Arc<RawChannel>,
@@ -158,6 +164,7 @@ impl LiveServer {
         let ctx = Context::new();
         let enc = opts.encoding;
         let channels = Channels {
+            _ctx: Arc::clone(&ctx),
             zeta: channel(&ctx, CH_ZETA, &schema::SENSOR_SAMPLE, enc)?,
             u: channel(&ctx, CH_U, &schema::ACTUATOR_COMMAND, enc)?,
             truth: channel(&ctx, CH_TRUTH, &schema::TRUTH_SAMPLE, enc)?,
@@ -270,7 +277,7 @@ fn publish(
     shared: &Shared,
 ) -> foxglove::websocket::ShutdownHandle {
     let mut buf = Vec::with_capacity(1024);
-    let mut clock = Decimator::new(rate_hz);
+    let mut clock = Decimator::new(rate_hz.min(TIME_BROADCAST_HZ));
     let mut last_check = Instant::now();
     loop {
         let Ok(frame) = ring.pop() else {

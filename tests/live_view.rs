@@ -1,0 +1,303 @@
+//! The live view, checked with a Foxglove client no one here wrote: the official
+//! `@foxglove/ws-protocol` client (npm), run with Node (`tests/foxglove_client/client.mjs`,
+//! installed by `.ci/run` with `npm ci`). It subscribes, decodes every message with the schema
+//! the server advertised (protobufjs for protobuf, JSON for json) and prints a summary.
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use common::{bin, serial, signal, temp_path, text, wait_output, TempFile};
+use serde_json::Value;
+
+fn client_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/foxglove_client")
+}
+
+/// Whether Node and the client's packages are there (under CI=true their absence fails).
+fn have_client() -> bool {
+    let node = Command::new("node")
+        .arg("--version")
+        .output()
+        .is_ok_and(|o| o.status.success());
+    let modules = client_dir()
+        .join("node_modules/@foxglove/ws-protocol")
+        .is_dir();
+    if node && modules {
+        return true;
+    }
+    common::oracle_missing(
+        "the Foxglove WebSocket client (Node and @foxglove/ws-protocol)",
+        "cd tests/foxglove_client && npm ci",
+    );
+    false
+}
+
+/// A free TCP port on the loopback interface.
+fn free_port() -> u16 {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").expect("bind");
+    l.local_addr().expect("addr").port()
+}
+
+struct Client {
+    child: Child,
+    out: TempFile,
+}
+
+/// Starts the client on `port`; it retries until the server is up.
+fn client(test: &str, port: u16, topics: &str, stall: bool) -> Client {
+    let out = TempFile(temp_path(test, "json"));
+    let mut c = Command::new("node");
+    c.arg(client_dir().join("client.mjs"))
+        .arg(format!("--url=ws://127.0.0.1:{port}"))
+        .arg("--timeout-s=120")
+        .arg("--out")
+        .arg(&out.0);
+    if stall {
+        c.arg("--stall");
+    } else {
+        c.arg(format!("--topics={topics}"));
+    }
+    let child = c
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn node");
+    Client { child, out }
+}
+
+impl Client {
+    /// Waits for the client to end by itself (the server closed the connection).
+    fn summary(self) -> Value {
+        let out = wait_output(self.child, Duration::from_secs(60));
+        assert!(out.status.success(), "client: {}", text(&out.stderr));
+        read_json(&self.out.0)
+    }
+
+    /// Ends a client that does not end by itself (it never reads, so never sees the close).
+    fn stop(self) -> Value {
+        signal(&self.child, libc::SIGTERM);
+        let out = wait_output(self.child, Duration::from_secs(30));
+        assert!(out.status.success(), "client: {}", text(&out.stderr));
+        read_json(&self.out.0)
+    }
+}
+
+fn read_json(p: &Path) -> Value {
+    let s = std::fs::read_to_string(p).expect("the client wrote its summary");
+    serde_json::from_str(&s).expect("the summary is JSON")
+}
+
+/// `levsim run` with `args`, its JSON summary, and how long it took.
+fn run(inst: &str, args: &[&str]) -> (Value, Duration) {
+    let t0 = Instant::now();
+    let child = bin("levsim")
+        .args(["run", "--instance", inst, "--json", "--no-machine-check"])
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn levsim run");
+    let out = wait_output(child, Duration::from_secs(180));
+    assert!(out.status.success(), "levsim run: {}", text(&out.stderr));
+    let v = serde_json::from_slice(&out.stdout).expect("summary JSON");
+    (v, t0.elapsed())
+}
+
+fn topic<'a>(s: &'a Value, t: &str) -> &'a Value {
+    &s["topics"][t]
+}
+
+fn n(v: &Value, k: &str) -> u64 {
+    v[k].as_u64().unwrap_or_else(|| panic!("{k} in {v}"))
+}
+
+/// What every reading client must have seen: a connection the server closed at the end,
+/// schema-decoded messages with increasing seq, and the run's last samples.
+fn assert_saw_the_run(s: &Value, last_truth_seq: u64, last_tick: u64, max_truth: u64) {
+    assert_eq!(s["connected"], true, "{s}");
+    assert_eq!(s["closed"], true, "the server closed the connection at the end: {s}");
+    assert!(
+        s["server_info"]["capabilities"]
+            .as_array()
+            .is_some_and(|c| c.iter().any(|x| x == "time")),
+        "the server broadcasts time: {}",
+        s["server_info"]
+    );
+    let truth = topic(s, "/truth");
+    assert_eq!(truth["encoding"], "protobuf");
+    assert_eq!(truth["schema_name"], "levsim.TruthSample");
+    assert_eq!(n(truth, "decode_failures"), 0, "{truth}");
+    assert_eq!(n(truth, "non_increasing"), 0, "seq increases: {truth}");
+    let count = n(truth, "count");
+    assert!(count > 0 && count <= max_truth, "{count} /truth messages");
+    assert_eq!(n(truth, "last_seq"), last_truth_seq, "the run's last tick: {truth}");
+    let q = &truth["first_message"]["q"];
+    assert_eq!(q.as_array().map(Vec::len), Some(5), "decoded q: {q}");
+    let status = topic(s, "/status");
+    assert_eq!(n(status, "decode_failures"), 0, "{status}");
+    assert!(n(status, "count") > 0);
+    assert_eq!(n(status, "last_seq"), last_tick, "the final status: {status}");
+    // the time is the simulation's, broadcast by the server
+    assert_eq!(s["time"]["last_ns"].as_u64(), Some(last_tick * 200_000));
+}
+
+/// Lockstep: a client connects before the plant starts (`--live-wait-clients`) and sees the
+/// whole run at 250 Hz, decoded to the same bits as the recording.
+#[test]
+fn a_foxglove_client_watches_a_lockstep_run() {
+    let _g = serial();
+    if !have_client() {
+        return;
+    }
+    let port = free_port();
+    let rec = TempFile(temp_path("live_lockstep", "mcap"));
+    let c = client("live_lockstep", port, "/truth,/status", false);
+    let live = format!("--live=127.0.0.1:{port}");
+    let (sum, _) = run(
+        &common::instance("live_lockstep"),
+        &[
+            "--lockstep",
+            &live,
+            "--recorder-arg=--live-wait-clients=1",
+            "--record",
+            rec.0.to_str().expect("utf-8 path"),
+        ],
+    );
+    let s = c.summary();
+    let ticks = n(&sum["last_status"], "ticks");
+    assert_eq!(ticks, 30_000);
+    // 6 s at 250 Hz: ticks 0, 20, …, 29 980
+    assert_saw_the_run(&s, 29_980, ticks, 1_500);
+    assert!(
+        n(topic(&s, "/truth"), "count") >= 1_350,
+        "a reading client loses little: {}",
+        topic(&s, "/truth")
+    );
+    // the first live sample, decoded by protobufjs with the advertised schema, is the
+    // recording's, bit for bit (JSON numbers print the shortest round-trip form)
+    let first = &topic(&s, "/truth")["first_message"];
+    let seq = first["seq"].as_u64().expect("seq");
+    let r = levsim::record::reader::read_recording(&rec.0).expect("recording");
+    let t = r.truth.iter().find(|t| t.seq == seq).expect("same seq");
+    let live_q: Vec<f64> = first["q"]
+        .as_array()
+        .expect("q")
+        .iter()
+        .map(|x| x.as_f64().expect("number"))
+        .collect();
+    let amp: Vec<f64> = first["electrode_amplitude_v"]
+        .as_array()
+        .expect("amplitudes")
+        .iter()
+        .map(|x| x.as_f64().expect("number"))
+        .collect();
+    assert_eq!(live_q, t.q.to_vec());
+    assert_eq!(amp, t.electrode_amplitude_v.to_vec());
+}
+
+/// A client that subscribes to everything at the full 5 kHz and never reads: the lockstep
+/// plant, which waits for the recorder, finishes; the recording is identical to a run with no
+/// client at all; a reading client still sees the end.
+#[test]
+fn a_client_that_never_reads_stalls_nothing_in_lockstep() {
+    let _g = serial();
+    if !have_client() {
+        return;
+    }
+    let quiet_rec = TempFile(temp_path("live_quiet", "mcap"));
+    let (_, quiet_wall) = run(
+        &common::instance("live_quiet"),
+        &[
+            "--lockstep",
+            &format!("--live=127.0.0.1:{}", free_port()),
+            "--record",
+            quiet_rec.0.to_str().expect("utf-8 path"),
+        ],
+    );
+    let port = free_port();
+    let rec = TempFile(temp_path("live_stalled", "mcap"));
+    let stalled = client("live_stalled_x", port, "", true);
+    let reader = client("live_stalled_r", port, "/truth,/status", false);
+    let (sum, wall) = run(
+        &common::instance("live_stalled"),
+        &[
+            "--lockstep",
+            &format!("--live=127.0.0.1:{port}"),
+            "--live-rate-hz=5000",
+            "--recorder-arg=--live-backlog=256",
+            "--recorder-arg=--live-wait-clients=2",
+            "--record",
+            rec.0.to_str().expect("utf-8 path"),
+        ],
+    );
+    let s = reader.summary();
+    let x = stalled.stop();
+    println!(
+        "lockstep wall: {:.2} s without clients, {:.2} s with a stalled and a reading client",
+        quiet_wall.as_secs_f64(),
+        wall.as_secs_f64()
+    );
+    assert_eq!(x["stalled"], true, "the second client stopped reading: {x}");
+    assert!(
+        n(topic(&x, "/truth"), "count") < 30_000,
+        "it did not take the whole run: {}",
+        topic(&x, "/truth")
+    );
+    assert_saw_the_run(&s, 29_999, n(&sum["last_status"], "ticks"), 30_000);
+    let a = levsim::record::reader::read_recording(&quiet_rec.0).expect("recording");
+    let b = levsim::record::reader::read_recording(&rec.0).expect("recording");
+    assert_eq!(b.truth.len(), 30_000, "no sample lost with the stalled client");
+    assert!(
+        a.truth == b.truth && a.zeta == b.zeta && a.u == b.u,
+        "the run is the same bit for bit with the stalled client"
+    );
+}
+
+/// Real time: the same 3 s run with a reading client, then with a second client that never
+/// reads. The plant's missed count must not grow with it beyond the run-to-run spread of the
+/// machine (this VM's hypervisor takes vCPUs away in bursts of up to 100 ms).
+#[test]
+fn a_client_that_never_reads_does_not_cost_real_time_ticks() {
+    let _g = serial();
+    if !have_client() {
+        return;
+    }
+    let go = |name: &str, stall: bool| -> (Value, Value) {
+        let port = free_port();
+        let reader = client(&format!("{name}_r"), port, "/truth,/status", false);
+        let stalled = stall.then(|| client(&format!("{name}_x"), port, "", true));
+        let (sum, _) = run(
+            &common::instance(name),
+            &[
+                "--duration=3",
+                "--no-record",
+                &format!("--live=127.0.0.1:{port}"),
+                &format!("--recorder-arg=--live-wait-clients={}", 1 + usize::from(stall)),
+            ],
+        );
+        let s = reader.summary();
+        if let Some(x) = stalled {
+            let x = x.stop();
+            assert_eq!(x["stalled"], true, "{x}");
+        }
+        (sum, s)
+    };
+    let (base, s1) = go("live_rt_base", false);
+    let (with, s2) = go("live_rt_stalled", true);
+    let ticks = n(&base["last_status"], "ticks");
+    assert_eq!(ticks, 15_000);
+    for s in [&s1, &s2] {
+        assert_saw_the_run(s, 14_980, ticks, 750);
+    }
+    let (m0, m1) = (
+        n(&base["last_status"], "missed"),
+        n(&with["last_status"], "missed"),
+    );
+    println!("missed commands in {ticks} ticks: {m0} with a reading client, {m1} with a stalled one too");
+    assert!(
+        m1 <= 2 * m0 + ticks / 50,
+        "a stalled client cost real-time ticks: {m1} missed against {m0}"
+    );
+}
