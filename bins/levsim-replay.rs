@@ -45,6 +45,22 @@ struct Args {
     /// Largest difference accepted before exiting non-zero (V).
     #[arg(long, default_value_t = 0.0, value_parser = f64_in(0.0, false, 1e3, "number of volts"))]
     tolerance: f64,
+    /// --publish: also serve a Foxglove live view on ADDR (default 127.0.0.1:8765), so the
+    /// recording can be watched at any --speed; add --min-subscribers 0 if nothing else
+    /// subscribes.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1,
+          default_missing_value = levsim::view::live::DEFAULT_ADDR)]
+    live: Option<std::net::SocketAddr>,
+    /// --live: rate of the 5 kHz topics (Hz of simulated time).
+    #[arg(long, value_name = "HZ", default_value_t = levsim::view::live::DEFAULT_RATE_HZ,
+          value_parser = f64_in(0.0, true, 5000.0, "live rate in Hz"))]
+    live_rate_hz: f64,
+    /// --live: wait for this many live clients before the first sample.
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    live_wait_clients: usize,
+    /// --live: message encoding of the live channels.
+    #[arg(long, value_enum, default_value_t = levsim::record::Encoding::Protobuf)]
+    encoding: levsim::record::Encoding,
     /// --drive-controller: how long to wait for the controller (s).
     #[arg(long, default_value_t = 10.0, value_parser = positive_seconds(MAX_WAIT_S))]
     timeout: f64,
@@ -118,7 +134,40 @@ fn replay_run(
             wait_s: a.wait_subscribers,
             ..PublishOptions::default()
         };
-        match publish(rec, &a.instance, &opts, stop) {
+        let mut view = match a.live {
+            Some(addr) => {
+                let o = levsim::view::LiveOptions {
+                    addr,
+                    rate_hz: a.live_rate_hz,
+                    encoding: a.encoding,
+                    wait_clients: a.live_wait_clients,
+                    ..levsim::view::LiveOptions::default()
+                };
+                match levsim::view::LiveServer::start(&o, stop) {
+                    Ok(v) => {
+                        eprintln!("levsim-replay: live view on ws://{}", v.local_addr());
+                        Some(v)
+                    }
+                    Err(e) => {
+                        eprintln!("levsim-replay: {e}");
+                        return 1;
+                    }
+                }
+            }
+            None => None,
+        };
+        let tap = view
+            .as_mut()
+            .map(|v| v as &mut dyn levsim::record::recorder::Tap);
+        let result = publish(rec, &a.instance, &opts, stop, tap);
+        if let Some(v) = view {
+            let s = v.finish(std::time::Duration::from_secs(1));
+            println!(
+                "live view: {} frames sent, {} dropped (queue full), at most {} clients",
+                s.sent, s.dropped, s.max_clients
+            );
+        }
+        match result {
             Ok(r) => {
                 println!(
                     "republished {} ζ, {} truth, {} status, {} events, {} commands in {:.2} s to {} subscriber(s); {} answered by a live controller, {} sent on unpaced",

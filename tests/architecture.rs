@@ -149,11 +149,11 @@ fn the_check_finds_an_upward_import() {
     let _ = std::fs::remove_dir_all(&dir);
     assert_eq!(bad.len(), 2, "{bad:?}");
     assert!(
-        bad[0].ends_with("model/mod.rs:2: model (layer 1) → runtime (layer 8)"),
+        bad[0].ends_with("model/mod.rs:2: model (layer 1) → runtime (layer 9)"),
         "{bad:?}"
     );
     assert!(
-        bad[1].ends_with("model/mod.rs:4: model (layer 1) → bridge (layer 9)"),
+        bad[1].ends_with("model/mod.rs:4: model (layer 1) → bridge (layer 10)"),
         "{bad:?}"
     );
     // every layer is named once

@@ -116,8 +116,21 @@ fn n(v: &Value, k: &str) -> u64 {
 /// What every reading client must have seen: a connection the server closed at the end,
 /// schema-decoded messages with increasing seq, and the run's last samples.
 fn assert_saw_the_run(s: &Value, last_truth_seq: u64, last_tick: u64, max_truth: u64) {
+    assert_saw_the_run_in(s, "protobuf", last_truth_seq, last_tick, max_truth);
+}
+
+fn assert_saw_the_run_in(
+    s: &Value,
+    encoding: &str,
+    last_truth_seq: u64,
+    last_tick: u64,
+    max_truth: u64,
+) {
     assert_eq!(s["connected"], true, "{s}");
-    assert_eq!(s["closed"], true, "the server closed the connection at the end: {s}");
+    assert_eq!(
+        s["closed"], true,
+        "the server closed the connection at the end: {s}"
+    );
     assert!(
         s["server_info"]["capabilities"]
             .as_array()
@@ -126,19 +139,27 @@ fn assert_saw_the_run(s: &Value, last_truth_seq: u64, last_tick: u64, max_truth:
         s["server_info"]
     );
     let truth = topic(s, "/truth");
-    assert_eq!(truth["encoding"], "protobuf");
+    assert_eq!(truth["encoding"], encoding);
     assert_eq!(truth["schema_name"], "levsim.TruthSample");
     assert_eq!(n(truth, "decode_failures"), 0, "{truth}");
     assert_eq!(n(truth, "non_increasing"), 0, "seq increases: {truth}");
     let count = n(truth, "count");
     assert!(count > 0 && count <= max_truth, "{count} /truth messages");
-    assert_eq!(n(truth, "last_seq"), last_truth_seq, "the run's last tick: {truth}");
+    assert_eq!(
+        n(truth, "last_seq"),
+        last_truth_seq,
+        "the run's last tick: {truth}"
+    );
     let q = &truth["first_message"]["q"];
     assert_eq!(q.as_array().map(Vec::len), Some(5), "decoded q: {q}");
     let status = topic(s, "/status");
     assert_eq!(n(status, "decode_failures"), 0, "{status}");
     assert!(n(status, "count") > 0);
-    assert_eq!(n(status, "last_seq"), last_tick, "the final status: {status}");
+    assert_eq!(
+        n(status, "last_seq"),
+        last_tick,
+        "the final status: {status}"
+    );
     // the time is the simulation's, broadcast by the server
     assert_eq!(s["time"]["last_ns"].as_u64(), Some(last_tick * 200_000));
 }
@@ -147,19 +168,32 @@ fn assert_saw_the_run(s: &Value, last_truth_seq: u64, last_tick: u64, max_truth:
 /// whole run at 250 Hz, decoded to the same bits as the recording.
 #[test]
 fn a_foxglove_client_watches_a_lockstep_run() {
+    watch_a_lockstep_run("protobuf");
+}
+
+/// The same with JSON messages and JSON Schemas.
+#[test]
+fn a_foxglove_client_watches_a_lockstep_run_in_json() {
+    watch_a_lockstep_run("json");
+}
+
+fn watch_a_lockstep_run(encoding: &str) {
     let _g = serial();
     if !have_client() {
         return;
     }
     let port = free_port();
-    let rec = TempFile(temp_path("live_lockstep", "mcap"));
-    let c = client("live_lockstep", port, "/truth,/status", false);
+    let name = format!("live_lockstep_{encoding}");
+    let rec = TempFile(temp_path(&name, "mcap"));
+    let c = client(&name, port, "/truth,/status", false);
     let live = format!("--live=127.0.0.1:{port}");
     let (sum, _) = run(
-        &common::instance("live_lockstep"),
+        &common::instance(&name),
         &[
             "--lockstep",
             &live,
+            "--encoding",
+            encoding,
             "--recorder-arg=--live-wait-clients=1",
             "--record",
             rec.0.to_str().expect("utf-8 path"),
@@ -169,7 +203,11 @@ fn a_foxglove_client_watches_a_lockstep_run() {
     let ticks = n(&sum["last_status"], "ticks");
     assert_eq!(ticks, 30_000);
     // 6 s at 250 Hz: ticks 0, 20, …, 29 980
-    assert_saw_the_run(&s, 29_980, ticks, 1_500);
+    assert_saw_the_run_in(&s, encoding, 29_980, ticks, 1_500);
+    if encoding == "json" {
+        assert_eq!(topic(&s, "/truth")["schema_encoding"], "jsonschema");
+        assert_eq!(n(topic(&s, "/truth"), "required_violations"), 0);
+    }
     assert!(
         n(topic(&s, "/truth"), "count") >= 1_350,
         "a reading client loses little: {}",
@@ -248,7 +286,11 @@ fn a_client_that_never_reads_stalls_nothing_in_lockstep() {
     assert_saw_the_run(&s, 29_999, n(&sum["last_status"], "ticks"), 30_000);
     let a = levsim::record::reader::read_recording(&quiet_rec.0).expect("recording");
     let b = levsim::record::reader::read_recording(&rec.0).expect("recording");
-    assert_eq!(b.truth.len(), 30_000, "no sample lost with the stalled client");
+    assert_eq!(
+        b.truth.len(),
+        30_000,
+        "no sample lost with the stalled client"
+    );
     assert!(
         a.truth == b.truth && a.zeta == b.zeta && a.u == b.u,
         "the run is the same bit for bit with the stalled client"
@@ -274,7 +316,10 @@ fn a_client_that_never_reads_does_not_cost_real_time_ticks() {
                 "--duration=3",
                 "--no-record",
                 &format!("--live=127.0.0.1:{port}"),
-                &format!("--recorder-arg=--live-wait-clients={}", 1 + usize::from(stall)),
+                &format!(
+                    "--recorder-arg=--live-wait-clients={}",
+                    1 + usize::from(stall)
+                ),
             ],
         );
         let s = reader.summary();
@@ -295,9 +340,58 @@ fn a_client_that_never_reads_does_not_cost_real_time_ticks() {
         n(&base["last_status"], "missed"),
         n(&with["last_status"], "missed"),
     );
-    println!("missed commands in {ticks} ticks: {m0} with a reading client, {m1} with a stalled one too");
+    println!(
+        "missed commands in {ticks} ticks: {m0} with a reading client, {m1} with a stalled one too"
+    );
     assert!(
         m1 <= 2 * m0 + ticks / 50,
         "a stalled client cost real-time ticks: {m1} missed against {m0}"
     );
+}
+
+/// A recording played back with `levsim-replay --publish --live`: the same view as the run's,
+/// here as fast as the replay goes.
+#[test]
+fn a_foxglove_client_watches_a_replay() {
+    let _g = serial();
+    if !have_client() {
+        return;
+    }
+    let rec = TempFile(temp_path("live_replay", "mcap"));
+    run(
+        &common::instance("live_replay_rec"),
+        &[
+            "--lockstep",
+            "--duration=2",
+            "--record",
+            rec.0.to_str().expect("utf-8 path"),
+        ],
+    );
+    let port = free_port();
+    let c = client("live_replay", port, "/truth,/status", false);
+    let replay = bin("levsim-replay")
+        .arg(&rec.0)
+        .args([
+            "--publish",
+            "--fast",
+            "--with-commands",
+            "--min-subscribers=0",
+        ])
+        .args(["--instance", &common::instance("live_replay")])
+        .arg(format!("--live=127.0.0.1:{port}"))
+        .arg("--live-wait-clients=1")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn levsim-replay");
+    let out = wait_output(replay, Duration::from_secs(60));
+    assert!(out.status.success(), "replay: {}", text(&out.stderr));
+    assert!(
+        text(&out.stdout).contains("live view: "),
+        "{}",
+        text(&out.stdout)
+    );
+    let s = c.summary();
+    // 2 s at 250 Hz: ticks 0, 20, …, 9 980; the last status is tick 10 000
+    assert_saw_the_run(&s, 9_980, 10_000, 500);
 }

@@ -308,6 +308,7 @@ fn sigint_finishes_a_valid_file(encoding: &str, schema_encoding: &str) {
         text.contains("complete") && text.contains("plant-config.toml"),
         "{text}"
     );
+    assert!(text.contains(&format!("encoding:  {encoding}\n")), "{text}");
 
     if let Some(py) = python_check(&path) {
         eprintln!("python: {py}");

@@ -181,8 +181,9 @@ class Plant:
 def read_recording(path: Union[str, "os.PathLike[str]"], topics: Optional[Sequence[str]] = None) -> Dict[str, Dict[str, np.ndarray]]:
     """A levsim recording as numpy columns, read in Rust: ``{topic: {field: array}}`` for
     ``zeta``, ``u``, ``truth``, ``controller``, ``status``, ``events`` (or only ``topics``).
-    Arrays have one row per message; vector fields are 2-D. A truncated file is read up to
-    its last complete chunk, with a warning."""
+    Arrays have one row per message; vector fields are 2-D. Protobuf and JSON recordings both
+    read (each channel says its encoding). A truncated file is read up to its last complete
+    chunk, with a warning."""
     cols, notice = _levsim.read_recording(os.fspath(path), list(topics) if topics is not None else None)
     if notice:
         import warnings

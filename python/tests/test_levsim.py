@@ -89,6 +89,30 @@ def test_read_recording_matches_the_official_mcap_reader():
             assert np.array_equal(got, col), (topic, field)
 
 
+def test_read_recording_of_a_protobuf_recording_matches_the_official_decoder(tmp_path):
+    mcap_reader = need("mcap.reader")
+    decoder = need("mcap_protobuf.decoder")
+    rec = tmp_path / "pb.mcap"
+    run("run", "--lockstep", "--duration", "1", "--encoding", "protobuf",
+        "--instance", f"pypb{os.getpid()}", "--record", str(rec), "--json")
+    ours = levsim.read_recording(rec)
+    want = {}
+    with open(rec, "rb") as f:
+        reader = mcap_reader.make_reader(f, decoder_factories=[decoder.DecoderFactory()])
+        for schema, channel, message, proto in reader.iter_decoded_messages():
+            assert channel.message_encoding == "protobuf" and schema.encoding == "protobuf"
+            fields = {d.name: getattr(proto, d.name) for d in proto.DESCRIPTOR.fields}
+            want.setdefault(channel.topic.lstrip("/"), []).append(fields)
+    assert {"zeta", "u", "truth", "controller", "status"} <= set(want)
+    for topic, msgs in want.items():
+        assert len(ours[topic]["seq" if topic != "status" else "tick"]) == len(msgs), topic
+        for field in msgs[0]:
+            col = np.asarray([list(m[field]) if not np.isscalar(m[field]) else m[field] for m in msgs])
+            got = ours[topic][field]
+            assert got.shape == col.shape, (topic, field)
+            assert np.array_equal(got.astype(float), col.astype(float)), (topic, field)
+
+
 def test_a_truncated_recording_reads_as_far_as_it_is_complete(tmp_path):
     cut = tmp_path / "cut.mcap"
     data = EXAMPLE.read_bytes()

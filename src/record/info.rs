@@ -85,6 +85,8 @@ pub struct Info {
     pub truncation_cause: Option<String>,
     /// Chunks in the file, damaged ones included.
     pub chunks: u64,
+    /// The message encodings of the file's channels (`protobuf`, `json`).
+    pub encodings: std::collections::BTreeSet<String>,
     /// Chunks and attachments that failed their size or CRC check (their messages are not
     /// counted above).
     pub damaged: Vec<super::Damage>,
@@ -130,14 +132,19 @@ pub fn summarize(path: &Path) -> Result<Info, RecordError> {
         match item {
             Item::Message {
                 topic,
+                encoding,
                 sequence,
                 log_time,
                 ..
-            } => info
-                .topics
-                .entry(topic.to_string())
-                .or_default()
-                .observe(topic, sequence, log_time),
+            } => {
+                if !info.encodings.contains(encoding) {
+                    info.encodings.insert(encoding.to_string());
+                }
+                info.topics
+                    .entry(topic.to_string())
+                    .or_default()
+                    .observe(topic, sequence, log_time);
+            }
             Item::Metadata { name, map } => {
                 info.metadata.insert(name, map);
             }
@@ -212,6 +219,10 @@ impl fmt::Display for Info {
         match self.duration_s() {
             Some(d) => writeln!(f, "duration:  {d:.3} s (simulated)")?,
             None => writeln!(f, "duration:  - (no messages)")?,
+        }
+        if !self.encodings.is_empty() {
+            let e: Vec<&str> = self.encodings.iter().map(String::as_str).collect();
+            writeln!(f, "encoding:  {}", e.join(", "))?;
         }
         writeln!(f, "topics:")?;
         for (topic, t) in &self.topics {

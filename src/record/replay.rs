@@ -1,6 +1,7 @@
 //! Playing a recording back: republish it as a plant would, drive a live controller with the
 //! recorded ζ and compare its commands, or re-run the plant engine on the recorded commands.
 use super::reader::Recording;
+use super::recorder::{Drained, Tap};
 use super::{RecordError, ATTACH_PLANT_CONFIG, META_PLANT, META_START};
 use crate::engine::{self, EngineKind, Initial};
 use crate::ipc::clock::now_ns;
@@ -77,11 +78,14 @@ const RECORDER_LAG: u64 = 256;
 /// the `u` answering each ζ) and a recorder (it stays within [`RECORDER_LAG`] samples of
 /// the recorder's progress). A consumer that stays silent past the answer timeout is
 /// passed, and each sample sent on that way is counted in `unpaced`.
+///
+/// A `tap` (the live view) sees every message as it is published.
 pub fn publish(
     rec: &Recording,
     instance: &str,
     opts: &PublishOptions,
     stop: &AtomicBool,
+    mut tap: Option<&mut dyn Tap>,
 ) -> Result<PublishReport, RecordError> {
     let (pace, commands) = (opts.pace, opts.commands);
     let ipc = Ipc::new(instance, "levsim-replay")?;
@@ -147,11 +151,17 @@ pub fn publish(
         }
         while si < rec.status.len() && rec.status[si].t_ns <= z.t_ns {
             status.send(&rec.status[si])?;
+            if let Some(t) = tap.as_mut() {
+                t.message(Drained::Status(&rec.status[si]));
+            }
             si += 1;
             rep.status += 1;
         }
         while ei < rec.events.len() && rec.events[ei].t_ns <= z.t_ns {
             events.send(&rec.events[ei])?;
+            if let Some(t) = tap.as_mut() {
+                t.message(Drained::Event(&rec.events[ei]));
+            }
             ei += 1;
             rep.events += 1;
         }
@@ -177,6 +187,9 @@ pub fn publish(
         // if it exits right after answering the last sample)
         let controller = answers.as_ref().filter(|u| u.publisher_count() > 0);
         zeta.send(z)?;
+        if let Some(t) = tap.as_mut() {
+            t.message(Drained::Zeta(z));
+        }
         rep.zeta += 1;
         if let Some(u) = controller {
             let since = now_ns();
@@ -196,16 +209,42 @@ pub fn publish(
         }
         if let Some(&i) = by_seq_truth.get(&z.seq) {
             truth.send(&rec.truth[i])?;
+            if let Some(t) = tap.as_mut() {
+                t.message(Drained::Truth(&rec.truth[i]));
+            }
             rep.truth += 1;
         }
         if let (Some(u), Some(tel)) = (&u, &tel) {
             if let Some(&i) = by_seq_u.get(&z.seq) {
                 u.send(&rec.u[i])?;
+                if let Some(t) = tap.as_mut() {
+                    t.message(Drained::U(&rec.u[i], z.t_ns));
+                }
                 rep.commands += 1;
             }
             if let Some(&i) = by_seq_c.get(&z.seq) {
                 tel.send(&rec.controller[i])?;
+                if let Some(t) = tap.as_mut() {
+                    t.message(Drained::Controller(&rec.controller[i]));
+                }
             }
+        }
+    }
+    // the status and events after the last ζ (the final status, a levitation-lost event)
+    if !stopped() {
+        for st in &rec.status[si..] {
+            status.send(st)?;
+            if let Some(t) = tap.as_mut() {
+                t.message(Drained::Status(st));
+            }
+            rep.status += 1;
+        }
+        for ev in &rec.events[ei..] {
+            events.send(ev)?;
+            if let Some(t) = tap.as_mut() {
+                t.message(Drained::Event(ev));
+            }
+            rep.events += 1;
         }
     }
     rep.wall_s = (now_ns() - start) as f64 * 1e-9;

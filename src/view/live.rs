@@ -318,3 +318,61 @@ fn publish(
     std::thread::sleep(Duration::from_millis(200));
     server.stop()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn opts() -> LiveOptions {
+        LiveOptions {
+            addr: "127.0.0.1:0".parse().expect("addr"),
+            ..LiveOptions::default()
+        }
+    }
+
+    #[test]
+    fn the_5_khz_topics_are_decimated_and_status_is_not() {
+        let stop = AtomicBool::new(false);
+        let mut live = LiveServer::start(&opts(), &stop).expect("starts on a free port");
+        assert_ne!(live.local_addr().port(), 0);
+        for k in 0..5_000u64 {
+            let z = SensorSample {
+                seq: k,
+                t_ns: k * 200_000,
+                ..SensorSample::default()
+            };
+            live.message(Drained::Zeta(&z));
+            live.message(Drained::U(&ActuatorCommand::default(), z.t_ns));
+            if k % 500 == 0 {
+                live.message(Drained::Status(&PlantStatus::default()));
+            }
+        }
+        let s = live.finish(Duration::from_millis(10));
+        // 1 s at 250 Hz on two topics, and every status
+        assert_eq!(s.queued, 2 * 250 + 10);
+        assert_eq!(s.dropped, 0);
+        assert_eq!(s.sent, s.queued);
+    }
+
+    #[test]
+    fn an_address_in_use_is_a_one_line_error() {
+        let stop = AtomicBool::new(false);
+        let first = LiveServer::start(&opts(), &stop).expect("starts");
+        let taken = LiveOptions {
+            addr: first.local_addr(),
+            ..LiveOptions::default()
+        };
+        let e = LiveServer::start(&taken, &stop).err().expect("refused");
+        assert!(
+            e.starts_with("live view: cannot listen on 127.0.0.1:"),
+            "{e}"
+        );
+        assert!(!e.contains('\n'), "{e}");
+        let bad_rate = LiveOptions {
+            rate_hz: f64::NAN,
+            ..opts()
+        };
+        assert!(LiveServer::start(&bad_rate, &stop).is_err());
+        first.finish(Duration::from_millis(10));
+    }
+}
