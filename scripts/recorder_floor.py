@@ -17,6 +17,7 @@ import sys
 from collections import defaultdict
 
 from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
 
 
 def flatten(prefix, v, out):
@@ -30,6 +31,20 @@ def flatten(prefix, v, out):
     elif isinstance(v, dict):
         for k, x in v.items():
             flatten(f"{prefix}.{k}", x, out)
+
+
+def payload(factory, decoders, schema, channel, data):
+    """A message as a dict of its fields, from JSON or protobuf."""
+    if channel.message_encoding == "json":
+        return json.loads(data)
+    if channel.id not in decoders:
+        decoders[channel.id] = factory.decoder_for(channel.message_encoding, schema)
+    msg = decoders[channel.id](data)
+    return {
+        f.name: v if isinstance(v, (int, float)) else list(v)
+        for f in msg.DESCRIPTOR.fields
+        for v in [getattr(msg, f.name)]
+    }
 
 
 def packed(values):
@@ -50,10 +65,12 @@ def main():
     cols = defaultdict(lambda: defaultdict(list))
     t_first, t_last = None, None
     with open(path, "rb") as f:
-        for _schema, channel, message in make_reader(f).iter_messages():
+        factory, decoders = DecoderFactory(), {}
+        for schema, channel, message in make_reader(f).iter_messages():
             if channel.topic.startswith("/viz") or channel.topic in ("/status", "/events"):
                 continue
-            flatten("", json.loads(message.data), cols[channel.topic])
+            data = payload(factory, decoders, schema, channel, message.data)
+            flatten("", data, cols[channel.topic])
             t = message.log_time
             t_first = t if t_first is None else min(t_first, t)
             t_last = t if t_last is None else max(t_last, t)

@@ -7,7 +7,7 @@ use super::{RecordError, SeqTracker};
 use crate::ipc::messages::PlantStatus;
 
 /// The chunks' zstd level (docs/recording.md has the measurement behind it).
-pub const DEFAULT_ZSTD_LEVEL: u32 = 6;
+pub const DEFAULT_ZSTD_LEVEL: u32 = 3;
 
 /// How the file is written.
 #[derive(Debug, Clone)]
