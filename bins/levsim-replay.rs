@@ -161,11 +161,7 @@ fn replay_run(
             .map(|v| v as &mut dyn levsim::record::recorder::Tap);
         let result = publish(rec, &a.instance, &opts, stop, tap);
         if let Some(v) = view {
-            let s = v.finish(std::time::Duration::from_secs(1));
-            println!(
-                "live view: {} frames sent, {} dropped (queue full), at most {} clients",
-                s.sent, s.dropped, s.max_clients
-            );
+            println!("live view: {}", v.finish(std::time::Duration::from_secs(1)));
         }
         match result {
             Ok(r) => {

@@ -47,11 +47,16 @@ struct Client {
 
 /// Starts the client on `port`; it retries until the server is up.
 fn client(test: &str, port: u16, topics: &str, stall: bool) -> Client {
+    client_for(test, port, topics, stall, 120.0)
+}
+
+/// [`client`] that gives up (and disconnects) after `timeout_s`.
+fn client_for(test: &str, port: u16, topics: &str, stall: bool, timeout_s: f64) -> Client {
     let out = TempFile(temp_path(test, "json"));
     let mut c = Command::new("node");
     c.arg(client_dir().join("client.mjs"))
         .arg(format!("--url=ws://127.0.0.1:{port}"))
-        .arg("--timeout-s=120")
+        .arg(format!("--timeout-s={timeout_s}"))
         .arg("--out")
         .arg(&out.0);
     if stall {
@@ -299,7 +304,8 @@ fn a_client_that_never_reads_stalls_nothing_in_lockstep() {
 
 /// Real time: the same 3 s run with a reading client, then with a second client that never
 /// reads. The plant's missed count must not grow with it beyond the run-to-run spread of the
-/// machine (this VM's hypervisor takes vCPUs away in bursts of up to 100 ms).
+/// machine (this VM's hypervisor takes vCPUs away in bursts of up to 100 ms). In the first run
+/// clients also come and go: one leaves after 2 s, one joins 2 s after the run was started.
 #[test]
 fn a_client_that_never_reads_does_not_cost_real_time_ticks() {
     let _g = serial();
@@ -310,6 +316,14 @@ fn a_client_that_never_reads_does_not_cost_real_time_ticks() {
         let port = free_port();
         let reader = client(&format!("{name}_r"), port, "/truth,/status", false);
         let stalled = stall.then(|| client(&format!("{name}_x"), port, "", true));
+        let leaver = (!stall).then(|| client_for(&format!("{name}_l"), port, "/truth", false, 2.0));
+        let late_name = format!("{name}_j");
+        let late = (!stall).then(|| {
+            std::thread::spawn(move || {
+                std::thread::sleep(Duration::from_secs(2));
+                client(&late_name, port, "/truth,/status", false)
+            })
+        });
         let (sum, _) = run(
             &common::instance(name),
             &[
@@ -326,6 +340,28 @@ fn a_client_that_never_reads_does_not_cost_real_time_ticks() {
         if let Some(x) = stalled {
             let x = x.stop();
             assert_eq!(x["stalled"], true, "{x}");
+        }
+        if let Some(l) = leaver {
+            let l = l.summary();
+            assert_eq!(l["connected"], true, "{l}");
+            assert_eq!(l["closed"], false, "it left before the end: {l}");
+            println!(
+                "a client that left after 2 s took {} /truth",
+                topic(&l, "/truth")["count"]
+            );
+        }
+        if let Some(j) = late {
+            let j = j.join().expect("the late client").summary();
+            let truth = topic(&j, "/truth");
+            println!(
+                "a client that joined late: /truth from seq {}",
+                truth["first_seq"]
+            );
+            assert!(
+                n(truth, "first_seq") > 0,
+                "it joined during the run: {truth}"
+            );
+            assert_saw_the_run(&j, 14_980, 15_000, 750);
         }
         (sum, s)
     };

@@ -175,11 +175,8 @@ pub fn main(argv: Vec<String>) -> ExitCode {
         view.as_mut().map(|v| v as &mut dyn recorder::Tap),
     );
     if let Some(v) = view {
-        let s = v.finish(std::time::Duration::from_secs(1));
-        println!(
-            "levsim-recorder: live view: {} frames sent, {} dropped (queue full), at most {} clients",
-            s.sent, s.dropped, s.max_clients
-        );
+        let stats = v.finish(std::time::Duration::from_secs(1));
+        println!("levsim-recorder: live view: {stats}");
     }
     match result {
         Ok(report) => {

@@ -82,6 +82,17 @@ pub struct LiveStats {
     pub max_clients: usize,
 }
 
+impl std::fmt::Display for LiveStats {
+    /// `N frames sent, M dropped (queue full), at most K clients`.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} frames sent, {} dropped (queue full), at most {} clients",
+            self.sent, self.dropped, self.max_clients
+        )
+    }
+}
+
 /// A message copied out of the recorder's thread.
 #[derive(Debug, Clone, Copy)]
 enum Frame {
