@@ -165,10 +165,16 @@ pub fn main(argv: Vec<String>) -> ExitCode {
         .output
         .as_ref()
         .map_or_else(|| "no file".to_string(), |p| p.display().to_string());
-    eprintln!(
-        "levsim-recorder: recording instance {} to {shown}",
-        cfg.instance
-    );
+    match &cfg.output {
+        Some(_) => eprintln!(
+            "levsim-recorder: recording instance {} to {shown}",
+            cfg.instance
+        ),
+        None => eprintln!(
+            "levsim-recorder: instance {}: live view only, no file",
+            cfg.instance
+        ),
+    }
     let result = recorder::run(
         &cfg,
         &stop,
