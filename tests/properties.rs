@@ -1,6 +1,7 @@
 //! Property tests (proptest): random and mutated inputs into every parser a user or a network
 //! peer can reach — plant and controller TOML, CLI durations, UDP datagrams in both
-//! directions, MCAP bytes into info, the reader, replay's run splitting and plot. Each case
+//! directions, protobuf messages, MCAP bytes into info, the reader, replay's run splitting and
+//! plot. Each case
 //! must give Ok or a one-line error, never a panic, and finish within a bound (README,
 //! "Reliability"). Case counts are small so the file runs in seconds.
 mod mcap_util;
@@ -11,8 +12,10 @@ use std::time::Duration;
 
 use levsim::bridge::datagram::{CommandDatagram, SensorDatagram, COMMAND_LEN, SENSOR_LEN};
 use levsim::control::config::ControllerConfig;
+use levsim::ipc::messages::{PlantStatus, SensorSample, TruthSample};
 use levsim::model::params::Params;
 use levsim::model::system::CoupledSystem;
+use levsim::record::proto::ProtoPayload;
 use proptest::prelude::*;
 
 /// Longest any single case may take.
@@ -278,6 +281,30 @@ proptest! {
         prop_assert_eq!(SensorDatagram::decode(&s.encode()), Ok(s));
         let c = CommandDatagram { seq, u };
         prop_assert_eq!(CommandDatagram::decode(&c.encode()), Ok(c));
+    }
+
+    /// Any bytes as a protobuf message of a recording: a payload or a one-line error.
+    #[test]
+    fn protobuf_messages_decode_or_are_refused(bytes in prop::collection::vec(any::<u8>(), 0..400)) {
+        within_bound(move || {
+            if let Err(e) = TruthSample::decode_proto(&bytes) {
+                one_line(&e);
+            }
+            if let Err(e) = PlantStatus::decode_proto(&bytes) {
+                one_line(&e);
+            }
+        })?;
+    }
+
+    /// Every bit of every value survives the protobuf round trip (NaN payloads included).
+    #[test]
+    fn protobuf_round_trip_is_bit_exact(seq in any::<u64>(), t in any::<u64>(), bits in prop::array::uniform6(any::<u64>()), flags in any::<u32>()) {
+        let s = SensorSample { seq, t_ns: t, zeta: bits.map(f64::from_bits), flags };
+        let mut buf = Vec::new();
+        s.encode_proto(&mut buf);
+        let back = SensorSample::decode_proto(&buf).map_err(TestCaseError::fail)?;
+        prop_assert_eq!((back.seq, back.t_ns, back.flags), (seq, t, flags));
+        prop_assert_eq!(back.zeta.map(f64::to_bits), bits);
     }
 }
 

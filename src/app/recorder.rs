@@ -65,6 +65,14 @@ struct Args {
     /// Extra start-metadata entry, repeatable (e.g. --meta engine=carrier).
     #[arg(long, value_name = "KEY=VALUE", value_parser = parse_meta)]
     meta: Vec<(String, String)>,
+    /// SCHED_FIFO priority of the draining thread (best effort; below the plant's and the
+    /// controller's 50). It sleeps between batches; the priority keeps CPU-bound processes
+    /// from delaying it past its 205 ms buffers.
+    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(i32).range(1..=99))]
+    fifo: i32,
+    /// Do not ask for SCHED_FIFO.
+    #[arg(long)]
+    no_fifo: bool,
     /// iceoryx2 config file (default: iceoryx2's global config).
     #[arg(long, value_name = "FILE")]
     iceoryx_config: Option<PathBuf>,
@@ -145,6 +153,12 @@ pub fn main(argv: Vec<String>) -> ExitCode {
                 client_backlog: args.live_backlog,
                 wait_clients: args.live_wait_clients,
             };
+            if opts.wait_clients > 0 {
+                eprintln!(
+                    "levsim-recorder: waiting for {} live client(s) on ws://{addr}",
+                    opts.wait_clients
+                );
+            }
             match LiveServer::start(&opts, &stop) {
                 Ok(v) => {
                     eprintln!(
@@ -174,6 +188,18 @@ pub fn main(argv: Vec<String>) -> ExitCode {
             "levsim-recorder: instance {}: live view only, no file",
             cfg.instance
         ),
+    }
+    // after the live view's threads exist, so only this thread gets the priority
+    if !args.no_fifo {
+        let rt = crate::ipc::clock::setup_realtime(crate::ipc::clock::RtRequest {
+            fifo_priority: Some(args.fifo),
+            ..Default::default()
+        });
+        for note in &rt.notes {
+            if note.starts_with("SCHED_FIFO") {
+                eprintln!("levsim-recorder: note: {note}; recording at normal priority");
+            }
+        }
     }
     let result = recorder::run(
         &cfg,

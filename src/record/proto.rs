@@ -99,7 +99,10 @@ impl<const N: usize> ProtoField for [f64; N] {
             }
             other => return Err(format!("wire type {other:?}, expected doubles")),
         };
-        if *filled + n > N || buf.remaining() < 8 * n {
+        if buf.remaining() < 8 * n {
+            return Err("truncated".into());
+        }
+        if *filled + n > N {
             return Err(format!("more than {N} values"));
         }
         for slot in &mut self[*filled..*filled + n] {
@@ -399,6 +402,11 @@ mod tests {
         c.encode_proto(&mut buf);
         let cut = ActuatorCommand::decode_proto(&buf[..buf.len() - 3]).unwrap_err();
         assert!(cut.contains("field u"), "{cut}");
+        let mut long = buf.clone();
+        encode_key(2, WireType::SixtyFourBit, &mut long);
+        long.put_f64_le(5.0);
+        let e = ActuatorCommand::decode_proto(&long).unwrap_err();
+        assert_eq!(e, "field u: more than 4 values");
         let short = ActuatorCommand::decode_proto(&buf[..2]).unwrap_err();
         assert!(short.contains("field u: 0 values, expected 4"), "{short}");
         let mut wrong = Vec::new();

@@ -259,6 +259,20 @@ impl LiveServer {
     }
 }
 
+impl Drop for LiveServer {
+    /// Without [`LiveServer::finish`] (an error on the way out): stop the publisher and the
+    /// server at once.
+    fn drop(&mut self) {
+        self.shared.stop.store(true, Ordering::Relaxed);
+        if let Some(p) = self.publisher.take() {
+            let _ = p.join();
+        }
+        if let Some(rt) = self.runtime.take() {
+            rt.shutdown_background();
+        }
+    }
+}
+
 impl Tap for LiveServer {
     fn message(&mut self, m: Drained<'_>) {
         let [dz, du, dt, dc] = &mut self.decimators;

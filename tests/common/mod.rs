@@ -101,13 +101,26 @@ pub fn finish_recording(rec: Child, file: &std::path::Path) -> levsim::record::r
     assert!(out.status.success(), "recorder: {}", text(&out.stderr));
     let r = levsim::record::reader::read_recording(file).expect("the recording reads");
     assert!(!r.truncated, "the recording is complete");
+    let breaks = |seqs: Vec<u64>| -> Vec<(u64, u64)> {
+        seqs.windows(2)
+            .filter(|w| w[1] != w[0] + 1)
+            .map(|w| (w[0], w[1]))
+            .collect()
+    };
+    let t = breaks(r.truth.iter().map(|s| s.seq).collect());
     assert!(
-        r.truth.windows(2).all(|w| w[1].seq == w[0].seq + 1),
-        "truth is gap-free in the recording"
+        t.is_empty(),
+        "truth is gap-free in the recording: {} breaks (seq before → after), first {:?}; {} ζ",
+        t.len(),
+        &t[..t.len().min(5)],
+        r.zeta.len()
     );
+    let z = breaks(r.zeta.iter().map(|s| s.seq).collect());
     assert!(
-        r.zeta.windows(2).all(|w| w[1].seq == w[0].seq + 1),
-        "ζ is gap-free in the recording"
+        z.is_empty(),
+        "ζ is gap-free in the recording: {} breaks, first {:?}",
+        z.len(),
+        &z[..z.len().min(5)]
     );
     r
 }
