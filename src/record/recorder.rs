@@ -64,7 +64,7 @@ impl RecorderConfig {
 }
 
 /// One drained message, as a [`Tap`] sees it. `/u` has no time of its own: `t_ns` is the latest
-/// ζ's.
+/// ζ's (the file writer times `/u` by the ζ of the same `seq` instead).
 #[derive(Debug, Clone, Copy)]
 pub enum Drained<'a> {
     Zeta(&'a SensorSample),
@@ -91,47 +91,15 @@ struct Outputs<'t> {
 }
 
 impl Outputs<'_> {
-    fn zeta(&mut self, z: &SensorSample) -> Result<(), RecordError> {
-        self.zeta_t_ns = z.t_ns;
-        if let Some(t) = self.tap.as_mut() {
-            t.message(Drained::Zeta(z));
+    /// One message to the tap and the file.
+    fn put(&mut self, m: Drained<'_>) -> Result<(), RecordError> {
+        if let Drained::Zeta(z) = m {
+            self.zeta_t_ns = z.t_ns;
         }
-        self.file.as_mut().map_or(Ok(()), |w| w.write_zeta(z))
-    }
-
-    fn u(&mut self, c: &ActuatorCommand) -> Result<(), RecordError> {
         if let Some(t) = self.tap.as_mut() {
-            t.message(Drained::U(c, self.zeta_t_ns));
+            t.message(m);
         }
-        self.file.as_mut().map_or(Ok(()), |w| w.write_u(c))
-    }
-
-    fn truth(&mut self, v: &TruthSample) -> Result<(), RecordError> {
-        if let Some(t) = self.tap.as_mut() {
-            t.message(Drained::Truth(v));
-        }
-        self.file.as_mut().map_or(Ok(()), |w| w.write_truth(v))
-    }
-
-    fn controller(&mut self, v: &ControllerTelemetry) -> Result<(), RecordError> {
-        if let Some(t) = self.tap.as_mut() {
-            t.message(Drained::Controller(v));
-        }
-        self.file.as_mut().map_or(Ok(()), |w| w.write_controller(v))
-    }
-
-    fn status(&mut self, v: &PlantStatus) -> Result<(), RecordError> {
-        if let Some(t) = self.tap.as_mut() {
-            t.message(Drained::Status(v));
-        }
-        self.file.as_mut().map_or(Ok(()), |w| w.write_status(v))
-    }
-
-    fn event(&mut self, v: &EventRecord) -> Result<(), RecordError> {
-        if let Some(t) = self.tap.as_mut() {
-            t.message(Drained::Event(v));
-        }
-        self.file.as_mut().map_or(Ok(()), |w| w.write_event(v))
+        self.file.as_mut().map_or(Ok(()), |w| w.write(m))
     }
 }
 
@@ -222,26 +190,27 @@ fn drain_all(
     while let Some(z) = s.zeta.try_recv()? {
         end |= z.flags & FLAG_END_OF_RUN != 0;
         last = Some(z.seq);
-        w.zeta(&z)?;
+        w.put(Drained::Zeta(&z))?;
         n += 1;
     }
     for c in u_buf.iter() {
-        w.u(c)?;
+        let t_ns = w.zeta_t_ns;
+        w.put(Drained::U(c, t_ns))?;
     }
     while let Some(v) = s.truth.try_recv()? {
-        w.truth(&v)?;
+        w.put(Drained::Truth(&v))?;
         n += 1;
     }
     while let Some(v) = s.controller.try_recv()? {
-        w.controller(&v)?;
+        w.put(Drained::Controller(&v))?;
         n += 1;
     }
     while let Some(v) = s.status.try_recv()? {
-        w.status(&v)?;
+        w.put(Drained::Status(&v))?;
         n += 1;
     }
     while let Some(v) = s.events.try_recv()? {
-        w.event(&v)?;
+        w.put(Drained::Event(&v))?;
         n += 1;
     }
     while let Some(v) = s.plant_config.try_recv()? {

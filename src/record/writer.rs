@@ -269,6 +269,19 @@ impl<W: Write + Seek> RecordWriter<W> {
         Ok(())
     }
 
+    /// Writes one drained message on its channel (the `write_*` of its kind).
+    pub fn write(&mut self, m: super::recorder::Drained<'_>) -> Result<(), RecordError> {
+        use super::recorder::Drained;
+        match m {
+            Drained::Zeta(s) => self.write_zeta(s),
+            Drained::U(c, _) => self.write_u(c),
+            Drained::Truth(s) => self.write_truth(s),
+            Drained::Controller(s) => self.write_controller(s),
+            Drained::Status(s) => self.write_status(s),
+            Drained::Event(e) => self.write_event(e),
+        }
+    }
+
     /// The `log_time` `/u` gets for a command answering `seq`.
     pub fn u_time(&self, seq: u64) -> u64 {
         let (s, t) = self.zeta_times[(seq % U_TIME_RING as u64) as usize];
