@@ -4,7 +4,7 @@ use levsim::control::config::ControllerConfig;
 use levsim::engine::{build, EngineKind, Initial};
 use levsim::model::params::Params;
 use levsim::model::system::CoupledSystem;
-use levsim::runtime::in_process::default_controller;
+use levsim::sim::in_process::default_controller;
 use std::hint::black_box;
 
 fn engines(c: &mut Criterion) {

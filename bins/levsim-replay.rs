@@ -3,8 +3,8 @@
 use clap::Parser;
 use levsim::cli::{f64_in, positive_seconds, MAX_WAIT_S};
 use levsim::record::reader::read_recording;
-use levsim::record::replay::{drive_controller, publish, resimulate, Pace, PublishOptions};
 use levsim::record::timeline::segments;
+use levsim::runtime::replay::{drive_controller, publish, resimulate, Pace, PublishOptions};
 use std::path::PathBuf;
 
 #[derive(Parser)]
@@ -158,7 +158,7 @@ fn replay_run(
         };
         let tap = view
             .as_mut()
-            .map(|v| v as &mut dyn levsim::record::recorder::Tap);
+            .map(|v| v as &mut dyn levsim::record::tap::Tap);
         let result = publish(rec, &a.instance, &opts, stop, tap);
         if let Some(v) = view {
             println!("live view: {}", v.finish(std::time::Duration::from_secs(1)));

@@ -11,7 +11,7 @@ use levsim::ipc::messages::{ActuatorCommand, SensorSample, TruthSample};
 use levsim::model::params::Params;
 use levsim::model::system::CoupledSystem;
 use levsim::record::writer::{RecordWriter, WriterOptions};
-use levsim::runtime::in_process::default_controller;
+use levsim::sim::in_process::default_controller;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().collect();

@@ -91,7 +91,7 @@ fn the_reference_controller_step_does_not_allocate() {
     let sys = CoupledSystem::new(&Params::default()).unwrap();
     let mut cfg = ControllerConfig::default();
     cfg.liftoff.enabled = true;
-    let mut c = levsim::runtime::in_process::default_controller(&sys, &cfg);
+    let mut c = levsim::sim::in_process::default_controller(&sys, &cfg);
     let zeta = sys.setup.zeta_trim_v;
     for k in 0..100 {
         std::hint::black_box(c.step(k, &zeta));
@@ -160,7 +160,7 @@ fn the_averaged_engine_re_linearizes_off_the_tick_during_a_lift_off() {
     let mut cfg = ControllerConfig::default();
     cfg.liftoff.enabled = true;
     cfg.disturbance = levsim::control::config::Disturbance::none();
-    let mut c = levsim::runtime::in_process::default_controller(&sys, &cfg);
+    let mut c = levsim::sim::in_process::default_controller(&sys, &cfg);
     let z0 = e.output().q[2];
     let mut step = |k: u64, e: &mut AveragedEngine| {
         let (u, _) = c.step(k, &e.output().zeta);

@@ -1,166 +1,213 @@
-//! The module graph points one way (docs/design.md, "Layers"): every `crate::…` path in a
-//! module of `src/` names a module of a lower layer, or its own. Plain Rust: the sources
-//! are read as text, comments dropped.
+//! The crate graph is the layer diagram (docs/design.md, "Crates"): every levsim crate
+//! depends only on crates of lower layers, the heavy dependencies sit only in the crates that
+//! use them, and the Python package builds without IPC, the live view or plotting. The
+//! manifests are read with `toml`; `cargo tree` gives the Python package's resolved graph.
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
-/// The layers, lowest first. A module may use its own layer's module (itself) and any
-/// module of a lower layer; the foundations at layer 0 use nothing of the crate.
+/// The layers, lowest first. A crate may depend on crates of lower layers only; the crates
+/// of one layer do not depend on each other.
 const LAYERS: &[&[&str]] = &[
-    &["numerics", "rng", "cli", "config_text"],
-    &["model"],
-    &["engine"],
-    &["control"],
-    &["analysis"],
-    &["faults"],
-    &["ipc"],
-    &["record"],
-    &["view"],
-    &["runtime"],
-    &["bridge"],
-    &["plot"],
-    &["app"],
+    &["levsim-base", "levsim-rt"],
+    &["levsim-model"],
+    &["levsim-engine", "levsim-cli"],
+    &["levsim-control", "levsim-faults", "levsim-record"],
+    &["levsim-analysis", "levsim-sim", "levsim-ipc"],
+    &["levsim-view", "levsim-plot"],
+    &["levsim-runtime", "levsim-python"],
+    &["levsim-bridge"],
+    &["levsim"],
 ];
 
-fn layer_of(module: &str) -> Option<usize> {
-    LAYERS.iter().position(|l| l.contains(&module))
+/// Third-party crates that only the named levsim crates may use (optional ones included).
+const CONFINED: &[(&str, &[&str])] = &[
+    (
+        "iceoryx2",
+        &[
+            "levsim-record",
+            "levsim-ipc",
+            "levsim-runtime",
+            "levsim-bridge",
+            "levsim",
+        ],
+    ),
+    ("foxglove", &["levsim-view"]),
+    ("tokio", &["levsim-view"]),
+    ("plotters", &["levsim-plot"]),
+    ("pyo3", &["levsim-python"]),
+    ("anyhow", &["levsim-runtime", "levsim"]),
+    (
+        "clap",
+        &[
+            "levsim-engine",
+            "levsim-record",
+            "levsim-sim",
+            "levsim-cli",
+            "levsim-runtime",
+            "levsim",
+        ],
+    ),
+];
+
+fn layer_of(name: &str) -> Option<usize> {
+    LAYERS.iter().position(|l| l.contains(&name))
 }
 
-fn rust_files(dir: &Path, out: &mut Vec<PathBuf>) {
-    for e in std::fs::read_dir(dir).expect("read src") {
-        let p = e.expect("entry").path();
-        if p.is_dir() {
-            rust_files(&p, out);
-        } else if p.extension().is_some_and(|x| x == "rs") {
-            out.push(p);
+/// A manifest's package name and the names of its normal and build dependencies.
+fn read_manifest(text: &str) -> (String, Vec<String>) {
+    let doc: toml::Table = toml::from_str(text).expect("manifest parses");
+    let name = doc["package"]["name"]
+        .as_str()
+        .expect("package name")
+        .to_string();
+    let mut deps = Vec::new();
+    for section in ["dependencies", "build-dependencies"] {
+        if let Some(t) = doc.get(section).and_then(|v| v.as_table()) {
+            deps.extend(t.keys().cloned());
         }
     }
+    (name, deps)
 }
 
-/// The top-level module a file of `src/` belongs to (`src/engine/etd.rs` → `engine`).
-fn module_of(src: &Path, file: &Path) -> Option<String> {
-    let rel = file.strip_prefix(src).ok()?;
-    let first = rel.components().next()?.as_os_str().to_str()?;
-    let name = first.trim_end_matches(".rs");
-    (name != "lib").then(|| name.to_string())
-}
-
-fn ident(s: &str) -> String {
-    s.trim_start()
-        .chars()
-        .take_while(|c| c.is_alphanumeric() || *c == '_')
-        .collect()
-}
-
-/// Every module named by a `crate::NAME` path in the code of `text` (line comments
-/// removed), with its line; `crate::{a::x, b}` names a and b.
-fn crate_paths(text: &str) -> Vec<(usize, String)> {
-    let code: Vec<&str> = text
-        .lines()
-        .map(|l| l.split("//").next().unwrap_or(""))
-        .collect();
-    let joined = code.join("\n");
-    let line_at = |byte: usize| joined[..byte].matches('\n').count() + 1;
-    let mut out = Vec::new();
-    let mut from = 0;
-    while let Some(at) = joined[from..].find("crate::") {
-        let start = from + at + "crate::".len();
-        let after = &joined[start..];
-        if let Some(group) = after.strip_prefix('{') {
-            // the top-level items of the group, up to its closing brace
-            let (mut depth, mut item_start) = (0usize, 0usize);
-            for (i, c) in group.char_indices() {
-                match c {
-                    '{' => depth += 1,
-                    '}' if depth == 0 => {
-                        out.push((line_at(start), ident(&group[item_start..i])));
-                        break;
-                    }
-                    '}' => depth -= 1,
-                    ',' if depth == 0 => {
-                        out.push((line_at(start), ident(&group[item_start..i])));
-                        item_start = i + 1;
-                    }
-                    _ => {}
-                }
-            }
-        } else {
-            out.push((line_at(start), ident(after)));
-        }
-        from = start;
-    }
-    out.retain(|(_, name)| !name.is_empty());
-    out
-}
-
-/// The imports that point up a layer: "file:line: module → module".
-fn upward_imports(src: &Path) -> Vec<String> {
-    let mut files = Vec::new();
-    rust_files(src, &mut files);
-    files.sort();
+/// Every dependency that breaks the layers or the confinement: "crate → dependency: why".
+fn violations(manifests: &[(String, Vec<String>)]) -> Vec<String> {
     let mut bad = Vec::new();
-    for f in files {
-        let Some(module) = module_of(src, &f) else {
+    for (name, deps) in manifests {
+        let Some(from) = layer_of(name) else {
+            bad.push(format!("{name}: in no layer (add it to LAYERS)"));
             continue;
         };
-        let from = layer_of(&module)
-            .unwrap_or_else(|| panic!("module `{module}` is in no layer: add it to LAYERS"));
-        let text = std::fs::read_to_string(&f).expect("read source");
-        for (line, to) in crate_paths(&text) {
-            if to == module {
-                continue;
-            }
-            match layer_of(&to) {
-                Some(l) if l < from => {}
-                _ => bad.push(format!(
-                    "{}:{line}: {module} (layer {from}) → {to} (layer {})",
-                    f.display(),
-                    layer_of(&to).map_or("?".into(), |l| l.to_string())
-                )),
+        for d in deps {
+            if d.starts_with("levsim") {
+                match layer_of(d) {
+                    Some(to) if to < from => {}
+                    Some(to) => bad.push(format!("{name} (layer {from}) → {d} (layer {to})")),
+                    None => bad.push(format!("{name} → {d}: in no layer")),
+                }
+            } else if let Some((_, allowed)) = CONFINED.iter().find(|(c, _)| c == d) {
+                if !allowed.contains(&name.as_str()) {
+                    bad.push(format!(
+                        "{name} → {d}: only {} may use it",
+                        allowed.join(", ")
+                    ));
+                }
             }
         }
     }
     bad
 }
 
-#[test]
-fn no_module_imports_from_a_higher_layer() {
-    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
-    let bad = upward_imports(&src);
-    assert!(
-        bad.is_empty(),
-        "imports that point up a layer:\n{}",
-        bad.join("\n")
-    );
+/// The manifests of the workspace: the root package, `crates/*` and `python/`.
+fn workspace_manifests() -> Vec<(String, Vec<String>)> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut paths = vec![root.join("Cargo.toml"), root.join("python/Cargo.toml")];
+    for e in std::fs::read_dir(root.join("crates")).expect("read crates/") {
+        paths.push(e.expect("entry").path().join("Cargo.toml"));
+    }
+    paths.sort();
+    paths
+        .iter()
+        .map(|p| read_manifest(&std::fs::read_to_string(p).expect("read manifest")))
+        .collect()
 }
 
 #[test]
-fn the_check_finds_an_upward_import() {
-    let dir = std::env::temp_dir().join(format!("levsim-arch-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(dir.join("model")).unwrap();
-    std::fs::write(dir.join("lib.rs"), "pub mod model;\n").unwrap();
-    std::fs::write(
-        dir.join("model/mod.rs"),
-        "use crate::numerics::x; // fine\nuse crate::runtime::plant::run_plant;\n// crate::plot in a comment\nuse crate::{\n    rng::Rng,\n    bridge::{relay, auth},\n};\n",
-    )
-    .unwrap();
-    let bad = upward_imports(&dir);
-    let _ = std::fs::remove_dir_all(&dir);
-    assert_eq!(bad.len(), 2, "{bad:?}");
+fn every_crate_depends_only_on_lower_layers() {
+    let manifests = workspace_manifests();
+    assert!(manifests.len() >= 17, "{} manifests", manifests.len());
+    let bad = violations(&manifests);
     assert!(
-        bad[0].ends_with("model/mod.rs:2: model (layer 1) → runtime (layer 9)"),
-        "{bad:?}"
+        bad.is_empty(),
+        "dependencies that break the layers:\n{}",
+        bad.join("\n")
     );
-    assert!(
-        bad[1].ends_with("model/mod.rs:4: model (layer 1) → bridge (layer 10)"),
-        "{bad:?}"
-    );
-    // every layer is named once
+    // every layer's crate exists, and is named once
     let mut seen = BTreeMap::new();
     for (i, l) in LAYERS.iter().enumerate() {
-        for m in *l {
-            assert!(seen.insert(*m, i).is_none(), "{m} twice");
+        for c in *l {
+            assert!(seen.insert(*c, i).is_none(), "{c} twice");
+            assert!(manifests.iter().any(|(n, _)| n == c), "{c} has no manifest");
         }
+    }
+}
+
+#[test]
+fn the_check_finds_an_upward_or_unconfined_dependency() {
+    let manifest = |name: &str, deps: &str| {
+        read_manifest(&format!(
+            "[package]\nname = \"{name}\"\n[dependencies]\n{deps}\n"
+        ))
+    };
+    let manifests = vec![
+        manifest(
+            "levsim-model",
+            "levsim-base.workspace = true\nnalgebra = \"0.34\"",
+        ),
+        manifest(
+            "levsim-engine",
+            "levsim-model = { path = \"../model\" }\nlevsim-runtime.workspace = true",
+        ),
+        manifest(
+            "levsim-control",
+            "levsim-faults.workspace = true\ntokio = \"1\"",
+        ),
+        manifest("levsim-new", ""),
+    ];
+    let bad = violations(&manifests);
+    assert_eq!(
+        bad,
+        [
+            "levsim-engine (layer 2) → levsim-runtime (layer 6)",
+            "levsim-control (layer 3) → levsim-faults (layer 3)",
+            "levsim-control → tokio: only levsim-view may use it",
+            "levsim-new: in no layer (add it to LAYERS)",
+        ]
+    );
+}
+
+/// The Python package's resolved normal dependencies, as `cargo tree` prints them.
+#[test]
+fn the_python_package_builds_without_ipc_live_view_or_plots() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let out = std::process::Command::new(env!("CARGO"))
+        .args([
+            "tree",
+            "--offline",
+            "-p",
+            "levsim-python",
+            "-e",
+            "normal",
+            "--prefix",
+            "none",
+        ])
+        .current_dir(root)
+        .output()
+        .expect("run cargo tree");
+    let tree = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "cargo tree failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(tree.contains("levsim-sim"), "{tree}");
+    let names: Vec<&str> = tree
+        .lines()
+        .filter_map(|l| l.split_whitespace().next())
+        .collect();
+    for banned in [
+        "iceoryx2",
+        "tokio",
+        "foxglove",
+        "plotters",
+        "levsim-ipc",
+        "levsim-view",
+        "levsim-runtime",
+        "levsim-plot",
+        "clap",
+    ] {
+        assert!(
+            !names.contains(&banned),
+            "the Python package pulls in {banned}:\n{tree}"
+        );
     }
 }

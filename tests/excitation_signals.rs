@@ -10,7 +10,7 @@ use levsim::engine::{build, EngineKind, Initial};
 use levsim::model::linearize::carrier_sampled;
 use levsim::model::params::Params;
 use levsim::model::system::CoupledSystem;
-use levsim::runtime::in_process::default_controller;
+use levsim::sim::in_process::default_controller;
 
 /// The lines up to 1 kHz excited to at least 1 % of the largest, and the largest
 /// ‖P̂ − P‖/‖P‖ there, of a closed-loop run with `ex`. (Near its spectral nulls, here

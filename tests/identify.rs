@@ -9,7 +9,7 @@ use levsim::control::reference::ReferenceController;
 use levsim::engine::{build, EngineKind, Initial};
 use levsim::model::params::Params;
 use levsim::model::system::CoupledSystem;
-use levsim::runtime::in_process::{controller_setup, run_closed_loop};
+use levsim::sim::in_process::{controller_setup, run_closed_loop};
 
 #[test]
 fn identified_taps_match_the_model_and_stabilize_the_carrier_engine() {

@@ -4,14 +4,14 @@
 //! unwraps user input).
 use std::sync::Mutex;
 
-use levsim::control::config::ControllerConfig;
-use levsim::control::reference::ReferenceController as RustController;
-use levsim::engine::{EngineKind, Initial};
-use levsim::model::params::Params;
-use levsim::model::system::CoupledSystem;
-use levsim::record::columns::{Column, Columnar};
-use levsim::runtime::in_process::controller_setup;
-use levsim::runtime::plant_sim::PlantSim;
+use levsim_control::config::ControllerConfig;
+use levsim_control::reference::ReferenceController as RustController;
+use levsim_engine::{EngineKind, Initial};
+use levsim_model::params::Params;
+use levsim_model::system::CoupledSystem;
+use levsim_record::columns::{Column, Columnar};
+use levsim_sim::in_process::controller_setup;
+use levsim_sim::plant_sim::PlantSim;
 use pyo3::exceptions::{PyOSError, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict};
@@ -102,8 +102,8 @@ fn model_json(
     py.detach(|| {
         let sys = CoupledSystem::new(&p).map_err(|e| e.to_string())?;
         ctrl.check_sampling(sys.ts).map_err(|e| e.to_string())?;
-        let a = levsim::analysis::analyse(&sys, &ctrl.loops, true);
-        let export = levsim::analysis::report::export(&a, &sys, &ctrl.loops);
+        let a = levsim_analysis::analyse(&sys, &ctrl.loops, true);
+        let export = levsim_analysis::report::export(&a, &sys, &ctrl.loops);
         let report = serde_json::to_string(&a.report).map_err(|e| e.to_string())?;
         let export = serde_json::to_string(&export).map_err(|e| e.to_string())?;
         Ok::<_, String>((report, export))
@@ -275,7 +275,7 @@ impl Log {
     fn push(
         &mut self,
         zeta: &[f64; 6],
-        t: &levsim::ipc::messages::TruthSample,
+        t: &levsim_record::messages::TruthSample,
         flags: u32,
         u: &[f64; 4],
     ) {
@@ -326,7 +326,7 @@ impl ReferenceController {
         cfg.check_sampling(sys.ts).map_err(value_err)?;
         let (trim, taps) = controller_setup(&sys, cfg.feedthrough.model_taps);
         let taps = match &cfg.feedthrough.taps_file {
-            Some(f) => levsim::control::feedthrough::FirTaps::load(std::path::Path::new(f))
+            Some(f) => levsim_control::feedthrough::FirTaps::load(std::path::Path::new(f))
                 .map_err(PyOSError::new_err)?,
             None => taps,
         };
@@ -362,7 +362,7 @@ fn read_recording<'py>(
 ) -> PyResult<(Bound<'py, PyDict>, Option<String>)> {
     let p = std::path::PathBuf::from(path);
     let rec = py
-        .detach(|| levsim::record::reader::read_recording(&p))
+        .detach(|| levsim_record::reader::read_recording(&p))
         .map_err(|e| PyOSError::new_err(e.to_string()))?;
     let want = |t: &str| topics.as_ref().is_none_or(|l| l.iter().any(|x| x == t));
     let out = PyDict::new(py);

@@ -1,14 +1,14 @@
 //! `levsim-controller`: the paper's reference controller as an independent process.
-use crate::bridge::udp_transport::udp_transport;
-use crate::cli::{positive_seconds, u64_in, MAX_WAIT_S};
-use crate::control::config::ControllerConfig;
-use crate::control::feedthrough::FirTaps;
-use crate::control::reference::ReferenceController;
-use crate::model::params::Params;
-use crate::model::system::CoupledSystem;
-use crate::runtime::controller::{run_controller, serve, ControllerOptions};
-use crate::runtime::in_process::controller_setup;
 use clap::Parser;
+use levsim_bridge::udp_transport::udp_transport;
+use levsim_cli::{positive_seconds, u64_in, MAX_WAIT_S};
+use levsim_control::config::ControllerConfig;
+use levsim_control::feedthrough::FirTaps;
+use levsim_control::reference::ReferenceController;
+use levsim_model::params::Params;
+use levsim_model::system::CoupledSystem;
+use levsim_runtime::controller::{run_controller, serve, ControllerOptions};
+use levsim_sim::in_process::controller_setup;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 
@@ -40,7 +40,7 @@ struct Args {
     #[arg(long, value_parser = u64_in(0, 100_000, "number of µs"))]
     spin_us: Option<u64>,
     /// CPU budget (fraction of one core) of the adaptive wake-up.
-    #[arg(long, default_value_t = crate::ipc::wake::DEFAULT_CPU_BUDGET, value_parser = crate::ipc::wake::parse_cpu_budget)]
+    #[arg(long, default_value_t = levsim_rt::wake::DEFAULT_CPU_BUDGET, value_parser = levsim_rt::wake::parse_cpu_budget)]
     cpu_budget: f64,
     /// SCHED_FIFO priority asked for (best effort; it only sleeps and spins briefly).
     #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(i32).range(1..=99))]
@@ -74,12 +74,12 @@ fn fail(m: impl std::fmt::Display) -> ! {
 
 /// The whole program for an argument vector (`levsim-controller`, and `levsim __controller` as the launcher starts it).
 pub fn main(argv: Vec<String>) {
-    let a: Args = crate::cli::parse_or_exit("levsim-controller", argv);
-    let stop = crate::runtime::stop_on_signal().unwrap_or_else(|e| fail(e));
+    let a: Args = levsim_cli::parse_or_exit("levsim-controller", argv);
+    let stop = levsim_runtime::stop_on_signal().unwrap_or_else(|e| fail(e));
     let cfg = ControllerConfig::load(a.config.as_deref()).unwrap_or_else(|e| fail(e));
     let params = Params::load(a.plant_config.as_deref()).unwrap_or_else(|e| fail(e));
     let (sys, (trim, model_taps)) =
-        crate::runtime::during_setup(&stop, "levsim-controller", || {
+        levsim_runtime::during_setup(&stop, "levsim-controller", || {
             let sys = CoupledSystem::new(&params).unwrap_or_else(|e| fail(e));
             let setup = controller_setup(&sys, cfg.feedthrough.model_taps);
             (sys, setup)
@@ -111,7 +111,7 @@ pub fn main(argv: Vec<String>) {
         instance: a.instance,
         exit_on_end: !a.persist,
         watchdog_s: a.watchdog,
-        wake: crate::ipc::wake::WakeMode::from_cli(a.spin_us, a.cpu_budget),
+        wake: levsim_rt::wake::WakeMode::from_cli(a.spin_us, a.cpu_budget),
         fifo_priority: (!a.no_fifo).then_some(a.fifo),
         ts: trim.ts,
         quiet: a.quiet,
@@ -119,7 +119,7 @@ pub fn main(argv: Vec<String>) {
     let key = a
         .key_file
         .as_deref()
-        .map(crate::bridge::auth::Key::load)
+        .map(levsim_bridge::auth::Key::load)
         .transpose()
         .unwrap_or_else(|e| fail(e));
     let result = match a.udp {

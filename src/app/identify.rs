@@ -1,24 +1,24 @@
 //! `levsim identify`: the feedthrough FIR with the disk frozen (`control::identify`), or,
 //! with `--closed-loop`, the plant from recordings of excited closed-loop runs
 //! (`analysis::frf`, `analysis::plant_id`; docs/identification.md).
-use crate::analysis::frf::{estimate, FrfLayout, IdTick};
-use crate::analysis::plant_id::{identify as identify_plant, IdOptions, InputBasis};
-use crate::analysis::plant_id_compare::{compare, Comparison};
-use crate::control::config::ControllerConfig;
-use crate::control::excitation::{ExcitationPlan, ExcitationSample, Point};
-use crate::control::feedthrough::FirTaps;
-use crate::control::reference::TELEMETRY_EXCITATION_SETTLING;
-use crate::engine::EngineKind;
-use crate::ipc::messages::{
+use anyhow::{bail, Context, Result};
+use levsim_analysis::frf::{estimate, FrfLayout, IdTick};
+use levsim_analysis::plant_id::{identify as identify_plant, IdOptions, InputBasis};
+use levsim_analysis::plant_id_compare::{compare, Comparison};
+use levsim_control::config::ControllerConfig;
+use levsim_control::excitation::{ExcitationPlan, ExcitationSample, Point};
+use levsim_control::feedthrough::FirTaps;
+use levsim_control::reference::TELEMETRY_EXCITATION_SETTLING;
+use levsim_engine::EngineKind;
+use levsim_model::linearize::{averaged_sampled, carrier_sampled, SampledModel};
+use levsim_model::params::Params;
+use levsim_model::system::CoupledSystem;
+use levsim_record::messages::{
     ControllerTelemetry, FLAG_COMMAND_CLAMPED, FLAG_COMMAND_HELD, FLAG_LEVITATION_LOST,
     FLAG_TOUCHDOWN, FLAG_TRIM_FALLBACK,
 };
-use crate::model::linearize::{averaged_sampled, carrier_sampled, SampledModel};
-use crate::model::params::Params;
-use crate::model::system::CoupledSystem;
-use crate::record::reader::{read_recording, Recording};
-use crate::record::ATTACH_PLANT_CONFIG;
-use anyhow::{bail, Context, Result};
+use levsim_record::reader::{read_recording, Recording};
+use levsim_record::ATTACH_PLANT_CONFIG;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
@@ -36,13 +36,13 @@ pub struct IdentifyArgs {
     #[arg(long, value_enum, default_value = "carrier")]
     pub engine: EngineKind,
     /// Number of FIR taps.
-    #[arg(long, default_value_t = 40, value_parser = crate::cli::u64_in(1, 10_000, "number of taps"))]
+    #[arg(long, default_value_t = 40, value_parser = levsim_cli::u64_in(1, 10_000, "number of taps"))]
     pub taps: u64,
     /// PRBS samples.
-    #[arg(long, default_value_t = 8000, value_parser = crate::cli::u64_in(5, 10_000_000, "number of samples"))]
+    #[arg(long, default_value_t = 8000, value_parser = levsim_cli::u64_in(5, 10_000_000, "number of samples"))]
     pub samples: u64,
     /// PRBS amplitude (V).
-    #[arg(long, default_value_t = 0.05, value_parser = crate::cli::f64_in(0.0, true, 1.0, "number of volts"))]
+    #[arg(long, default_value_t = 0.05, value_parser = levsim_cli::f64_in(0.0, true, 1.0, "number of volts"))]
     pub amplitude: f64,
     /// Where to write the taps (JSON, loaded by `levsim-controller --fir`), or with
     /// --closed-loop the identification (JSON; default id.json).
@@ -65,10 +65,10 @@ pub struct IdentifyArgs {
     #[arg(long, value_name = "CONTROLLER.toml")]
     pub excitation: Option<PathBuf>,
     /// Highest line of the parametric fit (Hz).
-    #[arg(long, default_value_t = 30.0, value_parser = crate::cli::f64_in(0.0, true, 2500.0, "frequency in Hz"))]
+    #[arg(long, default_value_t = 30.0, value_parser = levsim_cli::f64_in(0.0, true, 2500.0, "frequency in Hz"))]
     pub fit_max_hz: f64,
     /// Largest model order tried.
-    #[arg(long, default_value_t = 20, value_parser = crate::cli::u64_in(1, 60, "model order"))]
+    #[arg(long, default_value_t = 20, value_parser = levsim_cli::u64_in(1, 60, "model order"))]
     pub max_order: u64,
     /// Write the figures (Fig. 5 and Fig. 7 analogues, poles) to DIR.
     #[arg(long, value_name = "DIR")]
@@ -85,7 +85,7 @@ pub fn run(a: &IdentifyArgs) -> Result<()> {
 }
 
 fn frozen_disk(a: &IdentifyArgs) -> Result<()> {
-    use crate::control::identify::{identify, IdentifyOptions};
+    use levsim_analysis::feedthrough_id::{identify, IdentifyOptions};
     if a.taps == 0 || a.samples < 4 * a.taps + 1 {
         bail!(
             "--samples must exceed 4 × --taps (got {} samples for {} taps)",
@@ -93,8 +93,8 @@ fn frozen_disk(a: &IdentifyArgs) -> Result<()> {
             a.taps
         );
     }
-    let params = crate::model::params::Params::load(a.config.as_deref())?;
-    let sys = crate::model::system::CoupledSystem::new(&params)?;
+    let params = levsim_model::params::Params::load(a.config.as_deref())?;
+    let sys = levsim_model::system::CoupledSystem::new(&params)?;
     let opts = IdentifyOptions {
         engine: a.engine,
         taps: a.taps as usize,
@@ -235,7 +235,7 @@ struct Output<'a> {
     point: Point,
     samples: Vec<SampleAccounting>,
     #[serde(flatten)]
-    id: crate::analysis::plant_id_report::IdReport<'a>,
+    id: levsim_analysis::plant_id_report::IdReport<'a>,
     comparison: Option<&'a Comparison>,
 }
 
@@ -331,7 +331,7 @@ fn closed_loop(a: &IdentifyArgs) -> Result<()> {
             .collect(),
         point,
         samples: accounts,
-        id: crate::analysis::plant_id_report::IdReport::new(&id),
+        id: levsim_analysis::plant_id_report::IdReport::new(&id),
         comparison: comparison.as_ref(),
     };
     let path = a.output.clone().unwrap_or_else(|| PathBuf::from("id.json"));
@@ -340,17 +340,17 @@ fn closed_loop(a: &IdentifyArgs) -> Result<()> {
     if a.json {
         emit(&format!("{}\n", serde_json::to_string_pretty(&out)?));
     } else {
-        emit(&crate::analysis::plant_id_report::summary(
+        emit(&levsim_analysis::plant_id_report::summary(
             &id,
             comparison.as_ref(),
             &path,
         ));
     }
     if let Some(dir) = &a.plots {
-        let lines = model.as_ref().map(|m| crate::plot::identify::ModelLines {
+        let lines = model.as_ref().map(|m| levsim_plot::identify::ModelLines {
             plant: &m.plant,
             ft: &m.ft,
-            poles: crate::analysis::plant_id_compare::model_poles(
+            poles: levsim_analysis::plant_id_compare::model_poles(
                 &m.plant,
                 &m.sys,
                 opts.fit_max_hz,
@@ -359,7 +359,7 @@ fn closed_loop(a: &IdentifyArgs) -> Result<()> {
             .map(|e| nalgebra::Complex::new(e.re, e.im))
             .collect(),
         });
-        for p in crate::plot::identify::figures(&id, lines.as_ref(), dir)? {
+        for p in levsim_plot::identify::figures(&id, lines.as_ref(), dir)? {
             eprintln!("wrote {} (+ .csv)", p.display());
         }
     }
@@ -406,7 +406,7 @@ impl ModelRef {
 
 /// The engine a recording was made with (carrier-level when it does not say).
 fn recorded_engine(rec: Option<&Recording>) -> EngineKind {
-    match rec.and_then(|r| crate::record::replay::recorded_meta(r, "engine")) {
+    match rec.and_then(|r| levsim_runtime::replay::recorded_meta(r, "engine")) {
         Some("averaged") => EngineKind::Averaged,
         Some("sampled") => EngineKind::Sampled,
         _ => EngineKind::Carrier,
@@ -416,7 +416,7 @@ fn recorded_engine(rec: Option<&Recording>) -> EngineKind {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ipc::messages::{ActuatorCommand, SensorSample};
+    use levsim_record::messages::{ActuatorCommand, SensorSample};
 
     /// Ten samples of a block with period 5; the commands are u = seq.
     fn recording(flags: &[(u64, u32)], missing_zeta: &[u64]) -> Recording {

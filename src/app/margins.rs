@@ -16,7 +16,7 @@ pub struct MarginsArgs {
     #[arg(long)]
     pub controller_config: Option<PathBuf>,
     /// Skew σ of the disks (0: balanced; > 0 allows more gain increase than decrease).
-    #[arg(long, default_value_t = 0.0, value_parser = crate::cli::f64_in(-1.0, true, 1.0, "skew"))]
+    #[arg(long, default_value_t = 0.0, value_parser = levsim_cli::f64_in(-1.0, true, 1.0, "skew"))]
     pub skew: f64,
     /// Points of the log-spaced frequency grid (0.001 Hz to Nyquist); maxima are refined.
     #[arg(long, default_value_t = 1200, value_parser = clap::value_parser!(u64).range(50..=100_000))]
@@ -31,10 +31,10 @@ pub struct MarginsArgs {
 
 /// Runs `levsim margins`.
 pub fn run(args: &MarginsArgs) -> Result<()> {
-    use crate::analysis::{self, margins, margins_report};
-    use crate::model::{params::Params, system::CoupledSystem};
+    use levsim_analysis::{self as analysis, margins, margins_report};
+    use levsim_model::{params::Params, system::CoupledSystem};
     let params = Params::load(args.config.as_deref())?;
-    let ctrl = crate::control::config::ControllerConfig::load(args.controller_config.as_deref())?;
+    let ctrl = levsim_control::config::ControllerConfig::load(args.controller_config.as_deref())?;
     let sys = CoupledSystem::new(&params)?;
     ctrl.check_sampling(sys.ts)?;
     let a = analysis::analyse(&sys, &ctrl.loops, false);
@@ -49,7 +49,7 @@ pub fn run(args: &MarginsArgs) -> Result<()> {
         emit(&margins_report::summary(&m));
     }
     if let Some(dir) = &args.plots {
-        for p in crate::plot::margins::figures(&a, &ctrl.loops, &m, dir)? {
+        for p in levsim_plot::margins::figures(&a, &ctrl.loops, &m, dir)? {
             eprintln!("wrote {} (+ .csv)", p.display());
         }
     }

@@ -1,11 +1,11 @@
 //! `levsim-plant`: the plant process. Streams ζ1–ζ6 and truth at 5 kHz over iceoryx2 and
 //! integrates the model with the commands it receives.
-use crate::cli::{positive_seconds, seconds, u64_in, MAX_RUN_S, MAX_WAIT_S};
-use crate::engine::{EngineKind, Initial};
-use crate::ipc::clock::RtRequest;
-use crate::model::params::Params;
-use crate::runtime::plant::{run_plant, MissingPolicy, OverrunPolicy, PlantOptions};
 use clap::Parser;
+use levsim_cli::{positive_seconds, seconds, u64_in, MAX_RUN_S, MAX_WAIT_S};
+use levsim_engine::{EngineKind, Initial};
+use levsim_model::params::Params;
+use levsim_rt::clock::RtRequest;
+use levsim_runtime::plant::{run_plant, MissingPolicy, OverrunPolicy, PlantOptions};
 use std::path::PathBuf;
 
 #[derive(Parser)]
@@ -57,7 +57,7 @@ struct Args {
     spin_us: Option<u64>,
     /// CPU budget of the tick thread (fraction of one core) for the adaptive wake-up: it
     /// wakes early enough to cover its measured lateness, within this budget.
-    #[arg(long, default_value_t = crate::ipc::wake::DEFAULT_CPU_BUDGET, value_parser = crate::ipc::wake::parse_cpu_budget)]
+    #[arg(long, default_value_t = levsim_rt::wake::DEFAULT_CPU_BUDGET, value_parser = levsim_rt::wake::parse_cpu_budget)]
     cpu_budget: f64,
     /// Spin while awaiting the command, before sleeping in 10 µs steps (µs).
     #[arg(long, default_value_t = 30, value_parser = u64_in(0, 1_000_000, "number of µs"))]
@@ -80,8 +80,8 @@ struct Args {
 
 /// The whole program for an argument vector (`levsim-plant`, and `levsim __plant` as the launcher starts it).
 pub fn main(argv: Vec<String>) {
-    let a: Args = crate::cli::parse_or_exit("levsim-plant", argv);
-    let stop = crate::runtime::stop_on_signal().unwrap_or_else(|e| {
+    let a: Args = levsim_cli::parse_or_exit("levsim-plant", argv);
+    let stop = levsim_runtime::stop_on_signal().unwrap_or_else(|e| {
         eprintln!("levsim-plant: {e}");
         std::process::exit(2);
     });
@@ -92,7 +92,7 @@ pub fn main(argv: Vec<String>) {
             std::process::exit(2);
         }
     };
-    if let Err(e) = crate::cli::within_period(
+    if let Err(e) = levsim_cli::within_period(
         params.ts_s(),
         &[
             ("--deadline-us", a.deadline_us),
@@ -115,7 +115,7 @@ pub fn main(argv: Vec<String>) {
         liveness_timeout_s: a.liveness_timeout,
         wait_controller_s: a.wait_controller,
         min_subscribers: a.min_subscribers as usize,
-        wake: crate::ipc::wake::WakeMode::from_cli(a.spin_us, a.cpu_budget),
+        wake: levsim_rt::wake::WakeMode::from_cli(a.spin_us, a.cpu_budget),
         command_spin_us: a.command_spin_us,
         wait_recorder: a.wait_recorder,
         rt: RtRequest {

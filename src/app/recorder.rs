@@ -4,12 +4,12 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use crate::ipc::services::DEFAULT_INSTANCE;
-use crate::record::recorder::{self, RecorderConfig};
-use crate::record::writer::AttachmentData;
-use crate::record::{Encoding, ATTACH_CONTROLLER_CONFIG, ATTACH_PLANT_CONFIG};
-use crate::view::live::{self, LiveOptions, LiveServer};
 use clap::Parser;
+use levsim_ipc::services::DEFAULT_INSTANCE;
+use levsim_record::writer::AttachmentData;
+use levsim_record::{Encoding, ATTACH_CONTROLLER_CONFIG, ATTACH_PLANT_CONFIG};
+use levsim_runtime::recorder::{self, RecorderConfig};
+use levsim_view::live::{self, LiveOptions, LiveServer};
 
 /// Record the topics of a levsim instance (zeta, u, truth, controller, status, events) to MCAP,
 /// and/or serve them live to Foxglove (`--live`).
@@ -29,7 +29,7 @@ struct Args {
     #[arg(long, value_enum, default_value_t = Encoding::Protobuf)]
     encoding: Encoding,
     /// zstd level of the file's chunks (1-19).
-    #[arg(long, default_value_t = crate::record::writer::DEFAULT_ZSTD_LEVEL,
+    #[arg(long, default_value_t = levsim_record::writer::DEFAULT_ZSTD_LEVEL,
           value_parser = clap::value_parser!(u32).range(1..=19))]
     zstd_level: u32,
     /// Serve a Foxglove WebSocket live view on ADDR (default 127.0.0.1:8765).
@@ -37,7 +37,7 @@ struct Args {
     live: Option<std::net::SocketAddr>,
     /// Rate of the 5 kHz topics in the live view (Hz of simulated time).
     #[arg(long, value_name = "HZ", default_value_t = live::DEFAULT_RATE_HZ,
-          value_parser = crate::cli::f64_in(0.0, true, 5000.0, "live rate in Hz"))]
+          value_parser = levsim_cli::f64_in(0.0, true, 5000.0, "live rate in Hz"))]
     live_rate_hz: f64,
     /// Frames queued per live client before its oldest is dropped.
     #[arg(long, value_name = "FRAMES", default_value_t = live::DEFAULT_CLIENT_BACKLOG)]
@@ -50,7 +50,7 @@ struct Args {
     #[arg(long)]
     force: bool,
     /// Also write /viz/zeta and /viz/truth decimated to this rate (Hz of simulated time).
-    #[arg(long, value_name = "HZ", value_parser = crate::cli::f64_in(0.0, true, 1e6, "viz rate in Hz"))]
+    #[arg(long, value_name = "HZ", value_parser = levsim_cli::f64_in(0.0, true, 1e6, "viz rate in Hz"))]
     viz_rate_hz: Option<f64>,
     /// Keep these topics (truth, controller) only on their /viz channel, e.g. for small
     /// example files: `--exclude truth,controller --viz-rate-hz 250`.
@@ -129,7 +129,7 @@ fn config(args: &Args) -> Result<RecorderConfig, String> {
 
 /// The whole program for an argument vector (`levsim-recorder`, and `levsim __recorder` as the launcher starts it).
 pub fn main(argv: Vec<String>) -> ExitCode {
-    let args: Args = crate::cli::parse_or_exit("levsim-recorder", argv);
+    let args: Args = levsim_cli::parse_or_exit("levsim-recorder", argv);
     let cfg = match config(&args) {
         Ok(c) => c,
         Err(e) => {
@@ -137,7 +137,7 @@ pub fn main(argv: Vec<String>) -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    let stop = match crate::runtime::stop_on_signal() {
+    let stop = match levsim_runtime::stop_on_signal() {
         Ok(s) => s,
         Err(e) => {
             eprintln!("levsim-recorder: error: {e}");
@@ -191,7 +191,7 @@ pub fn main(argv: Vec<String>) -> ExitCode {
     }
     // after the live view's threads exist, so only this thread gets the priority
     if !args.no_fifo {
-        let rt = crate::ipc::clock::setup_realtime(crate::ipc::clock::RtRequest {
+        let rt = levsim_rt::clock::setup_realtime(levsim_rt::clock::RtRequest {
             fifo_priority: Some(args.fifo),
             ..Default::default()
         });
@@ -204,7 +204,7 @@ pub fn main(argv: Vec<String>) -> ExitCode {
     let result = recorder::run(
         &cfg,
         &stop,
-        view.as_mut().map(|v| v as &mut dyn recorder::Tap),
+        view.as_mut().map(|v| v as &mut dyn levsim_record::tap::Tap),
     );
     if let Some(v) = view {
         let stats = v.finish(std::time::Duration::from_secs(1));

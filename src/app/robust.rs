@@ -27,7 +27,7 @@ pub struct RobustArgs {
     controller_config: Option<PathBuf>,
     /// Evaluate only share K of N (1-based), e.g. `--shard 3/8`.
     #[arg(long, value_name = "K/N")]
-    shard: Option<crate::analysis::robust::Shard>,
+    shard: Option<levsim_analysis::robust::Shard>,
     /// Frequency points of the margin sweep.
     #[arg(long, default_value_t = 300, value_parser = clap::value_parser!(u64).range(20..=100_000))]
     points: u64,
@@ -36,10 +36,10 @@ pub struct RobustArgs {
     validate_every: u64,
     /// Also the stable fraction over a plane of gains: K_z values (with --ktilt), e.g.
     /// `--kz 2,4,8,16`.
-    #[arg(long, value_delimiter = ',', requires = "ktilt", value_parser = crate::cli::f64_in(0.0, true, 1e6, "gain"))]
+    #[arg(long, value_delimiter = ',', requires = "ktilt", value_parser = levsim_cli::f64_in(0.0, true, 1e6, "gain"))]
     kz: Vec<f64>,
     /// K_tilt values of the gain plane (with --kz), e.g. `--ktilt 1,2,5,10`.
-    #[arg(long, value_delimiter = ',', requires = "kz", value_parser = crate::cli::f64_in(0.0, true, 1e6, "gain"))]
+    #[arg(long, value_delimiter = ',', requires = "kz", value_parser = levsim_cli::f64_in(0.0, true, 1e6, "gain"))]
     ktilt: Vec<f64>,
     /// Worker threads (default: every core).
     #[arg(long)]
@@ -68,11 +68,11 @@ pub enum RobustCommand {
 }
 
 fn robust_figures(
-    r: &crate::analysis::robust::StudyResult,
+    r: &levsim_analysis::robust::StudyResult,
     dir: Option<&std::path::Path>,
 ) -> Result<()> {
     if let Some(dir) = dir {
-        for p in crate::plot::robust::figures(r, dir)? {
+        for p in levsim_plot::robust::figures(r, dir)? {
             eprintln!("wrote {} (+ .csv)", p.display());
         }
     }
@@ -81,8 +81,8 @@ fn robust_figures(
 
 /// Runs `levsim robust` (or its `merge`).
 pub fn run(args: &RobustArgs) -> Result<()> {
-    use crate::analysis::robust::{self, StudyConfig, StudyResult};
-    use crate::model::{params::Params, uncertainty};
+    use levsim_analysis::robust::{self, StudyConfig, StudyResult};
+    use levsim_model::{params::Params, uncertainty};
     if let Some(RobustCommand::Merge {
         parts,
         output,
@@ -99,7 +99,7 @@ pub fn run(args: &RobustArgs) -> Result<()> {
         }
         let r = robust::merge(v).map_err(anyhow::Error::msg)?;
         write_json(output, &r)?;
-        emit(&crate::analysis::robust_report::summary(&r));
+        emit(&levsim_analysis::robust_report::summary(&r));
         return robust_figures(&r, plots.as_deref());
     }
     let output = args
@@ -107,7 +107,7 @@ pub fn run(args: &RobustArgs) -> Result<()> {
         .as_ref()
         .context("--output FILE is needed (the result file)")?;
     let params = Params::load(args.config.as_deref())?;
-    let ctrl = crate::control::config::ControllerConfig::load(args.controller_config.as_deref())?;
+    let ctrl = levsim_control::config::ControllerConfig::load(args.controller_config.as_deref())?;
     let cfg = StudyConfig {
         samples: args.samples,
         seed: args.seed,
@@ -141,7 +141,7 @@ pub fn run(args: &RobustArgs) -> Result<()> {
         .map_err(anyhow::Error::msg)?;
     bar.finish_and_clear();
     write_json(output, &r)?;
-    emit(&crate::analysis::robust_report::summary(&r));
+    emit(&levsim_analysis::robust_report::summary(&r));
     if r.summary.is_some() {
         robust_figures(&r, args.plots.as_deref())?;
     }

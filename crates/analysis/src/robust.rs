@@ -1,0 +1,361 @@
+//! `levsim robust`: the reference loop on plants drawn from the `[uncertainty]` of the
+//! plant TOML (docs/model.md, "Uncertainty").
+//!
+//! Sample i depends only on (seed, i): its deviations are drawn from a generator seeded
+//! with a mix of both. Each sample is built, trimmed and linearized (the averaged
+//! linearization; every `validate_every`-th sample also on the carrier-level one, and the
+//! agreement is reported), and the loop is closed with the given controller, whose
+//! feedthrough canceller keeps the *nominal* P_ft as the real controller does. Recorded per
+//! sample: stability (closed-loop spectral radius < 1), the unstable open-loop poles, and the
+//! disk margins at the plant input (loop at a time and all three channels at once, balanced).
+//! A shard (`--shard K/N`) evaluates the samples i ≡ K−1 (mod N); [`merge`] of all shards
+//! gives exactly the result of one run.
+use std::collections::BTreeMap;
+
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::robust_sample::{mix, Shared};
+use super::statistics::{quantile, spearman, wilson95};
+use levsim_base::rng::Rng;
+use levsim_control::config::Loops;
+use levsim_model::params::Params;
+use levsim_model::uncertainty::{self, Dist, Draws};
+
+/// What a study evaluates.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct StudyConfig {
+    pub samples: u64,
+    pub seed: u64,
+    /// The parameter distributions (the plant TOML's `[uncertainty]`, or the defaults).
+    pub uncertainty: BTreeMap<String, Dist>,
+    /// K_z and K_tilt of the loops, for the record.
+    pub k_z: f64,
+    pub k_tilt: f64,
+    /// Frequency grid of the margins.
+    pub grid_points: usize,
+    /// Every this many samples is also checked on the carrier-level linearization (0: none).
+    pub validate_every: u64,
+    /// The nominal plant (TOML, every default filled in) and the loops (TOML) of the study,
+    /// so a merge needs nothing but the shards.
+    pub plant_toml: String,
+    pub loops_toml: String,
+    /// Also the stability of every sample over a plane of (K_z, K_tilt).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gain_grid: Option<GainGrid>,
+}
+
+/// The gains of the (K_z, K_tilt) plane: K_z is G_z's gain, K_tilt those of G_φ and G_θ.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct GainGrid {
+    pub k_z: Vec<f64>,
+    pub k_tilt: Vec<f64>,
+}
+
+/// The stable fraction at one point of the gain plane.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct GridCell {
+    pub k_z: f64,
+    pub k_tilt: f64,
+    pub stable: u64,
+    pub evaluated: u64,
+    pub stable_fraction_wilson95: [f64; 2],
+}
+
+/// Which share of the samples one process evaluates: K of N (1-based).
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+pub struct Shard {
+    pub k: u64,
+    pub n: u64,
+}
+
+impl std::str::FromStr for Shard {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (k, n) = s
+            .split_once('/')
+            .ok_or_else(|| format!("--shard: expected K/N, got {s:?}"))?;
+        let (k, n): (u64, u64) = (
+            k.trim()
+                .parse()
+                .map_err(|_| format!("--shard: K = {k:?} is not a number"))?,
+            n.trim()
+                .parse()
+                .map_err(|_| format!("--shard: N = {n:?} is not a number"))?,
+        );
+        if n == 0 || k == 0 || k > n {
+            return Err(format!("--shard: need 1 ≤ K ≤ N, got {k}/{n}"));
+        }
+        Ok(Shard { k, n })
+    }
+}
+
+/// One sample's outcome.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct SampleResult {
+    pub index: u64,
+    pub draws: Draws,
+    /// Why the sample was not evaluated (validation failed, the trim did not converge, …).
+    pub rejected: Option<String>,
+    pub stable: bool,
+    pub spectral_radius: f64,
+    /// Multi-loop input disk margin (0 when unstable), and where it is attained (Hz).
+    pub disk_margin: f64,
+    pub disk_margin_hz: f64,
+    /// Loop-at-a-time input disk margins (u_z, u_φ, u_θ).
+    pub channel_disk_margins: [f64; 3],
+    /// Real parts of the open-loop plant's unstable poles (rad/s, continuous equivalent).
+    pub unstable_poles_rad_s: Vec<f64>,
+    /// The carrier-level check of this sample: (spectral radius, disk margin).
+    pub carrier_check: Option<[f64; 2]>,
+    /// Stability at each point of the gain plane, K_z-major (with a gain grid).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub grid_stable: Vec<bool>,
+}
+
+/// A parameter's influence on the margin.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct Sensitivity {
+    /// `name` or `name[channel]`.
+    pub parameter: String,
+    /// Spearman rank correlation of the deviation with the disk margin.
+    pub rank_correlation: f64,
+    /// One at a time: the margin with this parameter at −limit and at +limit (all
+    /// channels), the others nominal; `None` where that plant fails validation.
+    pub one_at_a_time: [Option<f64>; 2],
+}
+
+/// What the samples say together.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct Summary {
+    pub evaluated: u64,
+    pub rejected: u64,
+    pub stable: u64,
+    pub stable_fraction: f64,
+    /// Wilson 95 % interval of the stable fraction.
+    pub stable_fraction_wilson95: [f64; 2],
+    /// Quantiles of the multi-loop input disk margin over the evaluated samples (unstable
+    /// ones count as 0): p1, p5, p25, p50, p75, p95, p99.
+    pub disk_margin_quantiles: [f64; 7],
+    pub nominal_disk_margin: f64,
+    /// The samples with the smallest margins (index order among equals).
+    pub worst: Vec<SampleResult>,
+    /// Sorted by |rank correlation|, largest first.
+    pub sensitivity: Vec<Sensitivity>,
+    /// Carrier-level checks: count, largest |Δ spectral radius|, largest |Δ disk margin|.
+    pub carrier_checks: u64,
+    pub carrier_max_radius_diff: f64,
+    pub carrier_max_margin_diff: f64,
+    /// The stable fraction over the gain plane (with a gain grid), K_z-major.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub gain_grid: Vec<GridCell>,
+}
+
+/// The output file of a run, a shard or a merge.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct StudyResult {
+    pub config: StudyConfig,
+    /// The shard this file holds; `None` for a whole study.
+    pub shard: Option<Shard>,
+    /// `None` in a shard's file (merge computes it).
+    pub summary: Option<Summary>,
+    pub samples: Vec<SampleResult>,
+}
+
+/// Evaluates the samples of `shard` (all when `None`); `progress` is called after each.
+pub fn run(
+    base: &Params,
+    loops: &Loops,
+    cfg: &StudyConfig,
+    shard: Option<Shard>,
+    progress: &(dyn Fn() + Sync),
+) -> Result<StudyResult, String> {
+    let shared = Shared::new(base, loops, cfg)?;
+    let indices: Vec<u64> = (0..cfg.samples)
+        .filter(|i| shard.is_none_or(|s| i % s.n == s.k - 1))
+        .collect();
+    let samples: Vec<SampleResult> = indices
+        .par_iter()
+        .map(|&i| {
+            let draws = uncertainty::draw(&cfg.uncertainty, &mut Rng::new(mix(cfg.seed, i)));
+            let check = cfg.validate_every > 0 && i % cfg.validate_every == 0;
+            let r = shared.evaluate(i, draws, check);
+            progress();
+            r
+        })
+        .collect();
+    let summary = match shard {
+        Some(_) => None,
+        None => Some(summarize(&shared, cfg, &samples)),
+    };
+    Ok(StudyResult {
+        config: cfg.clone(),
+        shard,
+        summary,
+        samples,
+    })
+}
+
+/// Joins the shards of one study into the result one run would have given.
+pub fn merge(parts: Vec<StudyResult>) -> Result<StudyResult, String> {
+    let first = parts.first().ok_or("nothing to merge")?;
+    let cfg = first.config.clone();
+    let base = Params::from_toml_str(&cfg.plant_toml, "the study's plant configuration")
+        .map_err(|e| e.to_string())?;
+    let loops: Loops =
+        toml::from_str(&cfg.loops_toml).map_err(|e| format!("the study's loops: {e}"))?;
+    let mut samples = Vec::new();
+    for p in parts {
+        if p.config != cfg {
+            return Err(
+                "the parts are of different studies (config, seed or samples differ)".into(),
+            );
+        }
+        samples.extend(p.samples);
+    }
+    samples.sort_by_key(|s| s.index);
+    for (want, s) in samples.iter().enumerate() {
+        if s.index != want as u64 {
+            return Err(format!(
+                "sample {} is {} (a shard is missing or given twice)",
+                want,
+                if s.index > want as u64 {
+                    "missing"
+                } else {
+                    "duplicated"
+                }
+            ));
+        }
+    }
+    if samples.len() as u64 != cfg.samples {
+        return Err(format!(
+            "{} of {} samples (a shard is missing)",
+            samples.len(),
+            cfg.samples
+        ));
+    }
+    let shared = Shared::new(&base, &loops, &cfg)?;
+    let summary = Some(summarize(&shared, &cfg, &samples));
+    Ok(StudyResult {
+        config: cfg,
+        shard: None,
+        summary,
+        samples,
+    })
+}
+
+fn summarize(shared: &Shared, cfg: &StudyConfig, samples: &[SampleResult]) -> Summary {
+    let ev: Vec<&SampleResult> = samples.iter().filter(|s| s.rejected.is_none()).collect();
+    let stable = ev.iter().filter(|s| s.stable).count() as u64;
+    let n = ev.len() as u64;
+    let mut margins: Vec<f64> = ev.iter().map(|s| s.disk_margin).collect();
+    margins.sort_by(f64::total_cmp);
+    let qs = [0.01, 0.05, 0.25, 0.5, 0.75, 0.95, 0.99].map(|q| quantile(&margins, q));
+    let mut worst: Vec<&SampleResult> = ev.clone();
+    worst.sort_by(|a, b| {
+        a.disk_margin
+            .total_cmp(&b.disk_margin)
+            .then(a.index.cmp(&b.index))
+    });
+    let worst = worst.into_iter().take(5).cloned().collect();
+    let y: Vec<f64> = ev.iter().map(|s| s.disk_margin).collect();
+    let nominal = shared.evaluate(u64::MAX, Draws::new(), false).disk_margin;
+    let mut sensitivity = Vec::new();
+    for (name, dist) in &cfg.uncertainty {
+        let channels = ev
+            .first()
+            .map_or(1, |s| s.draws.get(name).map_or(1, Vec::len));
+        let lim = dist.limit();
+        let oat = |sign: f64| {
+            let mut d = Draws::new();
+            d.insert(name.clone(), vec![sign * lim; channels]);
+            let r = shared.evaluate(u64::MAX, d, false);
+            r.rejected.is_none().then_some(r.disk_margin)
+        };
+        let one = [oat(-1.0), oat(1.0)];
+        for c in 0..channels {
+            let x: Vec<f64> = ev
+                .iter()
+                .map(|s| {
+                    s.draws
+                        .get(name)
+                        .and_then(|v| v.get(c))
+                        .copied()
+                        .unwrap_or(0.0)
+                })
+                .collect();
+            sensitivity.push(Sensitivity {
+                parameter: if channels > 1 {
+                    format!("{name}[{c}]")
+                } else {
+                    name.clone()
+                },
+                rank_correlation: spearman(&x, &y),
+                one_at_a_time: one,
+            });
+        }
+    }
+    sensitivity.sort_by(|a, b| {
+        b.rank_correlation
+            .abs()
+            .total_cmp(&a.rank_correlation.abs())
+            .then(a.parameter.cmp(&b.parameter))
+    });
+    let checks: Vec<(&SampleResult, [f64; 2])> = ev
+        .iter()
+        .filter_map(|s| s.carrier_check.map(|c| (*s, c)))
+        .collect();
+    let mut gain_grid = Vec::new();
+    if let Some(g) = &cfg.gain_grid {
+        for (a, &k_z) in g.k_z.iter().enumerate() {
+            for (b, &k_tilt) in g.k_tilt.iter().enumerate() {
+                let at = a * g.k_tilt.len() + b;
+                let stable = ev
+                    .iter()
+                    .filter(|s| s.grid_stable.get(at).copied().unwrap_or(false))
+                    .count() as u64;
+                gain_grid.push(GridCell {
+                    k_z,
+                    k_tilt,
+                    stable,
+                    evaluated: n,
+                    stable_fraction_wilson95: wilson95(stable, n),
+                });
+            }
+        }
+    }
+    Summary {
+        gain_grid,
+        evaluated: n,
+        rejected: samples.len() as u64 - n,
+        stable,
+        stable_fraction: if n > 0 { stable as f64 / n as f64 } else { 0.0 },
+        stable_fraction_wilson95: wilson95(stable, n),
+        disk_margin_quantiles: qs,
+        nominal_disk_margin: nominal,
+        worst,
+        sensitivity,
+        carrier_checks: checks.len() as u64,
+        carrier_max_radius_diff: checks
+            .iter()
+            .map(|(s, c)| (s.spectral_radius - c[0]).abs())
+            .fold(0.0, f64::max),
+        carrier_max_margin_diff: checks
+            .iter()
+            .map(|(s, c)| (s.disk_margin - c[1]).abs())
+            .fold(0.0, f64::max),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shards_parse_and_refuse_nonsense() {
+        assert_eq!("2/8".parse::<Shard>().unwrap(), Shard { k: 2, n: 8 });
+        for bad in ["0/4", "5/4", "3", "a/b", "1/0"] {
+            assert!(bad.parse::<Shard>().is_err(), "{bad}");
+        }
+    }
+}

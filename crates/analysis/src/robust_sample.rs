@@ -1,0 +1,237 @@
+//! One sample of a robustness study: the plant drawn, built, trimmed and linearized, the
+//! loop closed with the nominal canceller, stability, poles and the input disk margins.
+use nalgebra::{Complex, DMatrix};
+
+use super::hessenberg::HessenbergModel;
+use super::margins::{mu_upper_bound, refine_max, Grid};
+use super::robust::{SampleResult, StudyConfig};
+use levsim_base::numerics::discrete_response;
+use levsim_control::closed_loop::{closed_loop_radius, MimoController};
+use levsim_control::config::Loops;
+use levsim_control::decoupling::{m_matrix, n_matrix};
+use levsim_engine::realism::mismatched_system;
+use levsim_model::linearize::{averaged_sampled, carrier_sampled, SampledModel};
+use levsim_model::params::Params;
+use levsim_model::system::CoupledSystem;
+use levsim_model::uncertainty::{self, Draws};
+
+type C = Complex<f64>;
+
+/// The nominal parts every sample shares: the canceller's P_ft, the controller, the grid.
+pub struct Shared {
+    base: Params,
+    loops: Loops,
+    ft: SampledModel,
+    /// M P_ft N and K on the grid.
+    omegas: Vec<f64>,
+    mft_n: Vec<DMatrix<C>>,
+    k: Vec<DMatrix<C>>,
+    km: MimoController,
+    ft_carrier: Option<SampledModel>,
+    /// The loops at each point of the gain plane, K_z-major.
+    grid: Vec<Loops>,
+}
+
+pub fn mix(seed: u64, i: u64) -> u64 {
+    // splitmix64 of seed and index: neighbouring indices get unrelated streams
+    let mut x = seed ^ i.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    x ^ (x >> 31)
+}
+
+impl Shared {
+    pub fn new(base: &Params, loops: &Loops, cfg: &StudyConfig) -> Result<Self, String> {
+        let sys = CoupledSystem::new(base).map_err(|e| e.to_string())?;
+        let ft = averaged_sampled(&sys, true);
+        let omegas = Grid {
+            f_min_hz: 1e-5,
+            points: cfg.grid_points,
+        }
+        .omegas(sys.ts);
+        let km = MimoController::new(loops, sys.ts);
+        let (m, n) = (
+            m_matrix().map(|v| C::new(v, 0.0)),
+            n_matrix().map(|v| C::new(v, 0.0)),
+        );
+        let mft_n = omegas
+            .iter()
+            .map(|&w| &m * discrete_response(&ft.phi, &ft.gamma, &ft.c, w, ft.ts) * &n)
+            .collect();
+        let k = omegas
+            .iter()
+            .map(|&w| {
+                discrete_response(&km.a, &km.b, &km.c, w, sys.ts) + km.d.map(|v| C::new(v, 0.0))
+            })
+            .collect();
+        let ft_carrier = (cfg.validate_every > 0).then(|| {
+            carrier_sampled(
+                &sys,
+                sys.params.numerics.magnus_steps_per_carrier as usize,
+                true,
+            )
+        });
+        Ok(Shared {
+            base: base.clone(),
+            loops: loops.clone(),
+            ft,
+            omegas,
+            mft_n,
+            k,
+            km,
+            ft_carrier,
+            grid: cfg.gain_grid.as_ref().map_or(Vec::new(), |g| {
+                g.k_z
+                    .iter()
+                    .flat_map(|&kz| {
+                        g.k_tilt.iter().map(move |&kt| {
+                            let mut l = loops.clone();
+                            l.g_z.gain = kz;
+                            l.g_phi.gain = kt;
+                            l.g_theta.gain = kt;
+                            l
+                        })
+                    })
+                    .collect()
+            }),
+        })
+    }
+
+    /// (multi-loop α, its ω, loop-at-a-time α) at the input of `plant` (Γ scaled by `gain`).
+    fn input_margins(&self, plant: &SampledModel, gain: &[f64; 4]) -> (f64, f64, [f64; 3]) {
+        let h = HessenbergModel::new(plant, gain);
+        let (m, n) = (
+            m_matrix().map(|v| C::new(v, 0.0)),
+            n_matrix().map(|v| C::new(v, 0.0)),
+        );
+        let mut peaks = [0.0f64; 3];
+        let mut cands: Vec<(f64, usize, DMatrix<C>)> = Vec::with_capacity(self.omegas.len());
+        for (i, &w) in self.omegas.iter().enumerate() {
+            let p = &m * h.response(w) * &n - &self.mft_n[i];
+            let x = DMatrix::identity(3, 3) - &self.k[i] * p;
+            let Some(s) = x.try_inverse() else {
+                return (0.0, w, [0.0; 3]);
+            };
+            let sh = s - DMatrix::identity(3, 3) * C::new(0.5, 0.0);
+            for j in 0..3 {
+                peaks[j] = peaks[j].max(sh[(j, j)].norm());
+            }
+            cands.push((sh.singular_values().max(), i, sh));
+        }
+        // μ ≤ σ̄: visit the frequencies by σ̄, stop when σ̄ cannot beat the best μ
+        cands.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+        let (mut best, mut at) = (0.0f64, 0usize);
+        for (sv, i, sh) in &cands {
+            if *sv <= best {
+                break;
+            }
+            let mu = mu_upper_bound(sh);
+            if mu > best {
+                best = mu;
+                at = *i;
+            }
+        }
+        // refine between the grid neighbours of the worst point (golden section on log ω)
+        let mu_at = |w: f64| -> f64 {
+            let p = &m * h.response(w) * &n - &m * self.ft_response(w) * &n;
+            let x = DMatrix::identity(3, 3) - self.k_response(w) * p;
+            x.try_inverse().map_or(f64::INFINITY, |s| {
+                mu_upper_bound(&(s - DMatrix::identity(3, 3) * C::new(0.5, 0.0)))
+            })
+        };
+        let (w_best, mu_best) = refine_max(&mu_at, &self.omegas, at, best, 24);
+        (1.0 / mu_best, w_best, peaks.map(|p| 1.0 / p))
+    }
+
+    fn ft_response(&self, w: f64) -> DMatrix<C> {
+        discrete_response(&self.ft.phi, &self.ft.gamma, &self.ft.c, w, self.ft.ts)
+    }
+
+    fn k_response(&self, w: f64) -> DMatrix<C> {
+        discrete_response(&self.km.a, &self.km.b, &self.km.c, w, self.ft.ts)
+            + self.km.d.map(|v| C::new(v, 0.0))
+    }
+
+    pub fn evaluate(&self, index: u64, draws: Draws, with_carrier: bool) -> SampleResult {
+        let mut r = SampleResult {
+            index,
+            draws,
+            rejected: None,
+            stable: false,
+            spectral_radius: f64::NAN,
+            disk_margin: 0.0,
+            disk_margin_hz: 0.0,
+            channel_disk_margins: [0.0; 3],
+            unstable_poles_rad_s: Vec::new(),
+            carrier_check: None,
+            grid_stable: Vec::new(),
+        };
+        let p = uncertainty::apply(&self.base, &r.draws);
+        if let Err(e) = p.validate() {
+            r.rejected = Some(e.to_string());
+            return r;
+        }
+        let sys = match CoupledSystem::new(&p) {
+            Ok(s) => s,
+            Err(e) => {
+                r.rejected = Some(e.to_string());
+                return r;
+            }
+        };
+        let mm = &p.realism.mismatch;
+        let sys = if mm.is_zero() {
+            sys
+        } else {
+            mismatched_system(&sys, mm)
+        };
+        let gain: [f64; 4] = std::array::from_fn(|i| 1.0 + mm.u_gain[i]);
+        let plant = scaled_inputs(averaged_sampled(&sys, false), &gain);
+        r.spectral_radius = closed_loop_radius(&plant, &self.ft, &self.loops);
+        r.stable = r.spectral_radius < 1.0;
+        r.unstable_poles_rad_s = unstable_poles(&plant);
+        r.grid_stable = self
+            .grid
+            .iter()
+            .map(|l| closed_loop_radius(&plant, &self.ft, l) < 1.0)
+            .collect();
+        if r.stable {
+            let (a, w, ch) = self.input_margins(&plant, &[1.0; 4]);
+            r.disk_margin = a;
+            r.disk_margin_hz = w / (2.0 * std::f64::consts::PI);
+            r.channel_disk_margins = ch;
+        }
+        if with_carrier {
+            if let Some(ftc) = &self.ft_carrier {
+                let steps = sys.params.numerics.magnus_steps_per_carrier as usize;
+                let pc = scaled_inputs(carrier_sampled(&sys, steps, false), &gain);
+                let rc = closed_loop_radius(&pc, ftc, &self.loops);
+                let ac = if rc < 1.0 {
+                    self.input_margins(&pc, &[1.0; 4]).0
+                } else {
+                    0.0
+                };
+                r.carrier_check = Some([rc, ac]);
+            }
+        }
+        r
+    }
+}
+
+fn scaled_inputs(mut m: SampledModel, gain: &[f64; 4]) -> SampledModel {
+    for (j, g) in gain.iter().enumerate() {
+        m.gamma.column_mut(j).scale_mut(*g);
+    }
+    m
+}
+
+fn unstable_poles(m: &SampledModel) -> Vec<f64> {
+    let mut v: Vec<f64> = m
+        .scaled_phi()
+        .complex_eigenvalues()
+        .iter()
+        .filter(|l| l.norm() > 1.0)
+        .map(|l| l.norm().ln() / m.ts)
+        .collect();
+    v.sort_by(|a, b| b.total_cmp(a));
+    v
+}

@@ -1,0 +1,437 @@
+//! `levsim-bridge`: an instance's `zeta` → UDP [`SensorDatagram`]s to a peer; UDP
+//! [`CommandDatagram`]s on the bind address → the instance's `u` (the bridge is its one `u`
+//! publisher). Every bad datagram is dropped and counted; the UDP round trip is measured.
+//!
+//! Two threads, both blocking (no spinning), both with the real-time setup of the plant
+//! (SCHED_FIFO when allowed, timer slack, mlockall): the main thread waits on the `zeta`
+//! event and forwards; the socket thread blocks in `recv_from` (short timeout) and
+//! publishes `u` from its own iceoryx2 node (ports are `!Send`, so each thread owns its
+//! node). The shared counters are locked only for bookkeeping, never across a send.
+//!
+//! Only datagrams from the peer (address and port) are accepted; others are dropped and
+//! counted. In lockstep the outstanding ζ is re-sent (same seq) every `resend_ms` until it
+//! is answered, so a lost datagram or a peer that starts late only delays the run.
+use super::datagram::{CommandDatagram, DecodeError, SensorDatagram};
+use hdrhistogram::Histogram;
+use levsim_ipc::services::{Ipc, IpcError, Zeta, U};
+use levsim_record::messages::{ActuatorCommand, FLAG_END_OF_RUN, FLAG_LOCKSTEP};
+use levsim_rt::clock::now_ns;
+use levsim_rt::latency::Percentiles;
+use std::net::{SocketAddr, UdpSocket};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Mutex;
+use std::time::Duration;
+
+/// Default address the bridge receives commands on.
+pub const DEFAULT_BIND: &str = "127.0.0.1:47001";
+/// Default address of the controller the bridge sends ζ to.
+pub const DEFAULT_PEER: &str = "127.0.0.1:47002";
+pub use super::seq::{Dropped, ForwardLog, SeqRefusal, RECENT};
+
+/// Options of one bridge run.
+#[derive(Debug, Clone)]
+pub struct BridgeOptions {
+    pub instance: String,
+    pub bind: SocketAddr,
+    pub peer: SocketAddr,
+    /// Keep running after the end of a run (a plant may start again).
+    pub persist: bool,
+    /// Print counts and RTT on stderr this often (s); 0 disables.
+    pub report_s: f64,
+    /// After forwarding the end-of-run ζ, give up waiting for its answer after this long (s).
+    pub end_timeout_s: f64,
+    /// Lockstep: re-send the unanswered ζ this often (ms).
+    pub resend_ms: u64,
+    /// SCHED_FIFO priority asked for by both threads (best effort).
+    pub fifo_priority: Option<i32>,
+    /// Shared key: every datagram both ways carries a tag (super::auth).
+    pub key: Option<super::auth::Key>,
+    pub quiet: bool,
+}
+
+impl Default for BridgeOptions {
+    fn default() -> Self {
+        Self {
+            instance: "levsim".into(),
+            bind: DEFAULT_BIND.parse().expect("valid address"),
+            peer: DEFAULT_PEER.parse().expect("valid address"),
+            persist: false,
+            report_s: 1.0,
+            end_timeout_s: 1.0,
+            resend_ms: 20,
+            fifo_priority: Some(50),
+            key: None,
+            quiet: false,
+        }
+    }
+}
+
+/// A bridge that could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum BridgeError {
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    #[error("cannot bind UDP {addr}: {cause}")]
+    Bind { addr: SocketAddr, cause: String },
+    #[error("UDP socket: {0}")]
+    Socket(String),
+}
+
+/// The end-of-run summary (`--json`).
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct BridgeSummary {
+    pub instance: String,
+    pub bind: String,
+    pub peer: String,
+    /// ζ forwarded as datagrams (re-sends not included).
+    pub forwarded: u64,
+    /// Lockstep re-sends of an unanswered ζ.
+    pub resent: u64,
+    /// The plant went away before the end of a run (the bridge then ends too).
+    pub plant_gone: bool,
+    /// What the real-time setup obtained, per thread.
+    pub realtime: Vec<String>,
+    /// Commands published on `u`.
+    pub published: u64,
+    pub dropped: Dropped,
+    pub dropped_total: u64,
+    /// UDP send or receive errors (e.g. ICMP port unreachable while no controller listens).
+    pub socket_errors: u64,
+    /// The end-of-run ζ was forwarded (and, unless `end_unanswered`, answered).
+    pub end_of_run: bool,
+    pub end_unanswered: bool,
+    /// ζ forwarded → matching command received (µs), over the whole run.
+    pub rtt_us: Percentiles,
+    pub rtt_count: u64,
+}
+
+/// What both threads share.
+struct Shared {
+    tracker: ForwardLog,
+    sum: BridgeSummary,
+    rtt: Histogram<u64>,
+    /// seq of the end-of-run ζ forwarded, not yet answered.
+    end_seq: Option<u64>,
+    /// The end-of-run ζ was answered.
+    end_answered: bool,
+}
+
+impl Shared {
+    fn summary(&self) -> BridgeSummary {
+        let mut s = self.sum.clone();
+        s.dropped_total = s.dropped.total();
+        s.rtt_us = Percentiles::of(&self.rtt);
+        s.rtt_count = self.rtt.len();
+        s
+    }
+}
+
+fn lock(m: &Mutex<Shared>) -> std::sync::MutexGuard<'_, Shared> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// The real-time setup of one bridge thread (the same as the plant's).
+fn realtime(opts: &BridgeOptions) -> levsim_rt::clock::RtReport {
+    levsim_rt::clock::setup_realtime(levsim_rt::clock::RtRequest {
+        fifo_priority: opts.fifo_priority,
+        cpu: None,
+        mlockall: true,
+    })
+}
+
+/// One line of counts and RTT, for stderr.
+pub fn report_line(s: &BridgeSummary) -> String {
+    let d = &s.dropped;
+    format!(
+        "forwarded {}, re-sent {}, published {}, dropped {} (size {}, magic {}, non-finite {}, stale {}, unknown seq {}, foreign source {}, unauthenticated {}), socket errors {}; UDP RTT p50 {:.1} µs p99 {:.1} µs max {:.1} µs",
+        s.forwarded, s.resent, s.published, s.dropped_total, d.wrong_size, d.wrong_magic, d.non_finite,
+        d.stale_seq, d.unknown_seq, d.foreign_source, d.unauthenticated, s.socket_errors, s.rtt_us.p50, s.rtt_us.p99, s.rtt_us.max
+    )
+}
+
+/// Runs the bridge until `stop` is set or (unless `persist`) the end-of-run ζ is answered.
+pub fn run_bridge(opts: &BridgeOptions, stop: &AtomicBool) -> Result<BridgeSummary, BridgeError> {
+    let say = |m: String| {
+        if !opts.quiet {
+            eprintln!("levsim-bridge: {m}");
+        }
+    };
+    let socket = UdpSocket::bind(opts.bind).map_err(|e| BridgeError::Bind {
+        addr: opts.bind,
+        cause: e.to_string(),
+    })?;
+    let bound = socket.local_addr().unwrap_or(opts.bind);
+    let rx_socket = socket
+        .try_clone()
+        .map_err(|e| BridgeError::Socket(e.to_string()))?;
+    rx_socket
+        .set_read_timeout(Some(Duration::from_millis(20)))
+        .map_err(|e| BridgeError::Socket(e.to_string()))?;
+    let ipc = Ipc::new(&opts.instance, "levsim-bridge")?;
+    let zeta = ipc.subscriber::<Zeta>()?;
+    let shared = Mutex::new(Shared {
+        tracker: ForwardLog::default(),
+        sum: BridgeSummary {
+            instance: opts.instance.clone(),
+            bind: bound.to_string(),
+            peer: opts.peer.to_string(),
+            ..Default::default()
+        },
+        rtt: Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("valid histogram bounds"),
+        end_seq: None,
+        end_answered: false,
+    });
+    let quit = AtomicBool::new(false);
+    std::thread::scope(|scope| -> Result<(), BridgeError> {
+        let (ready_tx, ready_rx) = std::sync::mpsc::channel::<Result<(), IpcError>>();
+        let rx = scope.spawn(|| receive_commands(opts, &rx_socket, &shared, &quit, ready_tx));
+        let started = ready_rx
+            .recv()
+            .unwrap_or_else(|_| Err(IpcError::NodeList("the socket thread ended".into())));
+        if let Err(e) = started {
+            quit.store(true, Ordering::Relaxed);
+            let _ = rx.join();
+            return Err(e.into());
+        }
+        say(format!(
+            "{} → UDP {}; UDP {} → {}",
+            zeta.service(),
+            opts.peer,
+            bound,
+            levsim_ipc::services::service_name(&opts.instance, "u")
+        ));
+        let rt = realtime(opts);
+        say(format!("real-time setup: {rt}"));
+        lock(&shared)
+            .sum
+            .realtime
+            .push(format!("forward thread: {rt}"));
+        let result = forward_samples(opts, &socket, &zeta, &shared, stop, &say);
+        quit.store(true, Ordering::Relaxed);
+        let _ = rx.join();
+        result
+    })?;
+    let s = lock(&shared).summary();
+    say(format!("final: {}", report_line(&s)));
+    Ok(s)
+}
+
+/// The ζ forwarded last, kept for lockstep re-sends.
+struct Outstanding {
+    seq: u64,
+    bytes: Wire,
+    sent_ns: u64,
+}
+
+/// A ζ datagram as sent: plain, or followed by its tag.
+#[derive(Clone, Copy)]
+struct Wire {
+    buf: [u8; super::datagram::SENSOR_LEN + super::auth::TAG_LEN],
+    len: usize,
+}
+
+impl Wire {
+    fn new(s: &levsim_record::messages::SensorSample, key: Option<&super::auth::Key>) -> Self {
+        let plain = SensorDatagram::from(s).encode();
+        let mut buf = [0u8; super::datagram::SENSOR_LEN + super::auth::TAG_LEN];
+        let len = match key {
+            Some(k) => {
+                k.seal(&plain, &mut buf);
+                buf.len()
+            }
+            None => {
+                buf[..plain.len()].copy_from_slice(&plain);
+                plain.len()
+            }
+        };
+        Self { buf, len }
+    }
+    fn bytes(&self) -> &[u8] {
+        &self.buf[..self.len]
+    }
+}
+
+/// Main thread: block on the `zeta` event, forward every sample to the peer; in lockstep,
+/// re-send the last one while it is unanswered.
+fn forward_samples(
+    opts: &BridgeOptions,
+    socket: &UdpSocket,
+    zeta: &levsim_ipc::services::Sub<Zeta>,
+    shared: &Mutex<Shared>,
+    stop: &AtomicBool,
+    say: &dyn Fn(String),
+) -> Result<(), BridgeError> {
+    let report_ns = (opts.report_s * 1e9) as u64;
+    let resend_ns = opts.resend_ms.saturating_mul(1_000_000);
+    let mut next_report = now_ns().saturating_add(report_ns);
+    let mut end_at: Option<u64> = None;
+    let mut outstanding: Option<Outstanding> = None;
+    let mut seen_plant = false;
+    let wait = Duration::from_millis(opts.resend_ms.clamp(1, 20));
+    while !stop.load(Ordering::Relaxed) {
+        zeta.wait(wait)?;
+        while let Some(s) = zeta.try_recv()? {
+            seen_plant = true;
+            let bytes = Wire::new(&s, opts.key.as_ref());
+            let now = now_ns();
+            {
+                let mut sh = lock(shared);
+                sh.tracker.forwarded(s.seq, now);
+                if s.seq == 0 || sh.end_answered {
+                    // a (new) run starts
+                    sh.end_seq = None;
+                    sh.end_answered = false;
+                    end_at = None;
+                }
+                sh.sum.forwarded += 1;
+                if s.flags & FLAG_END_OF_RUN != 0 {
+                    sh.end_seq = Some(s.seq);
+                    sh.sum.end_of_run = true;
+                    end_at = Some(now);
+                }
+            }
+            if socket.send_to(bytes.bytes(), opts.peer).is_err() {
+                lock(shared).sum.socket_errors += 1;
+            }
+            outstanding = (s.flags & FLAG_LOCKSTEP != 0).then_some(Outstanding {
+                seq: s.seq,
+                bytes,
+                sent_ns: now,
+            });
+        }
+        let now = now_ns();
+        if let Some(o) = &mut outstanding {
+            if lock(shared).tracker.answered(o.seq) {
+                outstanding = None;
+            } else if resend_ns > 0 && now.saturating_sub(o.sent_ns) >= resend_ns {
+                o.sent_ns = now;
+                let failed = socket.send_to(o.bytes.bytes(), opts.peer).is_err();
+                let mut sh = lock(shared);
+                sh.sum.resent += 1;
+                if failed {
+                    sh.sum.socket_errors += 1;
+                }
+            }
+        }
+        if let Some(t) = end_at {
+            let answered = lock(shared).end_answered;
+            if answered || now.saturating_sub(t) > (opts.end_timeout_s * 1e9) as u64 {
+                if !answered {
+                    lock(shared).sum.end_unanswered = true;
+                    say("the end-of-run ζ was not answered in time".into());
+                }
+                if !opts.persist {
+                    say("end of run".into());
+                    break;
+                }
+                end_at = None;
+            }
+        }
+        // a plant that failed or was killed mid-run sends no end-of-run sample
+        if seen_plant && end_at.is_none() && zeta.publisher_count() == 0 {
+            let mut sh = lock(shared);
+            if !sh.end_answered {
+                sh.sum.plant_gone = true;
+                drop(sh);
+                say("the plant went away before the end of the run".into());
+                if !opts.persist {
+                    break;
+                }
+            }
+            seen_plant = false;
+        }
+        if report_ns > 0 && now >= next_report {
+            next_report = now.saturating_add(report_ns);
+            let s = lock(shared).summary();
+            say(report_line(&s));
+        }
+    }
+    Ok(())
+}
+
+/// Socket thread: own the `u` publisher, receive, check, publish.
+fn receive_commands(
+    opts: &BridgeOptions,
+    socket: &UdpSocket,
+    shared: &Mutex<Shared>,
+    quit: &AtomicBool,
+    ready: std::sync::mpsc::Sender<Result<(), IpcError>>,
+) {
+    let ports = Ipc::new(&opts.instance, "levsim-bridge-u").and_then(|ipc| {
+        let u = ipc.publisher::<U>()?;
+        Ok((ipc, u))
+    });
+    let rt = realtime(opts);
+    lock(shared)
+        .sum
+        .realtime
+        .push(format!("socket thread: {rt}"));
+    let (_ipc, u) = match ports {
+        Ok(p) => {
+            let _ = ready.send(Ok(()));
+            p
+        }
+        Err(e) => {
+            let _ = ready.send(Err(e));
+            return;
+        }
+    };
+    let mut buf = [0u8; 2048];
+    while !quit.load(Ordering::Relaxed) {
+        let n = match socket.recv_from(&mut buf) {
+            Ok((n, from)) if from == opts.peer => n,
+            Ok(_) => {
+                lock(shared).sum.dropped.foreign_source += 1;
+                continue;
+            }
+            Err(e) if super::is_receive_timeout(&e) => continue,
+            Err(_) => {
+                lock(shared).sum.socket_errors += 1;
+                continue;
+            }
+        };
+        let now = now_ns();
+        let plain = match &opts.key {
+            None => &buf[..n],
+            Some(k) => match k.open(&buf[..n], super::datagram::COMMAND_LEN) {
+                Some(p) => p,
+                None => {
+                    lock(shared).sum.dropped.unauthenticated += 1;
+                    continue;
+                }
+            },
+        };
+        let cmd = match CommandDatagram::decode(plain) {
+            Ok(c) => c,
+            Err(e) => {
+                let mut sh = lock(shared);
+                let d = &mut sh.sum.dropped;
+                match e {
+                    DecodeError::WrongSize { .. } => d.wrong_size += 1,
+                    DecodeError::WrongMagic { .. } => d.wrong_magic += 1,
+                    DecodeError::NonFinite { .. } => d.non_finite += 1,
+                }
+                continue;
+            }
+        };
+        let accepted = lock(shared).tracker.accept(cmd.seq);
+        match accepted {
+            Ok(sent) => {
+                // the send happens outside the lock
+                let ok = u.send(&ActuatorCommand::from(&cmd)).is_ok();
+                let mut sh = lock(shared);
+                let _ = sh.rtt.record(now.saturating_sub(sent).max(1));
+                if ok {
+                    sh.sum.published += 1;
+                } else {
+                    sh.sum.socket_errors += 1;
+                }
+                if sh.end_seq == Some(cmd.seq) {
+                    sh.end_answered = true;
+                }
+            }
+            Err(SeqRefusal::Stale) => lock(shared).sum.dropped.stale_seq += 1,
+            Err(SeqRefusal::Unknown) => lock(shared).sum.dropped.unknown_seq += 1,
+        }
+    }
+}

@@ -1,0 +1,133 @@
+//! Range-checked command-line values shared by every binary (README, "Reliability").
+//!
+//! Each parser is a clap `value_parser`: a value outside its range is refused while the
+//! arguments are parsed, and [`parse_or_exit`] prints clap's message as one line naming the
+//! flag, the value and the allowed range, e.g.
+//! `levsim-plant: error: invalid value 'nan' for '--wait-controller <S>': must be a finite number of seconds in [0, 86400]`.
+use std::time::Duration;
+
+/// Longest wait or timeout any binary accepts (s): one day.
+pub const MAX_WAIT_S: f64 = 86_400.0;
+/// Longest simulated run any binary accepts (s): the model's limit.
+pub use levsim_model::validate::MAX_RUN_S;
+
+/// How an interval end is written: `[` / `]` inclusive, `(` / `)` exclusive.
+fn interval(lo: f64, lo_open: bool, hi: f64) -> String {
+    format!("{}{lo}, {hi}]", if lo_open { '(' } else { '[' })
+}
+
+/// A finite f64 in `[lo, hi]`, or in `(lo, hi]` with `lo_open`; `what` names the unit, e.g.
+/// "number of seconds".
+pub fn f64_in(
+    lo: f64,
+    lo_open: bool,
+    hi: f64,
+    what: &'static str,
+) -> impl Fn(&str) -> Result<f64, String> + Clone + Send + Sync + 'static {
+    move |s: &str| {
+        let v: f64 = s.trim().parse().map_err(|_| {
+            format!(
+                "not a number; must be a finite {what} in {}",
+                interval(lo, lo_open, hi)
+            )
+        })?;
+        let above_lo = if lo_open { v > lo } else { v >= lo };
+        if v.is_finite() && above_lo && v <= hi {
+            Ok(v)
+        } else {
+            Err(format!(
+                "must be a finite {what} in {}",
+                interval(lo, lo_open, hi)
+            ))
+        }
+    }
+}
+
+/// Seconds in `(0, max]`.
+pub fn positive_seconds(
+    max: f64,
+) -> impl Fn(&str) -> Result<f64, String> + Clone + Send + Sync + 'static {
+    f64_in(0.0, true, max, "number of seconds")
+}
+
+/// Seconds in `[0, max]`.
+pub fn seconds(max: f64) -> impl Fn(&str) -> Result<f64, String> + Clone + Send + Sync + 'static {
+    f64_in(0.0, false, max, "number of seconds")
+}
+
+/// An integer in `[lo, hi]`; `what` names the unit.
+pub fn u64_in(
+    lo: u64,
+    hi: u64,
+    what: &'static str,
+) -> impl Fn(&str) -> Result<u64, String> + Clone + Send + Sync + 'static {
+    move |s: &str| match s.trim().parse::<u64>() {
+        Ok(v) if (lo..=hi).contains(&v) => Ok(v),
+        _ => Err(format!("must be a whole {what} in [{lo}, {hi}]")),
+    }
+}
+
+/// Checks that each `(flag, µs)` fits in one sample period `ts_s` (a deadline or a spin
+/// inside the period the plant ticks at).
+pub fn within_period(ts_s: f64, values: &[(&str, u64)]) -> Result<(), String> {
+    let period_us = (ts_s * 1e6).floor() as u64;
+    match values.iter().find(|(_, v)| *v > period_us) {
+        Some((flag, v)) => Err(format!(
+            "{flag} {v} is longer than the sample period: at most {period_us} µs"
+        )),
+        None => Ok(()),
+    }
+}
+
+/// `s` seconds (already range-checked by one of the parsers above) as a [`Duration`];
+/// saturates instead of panicking on a value that was not checked.
+pub fn duration(s: f64) -> Duration {
+    Duration::try_from_secs_f64(s.max(0.0)).unwrap_or(Duration::MAX)
+}
+
+/// Parses `argv` into `T`; on an error prints one line `name: error: …` (help and version as
+/// clap prints them) and exits with status 2.
+pub fn parse_or_exit<T: clap::Parser>(name: &str, argv: impl IntoIterator<Item = String>) -> T {
+    match T::try_parse_from(argv) {
+        Ok(t) => t,
+        Err(e) if !e.use_stderr() => e.exit(),
+        Err(e) => {
+            let text = e.render().to_string();
+            let line = text
+                .lines()
+                .map(str::trim)
+                .find(|l| !l.is_empty())
+                .unwrap_or("invalid arguments");
+            eprintln!("{name}: {line}");
+            std::process::exit(2);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn seconds_are_finite_and_bounded() {
+        let p = positive_seconds(MAX_WAIT_S);
+        assert_eq!(p("2.5"), Ok(2.5));
+        for bad in ["-1", "0", "nan", "inf", "1e30", "abc", ""] {
+            let e = p(bad).unwrap_err();
+            assert!(e.contains("(0, 86400]"), "{bad}: {e}");
+        }
+        assert_eq!(seconds(10.0)("0"), Ok(0.0));
+        assert!(seconds(10.0)("-0.5").unwrap_err().contains("[0, 10]"));
+        let n = u64_in(1, 200, "number of µs");
+        assert_eq!(n("150"), Ok(150));
+        assert!(n("18446744073709551615").unwrap_err().contains("[1, 200]"));
+        assert_eq!(within_period(200e-6, &[("--deadline-us", 150)]), Ok(()));
+        let e = within_period(200e-6, &[("--spin-us", 10), ("--deadline-us", 201)]).unwrap_err();
+        assert!(
+            e.contains("--deadline-us 201") && e.contains("at most 200 µs"),
+            "{e}"
+        );
+        assert_eq!(duration(f64::NAN), Duration::ZERO);
+        assert_eq!(duration(1e300), Duration::MAX);
+    }
+}

@@ -1,0 +1,16 @@
+//! The physical model of the levitated disk (paper Sec. IV, README, "The model").
+//!
+//! May use: levsim-base.
+pub mod contact;
+pub mod electrical;
+pub mod faults;
+pub mod filters;
+pub mod geometry;
+pub mod linearize;
+pub mod mechanics;
+pub mod params;
+pub mod realism;
+pub mod setup;
+pub mod system;
+pub mod uncertainty;
+pub mod validate;

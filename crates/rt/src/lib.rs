@@ -1,0 +1,6 @@
+//! Real-time scheduling for levsim's processes: the monotonic clock and absolute sleeps,
+//! SCHED_FIFO and CPU-affinity requests ([`clock`]), the adaptive wake-up margin ([`wake`])
+//! and latency histograms ([`latency`]). It uses no other levsim crate.
+pub mod clock;
+pub mod latency;
+pub mod wake;

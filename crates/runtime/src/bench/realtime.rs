@@ -1,0 +1,333 @@
+//! The real-time part of `levsim bench`: the machine's floor (a bare SCHED_FIFO sleeper),
+//! the plant, controller and recorder as separate processes on that grid, optionally beside
+//! CPU hogs, and the machine facts (CPU model, steal time) every figure is stated with.
+use super::{BenchOptions, RecorderFigures};
+use crate::launcher::program;
+use levsim_model::params::Params;
+use levsim_rt::latency::Percentiles;
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::process::{Child, Command, Stdio};
+use std::time::Instant;
+
+/// The machine's own floor: a bare SCHED_FIFO sleeper on the plant's tick grid, doing
+/// nothing else. A wake-up later than the command deadline would have missed its command
+/// even with an instant controller; one later than a period would have overrun.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Baseline {
+    pub ticks: u64,
+    pub lateness_us: Percentiles,
+    /// Wake-ups later than the plant's default command deadline (150 µs).
+    pub later_than_deadline: u64,
+    /// Wake-ups later than one period (200 µs).
+    pub later_than_period: u64,
+    pub sched_fifo: bool,
+    /// Steal time during the baseline (ms, see `RealtimeRun::steal_ms`).
+    pub steal_ms: Option<f64>,
+}
+
+/// One real-time run's timing.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct RealtimeRun {
+    pub strategy: String,
+    pub ticks: u64,
+    pub turnaround_us: Percentiles,
+    pub lateness_us: Percentiles,
+    pub answered: u64,
+    pub missed: u64,
+    pub late: u64,
+    pub overruns: u64,
+    pub skipped: u64,
+    /// The plant's and the controller's wake-up margin at the end of the run (µs) and the
+    /// lateness they measured (p99 of the last interval, µs).
+    pub plant_wake: Option<levsim_rt::wake::WakeReport>,
+    pub controller_wake: Option<levsim_rt::wake::WakeReport>,
+    /// CPU use of each process over its lifetime (% of one core).
+    pub cpu_percent: BTreeMap<String, f64>,
+    pub recorder: Option<RecorderFigures>,
+    /// Time the hypervisor ran something else on this VM's vCPUs during the run (ms,
+    /// summed over the CPUs, from /proc/stat): stalls no scheduling policy here can avoid.
+    pub steal_ms: Option<f64>,
+}
+
+/// Steal time of all CPUs so far (ms), from the first line of /proc/stat.
+pub fn steal_ms() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/stat").ok()?;
+    let jiffies: u64 = stat
+        .lines()
+        .next()?
+        .split_whitespace()
+        .nth(8)?
+        .parse()
+        .ok()?;
+    // SAFETY: sysconf takes a constant and has no side effects.
+    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
+    (hz > 0).then(|| jiffies as f64 * 1e3 / hz as f64)
+}
+
+/// Steal time since `before` (a `steal_ms()` reading), ms.
+fn steal_since(before: Option<f64>) -> Option<f64> {
+    before.zip(steal_ms()).map(|(a, b)| b - a)
+}
+
+/// The CPU model name of this machine (first `model name` of /proc/cpuinfo).
+pub fn cpu_model() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split_once(':'))
+                .map(|(_, v)| v.trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown".into())
+}
+
+/// Time a bare periodic sleeper (same clock, spin tail and priority as the plant's tick)
+/// in its own thread.
+pub fn baseline(ticks: u64) -> anyhow::Result<Baseline> {
+    use levsim_rt::clock::{now_ns, setup_realtime, wait_until_ns, RtRequest};
+    let ts_ns = (Params::default().ts_s() * 1e9).round() as u64;
+    let plant = crate::plant_types::PlantOptions::default();
+    // a bare sleeper: no spin tail
+    let (deadline_ns, spin_ns) = (plant.command_deadline_us * 1000, 0);
+    let steal_before = steal_ms();
+    let worker = std::thread::spawn(move || {
+        let rt = setup_realtime(RtRequest {
+            // the plant's default priority (levsim-plant --fifo)
+            fifo_priority: Some(50),
+            cpu: None,
+            mlockall: false,
+        });
+        let mut h = levsim_rt::latency::histogram();
+        let (mut late_deadline, mut late_period) = (0, 0);
+        let t0 = now_ns() + ts_ns;
+        for k in 0..ticks {
+            let late = wait_until_ns(t0 + k * ts_ns, spin_ns).late_ns;
+            h.saturating_record(late);
+            late_deadline += u64::from(late > deadline_ns);
+            late_period += u64::from(late > ts_ns);
+        }
+        Baseline {
+            ticks,
+            lateness_us: Percentiles::of(&h),
+            later_than_deadline: late_deadline,
+            later_than_period: late_period,
+            sched_fifo: rt.sched_fifo.is_some(),
+            steal_ms: None,
+        }
+    });
+    let mut b = worker
+        .join()
+        .map_err(|_| anyhow::anyhow!("the baseline thread panicked"))?;
+    b.steal_ms = steal_since(steal_before);
+    Ok(b)
+}
+
+/// CPU seconds (user + system) of a finished child, reaping it with wait4.
+fn reap_cpu_s(child: &mut Child) -> Option<(f64, bool)> {
+    let pid = child.id() as i32;
+    let mut status = 0;
+    // SAFETY: wait4 on our own child's pid with valid out-pointers.
+    let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
+    let r = unsafe { libc::wait4(pid, &mut status, 0, &mut ru) };
+    if r != pid {
+        return None;
+    }
+    let t = |tv: libc::timeval| tv.tv_sec as f64 + tv.tv_usec as f64 * 1e-6;
+    Some((
+        t(ru.ru_utime) + t(ru.ru_stime),
+        libc::WIFEXITED(status) && libc::WEXITSTATUS(status) == 0,
+    ))
+}
+
+struct Proc {
+    name: &'static str,
+    child: Child,
+    started: Instant,
+}
+
+fn spawn(name: &'static str, cmd: &mut Command) -> anyhow::Result<Proc> {
+    use anyhow::Context;
+    let child = cmd
+        .stdin(Stdio::null())
+        .spawn()
+        .with_context(|| format!("cannot start {name}"))?;
+    Ok(Proc {
+        name,
+        child,
+        started: Instant::now(),
+    })
+}
+
+/// A CPU-bound process (the other-core load).
+fn cpu_hog() -> anyhow::Result<Child> {
+    Ok(Command::new("sh")
+        .args(["-c", "while :; do :; done"])
+        .stdout(Stdio::null())
+        .spawn()?)
+}
+
+/// Spin budgets of a wait strategy (µs); `None`: the adaptive wake-up (within the
+/// default CPU budget).
+#[derive(Debug, Clone, Copy)]
+pub struct Spins {
+    pub plant_tick_us: Option<u64>,
+    pub plant_command_us: u64,
+    pub controller_us: Option<u64>,
+}
+
+/// levsim's default: sleep to just before the expected event by a margin tuned to the
+/// machine's measured lateness, within a CPU budget.
+pub const DEFAULT_SPINS: Spins = Spins {
+    plant_tick_us: None,
+    plant_command_us: 30,
+    controller_us: None,
+};
+
+/// The earlier default: fixed 10 µs spins.
+pub const FIXED_SPINS: Spins = Spins {
+    plant_tick_us: Some(10),
+    plant_command_us: 30,
+    controller_us: Some(10),
+};
+
+/// `--spin-us N` when the spin is fixed.
+fn spin_args(spin: Option<u64>) -> Vec<String> {
+    spin.map_or_else(Vec::new, |s| vec!["--spin-us".into(), s.to_string()])
+}
+
+/// One real-time closed-loop run: plant, controller and (optionally) recorder.
+pub fn realtime_run(
+    opts: &BenchOptions,
+    strategy: &str,
+    spins: Spins,
+    record: bool,
+    load: bool,
+) -> anyhow::Result<RealtimeRun> {
+    use anyhow::{bail, Context};
+    let instance = format!("{}-{}", opts.instance, strategy);
+    let duration = opts.ticks as f64 * Params::default().ts_s();
+    let file = std::env::temp_dir().join(format!(
+        "levsim-bench-{}-{strategy}.mcap",
+        std::process::id()
+    ));
+    let mut procs = Vec::new();
+    if record {
+        procs.push(spawn(
+            "recorder",
+            program("levsim-recorder")
+                .args(["--instance", &instance, "--force", "--output"])
+                .arg(&file)
+                .stdout(Stdio::null())
+                .stderr(Stdio::null()),
+        )?);
+    }
+    procs.push(spawn(
+        "controller",
+        program("levsim-controller")
+            .args(["--instance", &instance, "--quiet", "--json"])
+            .args(spin_args(spins.controller_us))
+            .stdout(Stdio::piped()),
+    )?);
+    let mut hog = if load { Some(cpu_hog()?) } else { None };
+    let steal_before = steal_ms();
+    let plant = spawn(
+        "plant",
+        program("levsim-plant")
+            .args([
+                "--instance",
+                &instance,
+                "--duration",
+                &duration.to_string(),
+                "--json",
+                "--quiet",
+            ])
+            .args(spin_args(spins.plant_tick_us))
+            .args([
+                "--command-spin-us",
+                &spins.plant_command_us.to_string(),
+                "--min-subscribers",
+                &(1 + usize::from(record)).to_string(),
+            ])
+            .stdout(Stdio::piped()),
+    )?;
+    let mut plant = plant;
+    let mut stdout = Vec::new();
+    if let Some(mut o) = plant.child.stdout.take() {
+        use std::io::Read;
+        o.read_to_end(&mut stdout).context("plant output")?;
+    }
+    let plant_wall = plant.started.elapsed().as_secs_f64();
+    let steal = steal_since(steal_before);
+    let plant_cpu = reap_cpu_s(&mut plant.child);
+    if let Some(h) = &mut hog {
+        let _ = h.kill();
+        let _ = h.wait();
+    }
+    if !plant_cpu.is_some_and(|(_, ok)| ok) {
+        bail!("the plant failed (run levsim-plant by hand to see why)");
+    }
+    let sum: serde_json::Value = serde_json::from_slice(&stdout).context("plant summary")?;
+    let mut run = RealtimeRun {
+        strategy: strategy.into(),
+        ticks: opts.ticks,
+        steal_ms: steal,
+        ..Default::default()
+    };
+    let pct = |v: &serde_json::Value| Percentiles {
+        p50: v["p50"].as_f64().unwrap_or(0.0),
+        p99: v["p99"].as_f64().unwrap_or(0.0),
+        p999: v["p999"].as_f64().unwrap_or(0.0),
+        max: v["max"].as_f64().unwrap_or(0.0),
+    };
+    run.turnaround_us = pct(&sum["rtt_us"]);
+    run.lateness_us = pct(&sum["lateness_us"]);
+    let c = &sum["counters"];
+    run.answered = c["answered_commands"].as_u64().unwrap_or(0);
+    run.late = c["late_commands"].as_u64().unwrap_or(0);
+    run.plant_wake = serde_json::from_value(sum["wake"].clone()).ok();
+    run.missed = c["missed_commands"].as_u64().unwrap_or(0);
+    run.overruns = c["overruns"].as_u64().unwrap_or(0);
+    run.skipped = c["skipped_ticks"].as_u64().unwrap_or(0);
+    if let Some((cpu, _)) = plant_cpu {
+        run.cpu_percent
+            .insert("plant".into(), 100.0 * cpu / plant_wall.max(1e-9));
+    }
+    // the controller and recorder end by themselves after the end-of-run sample
+    for mut p in procs {
+        if p.name == "controller" {
+            if let Some(mut o) = p.child.stdout.take() {
+                use std::io::Read;
+                let mut text = String::new();
+                let _ = o.read_to_string(&mut text);
+                let c: Option<serde_json::Value> = serde_json::from_str(text.trim()).ok();
+                run.controller_wake =
+                    c.and_then(|c| serde_json::from_value(c["wake"].clone()).ok());
+            }
+        }
+        if let Some((cpu, _)) = reap_cpu_s(&mut p.child) {
+            let wall = p.started.elapsed().as_secs_f64();
+            run.cpu_percent
+                .insert(p.name.into(), 100.0 * cpu / wall.max(1e-9));
+        }
+    }
+    if record {
+        let info = levsim_record::reader::read_recording(&file).map_err(anyhow::Error::msg)?;
+        let size = std::fs::metadata(&file).map(|m| m.len()).unwrap_or(0) as f64;
+        let drops = info
+            .zeta
+            .last()
+            .map_or(0, |z| z.seq + 1)
+            .saturating_sub(info.zeta.len() as u64);
+        let sim_s = duration.max(1e-9);
+        run.recorder = Some(RecorderFigures {
+            drops,
+            mb_per_s: size / 1e6 / sim_s,
+            mb_per_min: size / 1e6 / sim_s * 60.0,
+            messages: info.total_messages(),
+        });
+        let _ = std::fs::remove_file(&file);
+    }
+    Ok(run)
+}

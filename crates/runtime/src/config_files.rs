@@ -1,0 +1,108 @@
+//! The configuration files `levsim run` hands to its children: the user's, or the
+//! effective values written into a fresh private directory.
+use super::launcher::RunOptions;
+use levsim_control::config::ControllerConfig;
+use levsim_model::params::Params;
+use std::io::Write;
+use std::path::PathBuf;
+
+/// The config files handed to the children: the user's, or the effective values written
+/// into a private temporary directory (mode 0700, created with a random name and removed
+/// when dropped), so no other user can plant or read them.
+pub struct ConfigFiles {
+    _dir: Option<tempfile::TempDir>,
+    pub plant: PathBuf,
+    pub controller: PathBuf,
+}
+
+impl ConfigFiles {
+    pub fn new(
+        opts: &RunOptions,
+        params: &Params,
+        ctrl: &ControllerConfig,
+    ) -> anyhow::Result<Self> {
+        use anyhow::Context;
+        let need = opts.plant_config.is_none() || opts.controller_config.is_none();
+        let dir = if need {
+            use std::os::unix::fs::PermissionsExt;
+            Some(
+                tempfile::Builder::new()
+                    .prefix("levsim-run-")
+                    .permissions(std::fs::Permissions::from_mode(0o700))
+                    .tempdir()
+                    .context("cannot create a private temporary directory")?,
+            )
+        } else {
+            None
+        };
+        let place =
+            |given: &Option<PathBuf>, text: String, name: &str| -> anyhow::Result<PathBuf> {
+                if let Some(p) = given {
+                    return Ok(p.clone());
+                }
+                let path = dir
+                    .as_ref()
+                    .map(|d| d.path().join(name))
+                    .context("no temporary directory")?;
+                let mut f = std::fs::OpenOptions::new()
+                    .write(true)
+                    .create_new(true)
+                    .open(&path)
+                    .with_context(|| format!("cannot create {}", path.display()))?;
+                f.write_all(text.as_bytes())
+                    .with_context(|| format!("cannot write {}", path.display()))?;
+                Ok(path)
+            };
+        let plant = place(&opts.plant_config, toml::to_string(params)?, "plant.toml")?;
+        let controller = place(
+            &opts.controller_config,
+            toml::to_string(ctrl)?,
+            "controller.toml",
+        )?;
+        Ok(Self {
+            _dir: dir,
+            plant,
+            controller,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use levsim_engine::EngineKind;
+    use std::os::unix::fs::PermissionsExt;
+
+    #[test]
+    fn effective_configs_go_to_a_private_directory_with_a_random_name() {
+        let opts = RunOptions {
+            instance: "x".into(),
+            engine: EngineKind::Sampled,
+            lockstep: true,
+            duration_s: Some(1.0),
+            record: None,
+            plant_config: None,
+            controller_config: None,
+            initial: String::new(),
+            plant_args: vec![],
+            live: false,
+            recorder_args: vec![],
+            encoding: levsim_record::Encoding::default(),
+            live_view: None,
+            live_rate_hz: 250.0,
+            allow_loss: false,
+            skip_machine_check: true,
+        };
+        let (p, c) = (Params::default(), ControllerConfig::default());
+        let a = ConfigFiles::new(&opts, &p, &c).unwrap();
+        let b = ConfigFiles::new(&opts, &p, &c).unwrap();
+        let dir = a.plant.parent().unwrap();
+        assert_ne!(dir, b.plant.parent().unwrap(), "a new directory each run");
+        let mode = std::fs::metadata(dir).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode, 0o700, "only the user can enter it");
+        assert_eq!(Params::load(Some(&a.plant)).unwrap(), p);
+        let gone = dir.to_path_buf();
+        drop(a);
+        assert!(!gone.exists(), "removed with the run");
+    }
+}

@@ -1,0 +1,441 @@
+//! `levsim run`: launch plant, controller and recorder as separate processes, show a live
+//! status line, and summarise the run truthfully.
+//!
+//! - Any process that fails, at start-up or later, ends the run: the others are stopped
+//!   (SIGINT, then SIGKILL) and the error names the process and its last line.
+//! - Levitation lost (the plant's `events`) ends the run with an error unless
+//!   `allow_loss`.
+//! - The motion summary comes from every truth sample: read back from the recording when
+//!   there is one; in lockstep without one, the launcher holds the plant back as a recorder
+//!   does; in real time without one, it says how much it saw.
+use super::children::{Kid, Kids, GRACE};
+use super::config_files::ConfigFiles;
+use super::run_summary::{quiet_window, MachineCheck, RunSummary, SummarySource, Tracker};
+use levsim_control::config::ControllerConfig;
+use levsim_engine::EngineKind;
+use levsim_faults::controller_kill::{ControllerKill, KillAction};
+use levsim_faults::{
+    EVENT_CONTROLLER_ANSWERED, EVENT_CONTROLLER_KILLED, EVENT_CONTROLLER_RESTARTED,
+    EVENT_LEVITATION_LOST,
+};
+use levsim_ipc::services::{Events, Ipc, Progress, Pub, Status, Sub, Truth, U};
+use levsim_model::params::Params;
+use levsim_record::messages::{EventRecord, PlantStatus, RecorderProgress};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// Options of `levsim run`.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    pub instance: String,
+    pub engine: EngineKind,
+    pub lockstep: bool,
+    /// Simulated seconds; None: to the end of the controller's excitation plus 0.1 s, or the
+    /// paper's 6 s.
+    pub duration_s: Option<f64>,
+    /// `None`: do not record.
+    pub record: Option<PathBuf>,
+    pub plant_config: Option<PathBuf>,
+    pub controller_config: Option<PathBuf>,
+    pub initial: String,
+    /// Extra arguments for the plant (e.g. `--on-missing trim`).
+    pub plant_args: Vec<String>,
+    /// Print the live status line.
+    pub live: bool,
+    /// Extra arguments for the recorder (e.g. `--viz-rate-hz 250`).
+    pub recorder_args: Vec<String>,
+    /// The recording's message encoding.
+    pub encoding: levsim_record::Encoding,
+    /// Serve the live view on this address (docs/live-view.md), at `live_rate_hz`.
+    pub live_view: Option<std::net::SocketAddr>,
+    /// Rate of the 5 kHz topics in the live view (Hz of simulated time).
+    pub live_rate_hz: f64,
+    /// A lost levitation does not fail the run.
+    pub allow_loss: bool,
+    /// Real time: skip the one-second machine check.
+    pub skip_machine_check: bool,
+}
+
+/// A command that runs the levsim program `name` (`levsim-plant`, …): the sibling executable
+/// if it was built, otherwise the running `levsim` with the hidden `__plant`-style subcommand.
+pub fn program(name: &str) -> Command {
+    let path = sibling(name);
+    if path.exists() {
+        return Command::new(path);
+    }
+    let mut c = Command::new(std::env::current_exe().unwrap_or_else(|_| PathBuf::from("levsim")));
+    c.arg(format!("__{}", name.trim_start_matches("levsim-")));
+    c
+}
+
+/// The sibling executable `name` next to the running one.
+pub fn sibling(name: &str) -> PathBuf {
+    let exe = std::env::current_exe().unwrap_or_else(|_| PathBuf::from(name));
+    let dir = exe.parent().map(Path::to_path_buf).unwrap_or_default();
+    // integration tests run from target/<profile>/deps
+    let cand = dir.join(name);
+    if cand.exists() {
+        return cand;
+    }
+    dir.parent().map(|p| p.join(name)).unwrap_or(cand)
+}
+
+/// The machine check before a real-time run: a bare SCHED_FIFO sleeper for one second.
+fn machine_check(deadline_us: f64) -> anyhow::Result<MachineCheck> {
+    let b = super::bench::baseline(5000)?;
+    let out_of_reach = b.later_than_deadline as f64 > 0.01 * b.ticks as f64;
+    Ok(MachineCheck {
+        ticks: b.ticks,
+        lateness_p50_us: b.lateness_us.p50,
+        lateness_p99_us: b.lateness_us.p99,
+        lateness_max_us: b.lateness_us.max,
+        later_than_deadline: b.later_than_deadline,
+        deadline_us,
+        deadline_out_of_reach: out_of_reach,
+    })
+}
+
+/// The live ports of the launcher.
+struct Watch {
+    truth: Sub<Truth>,
+    status: Sub<Status>,
+    events: Sub<Events>,
+    /// Commands, to time the restarted controller's first answer (only with kills).
+    u: Option<Sub<U>>,
+    /// Lockstep without a recorder: the launcher acknowledges truth like a recorder.
+    progress: Option<Pub<Progress>>,
+    /// The launcher's own events (controller kills).
+    publish: Option<Pub<Events>>,
+}
+
+/// What the loop learnt so far.
+struct Seen {
+    tracker: Tracker,
+    last_status: Option<PlantStatus>,
+    lost: Option<(f64, String)>,
+    event_seq: u64,
+}
+
+impl Watch {
+    fn drain(&self, seen: &mut Seen) {
+        let _ = self.truth.drain(|t| seen.tracker.add(&t));
+        if let (Some(p), Some(seq)) = (&self.progress, seen.tracker.prev_seq) {
+            let _ = p.send(&RecorderProgress {
+                seq,
+                messages: seen.tracker.samples,
+            });
+        }
+        let _ = self.status.drain(|s| seen.last_status = Some(s));
+        let _ = self.events.drain(|e| {
+            if e.kind == EVENT_LEVITATION_LOST && seen.lost.is_none() {
+                let cause = match e.channel {
+                    0 => "the disk reached an electrode plate",
+                    1 => "the disk touched the landing stops",
+                    _ => "the disk left the sampled model's linear range (h/4)",
+                };
+                seen.lost = Some((
+                    e.t_ns as f64 * 1e-9,
+                    format!("{cause} (largest |height| {:.1} µm)", e.value[0] * 1e6),
+                ));
+            }
+        });
+    }
+
+    fn announce(&self, seen: &mut Seen, kind: u32, t_s: f64, value: f64) {
+        if let Some(p) = &self.publish {
+            let _ = p.send(&EventRecord {
+                seq: seen.event_seq,
+                t_ns: (t_s * 1e9) as u64,
+                kind,
+                channel: 0,
+                value: [value, 0.0],
+            });
+            seen.event_seq += 1;
+        }
+    }
+}
+
+/// The run's length when none is given: the controller's excitation to its end (and 0.1 s),
+/// else the paper's 6 s pulse experiment.
+pub fn default_duration_s(ctrl: &ControllerConfig, ts_s: f64) -> f64 {
+    if ctrl.excitation.enabled {
+        let plan = levsim_control::excitation::ExcitationPlan::new(&ctrl.excitation, ts_s);
+        plan.end_sample() as f64 * ts_s + 0.1
+    } else {
+        6.0
+    }
+}
+
+/// Run plant, controller and (optionally) recorder; returns the summary or the first failure.
+pub fn run(opts: &RunOptions, stop: &AtomicBool) -> anyhow::Result<RunSummary> {
+    use anyhow::{bail, Context};
+    let params = Params::load(opts.plant_config.as_deref())?;
+    let ctrl_cfg = ControllerConfig::load(opts.controller_config.as_deref())?;
+    let files = ConfigFiles::new(opts, &params, &ctrl_cfg)?;
+    let ts_s = params.ts_s();
+    let duration_s = opts
+        .duration_s
+        .unwrap_or_else(|| default_duration_s(&ctrl_cfg, ts_s));
+    let mut summary = RunSummary::default();
+    if !opts.lockstep && !opts.skip_machine_check {
+        let deadline_us = 150.0;
+        let m = machine_check(deadline_us)?;
+        if m.deadline_out_of_reach {
+            eprintln!(
+                "levsim run: on this machine a real-time sleeper wakes up to {:.0} µs late (p99 {:.0} µs; {} of {} wake-ups missed the {deadline_us:.0} µs command deadline): expect missed commands; --lockstep runs deterministically instead",
+                m.lateness_max_us, m.lateness_p99_us, m.later_than_deadline, m.ticks
+            );
+        }
+        summary.machine_check = Some(m);
+    }
+    let ipc = Ipc::new(&opts.instance, "levsim-run")?;
+    ipc.cleanup_stale()?;
+    let mut kills = if opts.lockstep {
+        // a lockstep plant needs every answer: there the fault is the plant's command loss
+        Vec::new()
+    } else {
+        ControllerKill::schedule(&params.faults, ts_s)
+    };
+    // the recorder runs for a file, a live view, or both
+    let recorder_on = opts.record.is_some() || opts.live_view.is_some();
+    let hold_plant = opts.lockstep && !recorder_on;
+    let watch = Watch {
+        truth: ipc.subscriber::<Truth>()?,
+        status: ipc.subscriber::<Status>()?,
+        events: ipc.subscriber::<Events>()?,
+        u: if kills.is_empty() {
+            None
+        } else {
+            Some(ipc.subscriber::<U>()?)
+        },
+        progress: if hold_plant {
+            Some(
+                ipc.publisher::<Progress>()
+                    .context("another recorder holds this instance's progress service")?,
+            )
+        } else {
+            None
+        },
+        publish: if kills.is_empty() {
+            None
+        } else {
+            Some(ipc.publisher::<Events>()?)
+        },
+    };
+    let mut kids = Kids::default();
+    let quiet = ["--quiet"];
+    if recorder_on {
+        let mut c = program("levsim-recorder");
+        c.args(["--instance", &opts.instance, "--force"]);
+        if let Some(rec) = &opts.record {
+            if let Some(dir) = rec.parent().filter(|d| !d.as_os_str().is_empty()) {
+                std::fs::create_dir_all(dir)
+                    .with_context(|| format!("cannot create {}", dir.display()))?;
+            }
+            c.arg("--output").arg(rec);
+        }
+        if let Some(addr) = opts.live_view {
+            c.arg(format!("--live={addr}"))
+                .arg(format!("--live-rate-hz={}", opts.live_rate_hz));
+        }
+        c.arg(format!(
+            "--encoding={}",
+            match opts.encoding {
+                levsim_record::Encoding::Json => "json",
+                levsim_record::Encoding::Protobuf => "protobuf",
+            }
+        ))
+        // the plant's own configuration reaches the recording on `plant_config`
+        .arg("--controller-config")
+        .arg(&files.controller)
+        .args(&opts.recorder_args)
+        .stdout(Stdio::null());
+        kids.0
+            .push(Kid::spawn("recorder", &mut c, false).context("cannot start levsim-recorder")?);
+    }
+    let spawn_controller = || -> anyhow::Result<Kid> {
+        let mut c = program("levsim-controller");
+        c.args(["--instance", &opts.instance])
+            .arg("--config")
+            .arg(&files.controller)
+            .arg("--plant-config")
+            .arg(&files.plant)
+            .args(quiet)
+            .stdout(Stdio::null());
+        Kid::spawn("controller", &mut c, false).context("cannot start levsim-controller")
+    };
+    kids.0.push(spawn_controller()?);
+    let mut c = program("levsim-plant");
+    c.args(["--instance", &opts.instance, "--engine", opts.engine.name()])
+        .args(["--duration", &duration_s.to_string()])
+        .arg("--config")
+        .arg(&files.plant)
+        .args(["--initial", &opts.initial])
+        .args([
+            "--min-subscribers",
+            &(1 + usize::from(recorder_on)).to_string(),
+        ]);
+    if opts.lockstep {
+        c.arg("--lockstep").arg("--wait-recorder");
+    }
+    c.args(&opts.plant_args).args(quiet).stdout(Stdio::null());
+    kids.0
+        .push(Kid::spawn("plant", &mut c, false).context("cannot start levsim-plant")?);
+    let mut seen = Seen {
+        tracker: Tracker::new(quiet_window(&ctrl_cfg.disturbance, duration_s)),
+        last_status: None,
+        lost: None,
+        event_seq: 0,
+    };
+    let started = Instant::now();
+    let mut next_print = Instant::now();
+    let mut interrupted = false;
+    let mut failure: Option<String> = None;
+    loop {
+        let _ = watch.truth.wait(Duration::from_millis(10));
+        watch.drain(&mut seen);
+        let now_seq = seen.tracker.prev_seq.unwrap_or(0);
+        if let Some(u) = &watch.u {
+            let _ = u.drain(|cmd| {
+                for k in &mut kills {
+                    if let Some(ticks) = k.answered(cmd.seq) {
+                        watch.announce(
+                            &mut seen,
+                            EVENT_CONTROLLER_ANSWERED,
+                            cmd.seq as f64 * ts_s,
+                            ticks as f64 * ts_s,
+                        );
+                    }
+                }
+            });
+        }
+        if seen.tracker.prev_seq.is_some() {
+            for i in 0..kills.len() {
+                match kills[i].due(now_seq) {
+                    Some(KillAction::Kill) => {
+                        let pid = kids.take("controller").map(|mut k| {
+                            k.kill();
+                            k.child.id()
+                        });
+                        let pid = pid.unwrap_or(0) as f64;
+                        watch.announce(
+                            &mut seen,
+                            EVENT_CONTROLLER_KILLED,
+                            now_seq as f64 * ts_s,
+                            pid,
+                        );
+                    }
+                    Some(KillAction::Restart) => {
+                        let k = spawn_controller()?;
+                        let pid = k.child.id() as f64;
+                        kids.0.push(k);
+                        watch.announce(
+                            &mut seen,
+                            EVENT_CONTROLLER_RESTARTED,
+                            now_seq as f64 * ts_s,
+                            pid,
+                        );
+                    }
+                    None => {}
+                }
+            }
+        }
+        if stop.load(Ordering::Relaxed) && !interrupted {
+            interrupted = true;
+            kids.interrupt();
+        }
+        if seen.lost.is_some() && !opts.allow_loss && !interrupted {
+            interrupted = true;
+            kids.interrupt();
+        }
+        if opts.live && Instant::now() >= next_print {
+            next_print = Instant::now() + Duration::from_millis(250);
+            if let Some(s) = &seen.last_status {
+                let l = seen.tracker.latest();
+                eprint!(
+                    "\rt {:6.1} s (sim)  tick {:>8}  missed {:>4}  late {:>4}  overruns {:>4}  z {:>+8.3} µm  θ {:>+8.3} µrad  φ {:>+8.3} µrad  x {:>+8.2} µm  y {:>+8.2} µm ",
+                    now_seq as f64 * ts_s, s.tick, s.missed_commands, s.late_commands, s.overruns, l[0], l[1], l[2], l[3], l[4]
+                );
+                let _ = std::io::stderr().flush();
+            }
+        }
+        if !interrupted {
+            if let Some(k) = kids.failed() {
+                failure = Some(k.failure());
+                interrupted = true;
+                kids.stop_all(GRACE);
+            }
+        }
+        let plant_done = kids.get("plant").is_none_or(|k| k.poll().is_some());
+        if kids.all_exited() || (plant_done && started.elapsed() > Duration::from_millis(100)) {
+            break;
+        }
+    }
+    // the plant is done: the controller and recorder end by themselves after the
+    // end-of-run sample; give them the grace period, then stop them
+    kids.finish(GRACE);
+    if failure.is_none() && !interrupted {
+        failure = kids.failed().map(|k| k.failure());
+    }
+    if failure.is_none() {
+        if let Some(k) = kids
+            .get("plant")
+            .filter(|k| k.status.is_some_and(|s| !s.success()))
+        {
+            failure = Some(k.failure());
+        }
+    }
+    watch.drain(&mut seen);
+    if opts.live {
+        eprintln!();
+    }
+    if let Some(f) = failure {
+        if seen.lost.is_none() || opts.allow_loss {
+            bail!("{f}");
+        }
+    }
+    let d = &ctrl_cfg.disturbance;
+    let quiet_from = d.start_s.iter().fold(0.0f64, |a, s| a.max(s + d.width_s));
+    let expected = seen.last_status.map_or(0, |s| s.tick);
+    summary.truth_expected = expected;
+    summary.source = SummarySource::Live;
+    let mut tracker = seen.tracker;
+    if let Some(rec) = &opts.record {
+        match levsim_record::reader::read_recording(rec) {
+            Ok(r) if !r.truth.is_empty() => {
+                let mut t = Tracker::new(tracker.window);
+                for s in &r.truth {
+                    t.add(s);
+                }
+                tracker = t;
+                summary.source = SummarySource::Recording;
+            }
+            Ok(_) => {}
+            Err(e) => eprintln!("levsim run: cannot read the recording back ({e}); the summary is from the live view"),
+        }
+    }
+    if summary.source == SummarySource::Live && (tracker.samples < expected || tracker.gaps > 0) {
+        summary.source = SummarySource::LivePartial;
+    }
+    tracker.fill(&mut summary, quiet_from, ts_s);
+    summary.last_status = seen.last_status.as_ref().map(Into::into);
+    summary.controller_outages_s = kills
+        .iter()
+        .filter(|k| k.restart)
+        .map(|k| k.outage_ticks().map(|t| t as f64 * ts_s))
+        .collect();
+    summary.record = opts.record.as_ref().map(|p| p.display().to_string());
+    if let Some((t, cause)) = seen.lost {
+        summary.levitation_lost_at_s = Some(t);
+        summary.levitation_lost_cause = Some(cause.clone());
+        if !opts.allow_loss {
+            // the summary still goes to stderr, so the run can be understood
+            eprint!("{summary}");
+            bail!("levitation lost at t = {t:.4} s: {cause} (--allow-loss to carry on)");
+        }
+    }
+    Ok(summary)
+}

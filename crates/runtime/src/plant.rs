@@ -1,0 +1,364 @@
+//! The plant process (docs/design.md, "Timing contract"): publish ζ[k] at t_k = t_0 + k·ts,
+//! wait for the u answering k until the command deadline, integrate [t_k, t_{k+1}] with
+//! that command held, count everything that goes wrong, publish `status` at 10 Hz.
+use crate::tick_stats::{TickStats, TickTiming};
+use levsim_engine::levitation::LevitationMonitor;
+use levsim_engine::{self as engine, EngineKind};
+use levsim_faults::injector::Injector;
+use levsim_ipc::services::{Events, Ipc, Progress, Pub, Sub, Truth, Zeta, U};
+use levsim_model::params::Params;
+use levsim_model::system::CoupledSystem;
+use levsim_record::messages::*;
+use levsim_rt::clock::{now_ns, setup_realtime, wait_until_ns, RtReport, RtRequest};
+use levsim_rt::wake::WakeTuner;
+
+use levsim_sim::plant_core::{Answer, CommandPolicy, PlantCore};
+use levsim_sim::schedule::Schedule;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+pub use super::plant_types::*;
+
+/// How far (ticks) a lockstep plant may run ahead of a recorder it waits for; well inside
+/// the 1024-sample subscriber buffers.
+pub const RECORDER_LAG: u64 = 256;
+
+/// Sleep step while awaiting a command after the spin phase (ns).
+const POLL_NS: u64 = 10_000;
+
+struct Ports {
+    zeta: Pub<Zeta>,
+    truth: Pub<Truth>,
+    events: Pub<Events>,
+    u: Sub<U>,
+}
+
+/// The running plant: [`PlantCore`]'s per-tick logic wired to the ports and the clock.
+struct Plant<'a> {
+    opts: &'a PlantOptions,
+    ports: Ports,
+    core: PlantCore,
+    stats: TickStats,
+    tuner: WakeTuner,
+}
+
+/// How the tick ended.
+enum Tick {
+    Stepped,
+    Stopped,
+}
+
+impl Plant<'_> {
+    /// Wait for the command answering `seq` until `deadline_ns` (monotonic).
+    fn await_command(
+        &mut self,
+        seq: u64,
+        deadline_ns: u64,
+        stop: &AtomicBool,
+    ) -> Result<Answer, PlantError> {
+        let spin_end = now_ns() + self.opts.command_spin_us * 1000;
+        loop {
+            while let Some(cmd) = self.ports.u.try_recv()? {
+                if cmd.seq == seq {
+                    return Ok(Answer::Got(cmd, now_ns()));
+                }
+                // an answer to an earlier tick that missed its deadline, or a seq from
+                // the future
+                if cmd.seq < seq {
+                    self.core.c.late_commands += 1;
+                } else {
+                    self.core.c.stray_commands += 1;
+                }
+            }
+            let now = now_ns();
+            if now >= deadline_ns || stop.load(Ordering::Relaxed) {
+                return Ok(Answer::Missed);
+            }
+            if now < spin_end {
+                std::hint::spin_loop();
+                continue;
+            }
+            let remaining = deadline_ns - now;
+            if remaining > 2_000_000 {
+                // long waits (lockstep): block on the event until the controller notifies
+                self.ports
+                    .u
+                    .wait(Duration::from_nanos(remaining.min(50_000_000)))?;
+            } else {
+                // short waits: iceoryx2's timed wait is too coarse for a 200 µs period;
+                // sleep in small absolute steps instead (no spinning)
+                levsim_rt::clock::sleep_until_ns(deadline_ns.min(now + POLL_NS));
+            }
+        }
+    }
+
+    /// The status counters now (the statistics thread adds the percentiles).
+    fn status(&self, seq: u64, flags: u32) -> PlantStatus {
+        let margin = if self.opts.lockstep {
+            0
+        } else {
+            self.tuner.margin_ns()
+        };
+        self.core.status(seq, flags, margin, self.stats.dropped())
+    }
+
+    fn publish_events(&mut self) -> Result<(), PlantError> {
+        for ev in self.core.take_events() {
+            self.ports.events.send(&ev)?;
+        }
+        Ok(())
+    }
+
+    /// One tick: sample, publish, await the answer, integrate. `tick_ns` is its wall time.
+    fn tick(
+        &mut self,
+        seq: u64,
+        tick_ns: u64,
+        lateness_ns: u64,
+        overrun: bool,
+        last: bool,
+        stop: &AtomicBool,
+    ) -> Result<(Tick, u32), PlantError> {
+        let sampled = self.core.sample(seq);
+        self.publish_events()?;
+        let out = sampled?;
+        let flags = self.core.flags(&out, overrun, last);
+        self.ports
+            .zeta
+            .send(&self.core.sensor_sample(seq, &out, flags))?;
+        let sent = now_ns();
+        let deadline = if self.opts.lockstep {
+            sent.saturating_add((self.opts.liveness_timeout_s * 1e9) as u64)
+        } else {
+            tick_ns.saturating_add(self.opts.command_deadline_us.saturating_mul(1000))
+        };
+        let answer = self.await_command(seq, deadline, stop)?;
+        if matches!(answer, Answer::Missed) && stop.load(Ordering::Relaxed) {
+            return Ok((Tick::Stopped, flags));
+        }
+        let rtt_ns = self.core.take_answer(answer, seq, sent)?;
+        let (u_apply, truth) = self.core.apply(seq, &out, flags);
+        self.ports.truth.send(&truth)?;
+        let step_ns = self.core.integrate(&u_apply);
+        self.stats.tick(TickTiming {
+            rtt_ns,
+            lateness_ns,
+            step_ns,
+        });
+        Ok((Tick::Stepped, flags))
+    }
+
+    /// Lockstep with a recorder: never run more than [`RECORDER_LAG`] ticks ahead of it.
+    fn wait_for_recorder(
+        &self,
+        progress: &Sub<Progress>,
+        acked: &mut Option<u64>,
+        seq: u64,
+        stop: &AtomicBool,
+    ) -> Result<(), PlantError> {
+        let since = std::time::Instant::now();
+        while acked.is_none_or(|a| seq > a + RECORDER_LAG) && seq >= RECORDER_LAG {
+            progress.drain(|m| *acked = Some(m.seq))?;
+            if acked.is_some_and(|a| seq <= a + RECORDER_LAG) || stop.load(Ordering::Relaxed) {
+                break;
+            }
+            if since.elapsed().as_secs_f64() > self.opts.liveness_timeout_s {
+                return Err(PlantError::RecorderSilent {
+                    seq,
+                    seconds: self.opts.liveness_timeout_s,
+                });
+            }
+            progress.wait(Duration::from_millis(20))?;
+        }
+        Ok(())
+    }
+}
+
+/// Run the plant until the duration is over or `stop` is set.
+pub fn run_plant(
+    opts: &PlantOptions,
+    params: &Params,
+    stop: &AtomicBool,
+) -> Result<PlantSummary, PlantError> {
+    if opts.initial.rest && opts.engine == EngineKind::Sampled {
+        return Err(PlantError::RestNeedsNonlinear);
+    }
+    // the model and the engine first: seconds of pure computation that Ctrl-C/SIGTERM
+    // interrupts at once (nothing is open yet)
+    let (sys, engine) = super::during_setup(stop, "levsim-plant", || {
+        CoupledSystem::new(params).map(|sys| {
+            let engine = engine::build(opts.engine, &sys, &opts.initial);
+            (sys, engine)
+        })
+    })?;
+    let ipc = Ipc::new(&opts.instance, "levsim-plant")?;
+    let cleaned = ipc.cleanup_stale()?;
+    let say = |m: String| {
+        if !opts.quiet {
+            eprintln!("levsim-plant: {m}");
+        }
+    };
+    if cleaned > 0 {
+        say(format!(
+            "removed the resources of {cleaned} dead iceoryx2 node(s)"
+        ));
+    }
+    let ports = Ports {
+        zeta: ipc.publisher::<Zeta>()?,
+        truth: ipc.publisher::<Truth>()?,
+        events: ipc.publisher::<Events>()?,
+        u: ipc.subscriber::<U>()?,
+    };
+    // started before the real-time setup, so it keeps the default scheduling policy
+    let stats = TickStats::start(&opts.instance, opts.effective_config(params)?)?;
+    if !params.realism.is_off() {
+        say("sensor/actuator realism on (see [realism])".into());
+    }
+    if !params.faults.is_empty() {
+        say(format!("{} scheduled fault(s)", params.faults.len()));
+    }
+    let realtime = (!opts.lockstep).then(|| {
+        setup_realtime(RtRequest {
+            mlockall: true,
+            ..opts.rt
+        })
+    });
+    if let Some(rep) = &realtime {
+        say(format!("real-time setup: {rep}"));
+    }
+    let stopped = || stop.load(Ordering::Relaxed);
+    let wait_s = if opts.lockstep {
+        opts.liveness_timeout_s
+    } else {
+        opts.wait_controller_s
+    };
+    say(format!(
+        "engine {}, {} mode, waiting for a controller on levsim/{}/u",
+        opts.engine.name(),
+        if opts.lockstep {
+            "lockstep"
+        } else {
+            "real-time"
+        },
+        opts.instance
+    ));
+    let connected = ports
+        .u
+        .wait_for_publishers(1, Duration::from_secs_f64(wait_s), stopped)?;
+    if !connected && opts.lockstep && !stopped() {
+        return Err(PlantError::NoController {
+            instance: opts.instance.clone(),
+            seconds: wait_s,
+        });
+    }
+    if !connected && !stopped() {
+        say(format!(
+            "no controller after {wait_s} s; starting anyway (commands will be missing)"
+        ));
+    }
+    ports.zeta.wait_for_subscribers(
+        opts.min_subscribers,
+        Duration::from_secs_f64(wait_s),
+        stopped,
+    )?;
+    ports.zeta.update_connections()?;
+    let ts_ns = (sys.ts * 1e9).round() as u64;
+    let core = PlantCore::new(
+        engine,
+        Injector::new(&params.faults, sys.ts, params.realism.seed),
+        LevitationMonitor::new(
+            sys.geo,
+            opts.engine == EngineKind::Sampled,
+            opts.initial.rest,
+        ),
+        CommandPolicy {
+            engine: opts.engine,
+            lockstep: opts.lockstep,
+            on_missing: opts.on_missing,
+            liveness_timeout_s: opts.liveness_timeout_s,
+        },
+        sys.trim_command(),
+        ts_ns,
+    );
+    let mut plant = Plant {
+        opts,
+        ports,
+        core,
+        stats,
+        tuner: opts.wake.tuner(ts_ns),
+    };
+    let n_ticks = opts.duration_s.map(|d| (d / sys.ts).round() as u64);
+    let status_every = ((0.1 / sys.ts).round() as u64).max(1);
+    let mut overrun_flag = false;
+    let wall_start = std::time::Instant::now();
+    let mut schedule = Schedule {
+        t0_ns: now_ns() + 1_000_000,
+        ts_ns,
+        slot: 0,
+        policy: opts.overrun,
+    };
+    let mut seq: u64 = 0;
+    let mut last_flags = 0;
+    let progress: Option<Sub<Progress>> = if opts.lockstep && opts.wait_recorder {
+        Some(ipc.subscriber::<Progress>()?)
+    } else {
+        None
+    };
+    let mut acked: Option<u64> = None;
+    while n_ticks.is_none_or(|n| seq < n) && !stopped() {
+        let tick_ns = schedule.tick_ns();
+        let mut lateness_ns = crate::tick_stats::NONE;
+        if !opts.lockstep {
+            let w = wait_until_ns(tick_ns, plant.tuner.margin_ns());
+            if w.slept {
+                plant.tuner.observe(w.sleep_late_ns);
+            }
+            lateness_ns = w.late_ns;
+        }
+        if let Some(p) = &progress {
+            plant.wait_for_recorder(p, &mut acked, seq, stop)?;
+        }
+        let last = n_ticks.is_some_and(|n| seq + 1 == n);
+        let (done, flags) = plant.tick(seq, tick_ns, lateness_ns, overrun_flag, last, stop)?;
+        last_flags = flags;
+        if matches!(done, Tick::Stopped) {
+            break;
+        }
+        seq += 1;
+        overrun_flag = if opts.lockstep {
+            schedule.slot += 1;
+            false
+        } else {
+            schedule.advance(now_ns(), &mut plant.core.c)
+        };
+        if seq.is_multiple_of(status_every) {
+            let st = plant.status(seq, flags);
+            plant.stats.status(st);
+        }
+    }
+    let last_status = plant.status(seq, last_flags | FLAG_END_OF_RUN);
+    let wake = (!opts.lockstep).then(|| plant.tuner.report());
+    let stats_dropped = plant.stats.dropped();
+    let lost = plant.core.levitation.lost();
+    let Plant { stats, core, .. } = plant;
+    let PlantCore {
+        c, touched, engine, ..
+    } = core;
+    let timings = stats.finish(last_status)?;
+    Ok(PlantSummary {
+        engine: opts.engine.name(),
+        lockstep: opts.lockstep,
+        counters: c,
+        rtt_us: timings.rtt_us,
+        lateness_us: timings.lateness_us,
+        step_us: timings.step_us,
+        wake,
+        stats_dropped,
+        wall_s: wall_start.elapsed().as_secs_f64(),
+        simulated_s: engine.time_s(),
+        realtime: realtime.map(|r: RtReport| r.to_string()),
+        touched,
+        levitation_lost_at_s: lost.map(|(k, _)| k as f64 * sys.ts),
+        levitation_lost_cause: lost.map(|(_, c)| c.describe()),
+    })
+}

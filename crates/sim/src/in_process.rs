@@ -1,0 +1,57 @@
+//! Plant and controller in one process, in lockstep: the deterministic reference for the
+//! IPC runs and the in-process batch benchmark.
+use levsim_control::config::ControllerConfig;
+use levsim_control::feedthrough::FirTaps;
+use levsim_control::reference::{PlantTrim, ReferenceController};
+use levsim_engine::{Engine, PlantOutput};
+use levsim_model::linearize::carrier_sampled;
+use levsim_model::linearize::markov_parameters;
+use levsim_model::system::CoupledSystem;
+
+/// The trim and the model's feedthrough taps for the reference controller.
+pub fn controller_setup(sys: &CoupledSystem, n_taps: usize) -> (PlantTrim, FirTaps) {
+    let steps = sys.params.numerics.magnus_steps_per_carrier as usize;
+    let ft = carrier_sampled(sys, steps, true);
+    let taps = FirTaps::from_matrices(
+        sys.ts,
+        &markov_parameters(&ft, n_taps),
+        "model P_ft (Markov parameters)",
+    );
+    (
+        PlantTrim {
+            u_bar_v: sys.setup.u_bar_v,
+            zeta_trim_v: sys.setup.zeta_trim_v,
+            ts: sys.ts,
+        },
+        taps,
+    )
+}
+
+/// One recorded tick of an in-process run.
+#[derive(Debug, Clone, Copy)]
+pub struct Tick {
+    pub out: PlantOutput,
+    pub u: [f64; 4],
+}
+
+/// Run `ticks` closed-loop samples: ζ[k] → u[k] → step.
+pub fn run_closed_loop(
+    engine: &mut dyn Engine,
+    ctrl: &mut ReferenceController,
+    ticks: u64,
+) -> Vec<Tick> {
+    let mut log = Vec::with_capacity(ticks as usize);
+    for k in 0..ticks {
+        let out = engine.output();
+        let (u, _) = ctrl.step(k, &out.zeta);
+        engine.step(&u);
+        log.push(Tick { out, u });
+    }
+    log
+}
+
+/// Convenience: the default reference controller for a system.
+pub fn default_controller(sys: &CoupledSystem, cfg: &ControllerConfig) -> ReferenceController {
+    let (trim, taps) = controller_setup(sys, cfg.feedthrough.model_taps);
+    ReferenceController::new(cfg, trim, &taps)
+}

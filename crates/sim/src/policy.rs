@@ -1,0 +1,95 @@
+//! The plant's per-tick policies and what they count: the missing-command and overrun
+//! policies, the counters of the timing contract (docs/design.md, "Timing contract"), the
+//! check of an incoming command and the errors that end a tick.
+
+/// What the plant does when a command misses its deadline.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+pub enum MissingPolicy {
+    /// Hold the previous command (zero-order hold continues).
+    Hold,
+    /// Fall back to the trim command ū.
+    Trim,
+}
+
+/// What the plant does after an integration ends past the next tick boundary.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+pub enum OverrunPolicy {
+    /// Resume at the next boundary of the t_0 + k·ts grid and count the skipped slots.
+    Skip,
+    /// Run the late ticks back to back until the schedule is caught up.
+    CatchUp,
+}
+
+/// What ends a run inside the tick itself.
+#[derive(Debug, thiserror::Error)]
+pub enum TickError {
+    #[error("lockstep: no command for tick {seq} within {seconds} s (controller silent or dead)")]
+    ControllerSilent { seq: u64, seconds: f64 },
+    #[error("the disk state became non-finite at tick {0}")]
+    NonFinite(u64),
+    #[error("initial rest needs a nonlinear engine (averaged or carrier)")]
+    RestNeedsNonlinear,
+    #[error("{0}")]
+    Params(#[from] levsim_model::params::ParamError),
+}
+
+/// Counters of the timing contract; all are in `status` and the recording. Every tick is
+/// answered or missed: `answered_commands + missed_commands = ticks`.
+#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
+pub struct Counters {
+    pub ticks: u64,
+    /// Ticks whose command (with the tick's seq) arrived by the deadline.
+    pub answered_commands: u64,
+    /// Ticks with no command by the deadline (previous command, or ū, held).
+    pub missed_commands: u64,
+    /// Commands that arrived after their tick's deadline (discarded).
+    pub late_commands: u64,
+    /// Answered commands with a non-finite value (previous command held).
+    pub rejected_commands: u64,
+    /// Answered commands beyond ±10 V (clamped, applied).
+    pub clamped_commands: u64,
+    /// Answered commands dropped by a scheduled command loss or controller kill.
+    pub lost_commands: u64,
+    /// Commands whose seq answers no tick published yet (discarded).
+    pub stray_commands: u64,
+    pub overruns: u64,
+    pub skipped_ticks: u64,
+    /// Events published (fault start/end, touchdown, lift-off, levitation lost).
+    pub events_published: u64,
+}
+
+/// Largest DAC voltage the plant accepts (V); larger values are clamped.
+pub const DAC_LIMIT_V: f64 = 10.0;
+
+/// Check a command: non-finite → rejected (None), out of range → clamped.
+pub fn sanitize(u: &[f64; 4]) -> (Option<[f64; 4]>, bool) {
+    if u.iter().any(|v| !v.is_finite()) {
+        return (None, false);
+    }
+    let clamped = u.iter().any(|v| v.abs() > DAC_LIMIT_V);
+    (Some(u.map(|v| v.clamp(-DAC_LIMIT_V, DAC_LIMIT_V))), clamped)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sanitize_rejects_non_finite_and_clamps_huge() {
+        assert_eq!(
+            sanitize(&[1.0, 2.0, 3.0, 4.0]),
+            (Some([1.0, 2.0, 3.0, 4.0]), false)
+        );
+        assert_eq!(sanitize(&[f64::NAN, 2.0, 3.0, 4.0]).0, None);
+        assert_eq!(sanitize(&[f64::INFINITY, 2.0, 3.0, 4.0]).0, None);
+        assert_eq!(
+            sanitize(&[1e300, -1e300, 0.0, 0.0]),
+            (Some([10.0, -10.0, 0.0, 0.0]), true)
+        );
+    }
+}
+
+/// "No value" for one timing field of a tick (e.g. the round trip when no answer came).
+pub const NONE: u64 = u64::MAX;

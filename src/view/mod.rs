@@ -1,6 +1,0 @@
-//! The live view: a Foxglove WebSocket server that the recorder feeds while the disk flies
-//! (docs/live-view.md). It runs in the recorder's process, never in the plant's or the
-//! controller's, and nothing it does can hold up the recorder's thread.
-pub mod live;
-
-pub use live::{LiveOptions, LiveServer, LiveStats};
