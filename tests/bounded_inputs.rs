@@ -114,6 +114,36 @@ fn toml_file(test: &str, text: &str) -> TempFile {
 }
 
 #[test]
+fn replay_refuses_options_of_another_mode_and_a_missing_mode() {
+    for (args, want) in [
+        (&["x.mcap", "--resimulate", "--speed", "2"][..], "--publish"),
+        (
+            &["x.mcap", "--drive-controller", "--with-commands"][..],
+            "--publish",
+        ),
+        (
+            &["x.mcap", "--publish", "--tolerance", "1e-9"][..],
+            "--drive-controller|--resimulate",
+        ),
+        (
+            &["x.mcap", "--resimulate", "--timeout", "3"][..],
+            "--drive-controller",
+        ),
+        (
+            &["x.mcap", "--publish", "--live-rate-hz", "10"][..],
+            "--live",
+        ),
+        (&["x.mcap"][..], "--publish|--drive-controller|--resimulate"),
+        (
+            &["x.mcap", "--publish", "--resimulate"][..],
+            "cannot be used with",
+        ),
+    ] {
+        refused("levsim-replay", args, &[want]);
+    }
+}
+
+#[test]
 fn plant_and_controller_files_are_checked_at_load() {
     for (i, (text, want)) in [
         (

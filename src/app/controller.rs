@@ -74,16 +74,20 @@ fn fail(m: impl std::fmt::Display) -> ! {
 
 /// The whole program for an argument vector (`levsim-controller`, and `levsim __controller` as the launcher starts it).
 pub fn main(argv: Vec<String>) {
-    let a: Args = levsim_cli::parse_or_exit("levsim-controller", argv);
+    let a: Args = super::parse_or_exit("levsim-controller", argv);
     let stop = levsim_runtime::stop_on_signal().unwrap_or_else(|e| fail(e));
     let cfg = ControllerConfig::load(a.config.as_deref()).unwrap_or_else(|e| fail(e));
     let params = Params::load(a.plant_config.as_deref()).unwrap_or_else(|e| fail(e));
-    let (sys, (trim, model_taps)) =
-        levsim_runtime::during_setup(&stop, "levsim-controller", || {
-            let sys = CoupledSystem::new(&params).unwrap_or_else(|e| fail(e));
-            let setup = controller_setup(&sys, cfg.feedthrough.model_taps);
-            (sys, setup)
-        });
+    let (setup_params, model_taps) = (params.clone(), cfg.feedthrough.model_taps);
+    let (sys, (trim, model_taps)) = levsim_runtime::during_setup(&stop, move || {
+        let sys = CoupledSystem::new(&setup_params).unwrap_or_else(|e| fail(e));
+        let setup = controller_setup(&sys, model_taps);
+        (sys, setup)
+    })
+    .unwrap_or_else(|| {
+        eprintln!("levsim-controller: interrupted during setup");
+        std::process::exit(130)
+    });
     cfg.check_sampling(sys.ts).unwrap_or_else(|e| fail(e));
     let fir_path = a
         .fir

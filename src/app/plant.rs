@@ -80,7 +80,7 @@ struct Args {
 
 /// The whole program for an argument vector (`levsim-plant`, and `levsim __plant` as the launcher starts it).
 pub fn main(argv: Vec<String>) {
-    let a: Args = levsim_cli::parse_or_exit("levsim-plant", argv);
+    let a: Args = super::parse_or_exit("levsim-plant", argv);
     let stop = levsim_runtime::stop_on_signal().unwrap_or_else(|e| {
         eprintln!("levsim-plant: {e}");
         std::process::exit(2);
@@ -149,7 +149,8 @@ pub fn main(argv: Vec<String>) {
         }
         Err(e) => {
             eprintln!("levsim-plant: {e}");
-            std::process::exit(1);
+            let interrupted = matches!(e, levsim_runtime::plant_types::PlantError::Interrupted);
+            std::process::exit(if interrupted { 130 } else { 1 });
         }
     }
 }

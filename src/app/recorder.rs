@@ -129,7 +129,7 @@ fn config(args: &Args) -> Result<RecorderConfig, String> {
 
 /// The whole program for an argument vector (`levsim-recorder`, and `levsim __recorder` as the launcher starts it).
 pub fn main(argv: Vec<String>) -> ExitCode {
-    let args: Args = levsim_cli::parse_or_exit("levsim-recorder", argv);
+    let args: Args = super::parse_or_exit("levsim-recorder", argv);
     let cfg = match config(&args) {
         Ok(c) => c,
         Err(e) => {

@@ -1,7 +1,7 @@
 //! Range-checked command-line values shared by every binary (README, "Reliability").
 //!
 //! Each parser is a clap `value_parser`: a value outside its range is refused while the
-//! arguments are parsed, and [`parse_or_exit`] prints clap's message as one line naming the
+//! arguments are parsed, and [`parse_args`] turns clap's message into one line naming the
 //! flag, the value and the allowed range, e.g.
 //! `levsim-plant: error: invalid value 'nan' for '--wait-controller <S>': must be a finite number of seconds in [0, 86400]`.
 use std::time::Duration;
@@ -85,22 +85,42 @@ pub fn duration(s: f64) -> Duration {
     Duration::try_from_secs_f64(s.max(0.0)).unwrap_or(Duration::MAX)
 }
 
-/// Parses `argv` into `T`; on an error prints one line `name: error: …` (help and version as
-/// clap prints them) and exits with status 2.
-pub fn parse_or_exit<T: clap::Parser>(name: &str, argv: impl IntoIterator<Item = String>) -> T {
-    match T::try_parse_from(argv) {
-        Ok(t) => t,
-        Err(e) if !e.use_stderr() => e.exit(),
-        Err(e) => {
-            let text = e.render().to_string();
-            let line = text
-                .lines()
-                .map(str::trim)
-                .find(|l| !l.is_empty())
-                .unwrap_or("invalid arguments");
-            eprintln!("{name}: {line}");
-            std::process::exit(2);
+/// Why the arguments did not parse, as the program should report it.
+#[derive(Debug)]
+pub enum ArgsExit {
+    /// `--help` or `--version`: clap prints it and exits 0.
+    Info(clap::Error),
+    /// One line `name: error: …`, for exit status 2.
+    Invalid(String),
+}
+
+/// Parses `argv` into `T`. A parse error becomes one line naming the program, the cause and
+/// what it concerns (clap's first line, with the argument list clap puts under it).
+pub fn parse_args<T: clap::Parser>(
+    name: &str,
+    argv: impl IntoIterator<Item = String>,
+) -> Result<T, ArgsExit> {
+    T::try_parse_from(argv).map_err(|e| {
+        if !e.use_stderr() {
+            return ArgsExit::Info(e);
         }
+        ArgsExit::Invalid(format!("{name}: {}", one_line(&e.render().to_string())))
+    })
+}
+
+/// clap's message up to its usage, on one line: `error: the following required arguments
+/// were not provided: <--publish|--drive-controller|--resimulate>`.
+fn one_line(text: &str) -> String {
+    let parts: Vec<&str> = text
+        .lines()
+        .map(str::trim)
+        .take_while(|l| !l.starts_with("Usage:") && !l.starts_with("For more information"))
+        .filter(|l| !l.is_empty() && !l.starts_with("tip:"))
+        .collect();
+    if parts.is_empty() {
+        "invalid arguments".into()
+    } else {
+        parts.join(" ")
     }
 }
 

@@ -39,23 +39,25 @@ pub fn stop_on_signal() -> Result<Arc<AtomicBool>, String> {
 }
 
 /// Runs `f`, a long pure computation (building and linearizing the model, seconds at the
-/// largest settings), while a watcher thread ends the process at once if Ctrl-C/SIGTERM
-/// sets `stop` meanwhile: nothing is open yet that needs a clean end. It prints
-/// "`program`: interrupted during setup" and exits with 130.
-pub fn during_setup<T>(stop: &AtomicBool, program: &str, f: impl FnOnce() -> T) -> T {
-    let done = AtomicBool::new(false);
-    std::thread::scope(|scope| {
-        scope.spawn(|| {
-            while !done.load(Ordering::Relaxed) {
-                if stop.load(Ordering::Relaxed) {
-                    eprintln!("{program}: interrupted during setup");
-                    std::process::exit(130);
-                }
-                std::thread::sleep(std::time::Duration::from_millis(10));
-            }
-        });
-        let r = f();
-        done.store(true, Ordering::Relaxed);
-        r
-    })
+/// largest settings), on a worker thread while this one watches `stop`: `Some` of its
+/// result, or `None` as soon as Ctrl-C/SIGTERM sets `stop` meanwhile. Nothing is open yet
+/// that needs a clean end, so the caller reports the interruption and ends; the worker is
+/// left to finish or to end with the process.
+pub fn during_setup<T: Send + 'static>(
+    stop: &AtomicBool,
+    f: impl FnOnce() -> T + Send + 'static,
+) -> Option<T> {
+    let (tx, rx) = std::sync::mpsc::sync_channel(1);
+    std::thread::spawn(move || {
+        // the receiver is gone when the setup was interrupted: nothing to hand over
+        let _ = tx.send(f());
+    });
+    loop {
+        match rx.recv_timeout(std::time::Duration::from_millis(10)) {
+            Ok(v) => return Some(v),
+            Err(std::sync::mpsc::RecvTimeoutError::Timeout) if !stop.load(Ordering::Relaxed) => {}
+            // interrupted, or the worker panicked (its message is already on stderr)
+            Err(_) => return None,
+        }
+    }
 }

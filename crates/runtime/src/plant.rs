@@ -185,12 +185,14 @@ pub fn run_plant(
     }
     // the model and the engine first: seconds of pure computation that Ctrl-C/SIGTERM
     // interrupts at once (nothing is open yet)
-    let (sys, engine) = super::during_setup(stop, "levsim-plant", || {
-        CoupledSystem::new(params).map(|sys| {
-            let engine = engine::build(opts.engine, &sys, &opts.initial);
+    let (kind, initial, setup_params) = (opts.engine, opts.initial, params.clone());
+    let (sys, engine) = super::during_setup(stop, move || {
+        CoupledSystem::new(&setup_params).map(|sys| {
+            let engine = engine::build(kind, &sys, &initial);
             (sys, engine)
         })
-    })?;
+    })
+    .ok_or(PlantError::Interrupted)??;
     let ipc = Ipc::new(&opts.instance, "levsim-plant")?;
     let cleaned = ipc.cleanup_stale()?;
     let say = |m: String| {

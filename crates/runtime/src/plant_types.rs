@@ -97,6 +97,8 @@ pub enum PlantError {
     RecorderSilent { seq: u64, seconds: f64 },
     #[error("cannot publish the effective configuration: {0}")]
     EffectiveConfig(String),
+    #[error("interrupted during setup")]
+    Interrupted,
     #[error("--initial rest needs a nonlinear engine (carrier or averaged); the sampled engine is linear and has no contact")]
     RestNeedsNonlinear,
 }

@@ -72,6 +72,9 @@ pub fn sanitize(u: &[f64; 4]) -> (Option<[f64; 4]>, bool) {
     (Some(u.map(|v| v.clamp(-DAC_LIMIT_V, DAC_LIMIT_V))), clamped)
 }
 
+/// "No value" for one timing field of a tick (e.g. the round trip when no answer came).
+pub const NONE: u64 = u64::MAX;
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -90,6 +93,3 @@ mod tests {
         );
     }
 }
-
-/// "No value" for one timing field of a tick (e.g. the round trip when no answer came).
-pub const NONE: u64 = u64::MAX;

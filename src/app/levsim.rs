@@ -1,0 +1,72 @@
+//! `levsim`: the umbrella command (run, model, margins, robust, identify, plot, info, bench),
+//! a dispatcher over the subcommands' modules.
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(
+    name = "levsim",
+    version,
+    about = "Hardware-in-the-loop simulator of an electrostatically levitated MEMS disk"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run the paper's pulse experiment: plant, controller and recorder as separate processes.
+    Run(super::run::RunArgs),
+    /// Build, trim and linearize the plant model and print its analysis.
+    Model(super::model::ModelArgs),
+    /// Identify the feedthrough FIR H_fwd (disk frozen, PRBS excitation, least squares).
+    Identify(super::identify::IdentifyArgs),
+    /// Summarise a recording.
+    Info(super::recording::InfoArgs),
+    /// Measure the real-time budget: turnaround, lateness, engines, lockstep, recorder.
+    Bench(super::bench::BenchArgs),
+    /// Plot a recording (Fig. 10 analogue) and its turnaround latency.
+    Plot(super::recording::PlotArgs),
+    /// Stability margins of the loop: gain, phase and disk margins at the plant input and
+    /// output, loop at a time and all channels at once; σ(S) and σ(T).
+    Margins(super::margins::MarginsArgs),
+    /// Robustness to parameter uncertainty: the loop on plants drawn from `[uncertainty]`
+    /// (or the default tolerances); `levsim robust merge part-*.json` joins shards.
+    Robust(super::robust::RobustArgs),
+}
+
+/// `levsim ARGS…`: the hidden process subcommands, or one of the subcommands above.
+pub fn main(argv: Vec<String>) {
+    let rest = |name: &str| {
+        std::iter::once(name.to_string())
+            .chain(argv.iter().skip(2).cloned())
+            .collect::<Vec<_>>()
+    };
+    match argv.get(1).map(String::as_str) {
+        Some("__plant") => return super::plant::main(rest("levsim-plant")),
+        Some("__controller") => return super::controller::main(rest("levsim-controller")),
+        Some("__recorder") => std::process::exit(
+            if super::recorder::main(rest("levsim-recorder")) == std::process::ExitCode::SUCCESS {
+                0
+            } else {
+                1
+            },
+        ),
+        _ => {}
+    }
+    let cli: Cli = super::parse_or_exit("levsim", argv);
+    let result = match &cli.command {
+        Command::Run(a) => super::run::run(a),
+        Command::Model(a) => super::model::model(a),
+        Command::Identify(a) => super::identify::run(a),
+        Command::Info(a) => super::recording::info(a),
+        Command::Bench(a) => super::bench::bench(a),
+        Command::Plot(a) => super::recording::plot(a),
+        Command::Margins(a) => super::margins::run(a),
+        Command::Robust(a) => super::robust::run(a),
+    };
+    if let Err(e) = result {
+        eprintln!("levsim: {e:#}");
+        std::process::exit(1);
+    }
+}
