@@ -34,7 +34,8 @@ struct Args {
     initial: Initial,
     /// Command deadline after each tick (µs); later commands count as missed.
     /// At most the sample period.
-    #[arg(long, default_value_t = 150, value_parser = u64_in(1, 1_000_000, "number of µs"))]
+    #[arg(long, default_value_t = levsim_runtime::plant_types::DEFAULT_DEADLINE_US,
+          value_parser = u64_in(1, 1_000_000, "number of µs"))]
     deadline_us: u64,
     #[arg(long, value_enum, default_value = "hold")]
     on_missing: MissingPolicy,

@@ -39,6 +39,17 @@ impl LossCause {
         }
     }
 
+    /// The cause a published code names (the inverse of [`LossCause::code`]).
+    pub fn from_code(code: u32) -> Option<Self> {
+        [
+            LossCause::LeftGap,
+            LossCause::Touchdown,
+            LossCause::LinearRange,
+        ]
+        .into_iter()
+        .find(|c| c.code() == code)
+    }
+
     pub fn describe(self) -> &'static str {
         match self {
             LossCause::LeftGap => "the disk reached an electrode plate",
@@ -136,6 +147,18 @@ mod tests {
 
     fn monitor(linear: bool) -> LevitationMonitor {
         LevitationMonitor::new(Geometry::new(&Params::default()), linear, false)
+    }
+
+    #[test]
+    fn every_cause_is_read_back_from_its_code() {
+        for c in [
+            LossCause::LeftGap,
+            LossCause::Touchdown,
+            LossCause::LinearRange,
+        ] {
+            assert_eq!(LossCause::from_code(c.code()), Some(c));
+        }
+        assert_eq!(LossCause::from_code(3), None);
     }
 
     #[test]

@@ -120,6 +120,9 @@ pub struct RtRequest {
     pub mlockall: bool,
 }
 
+/// CPUs a `cpu_set_t` can name (glibc's CPU_SETSIZE); `--cpu` beyond it is refused.
+const CPU_SET_CAPACITY: usize = 8 * std::mem::size_of::<libc::cpu_set_t>();
+
 /// Try each real-time measure; report what was obtained (never fails).
 pub fn setup_realtime(req: RtRequest) -> RtReport {
     let mut rep = RtReport::default();
@@ -140,8 +143,14 @@ pub fn setup_realtime(req: RtRequest) -> RtReport {
             ));
         }
     }
-    if let Some(cpu) = req.cpu {
-        // SAFETY: cpu_set_t is plain data; CPU_SET indexes within it.
+    if let Some(cpu) = req.cpu.filter(|&c| c >= CPU_SET_CAPACITY) {
+        rep.notes.push(format!(
+            "affinity refused (CPU {cpu} is beyond the {CPU_SET_CAPACITY} CPUs a cpu_set_t holds)"
+        ));
+    } else if let Some(cpu) = req.cpu {
+        // SAFETY: cpu_set_t is plain data (all zeros is the empty set); `cpu` is below its
+        // capacity (checked above), so CPU_SET sets a bit inside it; sched_setaffinity reads
+        // exactly size_of::<cpu_set_t>() bytes of `set`.
         unsafe {
             let mut set: libc::cpu_set_t = std::mem::zeroed();
             libc::CPU_SET(cpu, &mut set);
@@ -175,4 +184,23 @@ pub fn setup_realtime(req: RtRequest) -> RtReport {
 /// Duration in ns.
 pub fn ns(d: Duration) -> u64 {
     d.as_nanos() as u64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_cpu_beyond_the_set_is_refused_not_a_panic() {
+        let rep = setup_realtime(RtRequest {
+            cpu: Some(CPU_SET_CAPACITY + 7),
+            ..RtRequest::default()
+        });
+        assert_eq!(rep.cpu, None);
+        assert!(
+            rep.notes.iter().any(|n| n.contains("beyond the")),
+            "{:?}",
+            rep.notes
+        );
+    }
 }

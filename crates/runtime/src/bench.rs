@@ -197,7 +197,7 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> anyhow::Result<Bench
             "bare periodic sleeper, {} ticks (the machine's own stalls)",
             opts.ticks
         ));
-        let b = baseline(opts.ticks)?;
+        let b = baseline(opts.ticks, crate::plant_types::DEFAULT_DEADLINE_US)?;
         rep.misses_over_baseline =
             Some((rep.missed + rep.overruns) as f64 / b.later_than_deadline.max(1) as f64);
         rep.baseline = Some(b);
@@ -283,7 +283,7 @@ impl std::fmt::Display for BenchReport {
         if let Some(b) = &self.baseline {
             writeln!(
                 f,
-                "bare sleeper ({} ticks, SCHED_FIFO {}): lateness p50 {:.1} p99 {:.1} p99.9 {:.1} max {:.1} µs; {} later than the 150 µs deadline, {} later than a period; steal {} ms",
+                "bare sleeper ({} ticks, SCHED_FIFO {}): lateness p50 {:.1} p99 {:.1} p99.9 {:.1} max {:.1} µs; {} later than the {} µs deadline, {} later than a period; steal {} ms",
                 b.ticks,
                 if b.sched_fifo { "on" } else { "refused" },
                 b.lateness_us.p50,
@@ -291,6 +291,7 @@ impl std::fmt::Display for BenchReport {
                 b.lateness_us.p999,
                 b.lateness_us.max,
                 b.later_than_deadline,
+                b.deadline_us,
                 b.later_than_period,
                 b.steal_ms.map_or("-".to_string(), |s| format!("{s:.0}"))
             )?;

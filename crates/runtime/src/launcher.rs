@@ -11,7 +11,9 @@
 use super::children::{Kid, Kids, GRACE};
 use super::config_files::ConfigFiles;
 use super::run_summary::{quiet_window, MachineCheck, RunSummary, SummarySource, Tracker};
+use anyhow::{bail, Context};
 use levsim_control::config::ControllerConfig;
+use levsim_engine::levitation::LossCause;
 use levsim_engine::EngineKind;
 use levsim_faults::controller_kill::{ControllerKill, KillAction};
 use levsim_faults::{
@@ -84,8 +86,8 @@ pub fn sibling(name: &str) -> PathBuf {
 }
 
 /// The machine check before a real-time run: a bare SCHED_FIFO sleeper for one second.
-fn machine_check(deadline_us: f64) -> anyhow::Result<MachineCheck> {
-    let b = super::bench::baseline(5000)?;
+fn machine_check(deadline_us: u64) -> anyhow::Result<MachineCheck> {
+    let b = super::bench::baseline(5000, deadline_us)?;
     let out_of_reach = b.later_than_deadline as f64 > 0.01 * b.ticks as f64;
     Ok(MachineCheck {
         ticks: b.ticks,
@@ -93,9 +95,23 @@ fn machine_check(deadline_us: f64) -> anyhow::Result<MachineCheck> {
         lateness_p99_us: b.lateness_us.p99,
         lateness_max_us: b.lateness_us.max,
         later_than_deadline: b.later_than_deadline,
-        deadline_us,
+        deadline_us: deadline_us as f64,
         deadline_out_of_reach: out_of_reach,
     })
+}
+
+/// The command deadline the plant will keep (µs): its `--deadline-us` among the arguments
+/// passed to it, or its default. An unparsable value is the plant's to refuse.
+fn plant_deadline_us(plant_args: &[String]) -> u64 {
+    let mut given = None;
+    for (i, a) in plant_args.iter().enumerate() {
+        if let Some(v) = a.strip_prefix("--deadline-us=") {
+            given = v.parse().ok();
+        } else if a == "--deadline-us" {
+            given = plant_args.get(i + 1).and_then(|v| v.parse().ok());
+        }
+    }
+    given.unwrap_or(crate::plant_types::DEFAULT_DEADLINE_US)
 }
 
 /// The live ports of the launcher.
@@ -120,6 +136,34 @@ struct Seen {
 }
 
 impl Watch {
+    /// The launcher's ports: truth, status and events always; commands and its own events
+    /// when controller kills are scheduled; progress when it holds a lockstep plant back.
+    fn open(ipc: &Ipc, kills: bool, hold_plant: bool) -> anyhow::Result<Self> {
+        Ok(Watch {
+            truth: ipc.subscriber::<Truth>()?,
+            status: ipc.subscriber::<Status>()?,
+            events: ipc.subscriber::<Events>()?,
+            u: if kills {
+                Some(ipc.subscriber::<U>()?)
+            } else {
+                None
+            },
+            progress: if hold_plant {
+                Some(
+                    ipc.publisher::<Progress>()
+                        .context("another recorder holds this instance's progress service")?,
+                )
+            } else {
+                None
+            },
+            publish: if kills {
+                Some(ipc.publisher::<Events>()?)
+            } else {
+                None
+            },
+        })
+    }
+
     fn drain(&self, seen: &mut Seen) {
         let _ = self.truth.drain(|t| seen.tracker.add(&t));
         if let (Some(p), Some(seq)) = (&self.progress, seen.tracker.prev_seq) {
@@ -131,11 +175,8 @@ impl Watch {
         let _ = self.status.drain(|s| seen.last_status = Some(s));
         let _ = self.events.drain(|e| {
             if e.kind == EVENT_LEVITATION_LOST && seen.lost.is_none() {
-                let cause = match e.channel {
-                    0 => "the disk reached an electrode plate",
-                    1 => "the disk touched the landing stops",
-                    _ => "the disk left the sampled model's linear range (h/4)",
-                };
+                let cause = LossCause::from_code(e.channel)
+                    .map_or("levitation lost (unknown cause)", LossCause::describe);
                 seen.lost = Some((
                     e.t_ns as f64 * 1e-9,
                     format!("{cause} (largest |height| {:.1} µm)", e.value[0] * 1e6),
@@ -171,7 +212,6 @@ pub fn default_duration_s(ctrl: &ControllerConfig, ts_s: f64) -> f64 {
 
 /// Run plant, controller and (optionally) recorder; returns the summary or the first failure.
 pub fn run(opts: &RunOptions, stop: &AtomicBool) -> anyhow::Result<RunSummary> {
-    use anyhow::{bail, Context};
     let params = Params::load(opts.plant_config.as_deref())?;
     let ctrl_cfg = ControllerConfig::load(opts.controller_config.as_deref())?;
     let files = ConfigFiles::new(opts, &params, &ctrl_cfg)?;
@@ -181,19 +221,11 @@ pub fn run(opts: &RunOptions, stop: &AtomicBool) -> anyhow::Result<RunSummary> {
         .unwrap_or_else(|| default_duration_s(&ctrl_cfg, ts_s));
     let mut summary = RunSummary::default();
     if !opts.lockstep && !opts.skip_machine_check {
-        let deadline_us = 150.0;
-        let m = machine_check(deadline_us)?;
-        if m.deadline_out_of_reach {
-            eprintln!(
-                "levsim run: on this machine a real-time sleeper wakes up to {:.0} µs late (p99 {:.0} µs; {} of {} wake-ups missed the {deadline_us:.0} µs command deadline): expect missed commands; --lockstep runs deterministically instead",
-                m.lateness_max_us, m.lateness_p99_us, m.later_than_deadline, m.ticks
-            );
-        }
-        summary.machine_check = Some(m);
+        summary.machine_check = Some(check_machine(&opts.plant_args)?);
     }
     let ipc = Ipc::new(&opts.instance, "levsim-run")?;
     ipc.cleanup_stale()?;
-    let mut kills = if opts.lockstep {
+    let kills = if opts.lockstep {
         // a lockstep plant needs every answer: there the fault is the plant's command loss
         Vec::new()
     } else {
@@ -201,73 +233,95 @@ pub fn run(opts: &RunOptions, stop: &AtomicBool) -> anyhow::Result<RunSummary> {
     };
     // the recorder runs for a file, a live view, or both
     let recorder_on = opts.record.is_some() || opts.live_view.is_some();
-    let hold_plant = opts.lockstep && !recorder_on;
-    let watch = Watch {
-        truth: ipc.subscriber::<Truth>()?,
-        status: ipc.subscriber::<Status>()?,
-        events: ipc.subscriber::<Events>()?,
-        u: if kills.is_empty() {
-            None
-        } else {
-            Some(ipc.subscriber::<U>()?)
-        },
-        progress: if hold_plant {
-            Some(
-                ipc.publisher::<Progress>()
-                    .context("another recorder holds this instance's progress service")?,
-            )
-        } else {
-            None
-        },
-        publish: if kills.is_empty() {
-            None
-        } else {
-            Some(ipc.publisher::<Events>()?)
-        },
-    };
+    let watch = Watch::open(&ipc, !kills.is_empty(), opts.lockstep && !recorder_on)?;
     let mut kids = Kids::default();
-    let quiet = ["--quiet"];
     if recorder_on {
-        let mut c = program("levsim-recorder");
-        c.args(["--instance", &opts.instance, "--force"]);
-        if let Some(rec) = &opts.record {
-            if let Some(dir) = rec.parent().filter(|d| !d.as_os_str().is_empty()) {
-                std::fs::create_dir_all(dir)
-                    .with_context(|| format!("cannot create {}", dir.display()))?;
-            }
-            c.arg("--output").arg(rec);
+        kids.0.push(spawn_recorder(opts, &files)?);
+    }
+    kids.0.push(spawn_controller(opts, &files)?);
+    let mut plant = plant_command(opts, &files, duration_s, recorder_on);
+    kids.0
+        .push(Kid::spawn("plant", &mut plant, false).context("cannot start levsim-plant")?);
+    let mut sup = Supervision {
+        opts,
+        files: &files,
+        ts_s,
+        watch,
+        kids,
+        kills,
+        seen: Seen {
+            tracker: Tracker::new(quiet_window(&ctrl_cfg.disturbance, duration_s)),
+            last_status: None,
+            lost: None,
+            event_seq: 0,
+        },
+        interrupted: false,
+        failure: None,
+    };
+    sup.supervise(stop)?;
+    let (seen, kills) = sup.finish()?;
+    summarize(opts, &ctrl_cfg, ts_s, seen, &kills, summary)
+}
+
+/// The machine check before a real-time run, said in one line when the plant's deadline is
+/// out of the machine's reach.
+fn check_machine(plant_args: &[String]) -> anyhow::Result<MachineCheck> {
+    let deadline_us = plant_deadline_us(plant_args);
+    let m = machine_check(deadline_us)?;
+    if m.deadline_out_of_reach {
+        eprintln!(
+            "levsim run: on this machine a real-time sleeper wakes up to {:.0} µs late (p99 {:.0} µs; {} of {} wake-ups missed the {deadline_us} µs command deadline): expect missed commands; --lockstep runs deterministically instead",
+            m.lateness_max_us, m.lateness_p99_us, m.later_than_deadline, m.ticks
+        );
+    }
+    Ok(m)
+}
+
+/// `levsim-recorder` for the run's file and live view, with the controller's configuration
+/// (the plant's reaches the recording on `plant_config`).
+fn spawn_recorder(opts: &RunOptions, files: &ConfigFiles) -> anyhow::Result<Kid> {
+    let mut c = program("levsim-recorder");
+    c.args(["--instance", &opts.instance, "--force"]);
+    if let Some(rec) = &opts.record {
+        if let Some(dir) = rec.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir)
+                .with_context(|| format!("cannot create {}", dir.display()))?;
         }
-        if let Some(addr) = opts.live_view {
-            c.arg(format!("--live={addr}"))
-                .arg(format!("--live-rate-hz={}", opts.live_rate_hz));
-        }
-        c.arg(format!(
-            "--encoding={}",
-            match opts.encoding {
-                levsim_record::Encoding::Json => "json",
-                levsim_record::Encoding::Protobuf => "protobuf",
-            }
-        ))
-        // the plant's own configuration reaches the recording on `plant_config`
+        c.arg("--output").arg(rec);
+    }
+    if let Some(addr) = opts.live_view {
+        c.arg(format!("--live={addr}"))
+            .arg(format!("--live-rate-hz={}", opts.live_rate_hz));
+    }
+    c.arg(format!("--encoding={}", opts.encoding.message_encoding()))
         .arg("--controller-config")
         .arg(&files.controller)
         .args(&opts.recorder_args)
         .stdout(Stdio::null());
-        kids.0
-            .push(Kid::spawn("recorder", &mut c, false).context("cannot start levsim-recorder")?);
-    }
-    let spawn_controller = || -> anyhow::Result<Kid> {
-        let mut c = program("levsim-controller");
-        c.args(["--instance", &opts.instance])
-            .arg("--config")
-            .arg(&files.controller)
-            .arg("--plant-config")
-            .arg(&files.plant)
-            .args(quiet)
-            .stdout(Stdio::null());
-        Kid::spawn("controller", &mut c, false).context("cannot start levsim-controller")
-    };
-    kids.0.push(spawn_controller()?);
+    Kid::spawn("recorder", &mut c, false).context("cannot start levsim-recorder")
+}
+
+/// `levsim-controller` with the run's configurations (also its restart after a kill).
+fn spawn_controller(opts: &RunOptions, files: &ConfigFiles) -> anyhow::Result<Kid> {
+    let mut c = program("levsim-controller");
+    c.args(["--instance", &opts.instance])
+        .arg("--config")
+        .arg(&files.controller)
+        .arg("--plant-config")
+        .arg(&files.plant)
+        .arg("--quiet")
+        .stdout(Stdio::null());
+    Kid::spawn("controller", &mut c, false).context("cannot start levsim-controller")
+}
+
+/// `levsim-plant` for the run: engine, duration, configuration, initial condition, the
+/// subscribers it waits for, lockstep, and the arguments passed through.
+fn plant_command(
+    opts: &RunOptions,
+    files: &ConfigFiles,
+    duration_s: f64,
+    recorder_on: bool,
+) -> Command {
     let mut c = program("levsim-plant");
     c.args(["--instance", &opts.instance, "--engine", opts.engine.name()])
         .args(["--duration", &duration_s.to_string()])
@@ -281,122 +335,167 @@ pub fn run(opts: &RunOptions, stop: &AtomicBool) -> anyhow::Result<RunSummary> {
     if opts.lockstep {
         c.arg("--lockstep").arg("--wait-recorder");
     }
-    c.args(&opts.plant_args).args(quiet).stdout(Stdio::null());
-    kids.0
-        .push(Kid::spawn("plant", &mut c, false).context("cannot start levsim-plant")?);
-    let mut seen = Seen {
-        tracker: Tracker::new(quiet_window(&ctrl_cfg.disturbance, duration_s)),
-        last_status: None,
-        lost: None,
-        event_seq: 0,
-    };
-    let started = Instant::now();
-    let mut next_print = Instant::now();
-    let mut interrupted = false;
-    let mut failure: Option<String> = None;
-    loop {
-        let _ = watch.truth.wait(Duration::from_millis(10));
-        watch.drain(&mut seen);
-        let now_seq = seen.tracker.prev_seq.unwrap_or(0);
-        if let Some(u) = &watch.u {
-            let _ = u.drain(|cmd| {
-                for k in &mut kills {
-                    if let Some(ticks) = k.answered(cmd.seq) {
-                        watch.announce(
-                            &mut seen,
-                            EVENT_CONTROLLER_ANSWERED,
-                            cmd.seq as f64 * ts_s,
-                            ticks as f64 * ts_s,
-                        );
-                    }
-                }
-            });
-        }
-        if seen.tracker.prev_seq.is_some() {
-            for i in 0..kills.len() {
-                match kills[i].due(now_seq) {
-                    Some(KillAction::Kill) => {
-                        let pid = kids.take("controller").map(|mut k| {
-                            k.kill();
-                            k.child.id()
-                        });
-                        let pid = pid.unwrap_or(0) as f64;
-                        watch.announce(
-                            &mut seen,
-                            EVENT_CONTROLLER_KILLED,
-                            now_seq as f64 * ts_s,
-                            pid,
-                        );
-                    }
-                    Some(KillAction::Restart) => {
-                        let k = spawn_controller()?;
-                        let pid = k.child.id() as f64;
-                        kids.0.push(k);
-                        watch.announce(
-                            &mut seen,
-                            EVENT_CONTROLLER_RESTARTED,
-                            now_seq as f64 * ts_s,
-                            pid,
-                        );
-                    }
-                    None => {}
+    c.args(&opts.plant_args)
+        .arg("--quiet")
+        .stdout(Stdio::null());
+    c
+}
+/// The running processes and what the launcher has seen of them.
+struct Supervision<'a> {
+    opts: &'a RunOptions,
+    files: &'a ConfigFiles,
+    ts_s: f64,
+    watch: Watch,
+    kids: Kids,
+    kills: Vec<ControllerKill>,
+    seen: Seen,
+    /// The children were asked to stop (Ctrl-C, levitation lost, or a failure).
+    interrupted: bool,
+    /// The first child that failed, as one line.
+    failure: Option<String>,
+}
+
+impl Supervision<'_> {
+    /// Watches the run until the plant is done or every child has exited: drains the topics,
+    /// times and carries out controller kills, stops the children on Ctrl-C, a lost disk or
+    /// a failure, and keeps the status line.
+    fn supervise(&mut self, stop: &AtomicBool) -> anyhow::Result<()> {
+        let started = Instant::now();
+        let mut next_print = Instant::now();
+        loop {
+            let _ = self.watch.truth.wait(Duration::from_millis(10));
+            self.watch.drain(&mut self.seen);
+            self.time_answers();
+            if self.seen.tracker.prev_seq.is_some() {
+                self.apply_kills()?;
+            }
+            let lost = self.seen.lost.is_some() && !self.opts.allow_loss;
+            if (stop.load(Ordering::Relaxed) || lost) && !self.interrupted {
+                self.interrupted = true;
+                self.kids.interrupt();
+            }
+            if self.opts.live && Instant::now() >= next_print {
+                next_print = Instant::now() + Duration::from_millis(250);
+                self.print_status_line();
+            }
+            if !self.interrupted {
+                if let Some(k) = self.kids.failed() {
+                    self.failure = Some(k.failure());
+                    self.interrupted = true;
+                    self.kids.stop_all(GRACE);
                 }
             }
-        }
-        if stop.load(Ordering::Relaxed) && !interrupted {
-            interrupted = true;
-            kids.interrupt();
-        }
-        if seen.lost.is_some() && !opts.allow_loss && !interrupted {
-            interrupted = true;
-            kids.interrupt();
-        }
-        if opts.live && Instant::now() >= next_print {
-            next_print = Instant::now() + Duration::from_millis(250);
-            if let Some(s) = &seen.last_status {
-                let l = seen.tracker.latest();
-                eprint!(
-                    "\rt {:6.1} s (sim)  tick {:>8}  missed {:>4}  late {:>4}  overruns {:>4}  z {:>+8.3} µm  θ {:>+8.3} µrad  φ {:>+8.3} µrad  x {:>+8.2} µm  y {:>+8.2} µm ",
-                    now_seq as f64 * ts_s, s.tick, s.missed_commands, s.late_commands, s.overruns, l[0], l[1], l[2], l[3], l[4]
-                );
-                let _ = std::io::stderr().flush();
+            let plant_done = self.kids.get("plant").is_none_or(|k| k.poll().is_some());
+            if self.kids.all_exited()
+                || (plant_done && started.elapsed() > Duration::from_millis(100))
+            {
+                return Ok(());
             }
         }
-        if !interrupted {
-            if let Some(k) = kids.failed() {
-                failure = Some(k.failure());
-                interrupted = true;
-                kids.stop_all(GRACE);
+    }
+
+    /// A restarted controller's first answer ends its outage.
+    fn time_answers(&mut self) {
+        let Some(u) = &self.watch.u else {
+            return;
+        };
+        let (kills, watch, seen, ts_s) = (&mut self.kills, &self.watch, &mut self.seen, self.ts_s);
+        let _ = u.drain(|cmd| {
+            for k in kills.iter_mut() {
+                if let Some(ticks) = k.answered(cmd.seq) {
+                    watch.announce(
+                        seen,
+                        EVENT_CONTROLLER_ANSWERED,
+                        cmd.seq as f64 * ts_s,
+                        ticks as f64 * ts_s,
+                    );
+                }
+            }
+        });
+    }
+
+    /// Kills and restarts the controller as the fault schedule says, announcing each.
+    fn apply_kills(&mut self) -> anyhow::Result<()> {
+        let now_seq = self.seen.tracker.prev_seq.unwrap_or(0);
+        let t_s = now_seq as f64 * self.ts_s;
+        for i in 0..self.kills.len() {
+            match self.kills[i].due(now_seq) {
+                Some(KillAction::Kill) => {
+                    let pid = self.kids.take("controller").map(|mut k| {
+                        k.kill();
+                        k.child.id()
+                    });
+                    let pid = pid.unwrap_or(0) as f64;
+                    self.watch
+                        .announce(&mut self.seen, EVENT_CONTROLLER_KILLED, t_s, pid);
+                }
+                Some(KillAction::Restart) => {
+                    let k = spawn_controller(self.opts, self.files)?;
+                    let pid = k.child.id() as f64;
+                    self.kids.0.push(k);
+                    self.watch
+                        .announce(&mut self.seen, EVENT_CONTROLLER_RESTARTED, t_s, pid);
+                }
+                None => {}
             }
         }
-        let plant_done = kids.get("plant").is_none_or(|k| k.poll().is_some());
-        if kids.all_exited() || (plant_done && started.elapsed() > Duration::from_millis(100)) {
-            break;
+        Ok(())
+    }
+
+    /// The live status line, rewritten in place with `\r`.
+    fn print_status_line(&self) {
+        let Some(s) = &self.seen.last_status else {
+            return;
+        };
+        let now_s = self.seen.tracker.prev_seq.unwrap_or(0) as f64 * self.ts_s;
+        let l = self.seen.tracker.latest();
+        eprint!(
+            "\rt {:6.1} s (sim)  tick {:>8}  missed {:>4}  late {:>4}  overruns {:>4}  z {:>+8.3} µm  θ {:>+8.3} µrad  φ {:>+8.3} µrad  x {:>+8.2} µm  y {:>+8.2} µm ",
+            now_s, s.tick, s.missed_commands, s.late_commands, s.overruns, l[0], l[1], l[2], l[3], l[4]
+        );
+        let _ = std::io::stderr().flush();
+    }
+
+    /// Ends the run: the controller and recorder end by themselves after the end-of-run
+    /// sample, within the grace period, else they are stopped. Fails with the first failure
+    /// that was not caused by the launcher's own stop (a lost disk is reported by the
+    /// summary instead); returns what was seen and the kills.
+    fn finish(mut self) -> anyhow::Result<(Seen, Vec<ControllerKill>)> {
+        self.kids.finish(GRACE);
+        let mut failure = self.failure.take();
+        if failure.is_none() && !self.interrupted {
+            failure = self.kids.failed().map(|k| k.failure());
         }
-    }
-    // the plant is done: the controller and recorder end by themselves after the
-    // end-of-run sample; give them the grace period, then stop them
-    kids.finish(GRACE);
-    if failure.is_none() && !interrupted {
-        failure = kids.failed().map(|k| k.failure());
-    }
-    if failure.is_none() {
-        if let Some(k) = kids
-            .get("plant")
-            .filter(|k| k.status.is_some_and(|s| !s.success()))
-        {
-            failure = Some(k.failure());
+        if failure.is_none() {
+            failure = self
+                .kids
+                .get("plant")
+                .filter(|k| k.status.is_some_and(|s| !s.success()))
+                .map(|k| k.failure());
         }
-    }
-    watch.drain(&mut seen);
-    if opts.live {
-        eprintln!();
-    }
-    if let Some(f) = failure {
-        if seen.lost.is_none() || opts.allow_loss {
-            bail!("{f}");
+        self.watch.drain(&mut self.seen);
+        if self.opts.live {
+            eprintln!();
         }
+        if let Some(f) = failure {
+            if self.seen.lost.is_none() || self.opts.allow_loss {
+                bail!("{f}");
+            }
+        }
+        Ok((self.seen, self.kills))
     }
+}
+
+/// The run's summary, from every truth sample of the recording when it can be read back,
+/// else from what the launcher saw; fails after printing it when levitation was lost.
+fn summarize(
+    opts: &RunOptions,
+    ctrl_cfg: &ControllerConfig,
+    ts_s: f64,
+    seen: Seen,
+    kills: &[ControllerKill],
+    mut summary: RunSummary,
+) -> anyhow::Result<RunSummary> {
     let d = &ctrl_cfg.disturbance;
     let quiet_from = d.start_s.iter().fold(0.0f64, |a, s| a.max(s + d.width_s));
     let expected = seen.last_status.map_or(0, |s| s.tick);
@@ -438,4 +537,25 @@ pub fn run(opts: &RunOptions, stop: &AtomicBool) -> anyhow::Result<RunSummary> {
         }
     }
     Ok(summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_machine_check_holds_the_plant_to_its_own_deadline() {
+        let args = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+        assert_eq!(plant_deadline_us(&args(&[])), 150);
+        assert_eq!(plant_deadline_us(&args(&["--deadline-us", "90"])), 90);
+        assert_eq!(
+            plant_deadline_us(&args(&["--on-missing", "trim", "--deadline-us=120"])),
+            120
+        );
+        // the last one counts, as for clap
+        assert_eq!(
+            plant_deadline_us(&args(&["--deadline-us=120", "--deadline-us", "60"])),
+            60
+        );
+    }
 }

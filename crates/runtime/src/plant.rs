@@ -19,7 +19,8 @@ use std::time::Duration;
 
 pub use super::plant_types::*;
 
-/// How far (ticks) a lockstep plant may run ahead of a recorder it waits for; well inside
+/// How far (ticks) a lockstep plant, or replay `--fast`, may run ahead of a recorder it
+/// waits for; well inside
 /// the 1024-sample subscriber buffers.
 pub const RECORDER_LAG: u64 = 256;
 

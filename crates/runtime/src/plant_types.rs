@@ -8,7 +8,7 @@ use levsim_rt::clock::RtRequest;
 use levsim_rt::latency::Percentiles;
 use levsim_rt::wake::{WakeMode, WakeReport};
 pub use levsim_sim::policy::{
-    sanitize, Counters, MissingPolicy, OverrunPolicy, TickError, DAC_LIMIT_V,
+    sanitize, Counters, MissingPolicy, OverrunPolicy, TickError, DAC_LIMIT_V, DEFAULT_DEADLINE_US,
 };
 
 /// Options of one plant run.
@@ -65,7 +65,7 @@ impl Default for PlantOptions {
             lockstep: false,
             duration_s: None,
             initial: Initial::default(),
-            command_deadline_us: 150,
+            command_deadline_us: DEFAULT_DEADLINE_US,
             on_missing: MissingPolicy::Hold,
             overrun: OverrunPolicy::Skip,
             liveness_timeout_s: 10.0,

@@ -4,6 +4,7 @@ use levsim_record::reader::Recording;
 use levsim_record::tap::{Drained, Tap};
 use levsim_record::{ATTACH_PLANT_CONFIG, META_PLANT, META_START};
 
+use crate::plant::RECORDER_LAG;
 use crate::LoopError;
 use levsim_engine::{self as engine, EngineKind, Initial};
 use levsim_ipc::services::{Controller, Events, Ipc, Progress, Status, Truth, Zeta, U};
@@ -69,9 +70,6 @@ pub struct PublishReport {
     /// behind by more than its buffer could hold, so it may have lost them).
     pub unpaced: u64,
 }
-
-/// How far (samples) `Fast` may run ahead of a recorder's progress.
-const RECORDER_LAG: u64 = 256;
 
 /// Republish the plant-side topics (ζ, truth, status, events) on `instance`.
 ///

@@ -60,6 +60,9 @@ pub struct Counters {
     pub events_published: u64,
 }
 
+/// The command deadline after each tick a real-time plant gives by default (µs).
+pub const DEFAULT_DEADLINE_US: u64 = 150;
+
 /// Largest DAC voltage the plant accepts (V); larger values are clamped.
 pub const DAC_LIMIT_V: f64 = 10.0;
 

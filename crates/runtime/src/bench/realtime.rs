@@ -17,7 +17,9 @@ use std::time::Instant;
 pub struct Baseline {
     pub ticks: u64,
     pub lateness_us: Percentiles,
-    /// Wake-ups later than the plant's default command deadline (150 µs).
+    /// The command deadline the wake-ups were held to (µs).
+    pub deadline_us: u64,
+    /// Wake-ups later than the command deadline.
     pub later_than_deadline: u64,
     /// Wake-ups later than one period (200 µs).
     pub later_than_period: u64,
@@ -85,12 +87,11 @@ pub fn cpu_model() -> String {
 
 /// Time a bare periodic sleeper (same clock, spin tail and priority as the plant's tick)
 /// in its own thread.
-pub fn baseline(ticks: u64) -> anyhow::Result<Baseline> {
+pub fn baseline(ticks: u64, deadline_us: u64) -> anyhow::Result<Baseline> {
     use levsim_rt::clock::{now_ns, setup_realtime, wait_until_ns, RtRequest};
     let ts_ns = (Params::default().ts_s() * 1e9).round() as u64;
-    let plant = crate::plant_types::PlantOptions::default();
     // a bare sleeper: no spin tail
-    let (deadline_ns, spin_ns) = (plant.command_deadline_us * 1000, 0);
+    let (deadline_ns, spin_ns) = (deadline_us * 1000, 0);
     let steal_before = steal_ms();
     let worker = std::thread::spawn(move || {
         let rt = setup_realtime(RtRequest {
@@ -111,6 +112,7 @@ pub fn baseline(ticks: u64) -> anyhow::Result<Baseline> {
         Baseline {
             ticks,
             lateness_us: Percentiles::of(&h),
+            deadline_us,
             later_than_deadline: late_deadline,
             later_than_period: late_period,
             sched_fifo: rt.sched_fifo.is_some(),
