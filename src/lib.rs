@@ -14,6 +14,7 @@ pub use levsim_control as control;
 pub use levsim_engine as engine;
 pub use levsim_faults as faults;
 pub use levsim_ipc as ipc;
+pub use levsim_launcher as launcher;
 pub use levsim_model as model;
 pub use levsim_plot as plot;
 pub use levsim_record as record;

@@ -175,17 +175,54 @@ fn the_averaged_engine_re_linearizes_off_the_tick_during_a_lift_off() {
             step(k, &mut e);
         }
     });
-    let (swapped, forced) = e.relinearizations();
+    let r = e.relinearizations();
     println!(
-        "lift-off: z {:.1} → {:.4} µm, {swapped} re-linearizations off the tick, {forced} on it, {allocs} allocations",
+        "lift-off: z {:.1} → {:.4} µm, {r:?}, {allocs} allocations",
         z0 * 1e6,
         e.output().q[2] * 1e6
     );
     assert!(e.output().q[2].abs() < 0.1e-6, "lifted to the centre");
     assert!(
-        swapped >= 3,
+        r.swapped >= 3,
         "the lift-off crosses the re-linearization threshold"
     );
-    assert_eq!(forced, 0, "none had to be made on the tick");
+    assert_eq!(r.urgent, 0, "none had to be swapped in early");
+    assert_eq!(allocs, 0);
+}
+
+/// A disk falling open loop from far off centre moves faster than the 25-tick delay allows:
+/// the drift passes 4 %, so integrators are swapped in early (the step waits for the
+/// worker) or the last one is held, and still nothing is allocated on the tick.
+#[test]
+fn the_averaged_engine_past_four_percent_drift_does_not_allocate() {
+    use levsim::engine::averaged::AveragedEngine;
+    use levsim::engine::Engine;
+    let sys = CoupledSystem::new(&Params::default()).unwrap();
+    let start = Initial {
+        q: [0.0, 0.0, 40e-6, 0.0, 0.0],
+        ..Initial::default()
+    };
+    let mut e = AveragedEngine::new(&sys, &start);
+    let trim = sys.trim_command();
+    for _ in 0..10 {
+        e.step(&trim);
+    }
+    let mut ticks = 0;
+    let allocs = allocations(|| {
+        // open loop: the disk falls toward the upper plate, faster as it nears it
+        while ticks < 20_000 && e.output().q[2].abs() < 120e-6 {
+            e.step(&trim);
+            ticks += 1;
+        }
+    });
+    let r = e.relinearizations();
+    println!(
+        "fall: z {:.1} µm after {ticks} ticks, {r:?}, {allocs} allocations",
+        e.output().q[2] * 1e6
+    );
+    assert!(
+        r.urgent + r.held_ticks > 0,
+        "the fall passes 4 % drift within a delay: {r:?}"
+    );
     assert_eq!(allocs, 0);
 }

@@ -15,7 +15,7 @@ const LAYERS: &[&[&str]] = &[
     &["levsim-analysis", "levsim-sim", "levsim-ipc"],
     &["levsim-view", "levsim-plot"],
     &["levsim-runtime", "levsim-python"],
-    &["levsim-bridge"],
+    &["levsim-bridge", "levsim-launcher"],
     &["levsim"],
 ];
 
@@ -35,7 +35,7 @@ const CONFINED: &[(&str, &[&str])] = &[
     ("tokio", &["levsim-view"]),
     ("plotters", &["levsim-plot"]),
     ("pyo3", &["levsim-python"]),
-    ("anyhow", &["levsim-runtime", "levsim"]),
+    ("anyhow", &["levsim-launcher", "levsim"]),
     (
         "clap",
         &[
@@ -114,7 +114,7 @@ fn workspace_manifests() -> Vec<(String, Vec<String>)> {
 #[test]
 fn every_crate_depends_only_on_lower_layers() {
     let manifests = workspace_manifests();
-    assert!(manifests.len() >= 17, "{} manifests", manifests.len());
+    assert!(manifests.len() >= 18, "{} manifests", manifests.len());
     let bad = violations(&manifests);
     assert!(
         bad.is_empty(),

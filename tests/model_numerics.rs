@@ -26,7 +26,8 @@ fn slow(m: &SampledModel, s: &CoupledSystem) -> Vec<(f64, f64)> {
 }
 
 fn response(m: &SampledModel, out: usize, inp: usize, f_hz: f64) -> nalgebra::Complex<f64> {
-    discrete_response(&m.phi, &m.gamma, &m.c, 2.0 * PI * f_hz, m.ts)[(out, inp)]
+    discrete_response(&m.phi, &m.gamma, &m.c, 2.0 * PI * f_hz, m.ts)
+        .expect("no pole on the unit circle")[(out, inp)]
 }
 
 #[test]

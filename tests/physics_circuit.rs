@@ -15,7 +15,7 @@
 //!   inductance L_c, loss R_cw, driven through k_c L_c by the ideal source current Î_src.
 //!
 //! The model eliminates the charges' sum and writes Lagrange equations in loop coordinates
-//! (src/model/electrical.rs); the MNA keeps every node and branch and solves the 15×15
+//! (crates/model/src/electrical.rs); the MNA keeps every node and branch and solves the 15×15
 //! complex system by LU. Both are exact phasor solutions of the same linear network at
 //! frozen q, so they must agree to rounding: the system's condition number is ~1e9 at most
 //! (inductive 1e5 Ω against 1/(ωC) ≈ 8e4 Ω and R_half = 20 Ω), so 1e-9 relative is the
@@ -290,7 +290,7 @@ fn demodulated_measurement_of_the_circuit_matches_the_models_offsets_and_slopes(
     }
 }
 
-/// ζ of the carrier engine (src/engine/carrier.rs) with the disk frozen at each q, after
+/// ζ of the carrier engine (crates/engine/src/carrier.rs) with the disk frozen at each q, after
 /// 1000 ticks (0.2 s; the slowest fast mode, the lateral centre-tap loop at Q ≈ 240, decays
 /// in ~2 ms), with the circuit's expected ζ. Asserts that the last 100 ticks moved ζ by less
 /// than 1e-9 V (settled).

@@ -24,7 +24,7 @@ use nalgebra::Complex;
 type C64 = Complex<f64>;
 
 /// A small deterministic generator for the test states (splitmix64), independent of
-/// src/rng.rs.
+/// levsim's generator (crates/base/src/rng.rs), as an independent check should be.
 struct Draw(u64);
 impl Draw {
     fn unit(&mut self) -> f64 {

@@ -141,8 +141,10 @@ fn fig5_csv_is_the_sampled_plant_response() {
     assert!(rel(rows.last().expect("rows")[0], nyq) < 1e-12);
     for f in [1.0, 10.0] {
         let w = 2.0 * PI * f;
-        let r = discrete_response(&p.phi, &p.gamma, &p.c, w, p.ts);
-        let rf = discrete_response(&ft.phi, &ft.gamma, &ft.c, w, ft.ts);
+        let r =
+            discrete_response(&p.phi, &p.gamma, &p.c, w, p.ts).expect("no pole on the unit circle");
+        let rf = discrete_response(&ft.phi, &ft.gamma, &ft.c, w, ft.ts)
+            .expect("no pole on the unit circle");
         let row = row_at(&rows, f);
         let checks = [
             (1, r[(0, 0)].norm()),

@@ -1,10 +1,10 @@
-//! Reference vectors of the seeded generator (src/rng.rs): the realism noise and the fault
+//! Reference vectors of the seeded generator (crates/base/src/rng.rs): the realism noise and the fault
 //! bursts must be the same bits on every platform and every build (docs/faults.md: same
 //! seed → bit-identical lockstep runs).
 //!
 //! The vectors below were generated once by running this code (x86-64 Linux, libm 0.2.16).
 //! Hard-coding results is the point here: this test does not check that the generator is a
-//! good one (the unit test in src/rng.rs checks mean and variance), it detects any change of
+//! good one (the unit test in crates/base/src/rng.rs checks mean and variance), it detects any change of
 //! the streams across platforms, compilers and versions. Every value is compared bit for bit
 //! through `to_bits()`.
 //!
@@ -16,7 +16,7 @@
 use levsim::rng::Rng;
 
 /// The default realism seed, and the fault injector's stream at that seed
-/// (src/faults/injector.rs: `seed ^ 0xFA17_5EED`).
+/// (crates/faults/src/injector.rs: `seed ^ 0xFA17_5EED`).
 const SEEDS: [u64; 2] = [1, 1 ^ 0xFA17_5EED];
 
 const WORDS: [[u64; 8]; 2] = [

@@ -7,6 +7,7 @@ the recordings, computed by the same Rust code as the levsim programs (README, "
     plant = levsim.Plant("carrier")          # the plant process's lockstep tick, in process
     run = plant.run(levsim.ReferenceController(), 30000)
     rec = levsim.read_recording("recordings/example-pulse.mcap")
+    id = levsim.identify_closed_loop(["excited.mcap"], compare_model=True)
 """
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ import numpy as np
 
 from . import _levsim
 
-__all__ = ["Model", "Plant", "ReferenceController", "read_recording"]
+__all__ = ["Model", "Plant", "ReferenceController", "identify_closed_loop", "read_recording"]
 
 Config = Union[None, str, "os.PathLike[str]", Mapping[str, Any]]
 
@@ -193,3 +194,33 @@ def read_recording(path: Union[str, "os.PathLike[str]"], topics: Optional[Sequen
         t: {k: np.frombuffer(b, dtype=dt).reshape(shape) for k, (b, dt, shape) in fields.items()}
         for t, fields in cols.items()
     }
+
+
+def identify_closed_loop(
+    recordings: Sequence[Union[str, "os.PathLike[str]"]],
+    config: Config = None,
+    excitation: Config = None,
+    feedthrough: Optional[Union[str, "os.PathLike[str]"]] = None,
+    fit_max_hz: float = 30.0,
+    max_order: int = 20,
+    compare_model: bool = False,
+) -> Dict[str, Any]:
+    """The plant identified from recordings of excited closed-loop runs, as ``levsim identify
+    --closed-loop`` writes it to ``id.json`` (docs/identification.md): the injection point,
+    the sample accounting of each recording, the frequency response, the state-space fit
+    and its poles, and with ``compare_model`` the comparison with the model of ``config``
+    (default: the first recording's attached plant configuration). ``excitation``: the
+    controller configuration whose ``[excitation]`` ran, for a controller that published no
+    excitation telemetry; ``feedthrough``: the frozen-disk FIR (``levsim identify -o``)."""
+    text, over = _config(config)
+    doc = _levsim.identify_closed_loop_json(
+        [os.fspath(r) for r in recordings],
+        text,
+        over,
+        _text(excitation),
+        os.fspath(feedthrough) if feedthrough is not None else None,
+        float(fit_max_hz),
+        int(max_order),
+        bool(compare_model),
+    )
+    return json.loads(doc)

@@ -111,6 +111,63 @@ fn model_json(
     .map_err(value_err)
 }
 
+/// Closed-loop identification from recordings: `levsim identify --closed-loop`'s `id.json`
+/// (docs/identification.md).
+#[pyfunction]
+#[pyo3(signature = (recordings, config=None, overrides=None, excitation=None, feedthrough=None, fit_max_hz=30.0, max_order=20, compare_model=false))]
+#[allow(clippy::too_many_arguments)] // Python keyword arguments
+fn identify_closed_loop_json(
+    py: Python<'_>,
+    recordings: Vec<String>,
+    config: Option<&str>,
+    overrides: Option<&str>,
+    excitation: Option<&str>,
+    feedthrough: Option<&str>,
+    fit_max_hz: f64,
+    max_order: usize,
+    compare_model: bool,
+) -> PyResult<String> {
+    use levsim_analysis::closed_loop_id::{identify_closed_loop, ClosedLoopRequest};
+    let params = match (config, overrides) {
+        (None, None) => None,
+        _ => Some(params(config, overrides)?),
+    };
+    let excitation = match excitation {
+        Some(t) => Some(
+            ControllerConfig::from_toml_str(t, "excitation")
+                .map_err(value_err)?
+                .excitation,
+        ),
+        None => None,
+    };
+    let feedthrough = match feedthrough {
+        Some(f) => Some(
+            levsim_control::feedthrough::FirTaps::load(std::path::Path::new(f))
+                .map_err(value_err)?,
+        ),
+        None => None,
+    };
+    let req = ClosedLoopRequest {
+        params,
+        excitation,
+        feedthrough,
+        fit_max_hz,
+        max_order,
+        compare_model,
+    };
+    py.detach(|| {
+        let mut recs = Vec::new();
+        for path in &recordings {
+            let rec = levsim_record::reader::read_recording(std::path::Path::new(path))
+                .map_err(|e| e.to_string())?;
+            recs.push((path.clone(), rec));
+        }
+        let r = identify_closed_loop(&recs, &req).map_err(|e| e.to_string())?;
+        serde_json::to_string(&r.report(recordings.clone())).map_err(|e| e.to_string())
+    })
+    .map_err(value_err)
+}
+
 /// (q, q̇, u applied over the previous tick, flags).
 type TruthTuple = ([f64; 5], [f64; 5], [f64; 4], u32);
 
@@ -404,6 +461,7 @@ fn columns<'py, T: Columnar>(py: Python<'py>, msgs: &[T]) -> PyResult<Bound<'py,
 fn _levsim(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(model_json, m)?)?;
     m.add_function(wrap_pyfunction!(read_recording, m)?)?;
+    m.add_function(wrap_pyfunction!(identify_closed_loop_json, m)?)?;
     m.add_class::<Plant>()?;
     m.add_class::<ReferenceController>()?;
     Ok(())

@@ -176,3 +176,28 @@ def test_the_lqg_example_designs_a_stabilizing_tilt_controller(tmp_path):
     assert radius["LQG tilt"] < 1.0 and abs(radius["reference"] - 0.9999756) < 1e-7, radius
     # its Python reference controller is the Rust one
     assert float(out.stdout.split("max |Δφ|")[1].split()[0]) < 1e-15
+
+
+def test_identify_closed_loop_is_levsim_identify(tmp_path):
+    """The closed-loop identification from Python is the one `levsim identify --closed-loop`
+    writes, field for field, and it finds the model's plant."""
+    ctrl = tmp_path / "excite.toml"
+    ctrl.write_text(
+        "[disturbance]\nstart_s = []\nchannel = []\n\n[excitation]\nenabled = true\n"
+        'pattern = "one_at_a_time"\nperiod_samples = 2500\nf_min_hz = 2.0\nf_max_hz = 500.0\n'
+        "lines = 20\nperiods = 2\nsettle_periods = 2\nstart_s = 0.2\n"
+    )
+    rec = tmp_path / "excited.mcap"
+    run("run", "--lockstep", "--instance", f"pyid{os.getpid()}", "--controller-config", str(ctrl), "--record", str(rec), "--json")
+    out = tmp_path / "id.json"
+    run("identify", "--closed-loop", str(rec), "--compare-model", "--fit-max-hz", "100", "-o", str(out))
+    cli = json.loads(out.read_text())
+    py = levsim.identify_closed_loop([rec], compare_model=True, fit_max_hz=100.0)
+    assert py == cli
+    assert py["point"] == "decoupled"
+    assert py["samples"][0]["samples"] > 4 * 4 * 2500
+    reliable = [e for line, e in zip(py["lines"], py["comparison"]["plant"]["line_rel_error"]) if line["reliable"]]
+    assert len(reliable) >= len(py["lines"]) // 2
+    assert max(reliable) < 0.01
+    with pytest.raises(ValueError, match="no excitation"):
+        levsim.identify_closed_loop([EXAMPLE])

@@ -1,4 +1,4 @@
-//! `levsim bench`: the real-time budget's arguments, around `levsim_runtime::bench::run`.
+//! `levsim bench`: the real-time budget's arguments, around `levsim_launcher::bench::run`.
 use anyhow::Result;
 
 use super::emit;
@@ -31,7 +31,7 @@ pub struct BenchArgs {
 }
 
 pub fn bench(a: &BenchArgs) -> Result<()> {
-    use crate::runtime::bench::{run, BenchOptions};
+    use crate::launcher::bench::{run, BenchOptions};
     if a.ticks == 0 || a.lockstep_ticks == 0 || a.engine_steps == 0 {
         anyhow::bail!("--ticks, --lockstep-ticks and --engine-steps must be positive");
     }

@@ -2,10 +2,7 @@
 use anyhow::Result;
 use std::path::PathBuf;
 
-fn emit(text: &str) {
-    use std::io::Write;
-    let _ = std::io::stdout().write_all(text.as_bytes());
-}
+use super::emit;
 
 #[derive(clap::Args)]
 pub struct MarginsArgs {

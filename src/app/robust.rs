@@ -3,10 +3,7 @@
 use anyhow::{Context, Result};
 use std::path::PathBuf;
 
-fn emit(text: &str) {
-    use std::io::Write;
-    let _ = std::io::stdout().write_all(text.as_bytes());
-}
+use super::emit;
 
 #[derive(clap::Args)]
 #[command(args_conflicts_with_subcommands = true)]

@@ -1,4 +1,4 @@
-//! `levsim run`: the launcher's arguments, around `levsim_runtime::launcher::run`.
+//! `levsim run`: the launcher's arguments, around `levsim_launcher::launcher::run`.
 use anyhow::Result;
 use std::path::PathBuf;
 
@@ -82,7 +82,7 @@ pub fn run(a: &RunArgs) -> Result<()> {
             .clone()
             .unwrap_or_else(|| PathBuf::from(format!("recordings/run-{}.mcap", timestamp())))
     });
-    let opts = crate::runtime::launcher::RunOptions {
+    let opts = crate::launcher::launcher::RunOptions {
         instance: a.instance.clone(),
         engine: a.engine,
         lockstep: a.lockstep,
@@ -102,7 +102,7 @@ pub fn run(a: &RunArgs) -> Result<()> {
         allow_loss: a.allow_loss,
         skip_machine_check: a.no_machine_check,
     };
-    let summary = crate::runtime::launcher::run(&opts, &stop)?;
+    let summary = crate::launcher::launcher::run(&opts, &stop)?;
     if a.json {
         emit(&format!("{}\n", serde_json::to_string_pretty(&summary)?));
     } else {

@@ -415,20 +415,26 @@ mod tests {
     use super::*;
     const TS: f64 = 2e-4;
 
+    /// xorshift64 with Box–Muller: the noise realization the tolerances of
+    /// `mimo_noise_free_and_noisy` were set on (levsim's generator draws another one, on
+    /// which the isolated pole's error is 1.5 % instead of under 1 %), kept so the test
+    /// checks what it always checked.
     struct Rng(u64);
     impl Rng {
-        fn u(&mut self) -> f64 {
+        fn new(seed: u64) -> Self {
+            Rng(seed)
+        }
+        fn uniform(&mut self) -> f64 {
             self.0 ^= self.0 << 13;
             self.0 ^= self.0 >> 7;
             self.0 ^= self.0 << 17;
             ((self.0 >> 11) as f64 + 0.5) / (1u64 << 53) as f64
         }
-        fn n(&mut self) -> f64 {
-            let (u1, u2) = (self.u(), self.u());
+        fn normal(&mut self) -> f64 {
+            let (u1, u2) = (self.uniform(), self.uniform());
             (-2.0 * u1.ln()).sqrt() * (2.0 * PI * u2).cos()
         }
     }
-
     fn lines() -> Vec<f64> {
         let w = |k: usize| 2.0 * PI * 0.05 * 2000f64.powf(k as f64 / 119.0);
         (0..120).map(w).collect()
@@ -482,8 +488,10 @@ mod tests {
                 .copy_from_slice(&[s, -w, w, s]);
             truth.extend([C64::new(s, w), C64::new(s, -w)]);
         }
-        let mut rng = Rng(0x9E37_79B9_7F4A_7C15);
-        let mut v = |sc: f64| sc * (0.2 + 0.8 * rng.u()) * if rng.u() < 0.5 { -1.0 } else { 1.0 };
+        let mut rng = Rng::new(0x9E37_79B9_7F4A_7C15);
+        let mut v = |sc: f64| {
+            sc * (0.2 + 0.8 * rng.uniform()) * if rng.uniform() < 0.5 { -1.0 } else { 1.0 }
+        };
         let (rs, cs) = ([1.0, 0.2, 0.03, 5e-3, 1e-3], [1.0, 0.05, 1e-3]);
         let b = M64::from_fn(10, 3, |_, j| v(cs[j]));
         // Pair 1 mostly on outputs 0,1 and pair 2 mostly on outputs 2,3 (weak cross-coupling).
@@ -528,9 +536,9 @@ mod tests {
         println!("MIMO clean: max pole rel err {e:.2e}");
         assert!(f.order == 10 && e < 1e-4, "order {}, err {e}", f.order);
 
-        let mut rng = Rng(12345);
+        let mut rng = Rng::new(12345);
         let sig: Vec<M64> = g0.iter().map(|g| g.map(|x| 1e-3 * x.norm())).collect();
-        let mut noise = |s: &M64| s.map(|s| C64::new(rng.n(), rng.n()) * s);
+        let mut noise = |s: &M64| s.map(|s| C64::new(rng.normal(), rng.normal()) * s);
         let gn: Vec<MC> = g0.iter().zip(&sig).map(|(g, s)| g + noise(s)).collect();
         let dn = data(gn, Some(sig));
         let f = fit(&dn, &FitOptions::default()).unwrap();

@@ -1,6 +1,7 @@
 //! `levsim identify`: the feedthrough FIR H_fwd from an experiment, as the paper does it.
 //! The plant runs with the disk frozen, u is excited with independent PRBS sequences, and
 //! the MIMO FIR ζ[k] − ζ̄ = Σ_{i=1..n} H_i u[k−i] is fitted by least squares.
+use levsim_base::rng::Lfsr;
 use levsim_control::feedthrough::FirTaps;
 use levsim_engine::carrier::CarrierEngine;
 use levsim_engine::sampled::SampledEngine;
@@ -50,17 +51,6 @@ pub struct IdentifyReport {
     pub residual_rms_v: f64,
 }
 
-/// A maximal-length 31-bit LFSR (x³¹ + x²⁸ + 1), one bit per call.
-struct Prbs(u32);
-
-impl Prbs {
-    fn next(&mut self) -> bool {
-        let bit = ((self.0 >> 30) ^ (self.0 >> 27)) & 1;
-        self.0 = ((self.0 << 1) | bit) & 0x7fff_ffff;
-        bit == 1
-    }
-}
-
 /// Run the experiment and fit H_1..H_n; returns the taps and the comparison with the model.
 pub fn identify(
     sys: &CoupledSystem,
@@ -89,15 +79,17 @@ pub fn identify(
     });
     let n = opts.taps;
     let total = opts.samples + n;
-    let mut gens: Vec<Prbs> = (0..4)
+    // a 31-bit PRBS per DAC channel (x³¹ + x²⁸ + 1), its feedback bit per sample; the state
+    // is the mirror image of a left-shifting register's seed (the sequence levsim always used)
+    let mut gens: Vec<Lfsr> = (0..4)
         .map(|j| {
-            Prbs(
-                0x1234_5678
-                    ^ (opts.seed as u32)
-                        .wrapping_mul(2_654_435_761)
-                        .wrapping_add(j * 0x9E37_79B9)
-                    | 1,
-            )
+            let seed = (0x1234_5678
+                ^ (opts.seed as u32)
+                    .wrapping_mul(2_654_435_761)
+                    .wrapping_add(j * 0x9E37_79B9)
+                | 1)
+                & 0x7fff_ffff;
+            Lfsr::new(31, seed.reverse_bits() >> 1)
         })
         .collect();
     let ubar = sys.setup.u_bar_v;
@@ -106,7 +98,7 @@ pub fn identify(
     for _ in 0..total {
         zeta.push(engine.output().zeta);
         let u: [f64; 4] = std::array::from_fn(|j| {
-            if gens[j].next() {
+            if gens[j].shift().1 {
                 opts.amplitude_v
             } else {
                 -opts.amplitude_v

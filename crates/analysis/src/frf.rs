@@ -292,77 +292,28 @@ pub fn estimate(ticks: &[IdTick], layout: &FrfLayout, ts: f64) -> Result<FrfEsti
             }
             continue;
         }
-        // Y, U, R of each measured period (one column per block exciting line k)
-        let periods: Vec<[DMatrix<C64>; 3]> = (0..np)
-            .map(|p_i| {
-                let cols: Vec<_> = bl
-                    .iter()
-                    .map(|&b| at(&spec[b][p_i], k, layout.inputs, &r_idx))
-                    .collect();
-                [
-                    stack(&cols.iter().map(|c| c.0.clone()).collect::<Vec<_>>()),
-                    stack(&cols.iter().map(|c| c.1.clone()).collect::<Vec<_>>()),
-                    stack(&cols.iter().map(|c| c.2.clone()).collect::<Vec<_>>()),
-                ]
-            })
-            .collect();
-        let mean = |j: usize| {
-            let sum = periods[1..]
-                .iter()
-                .fold(periods[0][j].clone(), |acc, p| acc + &p[j]);
-            sum * C64::new(1.0 / np as f64, 0.0)
-        };
-        let (y, u, r) = (mean(0), mean(1), mean(2));
+        let periods = line_periods(&spec, &bl, k, layout.inputs, &r_idx);
+        let (y, u, r) = (
+            period_mean(&periods, 0),
+            period_mean(&periods, 1),
+            period_mean(&periods, 2),
+        );
         let Some(p) = indirect(&y, &u, &r) else {
             singular += 1;
             continue;
         };
-        let mut per_period = vec![];
-        let (mut syu, mut suu) = (
-            DMatrix::<C64>::zeros(6, layout.inputs),
-            DMatrix::<C64>::zeros(layout.inputs, layout.inputs),
-        );
-        let mut total = [0.0; 6];
-        for [yp, up, rp] in &periods {
-            if let Some(e) = indirect(yp, up, rp) {
-                per_period.push(e);
-            }
-            syu += yp * up.adjoint();
-            suu += up * up.adjoint();
-            for (i, t) in total.iter_mut().enumerate() {
-                *t += yp.row(i).iter().map(|v| v.norm_sqr()).sum::<f64>() / np as f64;
-            }
-        }
-        let periodic: Vec<f64> = (0..6)
-            .map(|i| y.row(i).iter().map(|v| v.norm_sqr()).sum())
-            .collect();
-        let coherence = (0..6)
-            .map(|i| {
-                if total[i] > 0.0 {
-                    periodic[i] / total[i]
-                } else {
-                    1.0
-                }
-            })
-            .collect();
-        let all_total: f64 = total.iter().sum();
-        let coherence_all = if all_total > 0.0 {
-            periodic.iter().sum::<f64>() / all_total
-        } else {
-            1.0
-        };
-        let detection_rel = detection(&spec, k, &y, is_line, kmax);
+        let sp = spread(&periods, &y, layout.inputs);
         lines.push(LineEstimate {
             bin: k,
             freq_hz: k as f64 * f0,
-            naive: suu.try_inverse().map(|inv| syu * inv),
+            naive: sp.naive,
             cond: cond(&(&u * r.adjoint())),
             excitation_rel: bl.iter().map(|&b| r_mag(b, k)).fold(0.0, f64::max) / r_peak,
             p,
-            per_period,
-            coherence,
-            coherence_all,
-            detection_rel,
+            per_period: sp.per_period,
+            coherence: sp.coherence,
+            coherence_all: sp.coherence_all,
+            detection_rel: detection(&spec, k, &y, is_line, kmax),
         });
     }
     if lines.is_empty() && singular > 0 {
@@ -380,6 +331,93 @@ pub fn estimate(ticks: &[IdTick], layout: &FrfLayout, ts: f64) -> Result<FrfEsti
         lines,
         noise_lines,
     })
+}
+
+/// Y, U, R of each measured period at bin `k`: one column per block exciting it (`bl`).
+fn line_periods(
+    spec: &[Vec<PeriodSpectra>],
+    bl: &[usize],
+    k: usize,
+    inputs: usize,
+    r_idx: &[usize],
+) -> Vec<[DMatrix<C64>; 3]> {
+    let np = spec.first().map_or(0, Vec::len);
+    (0..np)
+        .map(|p_i| {
+            let cols: Vec<_> = bl
+                .iter()
+                .map(|&b| at(&spec[b][p_i], k, inputs, r_idx))
+                .collect();
+            [
+                stack(&cols.iter().map(|c| c.0.clone()).collect::<Vec<_>>()),
+                stack(&cols.iter().map(|c| c.1.clone()).collect::<Vec<_>>()),
+                stack(&cols.iter().map(|c| c.2.clone()).collect::<Vec<_>>()),
+            ]
+        })
+        .collect()
+}
+
+/// The mean over the periods of Y (`j` = 0), U (1) or R (2).
+fn period_mean(periods: &[[DMatrix<C64>; 3]], j: usize) -> DMatrix<C64> {
+    let sum = periods[1..]
+        .iter()
+        .fold(periods[0][j].clone(), |acc, p| acc + &p[j]);
+    sum * C64::new(1.0 / periods.len() as f64, 0.0)
+}
+
+/// What the periods of a line say beside its estimate.
+struct Spread {
+    /// Each period's own indirect estimate.
+    per_period: Vec<DMatrix<C64>>,
+    /// The naive open-loop estimate S_yu S_uu⁻¹ (biased toward −1/C in closed loop).
+    naive: Option<DMatrix<C64>>,
+    /// The periodic share of each output's power, and of all outputs'.
+    coherence: Vec<f64>,
+    coherence_all: f64,
+}
+
+fn spread(periods: &[[DMatrix<C64>; 3]], y: &DMatrix<C64>, inputs: usize) -> Spread {
+    let np = periods.len() as f64;
+    let mut per_period = vec![];
+    let (mut syu, mut suu) = (
+        DMatrix::<C64>::zeros(6, inputs),
+        DMatrix::<C64>::zeros(inputs, inputs),
+    );
+    let mut total = [0.0; 6];
+    for [yp, up, rp] in periods {
+        if let Some(e) = indirect(yp, up, rp) {
+            per_period.push(e);
+        }
+        syu += yp * up.adjoint();
+        suu += up * up.adjoint();
+        for (i, t) in total.iter_mut().enumerate() {
+            *t += yp.row(i).iter().map(|v| v.norm_sqr()).sum::<f64>() / np;
+        }
+    }
+    let periodic: Vec<f64> = (0..6)
+        .map(|i| y.row(i).iter().map(|v| v.norm_sqr()).sum())
+        .collect();
+    let coherence = (0..6)
+        .map(|i| {
+            if total[i] > 0.0 {
+                periodic[i] / total[i]
+            } else {
+                1.0
+            }
+        })
+        .collect();
+    let all_total: f64 = total.iter().sum();
+    let coherence_all = if all_total > 0.0 {
+        periodic.iter().sum::<f64>() / all_total
+    } else {
+        1.0
+    };
+    Spread {
+        per_period,
+        naive: suu.try_inverse().map(|inv| syu * inv),
+        coherence,
+        coherence_all,
+    }
 }
 
 /// Output power at the non-excited bins k±1, k±2 relative to the line's, all outputs.

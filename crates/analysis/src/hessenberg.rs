@@ -94,7 +94,7 @@ impl HessenbergModel {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use levsim_base::numerics::discrete_response;
+    use levsim_base::numerics::{discrete_response, SingularResponse};
 
     #[test]
     fn agrees_with_the_direct_solve() {
@@ -123,7 +123,8 @@ mod tests {
         g2.column_mut(1).scale_mut(2.0);
         for w in [0.1, 10.0, 1000.0, 15000.0] {
             let a = h.response(w);
-            let b = discrete_response(&phi, &g2, &c, w, 2e-4);
+            let b = discrete_response(&phi, &g2, &c, w, 2e-4)
+                .unwrap_or_else(SingularResponse::unbounded);
             let err = (&a - &b).norm() / b.norm();
             assert!(err < 1e-10, "ω {w}: {err}");
         }

@@ -1,8 +1,11 @@
 //! The analysis printed by `levsim model`: eigenvalues with labels, scale factors, the
 //! decoupled plant, feedthrough, the reference closed loop and the gain intervals.
 //!
-//! May use: levsim-base, levsim-model, levsim-engine, levsim-control.
-use levsim_base::numerics::{continuous_equivalent, discrete_response, eigenvalues, eigenvector};
+//! May use: levsim-base, levsim-model, levsim-engine, levsim-control, levsim-record (the
+//! recordings a closed-loop identification reads).
+use levsim_base::numerics::{
+    continuous_equivalent, discrete_response, eigenvalues, eigenvector, SingularResponse,
+};
 use levsim_control::closed_loop::{closed_loop_radius, gain_interval, GainKind};
 use levsim_control::config::Loops;
 use levsim_control::decoupling::{m_matrix, n_matrix};
@@ -112,7 +115,8 @@ fn label_vector(
 
 /// The frequency response of the decoupled outputs v = M ζ to [u_z, u_φ, u_θ] (5×3).
 pub fn decoupled_response(model: &SampledModel, omega: f64) -> DMatrix<Complex<f64>> {
-    let r = discrete_response(&model.phi, &model.gamma, &model.c, omega, model.ts);
+    let r = discrete_response(&model.phi, &model.gamma, &model.c, omega, model.ts)
+        .unwrap_or_else(SingularResponse::unbounded);
     let m = m_matrix().map(|v| Complex::new(v, 0.0));
     let n = n_matrix().map(|v| Complex::new(v, 0.0));
     m * r * n
@@ -136,7 +140,8 @@ pub fn kinematic_response(plant: &SampledModel, omega: f64) -> DMatrix<Complex<f
             c[(r, i)] = 1.0;
         }
     }
-    let r = discrete_response(&plant.phi, &plant.gamma, &c, omega, plant.ts);
+    let r = discrete_response(&plant.phi, &plant.gamma, &c, omega, plant.ts)
+        .unwrap_or_else(SingularResponse::unbounded);
     r * n_matrix().map(|v| Complex::new(v, 0.0))
 }
 
@@ -167,7 +172,9 @@ pub fn scale_factors(plant: &SampledModel, ft: &SampledModel, freq_hz: f64) -> S
 
 /// Magnitude of the sampled model's DC gain C (I − Φ)⁻¹ Γ (6×4).
 pub fn dc_gain(model: &SampledModel) -> DMatrix<f64> {
-    discrete_response(&model.phi, &model.gamma, &model.c, 0.0, model.ts).map(|c| c.re)
+    discrete_response(&model.phi, &model.gamma, &model.c, 0.0, model.ts)
+        .unwrap_or_else(SingularResponse::unbounded)
+        .map(|c| c.re)
 }
 
 pub use levsim_model::linearize::markov_parameters;
@@ -287,7 +294,8 @@ pub fn analyse(sys: &CoupledSystem, loops: &Loops, with_gain_intervals: bool) ->
     let feedthrough_db_vs_hz = [0.01, 0.1, 1.0, 10.0, 100.0, 1000.0, 2500.0]
         .iter()
         .map(|&f| {
-            let r = discrete_response(&ft.phi, &ft.gamma, &ft.c, 2.0 * PI * f, ft.ts);
+            let r = discrete_response(&ft.phi, &ft.gamma, &ft.c, 2.0 * PI * f, ft.ts)
+                .unwrap_or_else(SingularResponse::unbounded);
             (f, 20.0 * r[(0, 0)].norm().log10())
         })
         .collect();
@@ -341,6 +349,7 @@ pub fn analyse(sys: &CoupledSystem, loops: &Loops, with_gain_intervals: bool) ->
     Analysis { plant, ft, report }
 }
 
+pub mod closed_loop_id;
 pub mod disk;
 pub mod fd_subspace;
 pub mod feedthrough_id;

@@ -21,7 +21,7 @@ use serde::Serialize;
 
 use super::decoupled_plant;
 pub use super::disk::{disk_variations, mu_upper_bound};
-use levsim_base::numerics::discrete_response;
+use levsim_base::numerics::{discrete_response, SingularResponse};
 use levsim_control::closed_loop::{closed_loop_radius, MimoController};
 use levsim_control::config::Loops;
 use levsim_model::linearize::SampledModel;
@@ -122,6 +122,7 @@ impl<'a> LoopModel<'a> {
     pub fn at(&self, omega: f64) -> LoopAt {
         let ts = self.plant.ts;
         let k = discrete_response(&self.k.a, &self.k.b, &self.k.c, omega, ts)
+            .unwrap_or_else(SingularResponse::unbounded)
             + self.k.d.map(|v| C::new(v, 0.0));
         LoopAt {
             omega,

@@ -3,7 +3,7 @@
 //! of model values inside the ±3σ band, and the pole errors (docs/identification.md).
 use super::plant_id::{Frf, InputBasis, PlantId};
 use super::{labelled_eigenvalues, Eigen};
-use levsim_base::numerics::discrete_response;
+use levsim_base::numerics::{discrete_response, SingularResponse};
 use levsim_control::decoupling::m_matrix;
 use levsim_model::linearize::SampledModel;
 use levsim_model::system::CoupledSystem;
@@ -52,7 +52,9 @@ pub struct Comparison {
 
 /// The model's ζ/u in the identification's basis (6 × inputs) at ω.
 pub fn model_plant(model: &SampledModel, basis: InputBasis, omega: f64) -> DMatrix<C64> {
-    discrete_response(&model.phi, &model.gamma, &model.c, omega, model.ts) * basis.from_dac()
+    discrete_response(&model.phi, &model.gamma, &model.c, omega, model.ts)
+        .unwrap_or_else(SingularResponse::unbounded)
+        * basis.from_dac()
 }
 
 fn errors(id: &Frf, model: &dyn Fn(f64) -> DMatrix<C64>) -> ResponseErrors {

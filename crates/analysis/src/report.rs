@@ -44,10 +44,25 @@ pub fn export(a: &Analysis, sys: &CoupledSystem, loops: &Loops) -> Value {
     })
 }
 
-/// The readable summary of `levsim model`.
+/// The readable summary of `levsim model`, section by section.
 pub fn summary(r: &ModelReport) -> String {
     let mut s = String::new();
-    let w = &mut s;
+    for section in [
+        summary_header,
+        summary_setup,
+        summary_eigenvalues,
+        summary_scale_factors,
+        summary_feedthrough,
+        summary_decoupled,
+        summary_reference_loop,
+    ] {
+        section(&mut s, r);
+    }
+    s
+}
+
+/// The title line and the state count.
+fn summary_header(w: &mut String, r: &ModelReport) {
     let _ = writeln!(
         w,
         "levsim model — carrier-level linearization, {} Magnus steps per carrier period",
@@ -59,6 +74,10 @@ pub fn summary(r: &ModelReport) -> String {
         "states: {} = {} mechanical + {} smoothing + {} electrical + {} anti-alias",
         st.total, st.mechanical, st.smoothing, st.electrical, st.anti_alias
     );
+}
+
+/// The trim and the setup computed from the parameters.
+fn summary_setup(w: &mut String, r: &ModelReport) {
     let _ = writeln!(w, "\ntrim and setup");
     let _ = writeln!(
         w,
@@ -96,6 +115,10 @@ pub fn summary(r: &ModelReport) -> String {
         "  demod gains G      {:?}",
         r.demod_gains.map(|v| (v * 1e4).round() / 1e4)
     );
+}
+
+/// The slowest eigenvalues, the unstable and the lightly damped ones.
+fn summary_eigenvalues(w: &mut String, r: &ModelReport) {
     let _ = writeln!(
         w,
         "\neigenvalues (continuous-time equivalents of Φ, slowest 11; {} in all)",
@@ -129,6 +152,10 @@ pub fn summary(r: &ModelReport) -> String {
             l.freq_hz, l.damping, l.label
         );
     }
+}
+
+/// The scale factors of the kinematic and decoupled plant.
+fn summary_scale_factors(w: &mut String, r: &ModelReport) {
     let sf = &r.scale_factors;
     let _ = writeln!(w, "\nscale factors (kinematic / decoupled plant at 1 Hz)");
     let _ = writeln!(
@@ -136,6 +163,10 @@ pub fn summary(r: &ModelReport) -> String {
         "  z {:.3} µm/V   theta {:.4} mrad/V   phi {:.4} mrad/V   x {:.3} mm/V   y {:.3} mm/V",
         sf.z_um_per_v, sf.theta_mrad_per_v, sf.phi_mrad_per_v, sf.x_mm_per_v, sf.y_mm_per_v
     );
+}
+
+/// The feedthrough P_ft.
+fn summary_feedthrough(w: &mut String, r: &ModelReport) {
     let _ = writeln!(w, "\nfeedthrough P_ft (disk frozen)");
     let _ = writeln!(w, "  DC zeta_k/u_k      {:.4}", r.feedthrough_dc[0][0]);
     let fr: Vec<String> = r
@@ -152,6 +183,10 @@ pub fn summary(r: &ModelReport) -> String {
             .map(|v| format!("{v:.3e}"))
             .collect::<Vec<_>>()
     );
+}
+
+/// The decoupled plant at 1 Hz and its pattern.
+fn summary_decoupled(w: &mut String, r: &ModelReport) {
     let _ = writeln!(w, "\ndecoupled plant |M P N − M P_ft N| at 1 Hz (rows vz vphi vtheta vx vy; cols uz uphi utheta)");
     for row in &r.decoupled_plant_1hz_abs {
         let _ = writeln!(
@@ -173,6 +208,10 @@ pub fn summary(r: &ModelReport) -> String {
         "  vphi/uphi low-frequency slope: {:.3} (double zero → 2)",
         r.tilt_low_freq_slope
     );
+}
+
+/// The reference controller: the closed-loop spectral radius and the gain intervals.
+fn summary_reference_loop(w: &mut String, r: &ModelReport) {
     let _ = writeln!(w, "\nreference controller (Tustin, 5 kHz)");
     let _ = writeln!(
         w,
@@ -199,5 +238,4 @@ pub fn summary(r: &ModelReport) -> String {
             }
         }
     }
-    s
 }

@@ -15,8 +15,9 @@ use std::collections::BTreeMap;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::robust_sample::{mix, Shared};
+use super::robust_sample::Shared;
 use super::statistics::{quantile, spearman, wilson95};
+use levsim_base::rng::mix;
 use levsim_base::rng::Rng;
 use levsim_control::config::Loops;
 use levsim_model::params::Params;

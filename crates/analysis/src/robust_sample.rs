@@ -5,7 +5,7 @@ use nalgebra::{Complex, DMatrix};
 use super::hessenberg::HessenbergModel;
 use super::margins::{mu_upper_bound, refine_max, Grid};
 use super::robust::{SampleResult, StudyConfig};
-use levsim_base::numerics::discrete_response;
+use levsim_base::numerics::{discrete_response, SingularResponse};
 use levsim_control::closed_loop::{closed_loop_radius, MimoController};
 use levsim_control::config::Loops;
 use levsim_control::decoupling::{m_matrix, n_matrix};
@@ -32,14 +32,6 @@ pub struct Shared {
     grid: Vec<Loops>,
 }
 
-pub fn mix(seed: u64, i: u64) -> u64 {
-    // splitmix64 of seed and index: neighbouring indices get unrelated streams
-    let mut x = seed ^ i.wrapping_mul(0x9E37_79B9_7F4A_7C15);
-    x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    x ^ (x >> 31)
-}
-
 impl Shared {
     pub fn new(base: &Params, loops: &Loops, cfg: &StudyConfig) -> Result<Self, String> {
         let sys = CoupledSystem::new(base).map_err(|e| e.to_string())?;
@@ -56,12 +48,18 @@ impl Shared {
         );
         let mft_n = omegas
             .iter()
-            .map(|&w| &m * discrete_response(&ft.phi, &ft.gamma, &ft.c, w, ft.ts) * &n)
+            .map(|&w| {
+                &m * discrete_response(&ft.phi, &ft.gamma, &ft.c, w, ft.ts)
+                    .unwrap_or_else(SingularResponse::unbounded)
+                    * &n
+            })
             .collect();
         let k = omegas
             .iter()
             .map(|&w| {
-                discrete_response(&km.a, &km.b, &km.c, w, sys.ts) + km.d.map(|v| C::new(v, 0.0))
+                discrete_response(&km.a, &km.b, &km.c, w, sys.ts)
+                    .unwrap_or_else(SingularResponse::unbounded)
+                    + km.d.map(|v| C::new(v, 0.0))
             })
             .collect();
         let ft_carrier = (cfg.validate_every > 0).then(|| {
@@ -145,10 +143,12 @@ impl Shared {
 
     fn ft_response(&self, w: f64) -> DMatrix<C> {
         discrete_response(&self.ft.phi, &self.ft.gamma, &self.ft.c, w, self.ft.ts)
+            .unwrap_or_else(SingularResponse::unbounded)
     }
 
     fn k_response(&self, w: f64) -> DMatrix<C> {
         discrete_response(&self.km.a, &self.km.b, &self.km.c, w, self.ft.ts)
+            .unwrap_or_else(SingularResponse::unbounded)
             + self.km.d.map(|v| C::new(v, 0.0))
     }
 

@@ -99,25 +99,45 @@ pub fn spectral_radius(a: &DMatrix<f64>) -> f64 {
     eigenvalues(a).iter().map(|l| l.norm()).fold(0.0, f64::max)
 }
 
-/// Frequency response C (zI − Φ)⁻¹ Γ at z = e^{jωT}.
+/// zI − Φ is singular at z = e^{jωT}: Φ has an eigenvalue on the unit circle at this
+/// frequency, where the response is unbounded.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[error("the frequency response at {omega_rad_s} rad/s is unbounded: zI − Φ is singular there (a pole on the unit circle)")]
+pub struct SingularResponse {
+    pub omega_rad_s: f64,
+    /// The response's outputs and inputs.
+    pub rows: usize,
+    pub cols: usize,
+}
+
+impl SingularResponse {
+    /// The response at the pole, every entry an unbounded (∞ + 0j) gain: what a loop
+    /// analysis on a frequency grid uses there, so a margin through it comes out as 0.
+    pub fn unbounded(self) -> DMatrix<Complex<f64>> {
+        DMatrix::from_element(self.rows, self.cols, Complex::new(f64::INFINITY, 0.0))
+    }
+}
+
+/// Frequency response C (zI − Φ)⁻¹ Γ at z = e^{jωT}; an error where zI − Φ is singular.
 pub fn discrete_response(
     phi: &DMatrix<f64>,
     gamma: &DMatrix<f64>,
     c: &DMatrix<f64>,
     omega_rad_s: f64,
     t: f64,
-) -> DMatrix<Complex<f64>> {
+) -> Result<DMatrix<Complex<f64>>, SingularResponse> {
     let n = phi.nrows();
     let z = Complex::from_polar(1.0, omega_rad_s * t);
     let m = DMatrix::from_fn(n, n, |i, j| {
         (if i == j { z } else { Complex::new(0.0, 0.0) }) - Complex::new(phi[(i, j)], 0.0)
     });
     let g = gamma.map(|v| Complex::new(v, 0.0));
-    let x = m
-        .lu()
-        .solve(&g)
-        .unwrap_or_else(|| DMatrix::zeros(n, gamma.ncols()));
-    c.map(|v| Complex::new(v, 0.0)) * x
+    let x = m.lu().solve(&g).ok_or(SingularResponse {
+        omega_rad_s,
+        rows: c.nrows(),
+        cols: gamma.ncols(),
+    })?;
+    Ok(c.map(|v| Complex::new(v, 0.0)) * x)
 }
 
 /// The CPU has AVX: the per-tick kernels (sampled engine, FIR canceller) then run an AVX
@@ -136,6 +156,20 @@ pub fn avx_available() -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_pole_on_the_unit_circle_is_an_error_not_zeros() {
+        // an integrator: Φ = 1 has its pole at z = 1, i.e. at ω = 0
+        let one = DMatrix::from_element(1, 1, 1.0);
+        let e = discrete_response(&one, &one, &one, 0.0, 2e-4).unwrap_err();
+        assert_eq!((e.rows, e.cols), (1, 1));
+        assert!(e.unbounded()[(0, 0)].re.is_infinite());
+        // away from the pole: 1 / (z − 1)
+        let w = 2.0 * std::f64::consts::PI * 100.0;
+        let r = discrete_response(&one, &one, &one, w, 2e-4).unwrap()[(0, 0)];
+        let z = Complex::from_polar(1.0, w * 2e-4);
+        assert!((r - 1.0 / (z - 1.0)).norm() < 1e-12);
+    }
 
     #[test]
     fn magnus_is_exact_for_constant_matrices_and_zoh_matches_scalar() {

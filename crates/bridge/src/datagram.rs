@@ -184,22 +184,14 @@ impl From<&ActuatorCommand> for CommandDatagram {
 mod tests {
     use super::*;
 
-    /// xorshift64*: a dependency-free generator for randomized round trips.
-    struct Rng(u64);
-    impl Rng {
-        fn next(&mut self) -> u64 {
-            self.0 ^= self.0 >> 12;
-            self.0 ^= self.0 << 25;
-            self.0 ^= self.0 >> 27;
-            self.0.wrapping_mul(0x2545_F491_4F6C_DD1D)
-        }
-        /// Any finite f64, bit pattern drawn uniformly (subnormals, ±0, huge values).
-        fn finite(&mut self) -> f64 {
-            loop {
-                let v = f64::from_bits(self.next());
-                if v.is_finite() {
-                    return v;
-                }
+    use levsim_base::rng::Rng;
+
+    /// Any finite f64, bit pattern drawn uniformly (subnormals, ±0, huge values).
+    fn finite(rng: &mut Rng) -> f64 {
+        loop {
+            let v = f64::from_bits(rng.next_u64());
+            if v.is_finite() {
+                return v;
             }
         }
     }
@@ -239,13 +231,13 @@ mod tests {
 
     #[test]
     fn random_round_trips_are_bit_exact() {
-        let mut rng = Rng(0x9E37_79B9_7F4A_7C15);
+        let mut rng = Rng::new(0x9E37_79B9_7F4A_7C15);
         for _ in 0..20_000 {
             let s = SensorDatagram {
-                seq: rng.next(),
-                t_ns: rng.next(),
-                zeta: std::array::from_fn(|_| rng.finite()),
-                flags: rng.next() as u32,
+                seq: rng.next_u64(),
+                t_ns: rng.next_u64(),
+                zeta: std::array::from_fn(|_| finite(&mut rng)),
+                flags: rng.next_u64() as u32,
             };
             let d = SensorDatagram::decode(&s.encode()).unwrap();
             assert_eq!(d.seq, s.seq);
@@ -253,8 +245,8 @@ mod tests {
             assert_eq!(d.flags, s.flags);
             assert_eq!(d.zeta.map(f64::to_bits), s.zeta.map(f64::to_bits));
             let c = CommandDatagram {
-                seq: rng.next(),
-                u: std::array::from_fn(|_| rng.finite()),
+                seq: rng.next_u64(),
+                u: std::array::from_fn(|_| finite(&mut rng)),
             };
             let d = CommandDatagram::decode(&c.encode()).unwrap();
             assert_eq!(d.seq, c.seq);
@@ -264,10 +256,10 @@ mod tests {
 
     #[test]
     fn random_bytes_never_panic() {
-        let mut rng = Rng(42);
+        let mut rng = Rng::new(42);
         for len in 0..100 {
             for _ in 0..50 {
-                let mut b: Vec<u8> = (0..len).map(|_| rng.next() as u8).collect();
+                let mut b: Vec<u8> = (0..len).map(|_| rng.next_u64() as u8).collect();
                 let _ = SensorDatagram::decode(&b);
                 let _ = CommandDatagram::decode(&b);
                 if len >= 4 {

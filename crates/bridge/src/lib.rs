@@ -1,7 +1,7 @@
 //! Connecting an instance to a controller over UDP: the datagram formats, the
 //! bridge (`levsim-bridge`) and the controller's UDP transport (`levsim-controller --udp`).
 //!
-//! May use: levsim-rt, levsim-record, levsim-ipc, levsim-runtime, levsim-cli.
+//! May use: levsim-rt, levsim-record, levsim-ipc, levsim-runtime, levsim-cli (and levsim-base in its tests).
 pub mod auth;
 pub mod datagram;
 pub mod relay;

@@ -155,29 +155,6 @@ impl Default for Excitation {
     }
 }
 
-/// Primitive feedback taps (1-based bit positions) of a Fibonacci LFSR for orders 2…20.
-const PRBS_TAPS: [&[u32]; 19] = [
-    &[2, 1],
-    &[3, 2],
-    &[4, 3],
-    &[5, 3],
-    &[6, 5],
-    &[7, 6],
-    &[8, 6, 5, 4],
-    &[9, 5],
-    &[10, 7],
-    &[11, 9],
-    &[12, 11, 10, 4],
-    &[13, 12, 11, 8],
-    &[14, 13, 12, 2],
-    &[15, 14],
-    &[16, 15, 13, 4],
-    &[17, 14],
-    &[18, 11],
-    &[19, 18, 17, 14],
-    &[20, 17],
-];
-
 /// Longest period accepted (samples): 10 min at 5 kHz.
 const MAX_PERIOD_SAMPLES: usize = 3_000_000;
 
@@ -363,23 +340,10 @@ fn hadamard(n: usize) -> Vec<Vec<f64>> {
 
 /// One period of a maximum-length sequence of `order` bits, ±1.
 pub fn mls(order: u32) -> Vec<f64> {
-    let taps = PRBS_TAPS[(order.clamp(2, 20) - 2) as usize];
-    let len = (1usize << order) - 1;
-    let mut reg: u32 = 1;
+    let mut lfsr = levsim_base::rng::Lfsr::new(order, 1);
+    let len = (1usize << order.clamp(2, 20)) - 1;
     (0..len)
-        .map(|_| {
-            // tap t (1 = newest bit) of the table is bit order − t of a right-shifting register
-            let bit = taps
-                .iter()
-                .fold(0, |acc, &t| acc ^ ((reg >> (order - t)) & 1));
-            let out = reg & 1;
-            reg = (reg >> 1) | (bit << (order - 1));
-            if out == 1 {
-                1.0
-            } else {
-                -1.0
-            }
-        })
+        .map(|_| if lfsr.shift().0 { 1.0 } else { -1.0 })
         .collect()
 }
 

@@ -42,8 +42,9 @@ pub struct AveragedEngine {
 
 /// Elastance drift from the linearization point at which a new one is asked for.
 const RELIN_REQUEST_DRIFT: f64 = 0.01;
-/// Drift at which the engine re-linearizes at once, on the tick (counted).
-const RELIN_FORCE_DRIFT: f64 = 0.04;
+/// Drift at which the integrator in flight is swapped in at once, before its delay (the
+/// step waits for the worker if it is still building it); counted.
+const RELIN_URGENT_DRIFT: f64 = 0.04;
 /// Ticks after a request at which the new linearization is swapped in (the step waits for
 /// it then if it is late): a fixed delay keeps lockstep runs bit-reproducible.
 const RELIN_DELAY_TICKS: u64 = 25;
@@ -58,9 +59,24 @@ struct Relinearizer {
     /// Tick count and the q of the request in flight.
     pending: Option<(u64, [f64; 5])>,
     ticks: u64,
-    /// Re-linearizations swapped in, and those made on the tick (drift past the limit).
+    /// Re-linearizations swapped in from the worker.
     pub swapped: u64,
-    pub forced: u64,
+    /// Of those, swapped in early because the drift passed [`RELIN_URGENT_DRIFT`].
+    pub urgent: u64,
+    /// Ticks integrated past [`RELIN_URGENT_DRIFT`] with no integrator in flight yet (the
+    /// last linearization held while the worker builds the next).
+    pub held_ticks: u64,
+}
+
+/// The averaged engine's re-linearizations: every one is built off the tick.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Relinearizations {
+    /// Integrators swapped in from the worker.
+    pub swapped: u64,
+    /// Of those, swapped in before their delay because the drift passed 4 %.
+    pub urgent: u64,
+    /// Ticks integrated past 4 % drift with no integrator in flight yet.
+    pub held_ticks: u64,
 }
 
 enum Job {
@@ -91,7 +107,8 @@ impl Relinearizer {
             pending: None,
             ticks: 0,
             swapped: 0,
-            forced: 0,
+            urgent: 0,
+            held_ticks: 0,
         }
     }
 }
@@ -169,42 +186,35 @@ impl AveragedEngine {
 
     /// Keep the stiff electrical part linearized near the current q: past 1 % of elastance
     /// drift ask the worker for a new integrator and swap it in 25 ticks later; past 4 %
-    /// (a disk moving fast) re-linearize on the tick. Both depend on the state and the tick
+    /// (a disk moving fast) swap the one in flight in at once, waiting for the worker if it
+    /// is late, or, with none in flight, hold the last one and ask (counted). Nothing is
+    /// built or allocated on the tick, and every decision depends on the state and the tick
     /// count only, so lockstep runs stay bit-reproducible.
     fn maybe_relinearize(&mut self) {
         let q: [f64; 5] = self.state[0..5].try_into().unwrap_or_default();
         self.relin.ticks += 1;
         let ticks = self.relin.ticks;
-        let h = self.etd.step_size();
-        let n = self.state.len();
+        let drift = self.drift(&q);
+        let urgent = drift > RELIN_URGENT_DRIFT;
         if let Some((at, q_req)) = self.relin.pending {
-            if ticks >= at + RELIN_DELAY_TICKS {
-                let next = self
-                    .relin
-                    .take()
-                    .unwrap_or_else(|| integrator(&self.sys, n, h, &q_req));
-                self.swap(next, q_req);
+            if urgent || ticks >= at + RELIN_DELAY_TICKS {
                 self.relin.pending = None;
-                self.relin.swapped += 1;
+                // `None`: the worker is gone (it panicked); the last linearization stays
+                if let Some(next) = self.relin.take() {
+                    self.swap(next, q_req);
+                    self.relin.swapped += 1;
+                    self.relin.urgent += u64::from(ticks < at + RELIN_DELAY_TICKS);
+                }
+                return;
             }
         }
-        let drift = self.drift(&q);
-        if drift > RELIN_FORCE_DRIFT {
-            if self.relin.pending.take().is_some() {
-                // the request in flight is outdated: take it (and drop it off the tick)
-                if let Some(stale) = self.relin.take() {
-                    let _ = self.relin.request.try_send(Job::Free(stale));
-                }
-            }
-            let next = integrator(&self.sys, n, h, &q);
-            self.swap(next, q);
-            self.relin.forced += 1;
-        } else if drift > RELIN_REQUEST_DRIFT
+        if drift > RELIN_REQUEST_DRIFT
             && self.relin.pending.is_none()
             && self.relin.request.try_send(Job::Build(q)).is_ok()
         {
             self.relin.pending = Some((ticks, q));
         }
+        self.relin.held_ticks += u64::from(urgent);
     }
 
     /// Swap in a new integrator; the old one is freed by the worker.
@@ -218,9 +228,13 @@ impl AveragedEngine {
         self.lin_q = q;
     }
 
-    /// Re-linearizations swapped in from the worker, and those forced on the tick.
-    pub fn relinearizations(&self) -> (u64, u64) {
-        (self.relin.swapped, self.relin.forced)
+    /// What the re-linearization did so far.
+    pub fn relinearizations(&self) -> Relinearizations {
+        Relinearizations {
+            swapped: self.relin.swapped,
+            urgent: self.relin.urgent,
+            held_ticks: self.relin.held_ticks,
+        }
     }
 
     fn enforce_contact(&mut self) -> bool {

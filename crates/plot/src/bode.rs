@@ -12,7 +12,7 @@ use super::csv::{csv_path, write_columns};
 use super::style::{self, colour};
 use super::PlotError;
 use levsim_analysis::{decoupled_plant, kinematic_response, Analysis};
-use levsim_base::numerics::discrete_response;
+use levsim_base::numerics::{discrete_response, SingularResponse};
 
 /// Lowest frequency of the Bode plots (Hz).
 pub const F_MIN_HZ: f64 = 0.01;
@@ -118,8 +118,10 @@ pub fn plant_curves(a: &Analysis) -> PlantCurves {
     let mut vals: Vec<Vec<Complex<f64>>> = (0..5).map(|_| Vec::with_capacity(f_hz.len())).collect();
     for &f in &f_hz {
         let w = 2.0 * PI * f;
-        let r = discrete_response(&p.phi, &p.gamma, &p.c, w, p.ts);
-        let rf = discrete_response(&ft.phi, &ft.gamma, &ft.c, w, ft.ts);
+        let r = discrete_response(&p.phi, &p.gamma, &p.c, w, p.ts)
+            .unwrap_or_else(SingularResponse::unbounded);
+        let rf = discrete_response(&ft.phi, &ft.gamma, &ft.c, w, ft.ts)
+            .unwrap_or_else(SingularResponse::unbounded);
         vals[0].push(r[(0, 0)]);
         vals[1].push(r[(0, 0)] - rf[(0, 0)]);
         vals[2].push(r[(1, 0)]);

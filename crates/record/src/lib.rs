@@ -162,6 +162,15 @@ pub enum RecordError {
     Invalid(String),
 }
 
+/// A run entry of the recording's metadata: as the plant published it (`levsim.plant`),
+/// else as the recorder was told at its start (`--meta`, older recordings).
+pub fn recorded_meta<'a>(rec: &'a reader::Recording, key: &str) -> Option<&'a str> {
+    [META_PLANT, META_START]
+        .iter()
+        .find_map(|name| rec.metadata.get(*name).and_then(|m| m.get(key)))
+        .map(String::as_str)
+}
+
 /// Per-topic sequence tracking: counts the samples missing between consecutive `seq`s.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct SeqTracker {

@@ -12,19 +12,14 @@
 //! by one. What levsim cannot use is an error naming the field: an array with other than its
 //! N values, a wrong wire type, a truncated buffer.
 use prost::bytes::{Buf, BufMut};
-use prost::encoding::{decode_key, decode_varint, encode_key, encode_varint, skip_field};
-use prost::encoding::{DecodeContext, WireType};
+use prost::encoding::{decode_varint, encode_key, encode_varint, WireType};
 use prost::Message as _;
 use prost_types::field_descriptor_proto::{Label, Type};
 use prost_types::{
     DescriptorProto, FieldDescriptorProto, FieldOptions, FileDescriptorProto, FileDescriptorSet,
 };
 
-use super::columns::{Column, ColumnField, Columnar};
-use super::schema::{self, Field, PayloadSchema};
-use crate::messages::{
-    ActuatorCommand, ControllerTelemetry, EventRecord, PlantStatus, SensorSample, TruthSample,
-};
+use super::schema::{Field, PayloadSchema};
 
 /// A payload with a protobuf form.
 pub trait ProtoPayload: Sized + Default {
@@ -39,7 +34,7 @@ pub trait ProtoPayload: Sized + Default {
 }
 
 /// One field's wire form. `filled` counts the values an array has received so far.
-trait ProtoField {
+pub(crate) trait ProtoField {
     fn encode(&self, tag: u32, buf: &mut Vec<u8>);
     fn merge(&mut self, wire: WireType, buf: &mut &[u8], filled: &mut usize) -> Result<(), String>;
     /// Whether the field is complete after the whole message (an array has all its values).
@@ -121,19 +116,20 @@ impl<const N: usize> ProtoField for [f64; N] {
     }
 }
 
-/// Implements [`ProtoPayload`] and [`Columnar`] for a payload struct from its field list
+/// Implements [`ProtoPayload`] and [`Columnar`](crate::columns::Columnar) for a payload
+/// struct from its field list (called by `messages::payload!`)
 /// (field numbers are the positions, from 1).
 macro_rules! proto_payload {
     ($ty:ty, $schema:expr, [$($field:ident),* $(,)?]) => {
-        impl ProtoPayload for $ty {
-            const SCHEMA: &'static PayloadSchema = &$schema;
+        impl $crate::proto::ProtoPayload for $ty {
+            const SCHEMA: &'static $crate::schema::PayloadSchema = &$schema;
             const FIELDS: &'static [&'static str] = &[$(stringify!($field)),*];
 
             fn encode_proto(&self, buf: &mut Vec<u8>) {
                 let mut tag = 0u32;
                 $(
                     tag += 1;
-                    ProtoField::encode(&self.$field, tag, buf);
+                    $crate::proto::ProtoField::encode(&self.$field, tag, buf);
                 )*
             }
 
@@ -141,26 +137,26 @@ macro_rules! proto_payload {
                 let mut out = Self::default();
                 let mut filled = [0usize; [$(stringify!($field)),*].len()];
                 while !buf.is_empty() {
-                    let (tag, wire) = decode_key(&mut buf).map_err(|e| e.to_string())?;
+                    let (tag, wire) = ::prost::encoding::decode_key(&mut buf).map_err(|e| e.to_string())?;
                     let mut number = 0u32;
                     let mut known = false;
                     $(
                         number += 1;
                         if tag == number {
                             let slot = &mut filled[number as usize - 1];
-                            ProtoField::merge(&mut out.$field, wire, &mut buf, slot)
+                            $crate::proto::ProtoField::merge(&mut out.$field, wire, &mut buf, slot)
                                 .map_err(|e| format!("field {}: {e}", stringify!($field)))?;
                             known = true;
                         }
                     )*
                     if !known {
-                        skip_field(wire, tag, &mut buf, DecodeContext::default())
+                        ::prost::encoding::skip_field(wire, tag, &mut buf, ::prost::encoding::DecodeContext::default())
                             .map_err(|e| format!("field {tag}: {e}"))?;
                     }
                 }
                 let mut number = 0usize;
                 $(
-                    ProtoField::complete(&out.$field, filled[number])
+                    $crate::proto::ProtoField::complete(&out.$field, filled[number])
                         .map_err(|e| format!("field {}: {e}", stringify!($field)))?;
                     number += 1;
                 )*
@@ -169,15 +165,15 @@ macro_rules! proto_payload {
             }
         }
 
-        impl Columnar for $ty {
-            fn columns(msgs: &[Self]) -> Vec<(&'static str, Column)> {
+        impl $crate::columns::Columnar for $ty {
+            fn columns(msgs: &[Self]) -> Vec<(&'static str, $crate::columns::Column)> {
                 let Some(first) = msgs.first() else {
                     return Vec::new();
                 };
                 vec![$({
-                    let mut c = ColumnField::empty(&first.$field, msgs.len());
+                    let mut c = $crate::columns::ColumnField::empty(&first.$field, msgs.len());
                     for m in msgs {
-                        ColumnField::push_to(&m.$field, &mut c);
+                        $crate::columns::ColumnField::push_to(&m.$field, &mut c);
                     }
                     (stringify!($field), c)
                 }),*]
@@ -185,82 +181,7 @@ macro_rules! proto_payload {
         }
     };
 }
-
-proto_payload!(
-    SensorSample,
-    schema::SENSOR_SAMPLE,
-    [seq, t_ns, zeta, flags]
-);
-proto_payload!(ActuatorCommand, schema::ACTUATOR_COMMAND, [seq, u]);
-proto_payload!(
-    TruthSample,
-    schema::TRUTH_SAMPLE,
-    [
-        seq,
-        t_ns,
-        q,
-        q_dot,
-        electrode_amplitude_v,
-        pair_force_n,
-        u_applied_v,
-        flags
-    ]
-);
-proto_payload!(
-    ControllerTelemetry,
-    schema::CONTROLLER_TELEMETRY,
-    [
-        seq,
-        t_ns,
-        v,
-        feedthrough_v,
-        loop_out_v,
-        reference_v,
-        disturbance_v,
-        u_v,
-        excitation_v,
-        flags,
-        excitation_point,
-        excitation_block,
-        excitation_period
-    ]
-);
-proto_payload!(
-    PlantStatus,
-    schema::PLANT_STATUS,
-    [
-        tick,
-        t_ns,
-        engine,
-        lockstep,
-        answered_commands,
-        missed_commands,
-        late_commands,
-        rejected_commands,
-        clamped_commands,
-        lost_commands,
-        stray_commands,
-        overruns,
-        skipped_ticks,
-        rtt_p50_ns,
-        rtt_p99_ns,
-        rtt_p999_ns,
-        rtt_max_ns,
-        lateness_p50_ns,
-        lateness_p99_ns,
-        lateness_max_ns,
-        step_p50_ns,
-        step_max_ns,
-        wake_margin_ns,
-        stats_dropped,
-        flags
-    ]
-);
-proto_payload!(
-    EventRecord,
-    schema::EVENT_RECORD,
-    [seq, t_ns, kind, channel, value]
-);
+pub(crate) use proto_payload;
 
 /// `levsim.SensorSample` → (`levsim`, `SensorSample`).
 fn split_name(full: &str) -> (&str, &str) {
@@ -307,6 +228,8 @@ pub fn descriptor_set(s: &PayloadSchema) -> Vec<u8> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::messages::*;
+    use crate::schema;
 
     fn names<P: ProtoPayload>() {
         let table: Vec<&str> = P::SCHEMA.fields.iter().map(Field::name).collect();

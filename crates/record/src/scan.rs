@@ -83,7 +83,7 @@ pub(crate) struct ScanEnd {
 /// Calls `f` on every message, metadata and attachment of `path`, in file order.
 pub(crate) fn scan(
     path: &Path,
-    mut f: impl FnMut(Item<'_>) -> Result<(), RecordError>,
+    f: impl FnMut(Item<'_>) -> Result<(), RecordError>,
 ) -> Result<ScanEnd, RecordError> {
     let shown = path.display().to_string();
     let mut file = File::open(path).map_err(|e| RecordError::Io {
@@ -103,136 +103,175 @@ pub(crate) fn scan(
             .with_emit_chunks(true)
             .with_record_length_limit(limit),
     );
-    let mut topics = Topics::new(path, limit);
-    let mut records = 0u64;
-    let mut saw_data_end = false;
-    let mut end = ScanEnd::default();
-    // The damaged chunk whose message index records may follow.
-    let mut lost_to: Option<usize> = None;
+    let mut s = Scanner {
+        topics: Topics::new(path, limit),
+        limit,
+        f,
+        records: 0,
+        saw_data_end: false,
+        end: ScanEnd::default(),
+        lost_to: None,
+    };
     while let Some(event) = reader.next_event() {
-        let event = match event {
-            Ok(ev) => ev,
-            Err(e) => {
-                if records == 0 {
-                    return Err(RecordError::NotMcap {
-                        path: shown,
-                        cause: e.to_string(),
-                    });
-                }
-                end.cause = Some(e.to_string());
-                break;
-            }
-        };
         match event {
-            LinearReadEvent::ReadRequest(n) => {
-                let buf = reader.insert(n.min(MAX_READ));
-                let read = loop {
-                    match file.read(buf) {
-                        Ok(k) => break k,
-                        Err(e) if e.kind() == ErrorKind::Interrupted => continue,
-                        Err(e) => {
-                            return Err(RecordError::Io {
-                                path: shown,
-                                cause: e.to_string(),
-                            })
-                        }
-                    }
-                };
+            Ok(LinearReadEvent::ReadRequest(n)) => {
+                let read = read_some(&mut file, reader.insert(n.min(MAX_READ)), &shown)?;
                 reader.notify_read(read);
             }
-            LinearReadEvent::Record { data, opcode } => {
-                records += 1;
-                let record = match mcap::parse_record(opcode, data) {
-                    Ok(r) => r,
-                    Err(e) => {
-                        // The record is framed (its length was read), so the scan can go on
-                        // after it; an attachment whose CRC fails lands here.
-                        lost_to = None;
-                        let what = if opcode == mcap::records::op::ATTACHMENT {
-                            "an attachment".to_string()
-                        } else if opcode == mcap::records::op::CHUNK {
-                            // its header does not parse: its message indexes still count
-                            end.chunks += 1;
-                            lost_to = Some(end.damaged.len());
-                            format!("chunk {}", end.chunks)
-                        } else {
-                            format!("a record (opcode {opcode:#04x})")
-                        };
-                        end.damaged.push(Damage {
-                            what,
-                            reason: e.to_string(),
-                            lost: Default::default(),
-                        });
-                        continue;
-                    }
-                };
-                if !matches!(record, Record::MessageIndex(_)) {
-                    lost_to = None;
-                }
-                let Some(record) = channel_or_message(record, &mut topics, &mut f)? else {
-                    continue;
-                };
-                match record {
-                    Record::Chunk { header, data } => {
-                        end.chunks += 1;
-                        let what = format!(
-                            "chunk {} (t {:.3}-{:.3} s)",
-                            end.chunks,
-                            header.message_start_time as f64 * 1e-9,
-                            header.message_end_time as f64 * 1e-9
-                        );
-                        if let Err(reason) = read_chunk(&header, &data, limit, &mut topics, &mut f)?
-                        {
-                            lost_to = Some(end.damaged.len());
-                            end.damaged.push(Damage {
-                                what,
-                                reason,
-                                lost: Default::default(),
-                            });
-                        }
-                    }
-                    Record::MessageIndex(ix) => {
-                        if let Some(d) = lost_to.and_then(|i| end.damaged.get_mut(i)) {
-                            let topic = topics.get(ix.channel_id).map_or_else(
-                                || format!("channel {}", ix.channel_id),
-                                |(t, _)| t.to_string(),
-                            );
-                            *d.lost.entry(topic).or_insert(0) += ix.records.len() as u64;
-                        }
-                    }
-                    Record::Metadata(m) => f(Item::Metadata {
-                        name: m.name,
-                        map: m.metadata,
-                    })?,
-                    Record::Attachment { header, data, .. } => f(Item::Attachment {
-                        name: header.name,
-                        media_type: header.media_type,
-                        data: &data,
-                    })?,
-                    Record::DataEnd(_) => saw_data_end = true,
-                    // levsim writes none: a damaged opcode (a chunk whose opcode byte flipped
-                    // would otherwise vanish without a word)
-                    Record::Unknown { opcode, .. } => end.damaged.push(Damage {
-                        what: format!("a record with the unknown opcode {opcode:#04x}"),
-                        reason: "skipped".into(),
-                        lost: Default::default(),
-                    }),
-                    _ => {}
-                }
+            Ok(LinearReadEvent::Record { data, opcode }) => s.record(opcode, data)?,
+            Err(e) if s.records == 0 => {
+                return Err(RecordError::NotMcap {
+                    path: shown,
+                    cause: e.to_string(),
+                })
+            }
+            Err(e) => {
+                s.end.cause = Some(e.to_string());
+                break;
             }
         }
     }
-    if records == 0 {
+    if s.records == 0 {
         return Err(RecordError::NotMcap {
             path: shown,
             cause: "empty, no MCAP header".into(),
         });
     }
-    end.truncated = !saw_data_end;
+    let mut end = s.end;
+    end.truncated = !s.saw_data_end;
     if end.truncated && end.cause.is_none() {
         end.cause = Some("file ends before the data-end record".into());
     }
     Ok(end)
+}
+
+/// Reads what the reader asked for into `buf` (retrying an interrupted read).
+fn read_some(file: &mut File, buf: &mut [u8], shown: &str) -> Result<usize, RecordError> {
+    loop {
+        match file.read(buf) {
+            Ok(k) => return Ok(k),
+            Err(e) if e.kind() == ErrorKind::Interrupted => continue,
+            Err(e) => {
+                return Err(RecordError::Io {
+                    path: shown.into(),
+                    cause: e.to_string(),
+                })
+            }
+        }
+    }
+}
+
+/// The scan's state between records.
+struct Scanner<'p, F> {
+    topics: Topics<'p>,
+    limit: usize,
+    f: F,
+    records: u64,
+    saw_data_end: bool,
+    end: ScanEnd,
+    /// The damaged chunk whose message index records may follow.
+    lost_to: Option<usize>,
+}
+
+impl<F: FnMut(Item<'_>) -> Result<(), RecordError>> Scanner<'_, F> {
+    /// One framed record: parsed and delivered, or counted as damaged.
+    fn record(&mut self, opcode: u8, data: &[u8]) -> Result<(), RecordError> {
+        self.records += 1;
+        let record = match mcap::parse_record(opcode, data) {
+            Ok(r) => r,
+            Err(e) => {
+                // The record is framed (its length was read), so the scan can go on after
+                // it; an attachment whose CRC fails lands here.
+                self.unparsable(opcode, e.to_string());
+                return Ok(());
+            }
+        };
+        if !matches!(record, Record::MessageIndex(_)) {
+            self.lost_to = None;
+        }
+        let Some(record) = channel_or_message(record, &mut self.topics, &mut self.f)? else {
+            return Ok(());
+        };
+        match record {
+            Record::Chunk { header, data } => self.chunk(&header, &data)?,
+            Record::MessageIndex(ix) => self.index_of_lost(&ix),
+            Record::Metadata(m) => (self.f)(Item::Metadata {
+                name: m.name,
+                map: m.metadata,
+            })?,
+            Record::Attachment { header, data, .. } => (self.f)(Item::Attachment {
+                name: header.name,
+                media_type: header.media_type,
+                data: &data,
+            })?,
+            Record::DataEnd(_) => self.saw_data_end = true,
+            // levsim writes none: a damaged opcode (a chunk whose opcode byte flipped would
+            // otherwise vanish without a word)
+            Record::Unknown { opcode, .. } => self.end.damaged.push(Damage {
+                what: format!("a record with the unknown opcode {opcode:#04x}"),
+                reason: "skipped".into(),
+                lost: Default::default(),
+            }),
+            _ => {}
+        }
+        Ok(())
+    }
+
+    /// A record that does not parse: counted as damaged; a chunk's message indexes that
+    /// follow count its lost messages.
+    fn unparsable(&mut self, opcode: u8, reason: String) {
+        self.lost_to = None;
+        let what = if opcode == mcap::records::op::ATTACHMENT {
+            "an attachment".to_string()
+        } else if opcode == mcap::records::op::CHUNK {
+            // its header does not parse: its message indexes still count
+            self.end.chunks += 1;
+            self.lost_to = Some(self.end.damaged.len());
+            format!("chunk {}", self.end.chunks)
+        } else {
+            format!("a record (opcode {opcode:#04x})")
+        };
+        self.end.damaged.push(Damage {
+            what,
+            reason,
+            lost: Default::default(),
+        });
+    }
+
+    /// A chunk: its messages delivered if it is sound, else counted as damaged.
+    fn chunk(
+        &mut self,
+        header: &mcap::records::ChunkHeader,
+        data: &[u8],
+    ) -> Result<(), RecordError> {
+        self.end.chunks += 1;
+        let what = format!(
+            "chunk {} (t {:.3}-{:.3} s)",
+            self.end.chunks,
+            header.message_start_time as f64 * 1e-9,
+            header.message_end_time as f64 * 1e-9
+        );
+        if let Err(reason) = read_chunk(header, data, self.limit, &mut self.topics, &mut self.f)? {
+            self.lost_to = Some(self.end.damaged.len());
+            self.end.damaged.push(Damage {
+                what,
+                reason,
+                lost: Default::default(),
+            });
+        }
+        Ok(())
+    }
+
+    /// A message index after a damaged chunk: the messages it lists were lost.
+    fn index_of_lost(&mut self, ix: &mcap::records::MessageIndex) {
+        if let Some(d) = self.lost_to.and_then(|i| self.end.damaged.get_mut(i)) {
+            let topic = self.topics.get(ix.channel_id).map_or_else(
+                || format!("channel {}", ix.channel_id),
+                |(t, _)| t.to_string(),
+            );
+            *d.lost.entry(topic).or_insert(0) += ix.records.len() as u64;
+        }
+    }
 }
 
 /// Checks one chunk and, if it is sound, delivers its messages. `Ok(Err(reason))`: the chunk

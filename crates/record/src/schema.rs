@@ -1,7 +1,7 @@
 //! JSON Schemas (`jsonschema` encoding) of the recorded payloads.
 //!
-//! Field names and array lengths mirror the structs in `ipc::messages`; a test checks that the
-//! JSON of every payload has exactly the properties of its schema. Float arrays allow `null`
+//! The field tables are generated with the structs in `messages` (one declaration each); a
+//! test checks that the JSON of every payload has exactly the properties of its schema. Float arrays allow `null`
 //! because JSON cannot carry NaN/∞ (serde_json writes them as `null`).
 use serde_json::{json, Map, Value};
 
@@ -16,7 +16,41 @@ pub enum Field {
     F64s(&'static str, usize, &'static str),
 }
 
+/// What a field's Rust type is in a schema: its [`Field`] kind.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kind {
+    U64,
+    U32,
+    F64s(usize),
+}
+
+/// The Rust types a payload field may have.
+pub trait FieldType {
+    const KIND: Kind;
+}
+
+impl FieldType for u64 {
+    const KIND: Kind = Kind::U64;
+}
+
+impl FieldType for u32 {
+    const KIND: Kind = Kind::U32;
+}
+
+impl<const N: usize> FieldType for [f64; N] {
+    const KIND: Kind = Kind::F64s(N);
+}
+
 impl Field {
+    /// The field `name` of kind `kind` (from its Rust type, [`FieldType`]).
+    pub const fn new(name: &'static str, kind: Kind, description: &'static str) -> Self {
+        match kind {
+            Kind::U64 => Field::U64(name, description),
+            Kind::U32 => Field::U32(name, description),
+            Kind::F64s(n) => Field::F64s(name, n, description),
+        }
+    }
+
     /// The JSON field name.
     pub fn name(&self) -> &'static str {
         match *self {
@@ -72,162 +106,9 @@ impl PayloadSchema {
     }
 }
 
-use Field::{F64s, U32, U64};
-
-/// `/zeta`: `SensorSample`.
-pub const SENSOR_SAMPLE: PayloadSchema = PayloadSchema {
-    name: "levsim.SensorSample",
-    description: "Baseband measurements zeta1-zeta6 as the DSP samples them (V)",
-    fields: &[
-        U64("seq", "tick index k"),
-        U64("t_ns", "simulated time since run start (ns)"),
-        F64s("zeta", 6, "zeta1..zeta6 (V)"),
-        U32("flags", "FLAG_* bits"),
-    ],
-};
-
-/// `/u`: `ActuatorCommand`.
-pub const ACTUATOR_COMMAND: PayloadSchema = PayloadSchema {
-    name: "levsim.ActuatorCommand",
-    description: "DAC voltages u1-u4, trim included (V), answering zeta.seq",
-    fields: &[
-        U64("seq", "the zeta seq this command answers"),
-        F64s("u", 4, "u1..u4 (V)"),
-    ],
-};
-
-/// `/truth`: `TruthSample`.
-pub const TRUTH_SAMPLE: PayloadSchema = PayloadSchema {
-    name: "levsim.TruthSample",
-    description: "Plant ground truth: disk state, electrode drive, forces",
-    fields: &[
-        U64("seq", "tick index k"),
-        U64("t_ns", "simulated time since run start (ns)"),
-        F64s("q", 5, "x, y, z (m), theta, phi (rad)"),
-        F64s("q_dot", 5, "dq/dt (m/s, rad/s)"),
-        F64s(
-            "electrode_amplitude_v",
-            8,
-            "carrier amplitudes E1,E11,E2,E12,E3,E13,E4,E14 (V)",
-        ),
-        F64s(
-            "pair_force_n",
-            4,
-            "mean net vertical force per primary pair (N)",
-        ),
-        F64s("u_applied_v", 4, "command applied over this tick (V)"),
-        U32("flags", "FLAG_* bits"),
-    ],
-};
-
-/// `/controller`: `ControllerTelemetry`.
-pub const CONTROLLER_TELEMETRY: PayloadSchema = PayloadSchema {
-    name: "levsim.ControllerTelemetry",
-    description: "Reference controller internals",
-    fields: &[
-        U64("seq", "tick index k"),
-        U64("t_ns", "simulated time since run start (ns)"),
-        F64s(
-            "v",
-            5,
-            "decoupled outputs v_z, v_phi, v_theta, v_x, v_y (V)",
-        ),
-        F64s("feedthrough_v", 5, "feedthrough estimate removed (V)"),
-        F64s("loop_out_v", 3, "loop outputs u_z, u_phi, u_theta (V)"),
-        F64s(
-            "reference_v",
-            5,
-            "references r_z, r_phi, r_theta, r_x, r_y (V)",
-        ),
-        F64s(
-            "disturbance_v",
-            3,
-            "injected disturbance d_z, d_phi, d_theta (V)",
-        ),
-        F64s("u_v", 4, "command sent, trim included (V)"),
-        F64s(
-            "excitation_v",
-            4,
-            "identification signal injected, per channel of its point (V)",
-        ),
-        U32(
-            "flags",
-            "bit 0: a DAC channel saturated; bit 1: excitation settling",
-        ),
-        U32(
-            "excitation_point",
-            "0 none, 1 decoupled inputs, 2 DAC, 3 references",
-        ),
-        U32("excitation_block", "excitation block (experiment) index"),
-        U32(
-            "excitation_period",
-            "samples per excitation period, 0 when none",
-        ),
-    ],
-};
-
-/// `/status`: `PlantStatus`.
-pub const PLANT_STATUS: PayloadSchema = PayloadSchema {
-    name: "levsim.PlantStatus",
-    description: "Plant timing and health (10 Hz)",
-    fields: &[
-        U64("tick", "tick count so far"),
-        U64("t_ns", "simulated time since run start (ns)"),
-        U32("engine", "0 sampled, 1 averaged, 2 carrier"),
-        U32("lockstep", "1 in lockstep"),
-        U64("answered_commands", "ticks answered by the deadline"),
-        U64("missed_commands", "ticks with no command by the deadline"),
-        U64(
-            "late_commands",
-            "commands that arrived after their deadline",
-        ),
-        U64(
-            "rejected_commands",
-            "answered commands with a non-finite value",
-        ),
-        U64(
-            "clamped_commands",
-            "answered commands beyond +-10 V, clamped",
-        ),
-        U64(
-            "lost_commands",
-            "answered commands dropped by a scheduled fault",
-        ),
-        U64("stray_commands", "commands answering no published tick"),
-        U64("overruns", "integrations that ended after the next tick"),
-        U64("skipped_ticks", "ticks skipped or caught up after overruns"),
-        U64("rtt_p50_ns", "round trip p50 (ns)"),
-        U64("rtt_p99_ns", "round trip p99 (ns)"),
-        U64("rtt_p999_ns", "round trip p99.9 (ns)"),
-        U64("rtt_max_ns", "round trip max (ns)"),
-        U64("lateness_p50_ns", "tick wake-up lateness p50 (ns)"),
-        U64("lateness_p99_ns", "tick wake-up lateness p99 (ns)"),
-        U64("lateness_max_ns", "tick wake-up lateness max (ns)"),
-        U64("step_p50_ns", "engine step cost p50 (ns)"),
-        U64("step_max_ns", "engine step cost max (ns)"),
-        U64(
-            "wake_margin_ns",
-            "how early the plant wakes before each tick (ns)",
-        ),
-        U64(
-            "stats_dropped",
-            "timing samples the statistics thread missed",
-        ),
-        U32("flags", "FLAG_* bits of the latest sample"),
-    ],
-};
-
-/// `/events`: `EventRecord`.
-pub const EVENT_RECORD: PayloadSchema = PayloadSchema {
-    name: "levsim.EventRecord",
-    description: "Fault or event announcement",
-    fields: &[
-        U64("seq", "event count of the publisher"),
-        U64("t_ns", "simulated time since run start (ns)"),
-        U32("kind", "event kind (publisher-defined)"),
-        U32("channel", "channel concerned (publisher-defined)"),
-        F64s("value", 2, "event parameters"),
-    ],
+// the payloads' schemas are declared with their structs (`messages`, `payload!`)
+pub use crate::messages::{
+    ACTUATOR_COMMAND, CONTROLLER_TELEMETRY, EVENT_RECORD, PLANT_STATUS, SENSOR_SAMPLE, TRUTH_SAMPLE,
 };
 
 #[cfg(test)]

@@ -1,17 +1,13 @@
-//! Running the HIL loop: the plant, controller, recorder and replay processes' loops, the
-//! launcher that supervises them and the real-time bench.
+//! Running the HIL loop: the plant, controller, recorder and replay processes' loops (the
+//! launcher that supervises them is levsim-launcher).
 //!
-//! May use every library crate below it: model, engine, control, faults, record, sim, rt, ipc, view, cli.
-pub mod bench;
-pub mod children;
-pub mod config_files;
+//! May use: levsim-model, levsim-engine, levsim-control, levsim-faults, levsim-record,
+//! levsim-sim, levsim-rt, levsim-ipc, levsim-view.
 pub mod controller;
-pub mod launcher;
 pub mod plant;
 pub mod plant_types;
 pub mod recorder;
 pub mod replay;
-pub mod run_summary;
 pub mod tick_stats;
 
 use std::sync::atomic::{AtomicBool, Ordering};

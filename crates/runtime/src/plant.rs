@@ -43,6 +43,20 @@ struct Plant<'a> {
     tuner: WakeTuner,
 }
 
+/// What one tick is: its seq, its slot on the grid and how late it woke, and what its
+/// sample's flags must say.
+struct TickPlan {
+    seq: u64,
+    /// The tick's time on the grid (monotonic ns).
+    tick_ns: u64,
+    /// How late the plant woke for it (ns; `NONE` in lockstep).
+    lateness_ns: u64,
+    /// An overrun happened before this tick.
+    overrun: bool,
+    /// The last tick of the run.
+    last: bool,
+}
+
 /// How the tick ended.
 enum Tick {
     Stepped,
@@ -110,20 +124,13 @@ impl Plant<'_> {
         Ok(())
     }
 
-    /// One tick: sample, publish, await the answer, integrate. `tick_ns` is its wall time.
-    fn tick(
-        &mut self,
-        seq: u64,
-        tick_ns: u64,
-        lateness_ns: u64,
-        overrun: bool,
-        last: bool,
-        stop: &AtomicBool,
-    ) -> Result<(Tick, u32), PlantError> {
+    /// One tick: sample, publish, await the answer, integrate.
+    fn tick(&mut self, t: &TickPlan, stop: &AtomicBool) -> Result<(Tick, u32), PlantError> {
+        let (seq, tick_ns, lateness_ns) = (t.seq, t.tick_ns, t.lateness_ns);
         let sampled = self.core.sample(seq);
         self.publish_events()?;
         let out = sampled?;
-        let flags = self.core.flags(&out, overrun, last);
+        let flags = self.core.flags(&out, t.overrun, t.last);
         self.ports
             .zeta
             .send(&self.core.sensor_sample(seq, &out, flags))?;
@@ -181,44 +188,23 @@ pub fn run_plant(
     params: &Params,
     stop: &AtomicBool,
 ) -> Result<PlantSummary, PlantError> {
-    if opts.initial.rest && opts.engine == EngineKind::Sampled {
-        return Err(PlantError::RestNeedsNonlinear);
-    }
-    // the model and the engine first: seconds of pure computation that Ctrl-C/SIGTERM
-    // interrupts at once (nothing is open yet)
-    let (kind, initial, setup_params) = (opts.engine, opts.initial, params.clone());
-    let (sys, engine) = super::during_setup(stop, move || {
-        CoupledSystem::new(&setup_params).map(|sys| {
-            let engine = engine::build(kind, &sys, &initial);
-            (sys, engine)
-        })
-    })
-    .ok_or(PlantError::Interrupted)??;
+    let (sys, engine) = build_model(opts, params, stop)?;
     let ipc = Ipc::new(&opts.instance, "levsim-plant")?;
     let cleaned = ipc.cleanup_stale()?;
-    let say = |m: String| {
-        if !opts.quiet {
-            eprintln!("levsim-plant: {m}");
-        }
-    };
     if cleaned > 0 {
-        say(format!(
-            "removed the resources of {cleaned} dead iceoryx2 node(s)"
-        ));
+        say(
+            opts,
+            format!("removed the resources of {cleaned} dead iceoryx2 node(s)"),
+        );
     }
-    let ports = Ports {
-        zeta: ipc.publisher::<Zeta>()?,
-        truth: ipc.publisher::<Truth>()?,
-        events: ipc.publisher::<Events>()?,
-        u: ipc.subscriber::<U>()?,
-    };
+    let ports = Ports::open(&ipc)?;
     // started before the real-time setup, so it keeps the default scheduling policy
     let stats = TickStats::start(&opts.instance, opts.effective_config(params)?)?;
     if !params.realism.is_off() {
-        say("sensor/actuator realism on (see [realism])".into());
+        say(opts, "sensor/actuator realism on (see [realism])".into());
     }
     if !params.faults.is_empty() {
-        say(format!("{} scheduled fault(s)", params.faults.len()));
+        say(opts, format!("{} scheduled fault(s)", params.faults.len()));
     }
     let realtime = (!opts.lockstep).then(|| {
         setup_realtime(RtRequest {
@@ -227,24 +213,91 @@ pub fn run_plant(
         })
     });
     if let Some(rep) = &realtime {
-        say(format!("real-time setup: {rep}"));
+        say(opts, format!("real-time setup: {rep}"));
     }
+    await_peers(opts, &ports, stop)?;
+    let progress: Option<Sub<Progress>> = if opts.lockstep && opts.wait_recorder {
+        Some(ipc.subscriber::<Progress>()?)
+    } else {
+        None
+    };
+    let ts_ns = (sys.ts * 1e9).round() as u64;
+    let mut plant = Plant {
+        opts,
+        ports,
+        core: plant_core(opts, params, &sys, engine, ts_ns),
+        stats,
+        tuner: opts.wake.tuner(ts_ns),
+    };
+    let wall_start = std::time::Instant::now();
+    let (seq, last_flags) = plant.run_ticks(sys.ts, progress.as_ref(), stop)?;
+    let mut summary = plant.finish(seq, last_flags, sys.ts)?;
+    summary.wall_s = wall_start.elapsed().as_secs_f64();
+    summary.realtime = realtime.map(|r: RtReport| r.to_string());
+    Ok(summary)
+}
+
+/// "levsim-plant: …" on stderr, unless quiet.
+fn say(opts: &PlantOptions, m: String) {
+    if !opts.quiet {
+        eprintln!("levsim-plant: {m}");
+    }
+}
+
+/// The model and the engine: seconds of pure computation that Ctrl-C/SIGTERM interrupts
+/// at once (nothing is open yet).
+fn build_model(
+    opts: &PlantOptions,
+    params: &Params,
+    stop: &AtomicBool,
+) -> Result<(CoupledSystem, Box<dyn levsim_engine::Engine>), PlantError> {
+    if opts.initial.rest && opts.engine == EngineKind::Sampled {
+        return Err(PlantError::RestNeedsNonlinear);
+    }
+    let (kind, initial, setup_params) = (opts.engine, opts.initial, params.clone());
+    super::during_setup(stop, move || {
+        CoupledSystem::new(&setup_params).map(|sys| {
+            let engine = engine::build(kind, &sys, &initial);
+            (sys, engine)
+        })
+    })
+    .ok_or(PlantError::Interrupted)?
+    .map_err(PlantError::from)
+}
+
+impl Ports {
+    fn open(ipc: &Ipc) -> Result<Self, PlantError> {
+        Ok(Ports {
+            zeta: ipc.publisher::<Zeta>()?,
+            truth: ipc.publisher::<Truth>()?,
+            events: ipc.publisher::<Events>()?,
+            u: ipc.subscriber::<U>()?,
+        })
+    }
+}
+
+/// Waits for a controller (lockstep: fails without one; real time: starts anyway after the
+/// wait) and for the ζ subscribers the run asks for.
+fn await_peers(opts: &PlantOptions, ports: &Ports, stop: &AtomicBool) -> Result<(), PlantError> {
     let stopped = || stop.load(Ordering::Relaxed);
     let wait_s = if opts.lockstep {
         opts.liveness_timeout_s
     } else {
         opts.wait_controller_s
     };
-    say(format!(
-        "engine {}, {} mode, waiting for a controller on levsim/{}/u",
-        opts.engine.name(),
-        if opts.lockstep {
-            "lockstep"
-        } else {
-            "real-time"
-        },
-        opts.instance
-    ));
+    say(
+        opts,
+        format!(
+            "engine {}, {} mode, waiting for a controller on levsim/{}/u",
+            opts.engine.name(),
+            if opts.lockstep {
+                "lockstep"
+            } else {
+                "real-time"
+            },
+            opts.instance
+        ),
+    );
     let connected = ports
         .u
         .wait_for_publishers(1, Duration::from_secs_f64(wait_s), stopped)?;
@@ -255,9 +308,10 @@ pub fn run_plant(
         });
     }
     if !connected && !stopped() {
-        say(format!(
-            "no controller after {wait_s} s; starting anyway (commands will be missing)"
-        ));
+        say(
+            opts,
+            format!("no controller after {wait_s} s; starting anyway (commands will be missing)"),
+        );
     }
     ports.zeta.wait_for_subscribers(
         opts.min_subscribers,
@@ -265,8 +319,19 @@ pub fn run_plant(
         stopped,
     )?;
     ports.zeta.update_connections()?;
-    let ts_ns = (sys.ts * 1e9).round() as u64;
-    let core = PlantCore::new(
+    Ok(())
+}
+
+/// The IPC-free core of the run: the engine, the fault injector, the levitation check and
+/// the command policy of `opts`.
+fn plant_core(
+    opts: &PlantOptions,
+    params: &Params,
+    sys: &CoupledSystem,
+    engine: Box<dyn levsim_engine::Engine>,
+    ts_ns: u64,
+) -> PlantCore {
+    PlantCore::new(
         engine,
         Injector::new(&params.faults, sys.ts, params.realism.seed),
         LevitationMonitor::new(
@@ -282,86 +347,99 @@ pub fn run_plant(
         },
         sys.trim_command(),
         ts_ns,
-    );
-    let mut plant = Plant {
-        opts,
-        ports,
-        core,
-        stats,
-        tuner: opts.wake.tuner(ts_ns),
-    };
-    let n_ticks = opts.duration_s.map(|d| (d / sys.ts).round() as u64);
-    let status_every = ((0.1 / sys.ts).round() as u64).max(1);
-    let mut overrun_flag = false;
-    let wall_start = std::time::Instant::now();
-    let mut schedule = Schedule {
-        t0_ns: now_ns() + 1_000_000,
-        ts_ns,
-        slot: 0,
-        policy: opts.overrun,
-    };
-    let mut seq: u64 = 0;
-    let mut last_flags = 0;
-    let progress: Option<Sub<Progress>> = if opts.lockstep && opts.wait_recorder {
-        Some(ipc.subscriber::<Progress>()?)
-    } else {
-        None
-    };
-    let mut acked: Option<u64> = None;
-    while n_ticks.is_none_or(|n| seq < n) && !stopped() {
-        let tick_ns = schedule.tick_ns();
-        let mut lateness_ns = crate::tick_stats::NONE;
-        if !opts.lockstep {
-            let w = wait_until_ns(tick_ns, plant.tuner.margin_ns());
-            if w.slept {
-                plant.tuner.observe(w.sleep_late_ns);
-            }
-            lateness_ns = w.late_ns;
-        }
-        if let Some(p) = &progress {
-            plant.wait_for_recorder(p, &mut acked, seq, stop)?;
-        }
-        let last = n_ticks.is_some_and(|n| seq + 1 == n);
-        let (done, flags) = plant.tick(seq, tick_ns, lateness_ns, overrun_flag, last, stop)?;
-        last_flags = flags;
-        if matches!(done, Tick::Stopped) {
-            break;
-        }
-        seq += 1;
-        overrun_flag = if opts.lockstep {
-            schedule.slot += 1;
-            false
-        } else {
-            schedule.advance(now_ns(), &mut plant.core.c)
+    )
+}
+
+impl Plant<'_> {
+    /// The ticks of the run on the grid (real time: waking by the tuned margin; lockstep:
+    /// held back by the recorder when asked), a status every 0.1 s; the last seq and the
+    /// flags of its sample.
+    fn run_ticks(
+        &mut self,
+        ts_s: f64,
+        progress: Option<&Sub<Progress>>,
+        stop: &AtomicBool,
+    ) -> Result<(u64, u32), PlantError> {
+        let opts = self.opts;
+        let n_ticks = opts.duration_s.map(|d| (d / ts_s).round() as u64);
+        let status_every = ((0.1 / ts_s).round() as u64).max(1);
+        let mut schedule = Schedule {
+            t0_ns: now_ns() + 1_000_000,
+            ts_ns: (ts_s * 1e9).round() as u64,
+            slot: 0,
+            policy: opts.overrun,
         };
-        if seq.is_multiple_of(status_every) {
-            let st = plant.status(seq, flags);
-            plant.stats.status(st);
+        let (mut seq, mut last_flags, mut overrun) = (0u64, 0u32, false);
+        let mut acked: Option<u64> = None;
+        while n_ticks.is_none_or(|n| seq < n) && !stop.load(Ordering::Relaxed) {
+            let tick_ns = schedule.tick_ns();
+            let mut lateness_ns = crate::tick_stats::NONE;
+            if !opts.lockstep {
+                let w = wait_until_ns(tick_ns, self.tuner.margin_ns());
+                if w.slept {
+                    self.tuner.observe(w.sleep_late_ns);
+                }
+                lateness_ns = w.late_ns;
+            }
+            if let Some(p) = progress {
+                self.wait_for_recorder(p, &mut acked, seq, stop)?;
+            }
+            let plan = TickPlan {
+                seq,
+                tick_ns,
+                lateness_ns,
+                overrun,
+                last: n_ticks.is_some_and(|n| seq + 1 == n),
+            };
+            let (done, flags) = self.tick(&plan, stop)?;
+            last_flags = flags;
+            if matches!(done, Tick::Stopped) {
+                break;
+            }
+            seq += 1;
+            overrun = if opts.lockstep {
+                schedule.slot += 1;
+                false
+            } else {
+                schedule.advance(now_ns(), &mut self.core.c)
+            };
+            if seq.is_multiple_of(status_every) {
+                let st = self.status(seq, flags);
+                self.stats.status(st);
+            }
         }
+        Ok((seq, last_flags))
     }
-    let last_status = plant.status(seq, last_flags | FLAG_END_OF_RUN);
-    let wake = (!opts.lockstep).then(|| plant.tuner.report());
-    let stats_dropped = plant.stats.dropped();
-    let lost = plant.core.levitation.lost();
-    let Plant { stats, core, .. } = plant;
-    let PlantCore {
-        c, touched, engine, ..
-    } = core;
-    let timings = stats.finish(last_status)?;
-    Ok(PlantSummary {
-        engine: opts.engine.name(),
-        lockstep: opts.lockstep,
-        counters: c,
-        rtt_us: timings.rtt_us,
-        lateness_us: timings.lateness_us,
-        step_us: timings.step_us,
-        wake,
-        stats_dropped,
-        wall_s: wall_start.elapsed().as_secs_f64(),
-        simulated_s: engine.time_s(),
-        realtime: realtime.map(|r: RtReport| r.to_string()),
-        touched,
-        levitation_lost_at_s: lost.map(|(k, _)| k as f64 * sys.ts),
-        levitation_lost_cause: lost.map(|(_, c)| c.describe()),
-    })
+
+    /// The end of the run: the final status (the statistics thread's whole-run
+    /// percentiles) and the summary (its wall time and real-time setup are the caller's).
+    fn finish(self, seq: u64, last_flags: u32, ts_s: f64) -> Result<PlantSummary, PlantError> {
+        let last_status = self.status(seq, last_flags | FLAG_END_OF_RUN);
+        let wake = (!self.opts.lockstep).then(|| self.tuner.report());
+        let stats_dropped = self.stats.dropped();
+        let lost = self.core.levitation.lost();
+        let Plant {
+            stats, core, opts, ..
+        } = self;
+        let PlantCore {
+            c, touched, engine, ..
+        } = core;
+        let timings = stats.finish(last_status)?;
+        Ok(PlantSummary {
+            engine: opts.engine.name(),
+            lockstep: opts.lockstep,
+            counters: c,
+            rtt_us: timings.rtt_us,
+            lateness_us: timings.lateness_us,
+            step_us: timings.step_us,
+            wake,
+            stats_dropped,
+            wall_s: 0.0,
+            simulated_s: engine.time_s(),
+            realtime: None,
+            touched,
+            levitation_lost_at_s: lost.map(|(k, _)| k as f64 * ts_s),
+            levitation_lost_cause: lost.map(|(_, c)| c.describe()),
+        })
+    }
 }

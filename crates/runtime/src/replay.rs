@@ -2,15 +2,15 @@
 //! recorded ζ and compare its commands, or re-run the plant engine on the recorded commands.
 use levsim_record::reader::Recording;
 use levsim_record::tap::{Drained, Tap};
-use levsim_record::{ATTACH_PLANT_CONFIG, META_PLANT, META_START};
+use levsim_record::ATTACH_PLANT_CONFIG;
 
 use crate::plant::RECORDER_LAG;
 use crate::LoopError;
 use levsim_engine::{self as engine, EngineKind, Initial};
-use levsim_ipc::services::{Controller, Events, Ipc, Progress, Status, Truth, Zeta, U};
+use levsim_ipc::services::{Controller, Events, Ipc, Progress, Pub, Status, Sub, Truth, Zeta, U};
 use levsim_model::params::Params;
 use levsim_model::system::CoupledSystem;
-use levsim_record::messages::{FLAG_END_OF_RUN, FLAG_LOCKSTEP};
+use levsim_record::messages::{SensorSample, FLAG_END_OF_RUN, FLAG_LOCKSTEP};
 use levsim_rt::clock::now_ns;
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -85,63 +85,25 @@ pub fn publish(
     instance: &str,
     opts: &PublishOptions,
     stop: &AtomicBool,
-    mut tap: Option<&mut dyn Tap>,
+    tap: Option<&mut dyn Tap>,
 ) -> Result<PublishReport, LoopError> {
-    let (pace, commands) = (opts.pace, opts.commands);
     let ipc = Ipc::new(instance, "levsim-replay")?;
-    let zeta = ipc.publisher::<Zeta>()?;
-    let truth = ipc.publisher::<Truth>()?;
-    let status = ipc.publisher::<Status>()?;
-    let events = ipc.publisher::<Events>()?;
-    let (u, tel) = if commands {
-        (
-            Some(ipc.publisher::<U>()?),
-            Some(ipc.publisher::<Controller>()?),
-        )
-    } else {
-        (None, None)
-    };
-    let by_seq_truth: HashMap<u64, usize> = rec
-        .truth
-        .iter()
-        .enumerate()
-        .map(|(i, t)| (t.seq, i))
-        .collect();
-    let by_seq_u: HashMap<u64, usize> = rec.u.iter().enumerate().map(|(i, t)| (t.seq, i)).collect();
-    let by_seq_c: HashMap<u64, usize> = rec
-        .controller
-        .iter()
-        .enumerate()
-        .map(|(i, t)| (t.seq, i))
-        .collect();
-    let mut rep = PublishReport::default();
+    let mut r = Republisher::open(&ipc, rec, opts, tap)?;
     let stopped = || stop.load(Ordering::Relaxed);
-    zeta.wait_for_subscribers(
+    r.zeta.wait_for_subscribers(
         opts.min_subscribers,
         Duration::from_secs_f64(opts.wait_s),
         stopped,
     )?;
-    zeta.update_connections()?;
-    rep.subscribers = zeta.subscriber_count();
-    // the consumers `Fast` paces itself to
-    let answers = match (pace, commands) {
-        (Pace::Fast, false) => Some(ipc.subscriber::<U>()?),
-        _ => None,
-    };
-    let progress = match pace {
-        Pace::Fast => Some(ipc.subscriber::<Progress>()?),
-        Pace::Speed(_) => None,
-    };
-    let mut acked: Option<u64> = None;
-    let timeout_ns = (opts.answer_timeout_s * 1e9) as u64;
-    let (mut si, mut ei) = (0usize, 0usize);
+    r.zeta.update_connections()?;
+    r.rep.subscribers = r.zeta.subscriber_count();
     let start = now_ns();
     let t_first = rec.zeta.first().map_or(0, |z| z.t_ns);
     for z in &rec.zeta {
-        if stop.load(Ordering::Relaxed) {
+        if stopped() {
             break;
         }
-        if let Pace::Speed(s) = pace {
+        if let Pace::Speed(s) = opts.pace {
             // saturating: a recording whose time goes backwards is cut into runs first
             // (levsim_record::timeline::segments); a stop request ends any sleep.
             let due = start.saturating_add((z.t_ns.saturating_sub(t_first) as f64 / s) as u64);
@@ -149,106 +111,205 @@ pub fn publish(
                 break;
             }
         }
-        while si < rec.status.len() && rec.status[si].t_ns <= z.t_ns {
-            status.send(&rec.status[si])?;
-            if let Some(t) = tap.as_mut() {
-                t.message(Drained::Status(&rec.status[si]));
-            }
-            si += 1;
-            rep.status += 1;
-        }
-        while ei < rec.events.len() && rec.events[ei].t_ns <= z.t_ns {
-            events.send(&rec.events[ei])?;
-            if let Some(t) = tap.as_mut() {
-                t.message(Drained::Event(&rec.events[ei]));
-            }
-            ei += 1;
-            rep.events += 1;
-        }
-        if let Some(p) = &progress {
-            let since = now_ns();
-            let mut paced = true;
-            let ahead = |a: Option<u64>| a.is_none_or(|a| z.seq > a.saturating_add(RECORDER_LAG));
-            while p.publisher_count() > 0 && rep.zeta >= RECORDER_LAG && ahead(acked) && !stopped()
-            {
-                p.drain(|m| acked = Some(m.seq))?;
-                if !ahead(acked) {
-                    break;
-                }
-                if now_ns().saturating_sub(since) > timeout_ns {
-                    paced = false;
-                    break;
-                }
-                p.wait(Duration::from_millis(5))?;
-            }
-            rep.unpaced += u64::from(!paced);
-        }
-        // a controller present when ζ goes out owes its answer (which stays readable even
-        // if it exits right after answering the last sample)
-        let controller = answers.as_ref().filter(|u| u.publisher_count() > 0);
-        zeta.send(z)?;
-        if let Some(t) = tap.as_mut() {
-            t.message(Drained::Zeta(z));
-        }
-        rep.zeta += 1;
-        if let Some(u) = controller {
-            let since = now_ns();
-            let mut got = false;
-            while !got && !stopped() {
-                u.drain(|c| got |= c.seq == z.seq)?;
-                if got || now_ns().saturating_sub(since) > timeout_ns {
-                    break;
-                }
-                u.wait(Duration::from_millis(5))?;
-            }
-            if got {
-                rep.answered += 1;
-            } else {
-                rep.unpaced += 1;
-            }
-        }
-        if let Some(&i) = by_seq_truth.get(&z.seq) {
-            truth.send(&rec.truth[i])?;
-            if let Some(t) = tap.as_mut() {
-                t.message(Drained::Truth(&rec.truth[i]));
-            }
-            rep.truth += 1;
-        }
-        if let (Some(u), Some(tel)) = (&u, &tel) {
-            if let Some(&i) = by_seq_u.get(&z.seq) {
-                u.send(&rec.u[i])?;
-                if let Some(t) = tap.as_mut() {
-                    t.message(Drained::U(&rec.u[i], z.t_ns));
-                }
-                rep.commands += 1;
-            }
-            if let Some(&i) = by_seq_c.get(&z.seq) {
-                tel.send(&rec.controller[i])?;
-                if let Some(t) = tap.as_mut() {
-                    t.message(Drained::Controller(&rec.controller[i]));
-                }
-            }
-        }
+        r.status_and_events(Some(z.t_ns))?;
+        r.pace_to_recorder(z.seq, stop)?;
+        r.sample(z, stop)?;
     }
     // the status and events after the last ζ (the final status, a levitation-lost event)
     if !stopped() {
-        for st in &rec.status[si..] {
-            status.send(st)?;
-            if let Some(t) = tap.as_mut() {
-                t.message(Drained::Status(st));
-            }
-            rep.status += 1;
-        }
-        for ev in &rec.events[ei..] {
-            events.send(ev)?;
-            if let Some(t) = tap.as_mut() {
-                t.message(Drained::Event(ev));
-            }
-            rep.events += 1;
+        r.status_and_events(None)?;
+    }
+    r.rep.wall_s = (now_ns() - start) as f64 * 1e-9;
+    Ok(r.rep)
+}
+
+/// The republishing of one recording: its ports, its indexes by seq, the consumers `Fast`
+/// paces itself to, the tap, how far the status and events have gone, and the counts.
+struct Republisher<'r, 't> {
+    rec: &'r Recording,
+    zeta: Pub<Zeta>,
+    truth: Pub<Truth>,
+    status: Pub<Status>,
+    events: Pub<Events>,
+    /// The recorded commands and telemetry, with `commands`.
+    commands: Option<(Pub<U>, Pub<Controller>)>,
+    /// `Fast`: a live controller's answers, and a recorder's progress.
+    answers: Option<Sub<U>>,
+    progress: Option<Sub<Progress>>,
+    acked: Option<u64>,
+    timeout_ns: u64,
+    truth_at: HashMap<u64, usize>,
+    u_at: HashMap<u64, usize>,
+    controller_at: HashMap<u64, usize>,
+    /// The next status and event to publish.
+    next_status: usize,
+    next_event: usize,
+    tap: Option<&'t mut dyn Tap>,
+    rep: PublishReport,
+}
+
+/// Index of each message by its `seq`.
+fn by_seq<T>(msgs: &[T], seq: impl Fn(&T) -> u64) -> HashMap<u64, usize> {
+    msgs.iter().enumerate().map(|(i, m)| (seq(m), i)).collect()
+}
+
+impl<'r, 't> Republisher<'r, 't> {
+    fn open(
+        ipc: &Ipc,
+        rec: &'r Recording,
+        opts: &PublishOptions,
+        tap: Option<&'t mut dyn Tap>,
+    ) -> Result<Self, LoopError> {
+        let fast = matches!(opts.pace, Pace::Fast);
+        Ok(Republisher {
+            rec,
+            zeta: ipc.publisher::<Zeta>()?,
+            truth: ipc.publisher::<Truth>()?,
+            status: ipc.publisher::<Status>()?,
+            events: ipc.publisher::<Events>()?,
+            commands: if opts.commands {
+                Some((ipc.publisher::<U>()?, ipc.publisher::<Controller>()?))
+            } else {
+                None
+            },
+            answers: if fast && !opts.commands {
+                Some(ipc.subscriber::<U>()?)
+            } else {
+                None
+            },
+            progress: if fast {
+                Some(ipc.subscriber::<Progress>()?)
+            } else {
+                None
+            },
+            acked: None,
+            timeout_ns: (opts.answer_timeout_s * 1e9) as u64,
+            truth_at: by_seq(&rec.truth, |t| t.seq),
+            u_at: by_seq(&rec.u, |u| u.seq),
+            controller_at: by_seq(&rec.controller, |c| c.seq),
+            next_status: 0,
+            next_event: 0,
+            tap,
+            rep: PublishReport::default(),
+        })
+    }
+
+    /// One message to the tap.
+    fn tap(&mut self, m: Drained<'_>) {
+        if let Some(t) = self.tap.as_mut() {
+            t.message(m);
         }
     }
-    rep.wall_s = (now_ns() - start) as f64 * 1e-9;
-    Ok(rep)
+
+    /// The status and events up to `t_ns` (all the rest with `None`).
+    fn status_and_events(&mut self, t_ns: Option<u64>) -> Result<(), LoopError> {
+        let rec = self.rec;
+        let due = |t: u64| t_ns.is_none_or(|until| t <= until);
+        while let Some(st) = rec.status.get(self.next_status).filter(|s| due(s.t_ns)) {
+            self.status.send(st)?;
+            self.tap(Drained::Status(st));
+            self.next_status += 1;
+            self.rep.status += 1;
+        }
+        while let Some(ev) = rec.events.get(self.next_event).filter(|e| due(e.t_ns)) {
+            self.events.send(ev)?;
+            self.tap(Drained::Event(ev));
+            self.next_event += 1;
+            self.rep.events += 1;
+        }
+        Ok(())
+    }
+
+    /// `Fast` with a recorder: stay within [`RECORDER_LAG`] samples of its progress, unless
+    /// it is silent past the answer timeout (then the sample goes out unpaced).
+    fn pace_to_recorder(&mut self, seq: u64, stop: &AtomicBool) -> Result<(), LoopError> {
+        let Some(p) = &self.progress else {
+            return Ok(());
+        };
+        let since = now_ns();
+        let mut paced = true;
+        let ahead = |a: Option<u64>| a.is_none_or(|a| seq > a.saturating_add(RECORDER_LAG));
+        while p.publisher_count() > 0
+            && self.rep.zeta >= RECORDER_LAG
+            && ahead(self.acked)
+            && !stop.load(Ordering::Relaxed)
+        {
+            p.drain(|m| self.acked = Some(m.seq))?;
+            if !ahead(self.acked) {
+                break;
+            }
+            if now_ns().saturating_sub(since) > self.timeout_ns {
+                paced = false;
+                break;
+            }
+            p.wait(Duration::from_millis(5))?;
+        }
+        self.rep.unpaced += u64::from(!paced);
+        Ok(())
+    }
+
+    /// ζ, the live controller's answer to it (`Fast`), and the truth, commands and
+    /// telemetry recorded with its seq.
+    fn sample(&mut self, z: &SensorSample, stop: &AtomicBool) -> Result<(), LoopError> {
+        // a controller present when ζ goes out owes its answer (which stays readable even
+        // if it exits right after answering the last sample)
+        let owes = self
+            .answers
+            .as_ref()
+            .is_some_and(|u| u.publisher_count() > 0);
+        self.zeta.send(z)?;
+        self.tap(Drained::Zeta(z));
+        self.rep.zeta += 1;
+        if owes {
+            self.await_answer(z.seq, stop)?;
+        }
+        let rec = self.rec;
+        if let Some(&i) = self.truth_at.get(&z.seq) {
+            self.truth.send(&rec.truth[i])?;
+            self.tap(Drained::Truth(&rec.truth[i]));
+            self.rep.truth += 1;
+        }
+        if let Some((u, tel)) = &self.commands {
+            let cmd = self.u_at.get(&z.seq).map(|&i| &rec.u[i]);
+            let t = self.controller_at.get(&z.seq).map(|&i| &rec.controller[i]);
+            if let Some(c) = cmd {
+                u.send(c)?;
+            }
+            if let Some(t) = t {
+                tel.send(t)?;
+            }
+            if let Some(c) = cmd {
+                self.tap(Drained::U(c, z.t_ns));
+                self.rep.commands += 1;
+            }
+            if let Some(t) = t {
+                self.tap(Drained::Controller(t));
+            }
+        }
+        Ok(())
+    }
+
+    /// Waits up to the answer timeout for the live controller's answer to `seq`.
+    fn await_answer(&mut self, seq: u64, stop: &AtomicBool) -> Result<(), LoopError> {
+        let Some(u) = &self.answers else {
+            return Ok(());
+        };
+        let since = now_ns();
+        let mut got = false;
+        while !got && !stop.load(Ordering::Relaxed) {
+            u.drain(|c| got |= c.seq == seq)?;
+            if got || now_ns().saturating_sub(since) > self.timeout_ns {
+                break;
+            }
+            u.wait(Duration::from_millis(5))?;
+        }
+        if got {
+            self.rep.answered += 1;
+        } else {
+            self.rep.unpaced += 1;
+        }
+        Ok(())
+    }
 }
 
 /// What `--drive-controller` found.
@@ -345,14 +406,7 @@ pub struct ResimReport {
     pub max_abs_diff_v: f64,
 }
 
-/// A run entry of the recording's metadata: as the plant published it (`levsim.plant`),
-/// else as the recorder was told at its start (`--meta`, older recordings).
-pub fn recorded_meta<'a>(rec: &'a Recording, key: &str) -> Option<&'a str> {
-    [META_PLANT, META_START]
-        .iter()
-        .find_map(|name| rec.metadata.get(*name).and_then(|m| m.get(key)))
-        .map(String::as_str)
-}
+pub use levsim_record::recorded_meta;
 
 /// The plant parameters, engine and initial condition a recording was made with.
 pub fn recorded_plant(rec: &Recording) -> Result<(Params, EngineKind, Initial), LoopError> {

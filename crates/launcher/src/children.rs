@@ -95,6 +95,45 @@ impl Kid {
         }
     }
 
+    /// Waits up to `timeout` for the child to exit, then reaps it with its resource usage:
+    /// the exit status and the CPU seconds (user + system) it used. Past the timeout it is
+    /// killed first. `None` if it was reaped already (no usage left to read).
+    pub fn reap_with_cpu(&mut self, timeout: Duration) -> Option<(ExitStatus, f64)> {
+        use std::os::unix::process::ExitStatusExt;
+        if self.status.is_some() {
+            return None;
+        }
+        let pid = self.child.id() as i32;
+        let mut end = Instant::now() + timeout;
+        let mut killed = false;
+        loop {
+            let mut status = 0;
+            // SAFETY: rusage is plain data (all zeros is valid); wait4 on the pid of a child
+            // we spawned and have not reaped, with valid pointers to a status word and to
+            // that rusage, and WNOHANG so it never blocks.
+            let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
+            let r = unsafe { libc::wait4(pid, &mut status, libc::WNOHANG, &mut ru) };
+            if r == pid {
+                let st = ExitStatus::from_raw(status);
+                self.status = Some(st);
+                let t = |tv: libc::timeval| tv.tv_sec as f64 + tv.tv_usec as f64 * 1e-6;
+                return Some((st, t(ru.ru_utime) + t(ru.ru_stime)));
+            }
+            if r != 0 {
+                return None;
+            }
+            if Instant::now() >= end {
+                if killed {
+                    return None;
+                }
+                let _ = self.child.kill();
+                killed = true;
+                end = Instant::now() + GRACE;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+
     /// SIGKILL and reap.
     pub fn kill(&mut self) {
         if self.poll().is_none() {

@@ -2,13 +2,14 @@
 //! the plant, controller and recorder as separate processes on that grid, optionally beside
 //! CPU hogs, and the machine facts (CPU model, steal time) every figure is stated with.
 use super::{BenchOptions, RecorderFigures};
+use crate::children::{Kid, Kids};
 use crate::launcher::program;
 use levsim_model::params::Params;
 use levsim_rt::latency::Percentiles;
 use serde::Serialize;
 use std::collections::BTreeMap;
-use std::process::{Child, Command, Stdio};
-use std::time::Instant;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
 
 /// The machine's own floor: a bare SCHED_FIFO sleeper on the plant's tick grid, doing
 /// nothing else. A wake-up later than the command deadline would have missed its command
@@ -126,48 +127,41 @@ pub fn baseline(ticks: u64, deadline_us: u64) -> anyhow::Result<Baseline> {
     Ok(b)
 }
 
-/// CPU seconds (user + system) of a finished child, reaping it with wait4.
-fn reap_cpu_s(child: &mut Child) -> Option<(f64, bool)> {
-    let pid = child.id() as i32;
-    let mut status = 0;
-    // SAFETY: wait4 on our own child's pid with valid out-pointers.
-    let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
-    let r = unsafe { libc::wait4(pid, &mut status, 0, &mut ru) };
-    if r != pid {
-        return None;
-    }
-    let t = |tv: libc::timeval| tv.tv_sec as f64 + tv.tv_usec as f64 * 1e-6;
-    Some((
-        t(ru.ru_utime) + t(ru.ru_stime),
-        libc::WIFEXITED(status) && libc::WEXITSTATUS(status) == 0,
-    ))
-}
+/// How long a bench child may take to end after the plant's run before it is killed.
+const END_TIMEOUT: Duration = Duration::from_secs(10);
 
+/// One bench child under the launcher's guard (stopped and reaped on every path) and when it
+/// started, for its CPU share.
 struct Proc {
-    name: &'static str,
-    child: Child,
+    kid: Kid,
     started: Instant,
 }
 
-fn spawn(name: &'static str, cmd: &mut Command) -> anyhow::Result<Proc> {
+/// Starts `name`; `quiet` drops its stderr instead of relaying it.
+fn spawn(name: &'static str, cmd: &mut Command, quiet: bool) -> anyhow::Result<Proc> {
     use anyhow::Context;
-    let child = cmd
-        .stdin(Stdio::null())
-        .spawn()
-        .with_context(|| format!("cannot start {name}"))?;
+    let kid = Kid::spawn(name, cmd, quiet).with_context(|| format!("cannot start {name}"))?;
     Ok(Proc {
-        name,
-        child,
+        kid,
         started: Instant::now(),
     })
 }
 
-/// A CPU-bound process (the other-core load).
-fn cpu_hog() -> anyhow::Result<Child> {
-    Ok(Command::new("sh")
-        .args(["-c", "while :; do :; done"])
-        .stdout(Stdio::null())
-        .spawn()?)
+impl Proc {
+    /// Its CPU share over its life (%), once it has ended (killed past [`END_TIMEOUT`]);
+    /// whether it ended successfully.
+    fn reap(&mut self) -> Option<(f64, bool)> {
+        let (status, cpu_s) = self.kid.reap_with_cpu(END_TIMEOUT)?;
+        let wall = self.started.elapsed().as_secs_f64();
+        Some((100.0 * cpu_s / wall.max(1e-9), status.success()))
+    }
+}
+
+/// A CPU-bound process (the other-core load), stopped when its guard is dropped.
+fn cpu_hog() -> anyhow::Result<Kids> {
+    let mut c = Command::new("sh");
+    c.args(["-c", "while :; do :; done"]).stdout(Stdio::null());
+    Ok(Kids(vec![Kid::spawn("load", &mut c, true)?]))
 }
 
 /// Spin budgets of a wait strategy (µs); `None`: the adaptive wake-up (within the
@@ -214,6 +208,7 @@ pub fn realtime_run(
         "levsim-bench-{}-{strategy}.mcap",
         std::process::id()
     ));
+    // every child is stopped and reaped on every path out of here (the guards' drop)
     let mut procs = Vec::new();
     if record {
         procs.push(spawn(
@@ -221,8 +216,8 @@ pub fn realtime_run(
             program("levsim-recorder")
                 .args(["--instance", &instance, "--force", "--output"])
                 .arg(&file)
-                .stdout(Stdio::null())
-                .stderr(Stdio::null()),
+                .stdout(Stdio::null()),
+            true,
         )?);
     }
     procs.push(spawn(
@@ -231,8 +226,9 @@ pub fn realtime_run(
             .args(["--instance", &instance, "--quiet", "--json"])
             .args(spin_args(spins.controller_us))
             .stdout(Stdio::piped()),
+        false,
     )?);
-    let mut hog = if load { Some(cpu_hog()?) } else { None };
+    let hog = if load { Some(cpu_hog()?) } else { None };
     let steal_before = steal_ms();
     let plant = spawn(
         "plant",
@@ -253,22 +249,19 @@ pub fn realtime_run(
                 &(1 + usize::from(record)).to_string(),
             ])
             .stdout(Stdio::piped()),
+        false,
     )?;
     let mut plant = plant;
     let mut stdout = Vec::new();
-    if let Some(mut o) = plant.child.stdout.take() {
+    if let Some(mut o) = plant.kid.child.stdout.take() {
         use std::io::Read;
         o.read_to_end(&mut stdout).context("plant output")?;
     }
-    let plant_wall = plant.started.elapsed().as_secs_f64();
     let steal = steal_since(steal_before);
-    let plant_cpu = reap_cpu_s(&mut plant.child);
-    if let Some(h) = &mut hog {
-        let _ = h.kill();
-        let _ = h.wait();
-    }
+    let plant_cpu = plant.reap();
+    drop(hog);
     if !plant_cpu.is_some_and(|(_, ok)| ok) {
-        bail!("the plant failed (run levsim-plant by hand to see why)");
+        bail!("{}", plant.kid.failure());
     }
     let sum: serde_json::Value = serde_json::from_slice(&stdout).context("plant summary")?;
     let mut run = RealtimeRun {
@@ -292,14 +285,13 @@ pub fn realtime_run(
     run.missed = c["missed_commands"].as_u64().unwrap_or(0);
     run.overruns = c["overruns"].as_u64().unwrap_or(0);
     run.skipped = c["skipped_ticks"].as_u64().unwrap_or(0);
-    if let Some((cpu, _)) = plant_cpu {
-        run.cpu_percent
-            .insert("plant".into(), 100.0 * cpu / plant_wall.max(1e-9));
+    if let Some((share, _)) = plant_cpu {
+        run.cpu_percent.insert("plant".into(), share);
     }
     // the controller and recorder end by themselves after the end-of-run sample
     for mut p in procs {
-        if p.name == "controller" {
-            if let Some(mut o) = p.child.stdout.take() {
+        if p.kid.name == "controller" {
+            if let Some(mut o) = p.kid.child.stdout.take() {
                 use std::io::Read;
                 let mut text = String::new();
                 let _ = o.read_to_string(&mut text);
@@ -308,10 +300,8 @@ pub fn realtime_run(
                     c.and_then(|c| serde_json::from_value(c["wake"].clone()).ok());
             }
         }
-        if let Some((cpu, _)) = reap_cpu_s(&mut p.child) {
-            let wall = p.started.elapsed().as_secs_f64();
-            run.cpu_percent
-                .insert(p.name.into(), 100.0 * cpu / wall.max(1e-9));
+        if let Some((share, _)) = p.reap() {
+            run.cpu_percent.insert(p.kid.name.into(), share);
         }
     }
     if record {

@@ -100,9 +100,12 @@ fn lockstep_ipc(opts: &BenchOptions) -> anyhow::Result<f64> {
     use anyhow::bail;
     let instance = format!("{}-lockstep", opts.instance);
     let duration = opts.lockstep_ticks as f64 * Params::default().ts_s();
-    let mut ctrl = program("levsim-controller")
-        .args(["--instance", &instance, "--quiet"])
-        .spawn()?;
+    // the controller is stopped and reaped on every path (the guard's drop)
+    let mut ctrl = crate::children::Kids(vec![crate::children::Kid::spawn(
+        "controller",
+        program("levsim-controller").args(["--instance", &instance, "--quiet"]),
+        false,
+    )?]);
     let t = Instant::now();
     let out = program("levsim-plant")
         .args([
@@ -115,7 +118,8 @@ fn lockstep_ipc(opts: &BenchOptions) -> anyhow::Result<f64> {
             "--quiet",
         ])
         .output()?;
-    let _ = ctrl.wait();
+    // it ends by itself after the end-of-run sample; stopped after the grace period if not
+    ctrl.finish(crate::children::GRACE);
     if !out.status.success() {
         bail!(
             "lockstep plant failed: {}",
@@ -197,7 +201,7 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> anyhow::Result<Bench
             "bare periodic sleeper, {} ticks (the machine's own stalls)",
             opts.ticks
         ));
-        let b = baseline(opts.ticks, crate::plant_types::DEFAULT_DEADLINE_US)?;
+        let b = baseline(opts.ticks, levsim_runtime::plant_types::DEFAULT_DEADLINE_US)?;
         rep.misses_over_baseline =
             Some((rep.missed + rep.overruns) as f64 / b.later_than_deadline.max(1) as f64);
         rep.baseline = Some(b);

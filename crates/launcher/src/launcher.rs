@@ -111,7 +111,7 @@ fn plant_deadline_us(plant_args: &[String]) -> u64 {
             given = plant_args.get(i + 1).and_then(|v| v.parse().ok());
         }
     }
-    given.unwrap_or(crate::plant_types::DEFAULT_DEADLINE_US)
+    given.unwrap_or(levsim_runtime::plant_types::DEFAULT_DEADLINE_US)
 }
 
 /// The live ports of the launcher.
