@@ -35,7 +35,7 @@ const CONFINED: &[(&str, &[&str])] = &[
     ("tokio", &["levsim-view"]),
     ("plotters", &["levsim-plot"]),
     ("pyo3", &["levsim-python"]),
-    ("anyhow", &["levsim-launcher", "levsim"]),
+    ("anyhow", &["levsim"]),
     (
         "clap",
         &[

@@ -384,7 +384,7 @@ impl ReferenceController {
         let (trim, taps) = controller_setup(&sys, cfg.feedthrough.model_taps);
         let taps = match &cfg.feedthrough.taps_file {
             Some(f) => levsim_control::feedthrough::FirTaps::load(std::path::Path::new(f))
-                .map_err(PyOSError::new_err)?,
+                .map_err(|e| PyOSError::new_err(e.to_string()))?,
             None => taps,
         };
         Ok(ReferenceController {

@@ -88,7 +88,7 @@ fn frozen_disk(a: &IdentifyArgs) -> Result<()> {
         amplitude_v: a.amplitude,
         ..Default::default()
     };
-    let (taps, rep) = identify(&sys, &opts).map_err(anyhow::Error::msg)?;
+    let (taps, rep) = identify(&sys, &opts)?;
     let out = a
         .output
         .clone()
@@ -133,7 +133,7 @@ fn closed_loop(a: &IdentifyArgs) -> Result<()> {
         },
         excitation,
         feedthrough: match &a.feedthrough {
-            Some(p) => Some(FirTaps::load(p).map_err(anyhow::Error::msg)?),
+            Some(p) => Some(FirTaps::load(p)?),
             None => None,
         },
         fit_max_hz: a.fit_max_hz,

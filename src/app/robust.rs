@@ -94,7 +94,7 @@ pub fn run(args: &RobustArgs) -> Result<()> {
                     .with_context(|| format!("{} is not a levsim robust result", p.display()))?,
             );
         }
-        let r = robust::merge(v).map_err(anyhow::Error::msg)?;
+        let r = robust::merge(v)?;
         write_json(output, &r)?;
         emit(&levsim_analysis::robust_report::summary(&r));
         return robust_figures(&r, plots.as_deref());
@@ -134,8 +134,7 @@ pub fn run(args: &RobustArgs) -> Result<()> {
         (0..args.samples).filter(|i| i % s.n == s.k - 1).count() as u64
     });
     let bar = indicatif::ProgressBar::new(todo);
-    let r = robust::run(&params, &ctrl.loops, &cfg, args.shard, &|| bar.inc(1))
-        .map_err(anyhow::Error::msg)?;
+    let r = robust::run(&params, &ctrl.loops, &cfg, args.shard, &|| bar.inc(1))?;
     bar.finish_and_clear();
     write_json(output, &r)?;
     emit(&levsim_analysis::robust_report::summary(&r));

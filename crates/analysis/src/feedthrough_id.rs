@@ -51,15 +51,24 @@ pub struct IdentifyReport {
     pub residual_rms_v: f64,
 }
 
+/// Why the frozen-disk identification could not be made.
+#[derive(Debug, thiserror::Error)]
+pub enum FirIdError {
+    #[error("identify runs on the sampled or the carrier engine")]
+    Engine,
+    #[error("least squares failed: {0}")]
+    LeastSquares(&'static str),
+}
+
 /// Run the experiment and fit H_1..H_n; returns the taps and the comparison with the model.
 pub fn identify(
     sys: &CoupledSystem,
     opts: &IdentifyOptions,
-) -> Result<(FirTaps, IdentifyReport), String> {
+) -> Result<(FirTaps, IdentifyReport), FirIdError> {
     let steps = sys.params.numerics.magnus_steps_per_carrier as usize;
     let ft_model = carrier_sampled(sys, steps, true);
     if opts.engine == EngineKind::Averaged {
-        return Err("identify runs on the sampled or the carrier engine".into());
+        return Err(FirIdError::Engine);
     }
     // the frozen-disk plant seen through the configured ADC, DAC and mismatch, as on the rig
     let kind = opts.engine;
@@ -126,7 +135,7 @@ pub fn identify(
         .clone()
         .svd(true, true)
         .solve(&y, 1e-12)
-        .map_err(|e| format!("least squares failed: {e}"))?;
+        .map_err(FirIdError::LeastSquares)?;
     let resid = &y - &phi * &theta;
     let residual_rms_v = (resid.iter().map(|v| v * v).sum::<f64>() / resid.len() as f64).sqrt();
     let fitted: Vec<DMatrix<f64>> = (0..n)

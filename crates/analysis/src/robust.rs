@@ -163,6 +163,23 @@ pub struct StudyResult {
     pub samples: Vec<SampleResult>,
 }
 
+/// Why a study could not be run or its shards joined.
+#[derive(Debug, thiserror::Error)]
+pub enum StudyError {
+    #[error(transparent)]
+    Params(#[from] levsim_model::params::ParamError),
+    #[error("the study's loops: {0}")]
+    Loops(#[from] toml::de::Error),
+    #[error("nothing to merge")]
+    NothingToMerge,
+    #[error("the parts are of different studies (config, seed or samples differ)")]
+    DifferentStudies,
+    #[error("sample {index} is {what} (a shard is missing or given twice)")]
+    Shard { index: usize, what: &'static str },
+    #[error("{got} of {want} samples (a shard is missing)")]
+    Incomplete { got: usize, want: u64 },
+}
+
 /// Evaluates the samples of `shard` (all when `None`); `progress` is called after each.
 pub fn run(
     base: &Params,
@@ -170,7 +187,7 @@ pub fn run(
     cfg: &StudyConfig,
     shard: Option<Shard>,
     progress: &(dyn Fn() + Sync),
-) -> Result<StudyResult, String> {
+) -> Result<StudyResult, StudyError> {
     let shared = Shared::new(base, loops, cfg)?;
     let indices: Vec<u64> = (0..cfg.samples)
         .filter(|i| shard.is_none_or(|s| i % s.n == s.k - 1))
@@ -198,42 +215,36 @@ pub fn run(
 }
 
 /// Joins the shards of one study into the result one run would have given.
-pub fn merge(parts: Vec<StudyResult>) -> Result<StudyResult, String> {
-    let first = parts.first().ok_or("nothing to merge")?;
+pub fn merge(parts: Vec<StudyResult>) -> Result<StudyResult, StudyError> {
+    let first = parts.first().ok_or(StudyError::NothingToMerge)?;
     let cfg = first.config.clone();
-    let base = Params::from_toml_str(&cfg.plant_toml, "the study's plant configuration")
-        .map_err(|e| e.to_string())?;
-    let loops: Loops =
-        toml::from_str(&cfg.loops_toml).map_err(|e| format!("the study's loops: {e}"))?;
+    let base = Params::from_toml_str(&cfg.plant_toml, "the study's plant configuration")?;
+    let loops: Loops = toml::from_str(&cfg.loops_toml)?;
     let mut samples = Vec::new();
     for p in parts {
         if p.config != cfg {
-            return Err(
-                "the parts are of different studies (config, seed or samples differ)".into(),
-            );
+            return Err(StudyError::DifferentStudies);
         }
         samples.extend(p.samples);
     }
     samples.sort_by_key(|s| s.index);
     for (want, s) in samples.iter().enumerate() {
         if s.index != want as u64 {
-            return Err(format!(
-                "sample {} is {} (a shard is missing or given twice)",
-                want,
-                if s.index > want as u64 {
+            return Err(StudyError::Shard {
+                index: want,
+                what: if s.index > want as u64 {
                     "missing"
                 } else {
                     "duplicated"
-                }
-            ));
+                },
+            });
         }
     }
     if samples.len() as u64 != cfg.samples {
-        return Err(format!(
-            "{} of {} samples (a shard is missing)",
-            samples.len(),
-            cfg.samples
-        ));
+        return Err(StudyError::Incomplete {
+            got: samples.len(),
+            want: cfg.samples,
+        });
     }
     let shared = Shared::new(&base, &loops, &cfg)?;
     let summary = Some(summarize(&shared, &cfg, &samples));

@@ -33,8 +33,12 @@ pub struct Shared {
 }
 
 impl Shared {
-    pub fn new(base: &Params, loops: &Loops, cfg: &StudyConfig) -> Result<Self, String> {
-        let sys = CoupledSystem::new(base).map_err(|e| e.to_string())?;
+    pub fn new(
+        base: &Params,
+        loops: &Loops,
+        cfg: &StudyConfig,
+    ) -> Result<Self, levsim_model::params::ParamError> {
+        let sys = CoupledSystem::new(base)?;
         let ft = averaged_sampled(&sys, true);
         let omegas = Grid {
             f_min_hz: 1e-5,

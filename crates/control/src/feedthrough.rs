@@ -30,19 +30,38 @@ impl FirTaps {
     }
 
     /// Load and check a taps file.
-    pub fn load(path: &Path) -> Result<Self, String> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| format!("cannot read taps file {}: {e}", path.display()))?;
-        let t: FirTaps = serde_json::from_str(&text)
-            .map_err(|e| format!("taps file {}: {e}", path.display()))?;
+    pub fn load(path: &Path) -> Result<Self, TapsError> {
+        let shown = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| TapsError::Read {
+            path: shown.clone(),
+            source,
+        })?;
+        let t: FirTaps = serde_json::from_str(&text).map_err(|source| TapsError::Parse {
+            path: shown.clone(),
+            source,
+        })?;
         if t.taps.is_empty() || t.taps.iter().flatten().flatten().any(|v| !v.is_finite()) {
-            return Err(format!(
-                "taps file {}: taps must be non-empty and finite",
-                path.display()
-            ));
+            return Err(TapsError::Invalid { path: shown });
         }
         Ok(t)
     }
+}
+
+/// A taps file that cannot be used, naming the file.
+#[derive(Debug, thiserror::Error)]
+pub enum TapsError {
+    #[error("cannot read taps file {path}: {source}")]
+    Read {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("taps file {path}: {source}")]
+    Parse {
+        path: String,
+        source: serde_json::Error,
+    },
+    #[error("taps file {path}: taps must be non-empty and finite")]
+    Invalid { path: String },
 }
 
 /// The running FIR with its input history.

@@ -4,6 +4,7 @@
 //! (plant, controller, recorder), the lockstep batch speed over IPC and in process, the
 //! engine step costs, and the recorder's throughput.
 use super::launcher::program;
+use crate::{Doing, LaunchError};
 use levsim_control::config::ControllerConfig;
 use levsim_engine::{build, EngineKind, Initial};
 use levsim_model::params::Params;
@@ -96,8 +97,7 @@ fn engine_cost(kind: EngineKind, sys: &CoupledSystem, steps: u64) -> EngineFigur
 }
 
 /// Lockstep speed with the controller in another process.
-fn lockstep_ipc(opts: &BenchOptions) -> anyhow::Result<f64> {
-    use anyhow::bail;
+fn lockstep_ipc(opts: &BenchOptions) -> Result<f64, LaunchError> {
     let instance = format!("{}-lockstep", opts.instance);
     let duration = opts.lockstep_ticks as f64 * Params::default().ts_s();
     // the controller is stopped and reaped on every path (the guard's drop)
@@ -105,7 +105,8 @@ fn lockstep_ipc(opts: &BenchOptions) -> anyhow::Result<f64> {
         "controller",
         program("levsim-controller").args(["--instance", &instance, "--quiet"]),
         false,
-    )?]);
+    )
+    .doing("cannot start levsim-controller")?]);
     let t = Instant::now();
     let out = program("levsim-plant")
         .args([
@@ -117,22 +118,27 @@ fn lockstep_ipc(opts: &BenchOptions) -> anyhow::Result<f64> {
             "--json",
             "--quiet",
         ])
-        .output()?;
+        .output()
+        .doing("cannot run levsim-plant")?;
     // it ends by itself after the end-of-run sample; stopped after the grace period if not
     ctrl.finish(crate::children::GRACE);
     if !out.status.success() {
-        bail!(
+        return Err(LaunchError::Failed(format!(
             "lockstep plant failed: {}",
             String::from_utf8_lossy(&out.stderr).trim()
-        );
+        )));
     }
-    let sum: serde_json::Value = serde_json::from_slice(&out.stdout)?;
+    let sum: serde_json::Value =
+        serde_json::from_slice(&out.stdout).map_err(|source| LaunchError::Json {
+            what: "the lockstep plant's summary",
+            source,
+        })?;
     let wall = sum["wall_s"].as_f64().unwrap_or(t.elapsed().as_secs_f64());
     Ok(duration / wall)
 }
 
 /// Run every measurement.
-pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> anyhow::Result<BenchReport> {
+pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<BenchReport, LaunchError> {
     let sys = CoupledSystem::new(&Params::default())?;
     let mut rep = BenchReport {
         cpu_model: cpu_model(),

@@ -1,6 +1,7 @@
 //! The configuration files `levsim run` hands to its children: the user's, or the
 //! effective values written into a fresh private directory.
 use super::launcher::RunOptions;
+use crate::{Doing, LaunchError};
 use levsim_control::config::ControllerConfig;
 use levsim_model::params::Params;
 use std::io::Write;
@@ -20,8 +21,7 @@ impl ConfigFiles {
         opts: &RunOptions,
         params: &Params,
         ctrl: &ControllerConfig,
-    ) -> anyhow::Result<Self> {
-        use anyhow::Context;
+    ) -> Result<Self, LaunchError> {
         let need = opts.plant_config.is_none() || opts.controller_config.is_none();
         let dir = if need {
             use std::os::unix::fs::PermissionsExt;
@@ -30,27 +30,26 @@ impl ConfigFiles {
                     .prefix("levsim-run-")
                     .permissions(std::fs::Permissions::from_mode(0o700))
                     .tempdir()
-                    .context("cannot create a private temporary directory")?,
+                    .doing("cannot create a private temporary directory")?,
             )
         } else {
             None
         };
         let place =
-            |given: &Option<PathBuf>, text: String, name: &str| -> anyhow::Result<PathBuf> {
+            |given: &Option<PathBuf>, text: String, name: &str| -> Result<PathBuf, LaunchError> {
                 if let Some(p) = given {
                     return Ok(p.clone());
                 }
-                let path = dir
-                    .as_ref()
-                    .map(|d| d.path().join(name))
-                    .context("no temporary directory")?;
+                let path = dir.as_ref().map(|d| d.path().join(name)).ok_or_else(|| {
+                    LaunchError::Failed("no temporary directory for the configuration".into())
+                })?;
                 let mut f = std::fs::OpenOptions::new()
                     .write(true)
                     .create_new(true)
                     .open(&path)
-                    .with_context(|| format!("cannot create {}", path.display()))?;
+                    .doing(format!("cannot create {}", path.display()))?;
                 f.write_all(text.as_bytes())
-                    .with_context(|| format!("cannot write {}", path.display()))?;
+                    .doing(format!("cannot write {}", path.display()))?;
                 Ok(path)
             };
         let plant = place(&opts.plant_config, toml::to_string(params)?, "plant.toml")?;

@@ -11,7 +11,7 @@
 use super::children::{Kid, Kids, GRACE};
 use super::config_files::ConfigFiles;
 use super::run_summary::{quiet_window, MachineCheck, RunSummary, SummarySource, Tracker};
-use anyhow::{bail, Context};
+use crate::{Doing, LaunchError};
 use levsim_control::config::ControllerConfig;
 use levsim_engine::levitation::LossCause;
 use levsim_engine::EngineKind;
@@ -86,7 +86,7 @@ pub fn sibling(name: &str) -> PathBuf {
 }
 
 /// The machine check before a real-time run: a bare SCHED_FIFO sleeper for one second.
-fn machine_check(deadline_us: u64) -> anyhow::Result<MachineCheck> {
+fn machine_check(deadline_us: u64) -> Result<MachineCheck, LaunchError> {
     let b = super::bench::baseline(5000, deadline_us)?;
     let out_of_reach = b.later_than_deadline as f64 > 0.01 * b.ticks as f64;
     Ok(MachineCheck {
@@ -138,7 +138,7 @@ struct Seen {
 impl Watch {
     /// The launcher's ports: truth, status and events always; commands and its own events
     /// when controller kills are scheduled; progress when it holds a lockstep plant back.
-    fn open(ipc: &Ipc, kills: bool, hold_plant: bool) -> anyhow::Result<Self> {
+    fn open(ipc: &Ipc, kills: bool, hold_plant: bool) -> Result<Self, LaunchError> {
         Ok(Watch {
             truth: ipc.subscriber::<Truth>()?,
             status: ipc.subscriber::<Status>()?,
@@ -151,7 +151,7 @@ impl Watch {
             progress: if hold_plant {
                 Some(
                     ipc.publisher::<Progress>()
-                        .context("another recorder holds this instance's progress service")?,
+                        .map_err(LaunchError::ProgressTaken)?,
                 )
             } else {
                 None
@@ -211,7 +211,7 @@ pub fn default_duration_s(ctrl: &ControllerConfig, ts_s: f64) -> f64 {
 }
 
 /// Run plant, controller and (optionally) recorder; returns the summary or the first failure.
-pub fn run(opts: &RunOptions, stop: &AtomicBool) -> anyhow::Result<RunSummary> {
+pub fn run(opts: &RunOptions, stop: &AtomicBool) -> Result<RunSummary, LaunchError> {
     let params = Params::load(opts.plant_config.as_deref())?;
     let ctrl_cfg = ControllerConfig::load(opts.controller_config.as_deref())?;
     let files = ConfigFiles::new(opts, &params, &ctrl_cfg)?;
@@ -241,7 +241,7 @@ pub fn run(opts: &RunOptions, stop: &AtomicBool) -> anyhow::Result<RunSummary> {
     kids.0.push(spawn_controller(opts, &files)?);
     let mut plant = plant_command(opts, &files, duration_s, recorder_on);
     kids.0
-        .push(Kid::spawn("plant", &mut plant, false).context("cannot start levsim-plant")?);
+        .push(Kid::spawn("plant", &mut plant, false).doing("cannot start levsim-plant")?);
     let mut sup = Supervision {
         opts,
         files: &files,
@@ -265,7 +265,7 @@ pub fn run(opts: &RunOptions, stop: &AtomicBool) -> anyhow::Result<RunSummary> {
 
 /// The machine check before a real-time run, said in one line when the plant's deadline is
 /// out of the machine's reach.
-fn check_machine(plant_args: &[String]) -> anyhow::Result<MachineCheck> {
+fn check_machine(plant_args: &[String]) -> Result<MachineCheck, LaunchError> {
     let deadline_us = plant_deadline_us(plant_args);
     let m = machine_check(deadline_us)?;
     if m.deadline_out_of_reach {
@@ -279,13 +279,12 @@ fn check_machine(plant_args: &[String]) -> anyhow::Result<MachineCheck> {
 
 /// `levsim-recorder` for the run's file and live view, with the controller's configuration
 /// (the plant's reaches the recording on `plant_config`).
-fn spawn_recorder(opts: &RunOptions, files: &ConfigFiles) -> anyhow::Result<Kid> {
+fn spawn_recorder(opts: &RunOptions, files: &ConfigFiles) -> Result<Kid, LaunchError> {
     let mut c = program("levsim-recorder");
     c.args(["--instance", &opts.instance, "--force"]);
     if let Some(rec) = &opts.record {
         if let Some(dir) = rec.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir)
-                .with_context(|| format!("cannot create {}", dir.display()))?;
+            std::fs::create_dir_all(dir).doing(format!("cannot create {}", dir.display()))?;
         }
         c.arg("--output").arg(rec);
     }
@@ -298,11 +297,11 @@ fn spawn_recorder(opts: &RunOptions, files: &ConfigFiles) -> anyhow::Result<Kid>
         .arg(&files.controller)
         .args(&opts.recorder_args)
         .stdout(Stdio::null());
-    Kid::spawn("recorder", &mut c, false).context("cannot start levsim-recorder")
+    Kid::spawn("recorder", &mut c, false).doing("cannot start levsim-recorder")
 }
 
 /// `levsim-controller` with the run's configurations (also its restart after a kill).
-fn spawn_controller(opts: &RunOptions, files: &ConfigFiles) -> anyhow::Result<Kid> {
+fn spawn_controller(opts: &RunOptions, files: &ConfigFiles) -> Result<Kid, LaunchError> {
     let mut c = program("levsim-controller");
     c.args(["--instance", &opts.instance])
         .arg("--config")
@@ -311,7 +310,7 @@ fn spawn_controller(opts: &RunOptions, files: &ConfigFiles) -> anyhow::Result<Ki
         .arg(&files.plant)
         .arg("--quiet")
         .stdout(Stdio::null());
-    Kid::spawn("controller", &mut c, false).context("cannot start levsim-controller")
+    Kid::spawn("controller", &mut c, false).doing("cannot start levsim-controller")
 }
 
 /// `levsim-plant` for the run: engine, duration, configuration, initial condition, the
@@ -359,7 +358,7 @@ impl Supervision<'_> {
     /// Watches the run until the plant is done or every child has exited: drains the topics,
     /// times and carries out controller kills, stops the children on Ctrl-C, a lost disk or
     /// a failure, and keeps the status line.
-    fn supervise(&mut self, stop: &AtomicBool) -> anyhow::Result<()> {
+    fn supervise(&mut self, stop: &AtomicBool) -> Result<(), LaunchError> {
         let started = Instant::now();
         let mut next_print = Instant::now();
         loop {
@@ -415,7 +414,7 @@ impl Supervision<'_> {
     }
 
     /// Kills and restarts the controller as the fault schedule says, announcing each.
-    fn apply_kills(&mut self) -> anyhow::Result<()> {
+    fn apply_kills(&mut self) -> Result<(), LaunchError> {
         let now_seq = self.seen.tracker.prev_seq.unwrap_or(0);
         let t_s = now_seq as f64 * self.ts_s;
         for i in 0..self.kills.len() {
@@ -460,7 +459,7 @@ impl Supervision<'_> {
     /// sample, within the grace period, else they are stopped. Fails with the first failure
     /// that was not caused by the launcher's own stop (a lost disk is reported by the
     /// summary instead); returns what was seen and the kills.
-    fn finish(mut self) -> anyhow::Result<(Seen, Vec<ControllerKill>)> {
+    fn finish(mut self) -> Result<(Seen, Vec<ControllerKill>), LaunchError> {
         self.kids.finish(GRACE);
         let mut failure = self.failure.take();
         if failure.is_none() && !self.interrupted {
@@ -479,7 +478,7 @@ impl Supervision<'_> {
         }
         if let Some(f) = failure {
             if self.seen.lost.is_none() || self.opts.allow_loss {
-                bail!("{f}");
+                return Err(LaunchError::Failed(f));
             }
         }
         Ok((self.seen, self.kills))
@@ -495,7 +494,7 @@ fn summarize(
     seen: Seen,
     kills: &[ControllerKill],
     mut summary: RunSummary,
-) -> anyhow::Result<RunSummary> {
+) -> Result<RunSummary, LaunchError> {
     let d = &ctrl_cfg.disturbance;
     let quiet_from = d.start_s.iter().fold(0.0f64, |a, s| a.max(s + d.width_s));
     let expected = seen.last_status.map_or(0, |s| s.tick);
@@ -533,7 +532,7 @@ fn summarize(
         if !opts.allow_loss {
             // the summary still goes to stderr, so the run can be understood
             eprint!("{summary}");
-            bail!("levitation lost at t = {t:.4} s: {cause} (--allow-loss to carry on)");
+            return Err(LaunchError::LevitationLost { t_s: t, cause });
         }
     }
     Ok(summary)

@@ -5,4 +5,4 @@
 //! May use: levsim-record. The only crate with foxglove and tokio.
 pub mod live;
 
-pub use live::{LiveOptions, LiveServer, LiveStats};
+pub use live::{LiveError, LiveOptions, LiveServer, LiveStats};

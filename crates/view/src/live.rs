@@ -142,7 +142,7 @@ fn channel(
     topic: &str,
     s: &PayloadSchema,
     enc: Encoding,
-) -> Result<Arc<RawChannel>, String> {
+) -> Result<Arc<RawChannel>, LiveError> {
     ChannelBuilder::new(topic)
         .context(ctx)
         .message_encoding(enc.message_encoding())
@@ -152,26 +152,47 @@ fn channel(
             enc.schema_data(s),
         ))
         .build_raw()
-        .map_err(|e| format!("live view: channel {topic}: {e}"))
+        .map_err(|source| LiveError::Channel {
+            topic: topic.into(),
+            source,
+        })
+}
+
+/// Why the live view could not start, in one line.
+#[derive(Debug, thiserror::Error)]
+pub enum LiveError {
+    #[error("live view rate must be a positive number of Hz, got {0}")]
+    Rate(f64),
+    #[error("live view: cannot start its runtime: {0}")]
+    Runtime(std::io::Error),
+    #[error("live view: cannot start its publisher: {0}")]
+    Publisher(std::io::Error),
+    #[error("live view: cannot listen on {addr}: {source}")]
+    Listen {
+        addr: SocketAddr,
+        source: foxglove::FoxgloveError,
+    },
+    #[error("live view: channel {topic}: {source}")]
+    Channel {
+        topic: String,
+        source: foxglove::FoxgloveError,
+    },
 }
 
 impl LiveServer {
     /// Starts the server on `opts.addr` and, with `opts.wait_clients`, waits until that many
     /// clients are connected (or `stop` is set). The error is one line (e.g. the address is in
     /// use).
-    pub fn start(opts: &LiveOptions, stop: &AtomicBool) -> Result<LiveServer, String> {
+    pub fn start(opts: &LiveOptions, stop: &AtomicBool) -> Result<LiveServer, LiveError> {
         if !(opts.rate_hz.is_finite() && opts.rate_hz > 0.0) {
-            return Err(format!(
-                "live view rate must be a positive number of Hz, got {}",
-                opts.rate_hz
-            ));
+            return Err(LiveError::Rate(opts.rate_hz));
         }
         let runtime = tokio::runtime::Builder::new_multi_thread()
             .worker_threads(1)
             .thread_name("levsim-live")
             .enable_all()
             .build()
-            .map_err(|e| format!("live view: cannot start its runtime: {e}"))?;
+            .map_err(LiveError::Runtime)?;
         let ctx = Context::new();
         let enc = opts.encoding;
         let channels = Channels {
@@ -192,7 +213,10 @@ impl LiveServer {
             .tokio_runtime(runtime.handle());
         let handle = runtime
             .block_on(server.start())
-            .map_err(|e| format!("live view: cannot listen on {}: {e}", opts.addr))?;
+            .map_err(|source| LiveError::Listen {
+                addr: opts.addr,
+                source,
+            })?;
         let addr = SocketAddr::new(opts.addr.ip(), handle.port());
         while handle.client_count() < opts.wait_clients && !stop.load(Ordering::Relaxed) {
             std::thread::sleep(Duration::from_millis(20));
@@ -205,7 +229,7 @@ impl LiveServer {
             std::thread::Builder::new()
                 .name("levsim-live-pub".into())
                 .spawn(move || publish(consumer, channels, handle, enc, rate_hz, &shared))
-                .map_err(|e| format!("live view: cannot start its publisher: {e}"))?
+                .map_err(LiveError::Publisher)?
         };
         let d = Decimator::new(opts.rate_hz);
         Ok(LiveServer {
@@ -387,7 +411,10 @@ mod tests {
             addr: first.local_addr(),
             ..LiveOptions::default()
         };
-        let e = LiveServer::start(&taken, &stop).err().expect("refused");
+        let e = LiveServer::start(&taken, &stop)
+            .err()
+            .expect("refused")
+            .to_string();
         assert!(
             e.starts_with("live view: cannot listen on 127.0.0.1:"),
             "{e}"

@@ -4,6 +4,7 @@
 use super::{BenchOptions, RecorderFigures};
 use crate::children::{Kid, Kids};
 use crate::launcher::program;
+use crate::{Doing, LaunchError};
 use levsim_model::params::Params;
 use levsim_rt::latency::Percentiles;
 use serde::Serialize;
@@ -88,7 +89,7 @@ pub fn cpu_model() -> String {
 
 /// Time a bare periodic sleeper (same clock, spin tail and priority as the plant's tick)
 /// in its own thread.
-pub fn baseline(ticks: u64, deadline_us: u64) -> anyhow::Result<Baseline> {
+pub fn baseline(ticks: u64, deadline_us: u64) -> Result<Baseline, LaunchError> {
     use levsim_rt::clock::{now_ns, setup_realtime, wait_until_ns, RtRequest};
     let ts_ns = (Params::default().ts_s() * 1e9).round() as u64;
     // a bare sleeper: no spin tail
@@ -122,7 +123,7 @@ pub fn baseline(ticks: u64, deadline_us: u64) -> anyhow::Result<Baseline> {
     });
     let mut b = worker
         .join()
-        .map_err(|_| anyhow::anyhow!("the baseline thread panicked"))?;
+        .map_err(|_| LaunchError::Panicked("the baseline thread"))?;
     b.steal_ms = steal_since(steal_before);
     Ok(b)
 }
@@ -138,9 +139,8 @@ struct Proc {
 }
 
 /// Starts `name`; `quiet` drops its stderr instead of relaying it.
-fn spawn(name: &'static str, cmd: &mut Command, quiet: bool) -> anyhow::Result<Proc> {
-    use anyhow::Context;
-    let kid = Kid::spawn(name, cmd, quiet).with_context(|| format!("cannot start {name}"))?;
+fn spawn(name: &'static str, cmd: &mut Command, quiet: bool) -> Result<Proc, LaunchError> {
+    let kid = Kid::spawn(name, cmd, quiet).doing(format!("cannot start {name}"))?;
     Ok(Proc {
         kid,
         started: Instant::now(),
@@ -158,10 +158,12 @@ impl Proc {
 }
 
 /// A CPU-bound process (the other-core load), stopped when its guard is dropped.
-fn cpu_hog() -> anyhow::Result<Kids> {
+fn cpu_hog() -> Result<Kids, LaunchError> {
     let mut c = Command::new("sh");
     c.args(["-c", "while :; do :; done"]).stdout(Stdio::null());
-    Ok(Kids(vec![Kid::spawn("load", &mut c, true)?]))
+    Ok(Kids(vec![
+        Kid::spawn("load", &mut c, true).doing("cannot start the CPU load")?
+    ]))
 }
 
 /// Spin budgets of a wait strategy (µs); `None`: the adaptive wake-up (within the
@@ -200,8 +202,7 @@ pub fn realtime_run(
     spins: Spins,
     record: bool,
     load: bool,
-) -> anyhow::Result<RealtimeRun> {
-    use anyhow::{bail, Context};
+) -> Result<RealtimeRun, LaunchError> {
     let instance = format!("{}-{}", opts.instance, strategy);
     let duration = opts.ticks as f64 * Params::default().ts_s();
     let file = std::env::temp_dir().join(format!(
@@ -255,15 +256,20 @@ pub fn realtime_run(
     let mut stdout = Vec::new();
     if let Some(mut o) = plant.kid.child.stdout.take() {
         use std::io::Read;
-        o.read_to_end(&mut stdout).context("plant output")?;
+        o.read_to_end(&mut stdout)
+            .doing("cannot read the plant's output")?;
     }
     let steal = steal_since(steal_before);
     let plant_cpu = plant.reap();
     drop(hog);
     if !plant_cpu.is_some_and(|(_, ok)| ok) {
-        bail!("{}", plant.kid.failure());
+        return Err(LaunchError::Failed(plant.kid.failure()));
     }
-    let sum: serde_json::Value = serde_json::from_slice(&stdout).context("plant summary")?;
+    let sum: serde_json::Value =
+        serde_json::from_slice(&stdout).map_err(|source| LaunchError::Json {
+            what: "the plant's summary",
+            source,
+        })?;
     let mut run = RealtimeRun {
         strategy: strategy.into(),
         ticks: opts.ticks,
@@ -305,7 +311,7 @@ pub fn realtime_run(
         }
     }
     if record {
-        let info = levsim_record::reader::read_recording(&file).map_err(anyhow::Error::msg)?;
+        let info = levsim_record::reader::read_recording(&file)?;
         let size = std::fs::metadata(&file).map(|m| m.len()).unwrap_or(0) as f64;
         let drops = info
             .zeta
