@@ -134,9 +134,26 @@ struct Prep {
     u: M64,
 }
 
+/// Why a state-space model could not be fitted to the data: one line.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{0}")]
+pub struct FitError(pub String);
+
+impl From<&str> for FitError {
+    fn from(s: &str) -> Self {
+        FitError(s.into())
+    }
+}
+
+impl From<String> for FitError {
+    fn from(s: String) -> Self {
+        FitError(s)
+    }
+}
+
 /// `ensure! { cond, "fmt", args }`: return Err(format!(..)) unless cond.
 macro_rules! ensure {
-    ($c:expr, $($f:tt)*) => { let ok: bool = $c; if !ok { return Err(format!($($f)*)); } };
+    ($c:expr, $($f:tt)*) => { let ok: bool = $c; if !ok { return Err(FitError(format!($($f)*))); } };
 }
 
 fn cx(x: f64) -> C64 {
@@ -154,12 +171,12 @@ fn resolvent(a: &M64, c: &M64, z: C64) -> Option<MC> {
     Some(x.transpose())
 }
 
-fn all_res(a: &M64, c: &M64, zt: &[C64]) -> Result<Vec<MC>, String> {
+fn all_res(a: &M64, c: &M64, zt: &[C64]) -> Result<Vec<MC>, FitError> {
     let r: Option<Vec<MC>> = zt.iter().map(|&z| resolvent(a, c, z)).collect();
-    r.ok_or_else(|| "a data line coincides with a model pole".to_string())
+    r.ok_or_else(|| FitError::from("a data line coincides with a model pole"))
 }
 
-fn validate(d: &FrfData, o: &FitOptions) -> Result<(usize, usize), String> {
+fn validate(d: &FrfData, o: &FitOptions) -> Result<(usize, usize), FitError> {
     let (nk, ts) = (d.omega_rad_s.len(), d.ts_s);
     ensure! { nk > 0 && !d.g.is_empty(), "no data: empty frequency list" }
     let (ng, ns) = (d.g.len(), d.sigma.len());
@@ -181,7 +198,7 @@ fn validate(d: &FrfData, o: &FitOptions) -> Result<(usize, usize), String> {
 }
 
 /// Validate, warp, scale, weight; QR of [𝒲; 𝒢]ᵀ and SVD of the R22 block (done once).
-fn prepare(d: &FrfData, o: &FitOptions, n: usize) -> Result<Prep, String> {
+fn prepare(d: &FrfData, o: &FitOptions, n: usize) -> Result<Prep, FitError> {
     let ((p, m), nk, ts, eps) = (validate(d, o)?, d.g.len(), d.ts_s, o.accuracy_floor);
     let lo = d.omega_rad_s.iter().fold(f64::MAX, |a, &b| a.min(b));
     let hi = d.omega_rad_s.iter().fold(0.0, |a: f64, &b| a.max(b));
@@ -248,7 +265,7 @@ fn prepare(d: &FrfData, o: &FitOptions, n: usize) -> Result<Prep, String> {
 }
 
 /// Weighted LS for X (n×cols), D (rows×cols) in G_k ≈ D + F_k X (F_k: rows×n), per column.
-fn side(f: &[MC], g: &[MC], s: &[M64]) -> Result<(M64, M64), String> {
+fn side(f: &[MC], g: &[MC], s: &[M64]) -> Result<(M64, M64), FitError> {
     let (rows, n, cols, nk) = (g[0].nrows(), f[0].ncols(), g[0].ncols(), g.len());
     let (mut xo, mut dout) = (M64::zeros(n, cols), M64::zeros(rows, cols));
     for j in 0..cols {
@@ -308,7 +325,7 @@ fn modal_c(at: &M64, un: &M64, p: usize, q: usize) -> Option<M64> {
 
 /// Realise order n: Ã by shift invariance of the first n left singular vectors, C̃ by
 /// [`modal_c`], B̃, D̃ by weighted LS. Returns the model and V(n).
-fn realize(pr: &Prep, n: usize) -> Result<(Model, f64), String> {
+fn realize(pr: &Prep, n: usize) -> Result<(Model, f64), FitError> {
     let ((p, _, q), un) = (pr.dims, pr.u.columns(0, n).into_owned());
     let up = un.rows(0, (q - 1) * p).into_owned();
     let dn = un.rows(p, (q - 1) * p).into_owned();
@@ -370,7 +387,7 @@ impl StateSpaceFit {
 
 /// Identify with automatic order selection over n = 1..=`opts.max_order` (chi-square test,
 /// MDL fallback). The SVD is computed once; order n uses its first n singular vectors.
-pub fn fit(data: &FrfData, opts: &FitOptions) -> Result<StateSpaceFit, String> {
+pub fn fit(data: &FrfData, opts: &FitOptions) -> Result<StateSpaceFit, FitError> {
     ensure! { opts.max_order >= 1, "max_order must be >= 1" }
     let pr = prepare(data, opts, opts.max_order)?;
     let (mut models, mut costs) = (Vec::new(), Vec::new());
@@ -400,7 +417,11 @@ pub fn fit(data: &FrfData, opts: &FitOptions) -> Result<StateSpaceFit, String> {
 
 /// Identify at a fixed order n = `order` (e.g. for Monte-Carlo pole uncertainty). The default
 /// block rows derive from max(order, `opts.max_order`) as in [`fit`], so results coincide.
-pub fn fit_order(data: &FrfData, opts: &FitOptions, order: usize) -> Result<StateSpaceFit, String> {
+pub fn fit_order(
+    data: &FrfData,
+    opts: &FitOptions,
+    order: usize,
+) -> Result<StateSpaceFit, FitError> {
     ensure! { order >= 1, "order must be >= 1" }
     let pr = prepare(data, opts, order)?;
     let (mdl, cost) = realize(&pr, order)?;
@@ -562,17 +583,17 @@ mod tests {
         );
         let mut d = data(g.clone(), None);
         (d.omega_rad_s, d.g, d.sigma) = (vec![], vec![], vec![]);
-        assert!(fit(&d, &o).unwrap_err().contains("no data"));
+        assert!(fit(&d, &o).unwrap_err().0.contains("no data"));
         let mut d = data(g.clone(), None);
         d.g[3][(0, 0)] = C64::new(f64::NAN, 0.0);
-        assert!(fit(&d, &o).unwrap_err().contains("non-finite"));
+        assert!(fit(&d, &o).unwrap_err().0.contains("non-finite"));
         let mut d = data(g.clone(), None);
         d.omega_rad_s[119] = PI / TS;
-        assert!(fit(&d, &o).unwrap_err().contains("outside"));
+        assert!(fit(&d, &o).unwrap_err().0.contains("outside"));
         let mut d = data(g.clone(), None);
         d.sigma.pop();
-        assert!(fit(&d, &o).unwrap_err().contains("mismatched"));
+        assert!(fit(&d, &o).unwrap_err().0.contains("mismatched"));
         let e = fit_order(&data(g, None), &o, 200).unwrap_err();
-        assert!(e.contains("too large") || e.contains("too few"), "{e}");
+        assert!(e.0.contains("too large") || e.0.contains("too few"), "{e}");
     }
 }

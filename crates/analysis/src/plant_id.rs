@@ -264,7 +264,7 @@ pub fn identify(estimate: FrfEstimate, opts: &IdOptions) -> PlantId {
             p.fitted = fitted;
             (Some(p), None)
         }
-        Err(e) => (None, Some(e)),
+        Err(e) => (None, Some(e.to_string())),
     };
     PlantId {
         basis,
@@ -312,16 +312,16 @@ fn fit_poles(
     unreliable: &[Vec<&'static str>],
     ts: f64,
     opts: &IdOptions,
-) -> Result<Parametric, String> {
+) -> Result<Parametric, fd_subspace::FitError> {
     let keep: Vec<usize> = (0..target.freq_hz.len())
         .filter(|&i| unreliable[i].is_empty() && target.freq_hz[i] <= opts.fit_max_hz)
         .collect();
     if keep.len() < 4 {
-        return Err(format!(
+        return Err(fd_subspace::FitError(format!(
             "{} reliable lines below {} Hz: too few to fit a model",
             keep.len(),
             opts.fit_max_hz
-        ));
+        )));
     }
     // the fit takes σ of the real and of the imaginary part: |Δ| σ over √2
     let sig = |i: usize| {

@@ -71,17 +71,26 @@ fn xy(l: impl Iterator<Item = Complex<f64>>) -> Vec<(f64, f64)> {
     l.map(|c| (c.re, c.im)).collect()
 }
 
-#[allow(clippy::too_many_arguments)]
-fn panel(
-    area: &DrawingArea<BitMapBackend<'_>, Shift>,
-    title: &str,
-    l: &[Complex<f64>],
-    f_hz: &[f64],
-    x: (f64, f64),
-    y: (f64, f64),
+/// Whether a panel draws the unit circle (the zoomed views near −1).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Guide {
+    Axes,
+    UnitCircle,
+}
+
+/// One Nyquist panel: the loop gain `l` at `f_hz`, in the view `x` × `y`.
+struct Panel<'a> {
+    title: String,
+    l: &'a [Complex<f64>],
+    f_hz: &'a [f64],
+    view: ((f64, f64), (f64, f64)),
     col: RGBColor,
-    unit_circle: bool,
-) -> Result<(), PlotError> {
+    guide: Guide,
+}
+
+fn panel(area: &DrawingArea<BitMapBackend<'_>, Shift>, p: &Panel<'_>) -> Result<(), PlotError> {
+    let (title, l, f_hz, col) = (p.title.as_str(), p.l, p.f_hz, p.col);
+    let (x, y) = p.view;
     let mut chart = ChartBuilder::on(area)
         .caption(title, style::text(20))
         .margin(10)
@@ -100,7 +109,7 @@ fn panel(
     // axes through the origin
     chart.draw_series(LineSeries::new(vec![(x.0, 0.0), (x.1, 0.0)], grey))?;
     chart.draw_series(LineSeries::new(vec![(0.0, y.0), (0.0, y.1)], grey))?;
-    if unit_circle {
+    if p.guide == Guide::UnitCircle {
         let circle = (0..=200).map(|k| {
             let t = 2.0 * PI * k as f64 / 200.0;
             (t.cos(), t.sin())
@@ -216,41 +225,41 @@ pub fn fig9_nyquist(a: &Analysis, loops: &Loops, png: &Path) -> Result<(), PlotE
     let panels = body.split_evenly((2, 2));
     let zoom = ((-2.0, 0.3), (-1.15, 1.15));
     let views = [
-        (
-            &panels[0],
-            format!("z: L = Gz·(vz/uz), |L| ≤ {CLIP_RADIUS}; ccw encirclements of −1: {nz}"),
-            &d.z,
-            full_view(&d.z),
-            colour(0),
-            false,
-        ),
-        (
-            &panels[1],
-            format!("tilt: L = Gφ·(vφ/uφ), |L| ≤ {CLIP_RADIUS}; ccw encirclements: {nt}"),
-            &d.tilt,
-            full_view(&d.tilt),
-            colour(1),
-            false,
-        ),
-        (
-            &panels[2],
-            "z loop, near −1 (dashed: unit circle)".to_string(),
-            &d.z,
-            zoom,
-            colour(0),
-            true,
-        ),
-        (
-            &panels[3],
-            "tilt loop, near −1 (dashed: unit circle)".to_string(),
-            &d.tilt,
-            zoom,
-            colour(1),
-            true,
-        ),
+        Panel {
+            title: format!("z: L = Gz·(vz/uz), |L| ≤ {CLIP_RADIUS}; ccw encirclements of −1: {nz}"),
+            l: &d.z,
+            f_hz: &d.f_hz,
+            view: full_view(&d.z),
+            col: colour(0),
+            guide: Guide::Axes,
+        },
+        Panel {
+            title: format!("tilt: L = Gφ·(vφ/uφ), |L| ≤ {CLIP_RADIUS}; ccw encirclements: {nt}"),
+            l: &d.tilt,
+            f_hz: &d.f_hz,
+            view: full_view(&d.tilt),
+            col: colour(1),
+            guide: Guide::Axes,
+        },
+        Panel {
+            title: "z loop, near −1 (dashed: unit circle)".to_string(),
+            l: &d.z,
+            f_hz: &d.f_hz,
+            view: zoom,
+            col: colour(0),
+            guide: Guide::UnitCircle,
+        },
+        Panel {
+            title: "tilt loop, near −1 (dashed: unit circle)".to_string(),
+            l: &d.tilt,
+            f_hz: &d.f_hz,
+            view: zoom,
+            col: colour(1),
+            guide: Guide::UnitCircle,
+        },
     ];
-    for (area, title, l, (x, y), col, circle) in views {
-        panel(area, &title, l, &d.f_hz, x, y, col, circle)?;
+    for (area, p) in panels.iter().zip(&views) {
+        panel(area, p)?;
     }
     root.present()?;
     Ok(())
