@@ -297,7 +297,12 @@ fn sigterm_ends_a_replay_paused_on_a_huge_time_jump() {
         |_| 0.0,
     );
     let inst = common::instance("jump");
-    let child = spawn(
+    // the test's ζ subscriber sees what the replay publishes before the jump
+    let ipc = levsim::ipc::services::Ipc::new(&inst, "test-zeta").expect("test node");
+    let zeta = ipc
+        .subscriber::<levsim::ipc::services::Zeta>()
+        .expect("zeta subscriber");
+    let mut child = spawn(
         "levsim-replay",
         &[
             f.to_str().expect("utf-8"),
@@ -310,7 +315,20 @@ fn sigterm_ends_a_replay_paused_on_a_huge_time_jump() {
             &inst,
         ],
     );
-    std::thread::sleep(Duration::from_millis(1500));
+    // the replay published the two samples before the jump and is now pacing towards the
+    // third, 10⁹ s away
+    let mut seqs = Vec::new();
+    common::wait_until(
+        "the replay to publish the 2 ζ before the jump",
+        common::CONDITION_TIMEOUT,
+        || {
+            common::assert_running(&mut child, "the replay", "its first 2 ζ");
+            zeta.drain(|z| seqs.push(z.seq)).expect("drain ζ");
+            (seqs.len() >= 2).then_some(())
+        },
+    );
+    assert_eq!(seqs, [0, 1], "the samples before the jump");
+    common::assert_running(&mut child, "the replay", "the SIGTERM");
     common::signal(&child, libc::SIGTERM);
     let t0 = Instant::now();
     let out = wait_output(child, Duration::from_secs(10));
@@ -321,5 +339,7 @@ fn sigterm_ends_a_replay_paused_on_a_huge_time_jump() {
         "{}",
         text(&out.stdout)
     );
+    zeta.drain(|z| seqs.push(z.seq)).expect("drain ζ");
+    assert_eq!(seqs, [0, 1], "nothing after the jump was published");
     let _ = std::fs::remove_dir_all(&d);
 }

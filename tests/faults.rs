@@ -42,7 +42,7 @@ fn drive_lockstep(
     let plant = spawn("levsim-plant", &a);
     let (mut tr, mut ev) = (Vec::new(), Vec::new());
     let end = Instant::now() + Duration::from_secs(120);
-    loop {
+    let end_seq = loop {
         assert!(Instant::now() < end, "lockstep drive timed out");
         truth.drain(|t| tr.push(t)).unwrap();
         events.drain(|e| ev.push(e)).unwrap();
@@ -54,17 +54,24 @@ fn drive_lockstep(
                 })
                 .unwrap();
                 if s.flags & FLAG_END_OF_RUN != 0 {
-                    break;
+                    break s.seq;
                 }
             }
             None => {
                 zeta.wait(Duration::from_millis(10)).unwrap();
             }
         }
-    }
+    };
     let out = wait_output(plant, Duration::from_secs(20));
-    std::thread::sleep(Duration::from_millis(50));
-    truth.drain(|t| tr.push(t)).unwrap();
+    // the truth of the last tick (sent once the plant applied its command) is in
+    wait_until(
+        &format!("the truth sample of the last tick {end_seq}"),
+        CONDITION_TIMEOUT,
+        || {
+            truth.drain(|t| tr.push(t)).unwrap();
+            tr.last().is_some_and(|t| t.seq >= end_seq).then_some(())
+        },
+    );
     events.drain(|e| ev.push(e)).unwrap();
     (out, tr, ev)
 }
@@ -125,18 +132,37 @@ fn nan_inf_and_huge_commands_are_held_or_clamped_and_counted() {
 fn a_sigkilled_plant_is_noticed_and_a_restarted_plant_runs_without_cleanup() {
     let _s = serial();
     let inst = instance("plant_kill");
-    let ctrl = spawn(
-        "levsim-controller",
-        &["--instance", &inst, "--persist", "--watchdog", "0.5"],
+    let mut ctrl = Watched::new(
+        spawn(
+            "levsim-controller",
+            &["--instance", &inst, "--persist", "--watchdog", "0.5"],
+        ),
+        "the controller",
     );
-    let p1 = spawn(
+    let mut p1 = spawn(
         "levsim-plant",
         &["--instance", &inst, "--duration", "60", "--quiet"],
     );
-    std::thread::sleep(Duration::from_millis(2500));
+    // the controller serves the first plant before it is killed
+    let mut watch = StatusWatch::open(&inst);
+    watch.wait_for(&mut p1, "the first plant", "answered commands", |s| {
+        s.answered_commands > 0
+    });
+    drop(watch);
     signal(&p1, libc::SIGKILL);
-    let _ = wait_output(p1, Duration::from_secs(5));
-    std::thread::sleep(Duration::from_millis(1500));
+    let killed = wait_output(p1, Duration::from_secs(5));
+    assert_eq!(
+        std::os::unix::process::ExitStatusExt::signal(&killed.status),
+        Some(libc::SIGKILL),
+        "the first plant died of the SIGKILL"
+    );
+    // the controller noticed: its watchdog tripped
+    ctrl.wait_for_stderr("watchdog: no ζ from the plant");
+    assert!(
+        !ctrl.stderr().contains("plant is back"),
+        "no plant yet: {}",
+        ctrl.stderr()
+    );
     let p2 = bin("levsim-plant")
         .args(["--instance", &inst, "--duration", "1", "--json"])
         .output()
@@ -154,9 +180,10 @@ fn a_sigkilled_plant_is_noticed_and_a_restarted_plant_runs_without_cleanup() {
         "the controller served the new plant: {}",
         sum["counters"]
     );
-    std::thread::sleep(Duration::from_millis(300));
-    signal(&ctrl, libc::SIGINT);
-    let c = wait_output(ctrl, Duration::from_secs(10));
+    // the controller said the new plant is back (it answered it, see above)
+    ctrl.wait_for_stderr("plant is back");
+    signal(&ctrl.child, libc::SIGINT);
+    let c = ctrl.finish(Duration::from_secs(10));
     let err = text(&c.stderr);
     println!("controller: {err}\nplant 2: {err2}");
     assert!(err.contains("watchdog: no ζ from the plant"), "{err}");

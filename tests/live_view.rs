@@ -97,17 +97,26 @@ fn read_json(p: &Path) -> Value {
 /// `levsim run` with `args`, its JSON summary, and how long it took.
 fn run(inst: &str, args: &[&str]) -> (Value, Duration) {
     let t0 = Instant::now();
-    let child = bin("levsim")
+    let out = run_end(start_run(inst, args));
+    (out, t0.elapsed())
+}
+
+/// `levsim run` with `args`, started.
+fn start_run(inst: &str, args: &[&str]) -> Child {
+    bin("levsim")
         .args(["run", "--instance", inst, "--json", "--no-machine-check"])
         .args(args)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
-        .expect("spawn levsim run");
+        .expect("spawn levsim run")
+}
+
+/// The JSON summary of a started `levsim run`, once it ended (successfully).
+fn run_end(child: Child) -> Value {
     let out = wait_output(child, Duration::from_secs(180));
     assert!(out.status.success(), "levsim run: {}", text(&out.stderr));
-    let v = serde_json::from_slice(&out.stdout).expect("summary JSON");
-    (v, t0.elapsed())
+    serde_json::from_slice(&out.stdout).expect("summary JSON")
 }
 
 fn topic<'a>(s: &'a Value, t: &str) -> &'a Value {
@@ -305,7 +314,8 @@ fn a_client_that_never_reads_stalls_nothing_in_lockstep() {
 /// Real time: the same 3 s run with a reading client, then with a second client that never
 /// reads. The plant's missed count must not grow with it beyond the run-to-run spread of the
 /// machine (this VM's hypervisor takes vCPUs away in bursts of up to 100 ms). In the first run
-/// clients also come and go: one leaves after 2 s, one joins 2 s after the run was started.
+/// clients also come and go: one, connected from the start, leaves 2 s into the run (10 000
+/// ticks); one joins once the run is going (the plant's first status).
 #[test]
 fn a_client_that_never_reads_does_not_cost_real_time_ticks() {
     let _g = serial();
@@ -314,44 +324,69 @@ fn a_client_that_never_reads_does_not_cost_real_time_ticks() {
     }
     let go = |name: &str, stall: bool| -> (Value, Value) {
         let port = free_port();
+        let inst = common::instance(name);
         let reader = client(&format!("{name}_r"), port, "/truth,/status", false);
         let stalled = stall.then(|| client(&format!("{name}_x"), port, "", true));
-        let leaver = (!stall).then(|| client_for(&format!("{name}_l"), port, "/truth", false, 2.0));
-        let late_name = format!("{name}_j");
-        let late = (!stall).then(|| {
-            std::thread::spawn(move || {
-                std::thread::sleep(Duration::from_secs(2));
-                client(&late_name, port, "/truth,/status", false)
-            })
-        });
-        let (sum, _) = run(
-            &common::instance(name),
+        let leaver = (!stall).then(|| client(&format!("{name}_l"), port, "/truth", false));
+        let mut watch = common::StatusWatch::open(&inst);
+        let mut run = start_run(
+            &inst,
             &[
                 "--duration=3",
                 "--no-record",
                 &format!("--live=127.0.0.1:{port}"),
-                &format!(
-                    "--recorder-arg=--live-wait-clients={}",
-                    1 + usize::from(stall)
-                ),
+                // the reader and the leaver (or the stalled client) are there from the start
+                "--recorder-arg=--live-wait-clients=2",
             ],
         );
+        let mut late = None;
+        if let Some(l) = leaver {
+            // the run is going: the plant published its first status
+            let first = watch.wait_for(&mut run, "levsim run", "ticks > 0", |s| s.tick > 0);
+            assert!(
+                first.tick < 15_000,
+                "the run is not over yet: {}",
+                first.tick
+            );
+            late = Some(client(&format!("{name}_j"), port, "/truth,/status", false));
+            // 2 s into the run the leaver leaves
+            watch.wait_for(&mut run, "levsim run", "ticks >= 10000 (2 s)", |s| {
+                s.tick >= 10_000
+            });
+            let l = l.stop();
+            let now = watch.poll().expect("a status");
+            assert_eq!(
+                now.flags & levsim::ipc::messages::FLAG_END_OF_RUN,
+                0,
+                "the run was still going when the leaver left (tick {})",
+                now.tick
+            );
+            println!("the leaver left at tick {}", now.tick);
+            assert_eq!(l["connected"], true, "{l}");
+            assert_eq!(l["closed"], false, "it left before the end: {l}");
+            let truth = topic(&l, "/truth");
+            println!(
+                "a client that left 2 s into the run took {} /truth",
+                truth["count"]
+            );
+            assert!(
+                n(truth, "count") > 0,
+                "it watched the run before it left: {truth}"
+            );
+            assert!(
+                n(truth, "last_seq") < 14_980,
+                "its last /truth is before the run's last: {truth}"
+            );
+        }
+        drop(watch);
+        let sum = run_end(run);
         let s = reader.summary();
         if let Some(x) = stalled {
             let x = x.stop();
             assert_eq!(x["stalled"], true, "{x}");
         }
-        if let Some(l) = leaver {
-            let l = l.summary();
-            assert_eq!(l["connected"], true, "{l}");
-            assert_eq!(l["closed"], false, "it left before the end: {l}");
-            println!(
-                "a client that left after 2 s took {} /truth",
-                topic(&l, "/truth")["count"]
-            );
-        }
         if let Some(j) = late {
-            let j = j.join().expect("the late client").summary();
+            let j = j.summary();
             let truth = topic(&j, "/truth");
             println!(
                 "a client that joined late: /truth from seq {}",
@@ -360,6 +395,10 @@ fn a_client_that_never_reads_does_not_cost_real_time_ticks() {
             assert!(
                 n(truth, "first_seq") > 0,
                 "it joined during the run: {truth}"
+            );
+            assert!(
+                n(truth, "first_seq") < 14_980 && n(truth, "count") > 1,
+                "it joined before the end: {truth}"
             );
             assert_saw_the_run(&j, 14_980, 15_000, 750);
         }

@@ -35,20 +35,25 @@ fn a_second_zeta_publisher_is_refused_and_the_first_is_named() {
 fn a_second_plant_process_and_a_replay_publish_are_refused() {
     let _g = common::serial();
     let inst = common::instance("second_plant");
-    let first = spawn(
+    // the first plant runs until the test stops it (SIGINT), so it is surely running while
+    // the second plant and the replay try to start, however slow their setup is
+    let mut first = spawn(
         "levsim-plant",
         &[
             "--instance",
             &inst,
             "--duration",
-            "3",
+            "600",
             "--wait-controller",
             "0",
             "--no-fifo",
             "--quiet",
         ],
     );
-    std::thread::sleep(Duration::from_millis(700));
+    // the first plant is running: it published a status after its first ticks (so it holds
+    // the ζ publisher)
+    let mut watch = common::StatusWatch::open(&inst);
+    watch.wait_for(&mut first, "the first plant", "ticks > 0", |s| s.tick > 0);
 
     let second = spawn(
         "levsim-plant",
@@ -69,6 +74,10 @@ fn a_second_plant_process_and_a_replay_publish_are_refused() {
         "{stderr}"
     );
     assert!(stderr.contains("levsim-plant (pid "), "{stderr}");
+    assert!(
+        stderr.contains(&format!("levsim-plant (pid {}", first.id())),
+        "the running plant is named: {stderr}"
+    );
     assert_eq!(stderr.trim_end().lines().count(), 1, "{stderr}");
 
     let d = mcap_util::dir("second_plant");
@@ -86,6 +95,17 @@ fn a_second_plant_process_and_a_replay_publish_are_refused() {
         "{stderr}"
     );
 
+    // both were refused while the first plant was running, and it still is
+    common::assert_running(&mut first, "the first plant", "the refusals");
+    let before = watch.poll().expect("a status").tick;
+    watch.wait_for(
+        &mut first,
+        "the first plant",
+        "more ticks after the refusals",
+        |s| s.tick > before,
+    );
+    drop(watch);
+    common::signal(&first, libc::SIGINT);
     let out = wait_output(first, Duration::from_secs(30));
     assert!(out.status.success(), "{}", text(&out.stderr));
     let _ = std::fs::remove_dir_all(&d);
@@ -95,7 +115,7 @@ fn a_second_plant_process_and_a_replay_publish_are_refused() {
 fn a_killed_plant_does_not_block_its_successor() {
     let _g = common::serial();
     let inst = common::instance("killed_plant");
-    let first = spawn(
+    let mut first = spawn(
         "levsim-plant",
         &[
             "--instance",
@@ -108,10 +128,27 @@ fn a_killed_plant_does_not_block_its_successor() {
             "--quiet",
         ],
     );
-    std::thread::sleep(Duration::from_millis(700));
+    // the plant is running before it is killed: it publishes its status after its first
+    // ticks, so its iceoryx2 node, services and ports all exist
+    let mut watch = common::StatusWatch::open(&inst);
+    watch.wait_for(&mut first, "the first plant", "ticks > 0", |s| s.tick > 0);
+    drop(watch);
+    assert!(
+        common::iceoryx2_files(&inst) > 0,
+        "the plant's iceoryx2 resources exist before the kill"
+    );
     common::signal(&first, libc::SIGKILL);
     let out = wait_output(first, Duration::from_secs(10));
     assert!(!out.status.success());
+    assert_eq!(
+        std::os::unix::process::ExitStatusExt::signal(&out.status),
+        Some(libc::SIGKILL),
+        "the first plant died of the SIGKILL"
+    );
+    assert!(
+        common::iceoryx2_files(&inst) > 0,
+        "the killed plant left its iceoryx2 resources behind"
+    );
     let next = spawn(
         "levsim-plant",
         &[

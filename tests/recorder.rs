@@ -8,7 +8,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use levsim::ipc::messages::*;
-use levsim::ipc::services::{Controller, Events, Ipc, Pub, Status, Truth, Zeta, U};
+use levsim::ipc::services::{Controller, Events, Ipc, Progress, Pub, Status, Sub, Truth, Zeta, U};
 use levsim::record::info::summarize;
 use levsim::record::reader::read_recording;
 use levsim::record::{ATTACH_PLANT_CONFIG, META_END, META_START};
@@ -25,6 +25,8 @@ fn out_dir(test: &str) -> PathBuf {
 }
 
 struct Synth {
+    /// The recorder's progress (the last ζ seq it wrote), as the lockstep plant reads it.
+    progress: Sub<Progress>,
     zeta: Pub<Zeta>,
     u: Pub<U>,
     truth: Pub<Truth>,
@@ -38,6 +40,7 @@ impl Synth {
     fn new(inst: &str) -> Synth {
         let ipc = Ipc::new(inst, "t_synth").expect("node");
         Synth {
+            progress: ipc.subscriber::<Progress>().expect("progress"),
             zeta: ipc.publisher::<Zeta>().expect("zeta"),
             u: ipc.publisher::<U>().expect("u"),
             truth: ipc.publisher::<Truth>().expect("truth"),
@@ -61,6 +64,20 @@ impl Synth {
             .expect("c"));
         assert!(self.status.wait_for_subscribers(1, t, never).expect("s"));
         assert!(self.events.wait_for_subscribers(1, t, never).expect("e"));
+    }
+
+    /// Waits until the recorder has written every ζ up to `seq` (its progress says so); the
+    /// rest of those ticks' messages are in its queues, which it drains once more at the stop.
+    fn wait_for_written(&self, rec: &mut Child, seq: u64) {
+        let what = format!("the recorder to write ζ {seq}");
+        let mut last = None;
+        common::wait_until(&what, common::CONDITION_TIMEOUT, || {
+            common::assert_running(rec, "the recorder", &what);
+            self.progress
+                .drain(|p| last = Some(p.seq))
+                .expect("drain progress");
+            last.is_some_and(|l| l >= seq).then_some(())
+        });
     }
 
     /// Publishes tick `k` on the per-tick topics (+ status every 500 ticks, an event every
@@ -241,7 +258,7 @@ fn sigint_finishes_a_valid_file(encoding: &str, schema_encoding: &str) {
     let plant_cfg = dir.join("plant.toml");
     std::fs::write(&plant_cfg, "engine = \"carrier\"\nts_us = 200\n").expect("config");
     let synth = Synth::new(&inst);
-    let rec = spawn_recorder(
+    let mut rec = spawn_recorder(
         &inst,
         &path,
         &[
@@ -257,7 +274,7 @@ fn sigint_finishes_a_valid_file(encoding: &str, schema_encoding: &str) {
     );
     synth.wait_for_recorder();
     let (n_status, n_events) = synth.run(N, false);
-    std::thread::sleep(Duration::from_millis(500)); // let the recorder drain
+    synth.wait_for_written(&mut rec, N - 1); // the recorder has caught up
     if let Some(cpu) = cpu_seconds(&rec) {
         eprintln!("recorder CPU time for 2.5 s of 4 kHz x 4 topics: {cpu:.2} s");
     }
@@ -360,16 +377,38 @@ fn sigkill_leaves_complete_chunks_readable() {
     let dir = out_dir("sigkill");
     let path = dir.join("run.mcap");
     let synth = Synth::new(&inst);
-    let rec = spawn_recorder(&inst, &path, &["--flush-ms", "100"]);
+    let mut rec = spawn_recorder(&inst, &path, &["--flush-ms", "100"]);
     synth.wait_for_recorder();
     synth.run(8_000, false); // 2 s
-    let mut rec = rec;
+    synth.wait_for_written(&mut rec, 7_999);
+    // the recorder has flushed complete chunks to the file before it is killed: a reader
+    // finds more than 1000 ζ in it
+    let flushed = common::wait_until(
+        "the recorder to flush more than 1000 ζ to its file",
+        common::CONDITION_TIMEOUT,
+        || {
+            common::assert_running(&mut rec, "the recorder", "its flushed chunks");
+            let n = read_recording(&path).map_or(0, |r| r.zeta.len());
+            (n > 1000).then_some(n)
+        },
+    );
+    eprintln!("{flushed} ζ on disk before the kill");
     rec.kill().expect("SIGKILL");
-    rec.wait().expect("reap");
+    let status = rec.wait().expect("reap");
+    assert_eq!(
+        std::os::unix::process::ExitStatusExt::signal(&status),
+        Some(libc::SIGKILL),
+        "the recorder died of the SIGKILL"
+    );
     synth.run(10, false); // the plant keeps going; the recorder is gone
 
     let r = read_recording(&path).expect("a truncated file is not an error");
     assert!(r.truncated);
+    assert!(
+        r.zeta.len() >= flushed,
+        "what was flushed before the kill is still there: {} < {flushed} ζ",
+        r.zeta.len()
+    );
     let notice = r.truncation_notice().expect("notice");
     assert!(notice.starts_with("truncated: recovered"), "{notice}");
     assert!(r.zeta.len() > 1000, "recovered only {} zeta", r.zeta.len());
@@ -401,10 +440,10 @@ fn sigterm_finishes_a_valid_file() {
     let dir = out_dir("sigterm");
     let path = dir.join("run.mcap");
     let synth = Synth::new(&inst);
-    let rec = spawn_recorder(&inst, &path, &[]);
+    let mut rec = spawn_recorder(&inst, &path, &[]);
     synth.wait_for_recorder();
     synth.run(1_000, false);
-    std::thread::sleep(Duration::from_millis(300));
+    synth.wait_for_written(&mut rec, 999);
     signal(&rec, libc::SIGTERM);
     let out = wait_exit(rec, Duration::from_secs(10));
     assert!(out.status.success());

@@ -154,7 +154,7 @@ fn open_loop_diverges_at_the_z_eigenvalue() {
 fn a_second_controller_is_refused() {
     let _serial = serial();
     let inst = instance("second_ctrl");
-    let plant = spawn(
+    let mut plant = spawn(
         "levsim-plant",
         &[
             "--instance",
@@ -165,8 +165,13 @@ fn a_second_controller_is_refused() {
             "--quiet",
         ],
     );
-    let first = spawn("levsim-controller", &["--instance", &inst, "--quiet"]);
-    std::thread::sleep(Duration::from_millis(1500));
+    let mut first = spawn("levsim-controller", &["--instance", &inst, "--quiet"]);
+    // the first controller is connected and answering: the lockstep plant ticks only on
+    // its answers
+    let mut watch = StatusWatch::open(&inst);
+    watch.wait_for(&mut plant, "the plant", "answered commands", |s| {
+        s.answered_commands > 0
+    });
     let second = bin("levsim-controller")
         .args(["--instance", &inst])
         .output()
@@ -178,6 +183,16 @@ fn a_second_controller_is_refused() {
         "{err}"
     );
     assert!(!err.contains("panicked"), "{err}");
+    // the first controller kept its place and still serves the plant
+    assert_running(&mut first, "the first controller", "the refusal");
+    let before = watch.poll().expect("a status").answered_commands;
+    watch.wait_for(
+        &mut plant,
+        "the plant",
+        "more answers after the refusal",
+        |s| s.answered_commands > before,
+    );
+    drop(watch);
     signal(&plant, libc::SIGINT);
     signal(&first, libc::SIGINT);
     let p = wait_output(plant, Duration::from_secs(10));
@@ -195,7 +210,7 @@ fn a_killed_controller_is_counted_and_a_restarted_one_resumes_control() {
         "levsim-controller",
         &["--instance", &inst, "--quiet", "--persist"],
     );
-    let plant = spawn(
+    let mut plant = spawn(
         "levsim-plant",
         &[
             "--instance",
@@ -210,10 +225,27 @@ fn a_killed_controller_is_counted_and_a_restarted_one_resumes_control() {
             "--quiet",
         ],
     );
-    std::thread::sleep(Duration::from_millis(1500));
+    // the first controller is in control before it is killed
+    let mut watch = StatusWatch::open(&inst);
+    let at_kill = watch.wait_for(&mut plant, "the plant", "answered commands", |s| {
+        s.answered_commands > 0
+    });
     signal(&ctrl, libc::SIGKILL);
-    let _ = wait_output(ctrl, Duration::from_secs(5));
-    std::thread::sleep(Duration::from_millis(400));
+    let killed = wait_output(ctrl, Duration::from_secs(5));
+    assert_eq!(
+        std::os::unix::process::ExitStatusExt::signal(&killed.status),
+        Some(libc::SIGKILL),
+        "the first controller died of the SIGKILL"
+    );
+    // the plant sees the outage (commands missed since the kill) before the new controller
+    // starts
+    watch.wait_for(
+        &mut plant,
+        "the plant",
+        "commands missed after the kill",
+        |s| s.missed_commands > at_kill.missed_commands,
+    );
+    drop(watch);
     let ctrl2 = spawn("levsim-controller", &["--instance", &inst, "--quiet"]);
     let out = wait_output(plant, Duration::from_secs(30));
     assert!(out.status.success(), "{}", text(&out.stderr));
@@ -239,6 +271,37 @@ fn a_killed_controller_is_counted_and_a_restarted_one_resumes_control() {
         .position(|t| !held(&t))
         .expect("control resumed");
     println!("outage from seq {outage_start}, {resumed} ticks");
+    // the kill's outage: the longest run of held commands, answered ticks (the first
+    // controller) before it and answered ticks (the restarted one) after it
+    let (mut longest, mut run) = ((0, 0), (0, 0));
+    for (i, t) in r.truth.iter().enumerate() {
+        if held(&t) {
+            run = if run.1 == 0 {
+                (i, 1)
+            } else {
+                (run.0, run.1 + 1)
+            };
+            if run.1 > longest.1 {
+                longest = run;
+            }
+        } else {
+            run = (0, 0);
+        }
+    }
+    let (kill_start, kill_len) = longest;
+    println!("the kill's outage: from seq {kill_start}, {kill_len} ticks");
+    assert!(
+        kill_len >= 250,
+        "the outage lasted at least 50 ms: {kill_len} ticks"
+    );
+    assert!(
+        r.truth[..kill_start].iter().any(|t| !held(&t)),
+        "the first controller answered before the kill"
+    );
+    assert!(
+        r.truth[kill_start + kill_len..].iter().any(|t| !held(&t)),
+        "the restarted controller answered after the outage"
+    );
     // control resumed: the disk is back at equilibrium
     let last = r.truth.last().unwrap();
     assert_eq!(last.seq, 24999);
@@ -450,11 +513,13 @@ fn ctrl_c_during_a_long_setup_ends_the_plant_and_the_controller_at_once() {
         } else {
             "--plant-config"
         };
-        let child = spawn(
+        let mut child = spawn(
             program,
             &["--instance", &inst, flag, cfg.0.to_str().unwrap()],
         );
-        std::thread::sleep(Duration::from_millis(300));
+        // the program handles SIGINT (its handler is installed first thing, before the
+        // setup); "interrupted during setup" below says the signal landed in the setup
+        wait_for_signal_handler(&mut child, program, libc::SIGINT);
         signal(&child, libc::SIGINT);
         let t = std::time::Instant::now();
         let out = wait_output(child, Duration::from_secs(20));

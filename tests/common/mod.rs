@@ -148,3 +148,210 @@ pub fn assert_every_tick_accounted(sum: &serde_json::Value) {
     );
     assert!(n("rejected_commands") <= n("answered_commands"));
 }
+
+/// How long a test waits for a condition (a status, a line, a file) before it fails: the
+/// processes share 2 cores with the rest of the suite, and CI machines can be many times
+/// slower than a developer's.
+pub const CONDITION_TIMEOUT: Duration = Duration::from_secs(60);
+
+/// Polls `cond` every 20 ms until it returns `Some`; panics naming `what` after `timeout`.
+pub fn wait_until<T>(what: &str, timeout: Duration, mut cond: impl FnMut() -> Option<T>) -> T {
+    let start = Instant::now();
+    loop {
+        if let Some(v) = cond() {
+            return v;
+        }
+        if start.elapsed() > timeout {
+            panic!("timed out after {timeout:?} waiting for {what}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Panics (naming `what` it was waiting for) if `child` has exited.
+pub fn assert_running(child: &mut Child, name: &str, what: &str) {
+    if let Ok(Some(status)) = child.try_wait() {
+        panic!("{name} exited ({status}) while the test waited for {what}");
+    }
+}
+
+/// Whether process `pid` has a handler installed for signal `sig` (the `SigCgt` mask of
+/// /proc/<pid>/status): it then reacts to the signal instead of dying of it.
+pub fn catches_signal(pid: u32, sig: i32) -> bool {
+    let Ok(status) = std::fs::read_to_string(format!("/proc/{pid}/status")) else {
+        return false;
+    };
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("SigCgt:"))
+        .and_then(|m| u64::from_str_radix(m.trim(), 16).ok())
+        .is_some_and(|mask| mask & (1u64 << (sig - 1)) != 0)
+}
+
+/// Waits until `child` has a handler installed for `sig` (so a signal sent now reaches the
+/// program's own handling rather than the default action).
+pub fn wait_for_signal_handler(child: &mut Child, name: &str, sig: i32) {
+    let what = format!("{name} to install its handler for signal {sig}");
+    wait_until(&what, CONDITION_TIMEOUT, || {
+        assert_running(child, name, &what);
+        catches_signal(child.id(), sig).then_some(())
+    });
+}
+
+/// The plant's `status` topic on an instance, read by the test (history 1: the latest status
+/// is delivered to a late subscriber). A status reader costs the plant nothing (its buffer
+/// overwrites the oldest sample), unlike a ζ subscriber, which `--min-subscribers` counts.
+pub struct StatusWatch {
+    sub: levsim::ipc::services::Sub<levsim::ipc::services::Status>,
+    /// The latest status received.
+    pub latest: Option<levsim::ipc::messages::PlantStatus>,
+    _ipc: levsim::ipc::services::Ipc,
+}
+
+impl StatusWatch {
+    pub fn open(inst: &str) -> StatusWatch {
+        let ipc = levsim::ipc::services::Ipc::new(inst, "test-status-watch").expect("test node");
+        let sub = ipc
+            .subscriber::<levsim::ipc::services::Status>()
+            .expect("status subscriber");
+        StatusWatch {
+            sub,
+            latest: None,
+            _ipc: ipc,
+        }
+    }
+
+    /// Takes the statuses received since the last call; the latest one, if any.
+    pub fn poll(&mut self) -> Option<levsim::ipc::messages::PlantStatus> {
+        let latest = &mut self.latest;
+        self.sub.drain(|s| *latest = Some(s)).expect("drain status");
+        self.latest
+    }
+
+    /// Waits (while `child`, named `name`, runs) until a status satisfies `pred`; returns it.
+    /// Panics naming `what` after [`CONDITION_TIMEOUT`].
+    pub fn wait_for(
+        &mut self,
+        child: &mut Child,
+        name: &str,
+        what: &str,
+        pred: impl Fn(&levsim::ipc::messages::PlantStatus) -> bool,
+    ) -> levsim::ipc::messages::PlantStatus {
+        let what = format!("a status of the plant with {what}");
+        wait_until(&what, CONDITION_TIMEOUT, || {
+            let hit = self.poll().filter(|s| pred(s));
+            if hit.is_none() {
+                assert_running(child, name, &what);
+            }
+            hit
+        })
+    }
+}
+
+/// A child whose stderr is read as it comes (by a thread), so the test can wait for a line.
+pub struct Watched {
+    pub child: Child,
+    name: String,
+    stderr: std::sync::Arc<std::sync::Mutex<Vec<u8>>>,
+    reader: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Watched {
+    /// Takes over `child`'s piped stderr.
+    pub fn new(mut child: Child, name: &str) -> Watched {
+        use std::io::Read;
+        let mut pipe = child.stderr.take().expect("piped stderr");
+        let stderr = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+        let sink = stderr.clone();
+        let reader = std::thread::spawn(move || {
+            let mut buf = [0u8; 4096];
+            while let Ok(n) = pipe.read(&mut buf) {
+                if n == 0 {
+                    break;
+                }
+                sink.lock()
+                    .unwrap_or_else(|e| e.into_inner())
+                    .extend_from_slice(&buf[..n]);
+            }
+        });
+        Watched {
+            child,
+            name: name.into(),
+            stderr,
+            reader: Some(reader),
+        }
+    }
+
+    /// The stderr so far.
+    pub fn stderr(&self) -> String {
+        text(&self.stderr.lock().unwrap_or_else(|e| e.into_inner()))
+    }
+
+    /// Waits until the stderr contains `needle`; panics after [`CONDITION_TIMEOUT`] or if the
+    /// child ends without printing it.
+    pub fn wait_for_stderr(&mut self, needle: &str) {
+        let what = format!("{} to print {needle:?} on stderr", self.name);
+        wait_until(&what, CONDITION_TIMEOUT, || {
+            if self.stderr().contains(needle) {
+                return Some(());
+            }
+            if let Ok(Some(status)) = self.child.try_wait() {
+                // the reader may still hold the last bytes
+                if let Some(r) = self.reader.take() {
+                    let _ = r.join();
+                }
+                if self.stderr().contains(needle) {
+                    return Some(());
+                }
+                panic!(
+                    "{} exited ({status}) while the test waited for {needle:?}; stderr: {}",
+                    self.name,
+                    self.stderr()
+                );
+            }
+            None
+        });
+    }
+
+    /// Like [`wait_output`]: the child's output once it exits (stderr as read so far and to
+    /// the end); kills it and panics after `timeout`.
+    pub fn finish(mut self, timeout: Duration) -> Output {
+        let end = Instant::now() + timeout;
+        loop {
+            if let Ok(Some(_)) = self.child.try_wait() {
+                break;
+            }
+            if Instant::now() > end {
+                let _ = self.child.kill();
+                let _ = self.child.wait();
+                panic!("{} timed out; stderr: {}", self.name, self.stderr());
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let mut out = self.child.wait_with_output().expect("output");
+        if let Some(r) = self.reader.take() {
+            let _ = r.join();
+        }
+        out.stderr = self
+            .stderr
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .clone();
+        out
+    }
+}
+
+/// How many iceoryx2 services of levsim instance `inst` exist as files: iceoryx2 0.10 keeps
+/// each service's static configuration in a file under /tmp/iceoryx2/services that names the
+/// service (`levsim/<instance>/<topic>`).
+pub fn iceoryx2_files(inst: &str) -> usize {
+    let needle = format!("levsim/{inst}/");
+    let Ok(dir) = std::fs::read_dir("/tmp/iceoryx2/services") else {
+        return 0;
+    };
+    dir.filter_map(Result::ok)
+        .filter(|e| {
+            std::fs::read(e.path()).is_ok_and(|b| String::from_utf8_lossy(&b).contains(&needle))
+        })
+        .count()
+}
