@@ -195,9 +195,13 @@ def test_identify_closed_loop_is_levsim_identify(tmp_path):
     py = levsim.identify_closed_loop([rec], compare_model=True, fit_max_hz=100.0)
     assert py == cli
     assert py["point"] == "decoupled"
-    assert py["samples"][0]["samples"] > 4 * 4 * 2500
+    # 0.2 s before the excitation, 3 inputs one at a time × (2 settling + 2 measured periods)
+    # of 2500 samples, and the 0.1 s the run goes on after it
+    assert py["samples"][0]["samples"] == 1000 + 3 * 4 * 2500 + 500
     reliable = [e for line, e in zip(py["lines"], py["comparison"]["plant"]["line_rel_error"]) if line["reliable"]]
     assert len(reliable) >= len(py["lines"]) // 2
-    assert max(reliable) < 0.01
+    # a short experiment: the 5 % of the short real-time experiment in tests/closed_loop_id.rs
+    # (the long noise-free ones there reach 1 %)
+    assert max(reliable) < 0.05
     with pytest.raises(ValueError, match="no excitation"):
         levsim.identify_closed_loop([EXAMPLE])

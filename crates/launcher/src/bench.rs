@@ -151,7 +151,7 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<BenchReport, 
         "real-time run, {} ticks, recorder on, default strategy (adaptive wake-up within a 20 % CPU budget)",
         opts.ticks
     ));
-    let main = realtime_run(opts, "default", DEFAULT_SPINS, true, false)?;
+    let main = realtime_run(opts, "default", DEFAULT_SPINS, Load::Idle)?;
     rep.turnaround_us = main.turnaround_us;
     rep.lateness_us = main.lateness_us;
     rep.missed = main.missed;
@@ -186,7 +186,7 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<BenchReport, 
                 "real-time run, {} ticks, recorder on, strategy {name}",
                 opts.ticks
             ));
-            rep.runs.push(realtime_run(opts, name, spins, true, false)?);
+            rep.runs.push(realtime_run(opts, name, spins, Load::Idle)?);
         }
     }
     if opts.with_load {
@@ -198,8 +198,7 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<BenchReport, 
             opts,
             "default-under-load",
             DEFAULT_SPINS,
-            true,
-            true,
+            Load::CpuBound,
         )?);
     }
     if opts.baseline {

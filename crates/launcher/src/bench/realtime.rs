@@ -147,6 +147,13 @@ fn spawn(name: &'static str, cmd: &mut Command, quiet: bool) -> Result<Proc, Lau
     })
 }
 
+impl Drop for Proc {
+    /// A child still running when its guard goes (an error path) is killed and reaped.
+    fn drop(&mut self) {
+        self.kid.kill();
+    }
+}
+
 impl Proc {
     /// Its CPU share over its life (%), once it has ended (killed past [`END_TIMEOUT`]);
     /// whether it ended successfully.
@@ -195,70 +202,57 @@ fn spin_args(spin: Option<u64>) -> Vec<String> {
     spin.map_or_else(Vec::new, |s| vec!["--spin-us".into(), s.to_string()])
 }
 
-/// One real-time closed-loop run: plant, controller and (optionally) recorder.
+/// What runs beside the loop on the other core.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Load {
+    Idle,
+    /// A CPU-bound process.
+    CpuBound,
+}
+
+/// One real-time closed-loop run: plant, controller and recorder as separate processes.
 pub fn realtime_run(
     opts: &BenchOptions,
     strategy: &str,
     spins: Spins,
-    record: bool,
-    load: bool,
+    load: Load,
 ) -> Result<RealtimeRun, LaunchError> {
     let instance = format!("{}-{}", opts.instance, strategy);
-    let duration = opts.ticks as f64 * Params::default().ts_s();
+    let duration_s = opts.ticks as f64 * Params::default().ts_s();
     let file = std::env::temp_dir().join(format!(
         "levsim-bench-{}-{strategy}.mcap",
         std::process::id()
     ));
     // every child is stopped and reaped on every path out of here (the guards' drop)
-    let mut procs = Vec::new();
-    if record {
-        procs.push(spawn(
+    let peers = [
+        spawn(
             "recorder",
             program("levsim-recorder")
                 .args(["--instance", &instance, "--force", "--output"])
                 .arg(&file)
                 .stdout(Stdio::null()),
             true,
-        )?);
-    }
-    procs.push(spawn(
-        "controller",
-        program("levsim-controller")
-            .args(["--instance", &instance, "--quiet", "--json"])
-            .args(spin_args(spins.controller_us))
-            .stdout(Stdio::piped()),
-        false,
-    )?);
-    let hog = if load { Some(cpu_hog()?) } else { None };
+        )?,
+        spawn(
+            "controller",
+            program("levsim-controller")
+                .args(["--instance", &instance, "--quiet", "--json"])
+                .args(spin_args(spins.controller_us))
+                .stdout(Stdio::piped()),
+            false,
+        )?,
+    ];
+    let hog = match load {
+        Load::CpuBound => Some(cpu_hog()?),
+        Load::Idle => None,
+    };
     let steal_before = steal_ms();
-    let plant = spawn(
+    let mut plant = spawn(
         "plant",
-        program("levsim-plant")
-            .args([
-                "--instance",
-                &instance,
-                "--duration",
-                &duration.to_string(),
-                "--json",
-                "--quiet",
-            ])
-            .args(spin_args(spins.plant_tick_us))
-            .args([
-                "--command-spin-us",
-                &spins.plant_command_us.to_string(),
-                "--min-subscribers",
-                &(1 + usize::from(record)).to_string(),
-            ])
-            .stdout(Stdio::piped()),
+        &mut plant_command(&instance, duration_s, spins),
         false,
     )?;
-    let mut plant = plant;
-    let mut stdout = Vec::new();
-    if let Some(mut o) = plant.kid.child.stdout.take() {
-        use std::io::Read;
-        o.read_to_end(&mut stdout)
-            .doing("cannot read the plant's output")?;
-    }
+    let stdout = read_stdout(&mut plant.kid).doing("cannot read the plant's output")?;
     let steal = steal_since(steal_before);
     let plant_cpu = plant.reap();
     drop(hog);
@@ -270,62 +264,102 @@ pub fn realtime_run(
             what: "the plant's summary",
             source,
         })?;
-    let mut run = RealtimeRun {
-        strategy: strategy.into(),
-        ticks: opts.ticks,
-        steal_ms: steal,
-        ..Default::default()
-    };
+    let mut run = plant_figures(&sum, strategy, opts.ticks);
+    run.steal_ms = steal;
+    if let Some((share, _)) = plant_cpu {
+        run.cpu_percent.insert("plant".into(), share);
+    }
+    // the controller and recorder end by themselves after the end-of-run sample
+    for mut p in peers {
+        if p.kid.name == "controller" {
+            let text = read_stdout(&mut p.kid).unwrap_or_default();
+            let c: Option<serde_json::Value> = serde_json::from_slice(&text).ok();
+            run.controller_wake = c.and_then(|c| serde_json::from_value(c["wake"].clone()).ok());
+        }
+        if let Some((share, _)) = p.reap() {
+            run.cpu_percent.insert(p.kid.name.into(), share);
+        }
+    }
+    run.recorder = Some(recorder_figures(&file, duration_s)?);
+    let _ = std::fs::remove_file(&file);
+    Ok(run)
+}
+
+/// `levsim-plant` for a bench run: its duration, the wait strategy, the recorder awaited.
+fn plant_command(instance: &str, duration_s: f64, spins: Spins) -> Command {
+    let mut c = program("levsim-plant");
+    c.args([
+        "--instance",
+        instance,
+        "--duration",
+        &duration_s.to_string(),
+        "--json",
+        "--quiet",
+    ])
+    .args(spin_args(spins.plant_tick_us))
+    .args([
+        "--command-spin-us",
+        &spins.plant_command_us.to_string(),
+        "--min-subscribers",
+        "2",
+    ])
+    .stdout(Stdio::piped());
+    c
+}
+
+/// A child's whole standard output (it ends when the child closes it).
+fn read_stdout(kid: &mut Kid) -> std::io::Result<Vec<u8>> {
+    use std::io::Read;
+    let mut out = Vec::new();
+    if let Some(mut o) = kid.child.stdout.take() {
+        o.read_to_end(&mut out)?;
+    }
+    Ok(out)
+}
+
+/// The run's figures from the plant's JSON summary: turnaround, lateness, the counts, its
+/// wake-up report.
+fn plant_figures(sum: &serde_json::Value, strategy: &str, ticks: u64) -> RealtimeRun {
     let pct = |v: &serde_json::Value| Percentiles {
         p50: v["p50"].as_f64().unwrap_or(0.0),
         p99: v["p99"].as_f64().unwrap_or(0.0),
         p999: v["p999"].as_f64().unwrap_or(0.0),
         max: v["max"].as_f64().unwrap_or(0.0),
     };
-    run.turnaround_us = pct(&sum["rtt_us"]);
-    run.lateness_us = pct(&sum["lateness_us"]);
     let c = &sum["counters"];
-    run.answered = c["answered_commands"].as_u64().unwrap_or(0);
-    run.late = c["late_commands"].as_u64().unwrap_or(0);
-    run.plant_wake = serde_json::from_value(sum["wake"].clone()).ok();
-    run.missed = c["missed_commands"].as_u64().unwrap_or(0);
-    run.overruns = c["overruns"].as_u64().unwrap_or(0);
-    run.skipped = c["skipped_ticks"].as_u64().unwrap_or(0);
-    if let Some((share, _)) = plant_cpu {
-        run.cpu_percent.insert("plant".into(), share);
+    let count = |k: &str| c[k].as_u64().unwrap_or(0);
+    RealtimeRun {
+        strategy: strategy.into(),
+        ticks,
+        turnaround_us: pct(&sum["rtt_us"]),
+        lateness_us: pct(&sum["lateness_us"]),
+        answered: count("answered_commands"),
+        late: count("late_commands"),
+        missed: count("missed_commands"),
+        overruns: count("overruns"),
+        skipped: count("skipped_ticks"),
+        plant_wake: serde_json::from_value(sum["wake"].clone()).ok(),
+        ..Default::default()
     }
-    // the controller and recorder end by themselves after the end-of-run sample
-    for mut p in procs {
-        if p.kid.name == "controller" {
-            if let Some(mut o) = p.kid.child.stdout.take() {
-                use std::io::Read;
-                let mut text = String::new();
-                let _ = o.read_to_string(&mut text);
-                let c: Option<serde_json::Value> = serde_json::from_str(text.trim()).ok();
-                run.controller_wake =
-                    c.and_then(|c| serde_json::from_value(c["wake"].clone()).ok());
-            }
-        }
-        if let Some((share, _)) = p.reap() {
-            run.cpu_percent.insert(p.kid.name.into(), share);
-        }
-    }
-    if record {
-        let info = levsim_record::reader::read_recording(&file)?;
-        let size = std::fs::metadata(&file).map(|m| m.len()).unwrap_or(0) as f64;
-        let drops = info
-            .zeta
-            .last()
-            .map_or(0, |z| z.seq + 1)
-            .saturating_sub(info.zeta.len() as u64);
-        let sim_s = duration.max(1e-9);
-        run.recorder = Some(RecorderFigures {
-            drops,
-            mb_per_s: size / 1e6 / sim_s,
-            mb_per_min: size / 1e6 / sim_s * 60.0,
-            messages: info.total_messages(),
-        });
-        let _ = std::fs::remove_file(&file);
-    }
-    Ok(run)
+}
+
+/// The recorder's figures from its file: the samples it dropped, its size per second.
+fn recorder_figures(
+    file: &std::path::Path,
+    duration_s: f64,
+) -> Result<RecorderFigures, LaunchError> {
+    let info = levsim_record::reader::read_recording(file)?;
+    let size = std::fs::metadata(file).map(|m| m.len()).unwrap_or(0) as f64;
+    let drops = info
+        .zeta
+        .last()
+        .map_or(0, |z| z.seq + 1)
+        .saturating_sub(info.zeta.len() as u64);
+    let sim_s = duration_s.max(1e-9);
+    Ok(RecorderFigures {
+        drops,
+        mb_per_s: size / 1e6 / sim_s,
+        mb_per_min: size / 1e6 / sim_s * 60.0,
+        messages: info.total_messages(),
+    })
 }
