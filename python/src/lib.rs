@@ -65,14 +65,11 @@ fn params(text: Option<&str>, overrides_json: Option<&str>) -> PyResult<Params> 
 }
 
 fn engine_kind(name: &str) -> PyResult<EngineKind> {
-    match name {
-        "sampled" => Ok(EngineKind::Sampled),
-        "averaged" => Ok(EngineKind::Averaged),
-        "carrier" => Ok(EngineKind::Carrier),
-        other => Err(PyValueError::new_err(format!(
-            "engine {other:?}: expected \"sampled\", \"averaged\" or \"carrier\""
-        ))),
-    }
+    EngineKind::from_name(name).ok_or_else(|| {
+        PyValueError::new_err(format!(
+            "engine {name:?}: expected \"sampled\", \"averaged\" or \"carrier\""
+        ))
+    })
 }
 
 fn f64_bytes<'py>(py: Python<'py>, v: &[f64]) -> Bound<'py, PyBytes> {

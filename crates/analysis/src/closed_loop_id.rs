@@ -344,11 +344,9 @@ impl ModelRef {
 
 /// The engine a recording was made with (carrier-level when it does not say).
 pub fn recorded_engine(rec: Option<&Recording>) -> EngineKind {
-    match rec.and_then(|r| recorded_meta(r, "engine")) {
-        Some("averaged") => EngineKind::Averaged,
-        Some("sampled") => EngineKind::Sampled,
-        _ => EngineKind::Carrier,
-    }
+    rec.and_then(|r| recorded_meta(r, "engine"))
+        .and_then(EngineKind::from_name)
+        .unwrap_or(EngineKind::Carrier)
 }
 
 #[cfg(test)]

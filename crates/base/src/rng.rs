@@ -93,6 +93,11 @@ impl Lfsr {
         }
     }
 
+    /// The sequence's period, 2^order − 1.
+    pub fn period(&self) -> usize {
+        (1usize << self.order) - 1
+    }
+
     /// One shift: (the bit that leaves, the feedback bit that enters).
     pub fn shift(&mut self) -> (bool, bool) {
         // tap t (1 = newest bit) is bit order − t of the right-shifting register

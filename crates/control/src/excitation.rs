@@ -340,9 +340,8 @@ fn hadamard(n: usize) -> Vec<Vec<f64>> {
 
 /// One period of a maximum-length sequence of `order` bits, ±1.
 pub fn mls(order: u32) -> Vec<f64> {
-    let mut lfsr = levsim_base::rng::Lfsr::new(order, 1);
-    let len = (1usize << order.clamp(2, 20)) - 1;
-    (0..len)
+    let mut lfsr = levsim_base::rng::Lfsr::new(order.clamp(2, 20), 1);
+    (0..lfsr.period())
         .map(|_| if lfsr.shift().0 { 1.0 } else { -1.0 })
         .collect()
 }

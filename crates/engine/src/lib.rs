@@ -28,6 +28,18 @@ pub enum EngineKind {
 }
 
 impl EngineKind {
+    /// Every engine, in `--engine`'s order.
+    pub const ALL: [EngineKind; 3] = [
+        EngineKind::Sampled,
+        EngineKind::Averaged,
+        EngineKind::Carrier,
+    ];
+
+    /// The engine named `name` (the inverse of [`EngineKind::name`]).
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|k| k.name() == name)
+    }
+
     pub fn name(self) -> &'static str {
         match self {
             EngineKind::Sampled => "sampled",

@@ -406,7 +406,7 @@ pub struct ResimReport {
     pub max_abs_diff_v: f64,
 }
 
-pub use levsim_record::recorded_meta;
+use levsim_record::recorded_meta;
 
 /// The plant parameters, engine and initial condition a recording was made with.
 pub fn recorded_plant(rec: &Recording) -> Result<(Params, EngineKind, Initial), LoopError> {
@@ -419,15 +419,11 @@ pub fn recorded_plant(rec: &Recording) -> Result<(Params, EngineKind, Initial), 
             )))
         }
     };
-    let engine = match recorded_meta(rec, "engine") {
-        Some("sampled") => EngineKind::Sampled,
-        Some("averaged") => EngineKind::Averaged,
-        Some("carrier") => EngineKind::Carrier,
-        other => {
-            return Err(LoopError::Invalid(format!(
-                "unknown engine in the recording's metadata: {other:?}"
-            )))
-        }
+    let named = recorded_meta(rec, "engine");
+    let Some(engine) = named.and_then(EngineKind::from_name) else {
+        return Err(LoopError::Invalid(format!(
+            "unknown engine in the recording's metadata: {named:?}"
+        )));
     };
     let initial = recorded_meta(rec, "initial")
         .map_or(Ok(Initial::default()), |s| s.parse())
