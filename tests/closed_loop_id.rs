@@ -342,7 +342,7 @@ fn lost_commands_are_handled_not_trusted_blindly() {
         &controller_toml("decoupled", "one_at_a_time", 0.02, 10, 2),
         false,
     );
-    let lost = e.summary["last_status"]["lost"]
+    let lost = e.summary["last_status"]["lost_commands"]
         .as_u64()
         .expect("lost commands");
     assert!(lost >= 8 * 19, "{lost} commands lost");
@@ -362,7 +362,7 @@ fn a_real_time_experiment_is_identified() {
     let _s = serial();
     let ctrl = "[disturbance]\nstart_s = []\nchannel = []\n\n[excitation]\nenabled = true\npattern = \"one_at_a_time\"\nperiod_samples = 5000\nf_min_hz = 1.0\nf_max_hz = 500.0\nlines = 30\nperiods = 3\nsettle_periods = 2\nstart_s = 0.5\n";
     let e = record("clid_rt", "sampled", None, ctrl, true);
-    let missed = e.summary["last_status"]["missed"]
+    let missed = e.summary["last_status"]["missed_commands"]
         .as_u64()
         .expect("missed commands");
     let (id, printed) = identify("clid_rt", &e.rec.0, &["--fit-max-hz", "100"]);

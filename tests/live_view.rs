@@ -214,7 +214,7 @@ fn watch_a_lockstep_run(encoding: &str) {
         ],
     );
     let s = c.summary();
-    let ticks = n(&sum["last_status"], "ticks");
+    let ticks = n(&sum["last_status"], "tick");
     assert_eq!(ticks, 30_000);
     // 6 s at 250 Hz: ticks 0, 20, …, 29 980
     assert_saw_the_run_in(&s, encoding, 29_980, ticks, 1_500);
@@ -297,7 +297,7 @@ fn a_client_that_never_reads_stalls_nothing_in_lockstep() {
         "it did not take the whole run: {}",
         topic(&x, "/truth")
     );
-    assert_saw_the_run(&s, 29_999, n(&sum["last_status"], "ticks"), 30_000);
+    assert_saw_the_run(&s, 29_999, n(&sum["last_status"], "tick"), 30_000);
     let a = levsim::record::reader::read_recording(&quiet_rec.0).expect("recording");
     let b = levsim::record::reader::read_recording(&rec.0).expect("recording");
     assert_eq!(
@@ -406,14 +406,14 @@ fn a_client_that_never_reads_does_not_cost_real_time_ticks() {
     };
     let (base, s1) = go("live_rt_base", false);
     let (with, s2) = go("live_rt_stalled", true);
-    let ticks = n(&base["last_status"], "ticks");
+    let ticks = n(&base["last_status"], "tick");
     assert_eq!(ticks, 15_000);
     for s in [&s1, &s2] {
         assert_saw_the_run(s, 14_980, ticks, 750);
     }
     let (m0, m1) = (
-        n(&base["last_status"], "missed"),
-        n(&with["last_status"], "missed"),
+        n(&base["last_status"], "missed_commands"),
+        n(&with["last_status"], "missed_commands"),
     );
     println!(
         "missed commands in {ticks} ticks: {m0} with a reading client, {m1} with a stalled one too"

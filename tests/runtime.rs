@@ -51,8 +51,8 @@ fn assert_pulse_experiment_stable(s: &serde_json::Value, rec: &TempFile) {
     }
     assert_eq!(s["touched"], false);
     let st = &s["last_status"];
-    assert_eq!(st["ticks"], 30000);
-    assert_eq!(st["missed"], 0);
+    assert_eq!(st["tick"], 30000);
+    assert_eq!(st["missed_commands"], 0);
     let r = read_recording(&rec.0).expect("recording");
     assert!(!r.truncated);
     assert_eq!(r.zeta.len(), 30000);

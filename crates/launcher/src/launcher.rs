@@ -519,7 +519,7 @@ fn summarize(
         summary.source = SummarySource::LivePartial;
     }
     tracker.fill(&mut summary, quiet_from, ts_s);
-    summary.last_status = seen.last_status.as_ref().map(Into::into);
+    summary.last_status = seen.last_status;
     summary.controller_outages_s = kills
         .iter()
         .filter(|k| k.restart)

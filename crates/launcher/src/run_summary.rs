@@ -13,51 +13,6 @@ pub struct Excursion {
     pub settling_s: Option<f64>,
 }
 
-/// The timing counts of the last status (whole-run percentiles).
-#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
-pub struct StatusView {
-    pub ticks: u64,
-    pub answered: u64,
-    pub missed: u64,
-    pub late: u64,
-    pub rejected: u64,
-    pub clamped: u64,
-    pub lost: u64,
-    pub overruns: u64,
-    pub skipped: u64,
-    pub rtt_p50_us: f64,
-    pub rtt_p99_us: f64,
-    pub rtt_p999_us: f64,
-    pub rtt_max_us: f64,
-    /// The plant's adaptive wake-up margin at the end (µs), and the tick's lateness.
-    pub wake_margin_us: f64,
-    pub lateness_p99_us: f64,
-    pub lateness_max_us: f64,
-}
-
-impl From<&PlantStatus> for StatusView {
-    fn from(s: &PlantStatus) -> Self {
-        Self {
-            ticks: s.tick,
-            answered: s.answered_commands,
-            missed: s.missed_commands,
-            late: s.late_commands,
-            rejected: s.rejected_commands,
-            clamped: s.clamped_commands,
-            lost: s.lost_commands,
-            overruns: s.overruns,
-            skipped: s.skipped_ticks,
-            rtt_p50_us: s.rtt_p50_ns as f64 / 1e3,
-            rtt_p99_us: s.rtt_p99_ns as f64 / 1e3,
-            rtt_p999_us: s.rtt_p999_ns as f64 / 1e3,
-            rtt_max_us: s.rtt_max_ns as f64 / 1e3,
-            wake_margin_us: s.wake_margin_ns as f64 / 1e3,
-            lateness_p99_us: s.lateness_p99_ns as f64 / 1e3,
-            lateness_max_us: s.lateness_max_ns as f64 / 1e3,
-        }
-    }
-}
-
 /// Where the motion figures of the summary come from.
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -100,7 +55,8 @@ pub struct RunSummary {
     pub truth_samples: u64,
     pub truth_expected: u64,
     pub truth_gaps: u64,
-    pub last_status: Option<StatusView>,
+    /// The plant's last status (its percentiles over the whole run), as published.
+    pub last_status: Option<PlantStatus>,
     pub touched: bool,
     /// Simulated time at which levitation was lost (s), and why.
     pub levitation_lost_at_s: Option<f64>,
@@ -265,16 +221,17 @@ impl std::fmt::Display for RunSummary {
             )?,
         }
         if let Some(s) = &self.last_status {
+            let us = |ns: u64| ns as f64 / 1e3;
             writeln!(
                 f,
                 "timing: {} ticks: answered {}, missed {} (late {}); rejected {}, clamped {}, lost to faults {}; overruns {}, skipped {}; turnaround p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs",
-                s.ticks, s.answered, s.missed, s.late, s.rejected, s.clamped, s.lost, s.overruns, s.skipped, s.rtt_p50_us, s.rtt_p99_us, s.rtt_max_us
+                s.tick, s.answered_commands, s.missed_commands, s.late_commands, s.rejected_commands, s.clamped_commands, s.lost_commands, s.overruns, s.skipped_ticks, us(s.rtt_p50_ns), us(s.rtt_p99_ns), us(s.rtt_max_ns)
             )?;
-            if s.wake_margin_us > 0.0 {
+            if s.wake_margin_ns > 0 {
                 writeln!(
                     f,
                     "plant wake-up: margin {:.1} µs before each tick, tick lateness p99 {:.1} µs, max {:.1} µs",
-                    s.wake_margin_us, s.lateness_p99_us, s.lateness_max_us
+                    us(s.wake_margin_ns), us(s.lateness_p99_ns), us(s.lateness_max_ns)
                 )?;
             }
         }

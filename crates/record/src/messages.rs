@@ -38,7 +38,9 @@ pub const FLAG_LEVITATION_LOST: u32 = 1 << 7;
 /// name under `zero-copy`), its schema — the field table the JSON Schema and the protobuf
 /// descriptor are made from, with a one-line description per field — and its protobuf
 /// coding and columns, all from the one field list (field numbers are the positions, from
-/// 1). A new field is one line.
+/// 1). A new field is one line. With `counted in Counters`, the fields marked `=> name` are
+/// also the fields of a `Counters` struct, with conversions both ways: a new counter of the
+/// timing contract is one line too.
 macro_rules! payload {
     (
         $(#[$meta:meta])*
@@ -62,6 +64,39 @@ macro_rules! payload {
         };
 
         crate::proto::proto_payload!($name, $schema, [$($field),*]);
+    };
+    (
+        $(#[$meta:meta])*
+        pub struct $name:ident: $type_name:literal, $schema:ident = ($full:literal, $desc:literal),
+            counted in $counters:ident {
+            $( $(#[$fmeta:meta])* pub $field:ident: $ty:ty = $fdesc:literal $(=> $counter:ident)?, )*
+        }
+    ) => {
+        payload! {
+            $(#[$meta])*
+            pub struct $name: $type_name, $schema = ($full, $desc) {
+                $( $(#[$fmeta])* pub $field: $ty = $fdesc, )*
+            }
+        }
+
+        #[doc = concat!("The counters of [`", stringify!($name), "`], the fields marked `=> name` in its declaration, as the plant keeps them.")]
+        #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+        pub struct $counters {
+            $( $( #[doc = $fdesc] pub $counter: $ty, )? )*
+        }
+
+        impl $name {
+            /// The counters this status carries.
+            pub fn counters(&self) -> $counters {
+                $counters { $( $( $counter: self.$field, )? )* }
+            }
+
+            /// This status with the counters `c`.
+            pub fn with_counters(mut self, c: &$counters) -> Self {
+                $( $( self.$field = c.$counter; )? )*
+                self
+            }
+        }
     };
 }
 
@@ -165,32 +200,33 @@ payload! {
     /// were non-finite (the previous command was held) and `clamped_commands` exceeded ±10 V.
     // recordings made before a field existed read it as 0
     #[serde(default)]
-    pub struct PlantStatus: "PlantStatus", PLANT_STATUS = ("levsim.PlantStatus", "Plant timing and health (10 Hz)") {
+    pub struct PlantStatus: "PlantStatus", PLANT_STATUS = ("levsim.PlantStatus", "Plant timing and health (10 Hz)"),
+        counted in Counters {
         /// Tick count so far.
-        pub tick: u64 = "tick count so far",
+        pub tick: u64 = "tick count so far" => ticks,
         pub t_ns: u64 = "simulated time since run start (ns)",
         /// 0 sampled, 1 averaged, 2 carrier.
         pub engine: u32 = "0 sampled, 1 averaged, 2 carrier",
         /// 1 when the plant runs in lockstep.
         pub lockstep: u32 = "1 in lockstep",
         /// Ticks whose command (right seq) arrived by the deadline.
-        pub answered_commands: u64 = "ticks answered by the deadline",
+        pub answered_commands: u64 = "ticks answered by the deadline" => answered_commands,
         /// Ticks with no command by the deadline (previous command, or ū, held).
-        pub missed_commands: u64 = "ticks with no command by the deadline",
+        pub missed_commands: u64 = "ticks with no command by the deadline" => missed_commands,
         /// Commands that arrived after their tick's deadline (and were discarded).
-        pub late_commands: u64 = "commands that arrived after their deadline",
+        pub late_commands: u64 = "commands that arrived after their deadline" => late_commands,
         /// Answered commands with a non-finite value (previous command held).
-        pub rejected_commands: u64 = "answered commands with a non-finite value",
+        pub rejected_commands: u64 = "answered commands with a non-finite value" => rejected_commands,
         /// Answered commands with a value beyond ±10 V (clamped and applied).
-        pub clamped_commands: u64 = "answered commands beyond +-10 V, clamped",
+        pub clamped_commands: u64 = "answered commands beyond +-10 V, clamped" => clamped_commands,
         /// Answered commands dropped by a scheduled fault (command loss, controller kill).
-        pub lost_commands: u64 = "answered commands dropped by a scheduled fault",
+        pub lost_commands: u64 = "answered commands dropped by a scheduled fault" => lost_commands,
         /// Commands whose seq answers no tick yet published (discarded).
-        pub stray_commands: u64 = "commands answering no published tick",
+        pub stray_commands: u64 = "commands answering no published tick" => stray_commands,
         /// Integrations that ended after the next tick boundary.
-        pub overruns: u64 = "integrations that ended after the next tick",
+        pub overruns: u64 = "integrations that ended after the next tick" => overruns,
         /// Ticks skipped after overruns (skip policy) or run back to back (catch-up).
-        pub skipped_ticks: u64 = "ticks skipped or caught up after overruns",
+        pub skipped_ticks: u64 = "ticks skipped or caught up after overruns" => skipped_ticks,
         /// Round-trip ζ publish → u received, percentiles over the last status interval (ns);
         /// in the final status (flag `FLAG_END_OF_RUN`) over the whole run.
         pub rtt_p50_ns: u64 = "round trip p50 (ns)",
@@ -264,4 +300,43 @@ pub struct RecorderProgress {
     pub seq: u64,
     /// Messages written so far.
     pub messages: u64,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The counters are the status's marked fields: each one is a field of the recorded
+    /// schema under the status's name, and survives the trip status → counters → status.
+    #[test]
+    fn counters_are_the_status_fields_they_are_declared_with() {
+        let c = Counters {
+            ticks: 1,
+            answered_commands: 2,
+            missed_commands: 3,
+            late_commands: 4,
+            rejected_commands: 5,
+            clamped_commands: 6,
+            lost_commands: 7,
+            stray_commands: 8,
+            overruns: 9,
+            skipped_ticks: 10,
+        };
+        let s = PlantStatus {
+            rtt_p50_ns: 11,
+            ..PlantStatus::default()
+        }
+        .with_counters(&c);
+        assert_eq!(s.counters(), c);
+        assert_eq!((s.tick, s.skipped_ticks, s.rtt_p50_ns), (1, 10, 11));
+        let status = serde_json::to_value(s).expect("json");
+        let counters = serde_json::to_value(c).expect("json");
+        let counters = counters.as_object().expect("object");
+        assert_eq!(counters.len(), 10);
+        for (name, v) in counters {
+            let field = if name == "ticks" { "tick" } else { name.as_str() };
+            assert!(PLANT_STATUS.fields.iter().any(|f| f.name() == field), "{name}");
+            assert_eq!(&status[field], v, "{name}");
+        }
+    }
 }

@@ -40,6 +40,8 @@ pub struct PlantCore {
     pub levitation: LevitationMonitor,
     pub policy: CommandPolicy,
     pub c: Counters,
+    /// Events published (fault start/end, touchdown, lift-off, levitation lost).
+    pub events_published: u64,
     /// Whether the disk touched a plate at any time of the run.
     pub touched: bool,
     trim: [f64; 4],
@@ -67,6 +69,7 @@ impl PlantCore {
             levitation,
             policy,
             c: Counters::default(),
+            events_published: 0,
             touched: false,
             trim,
             ts_ns,
@@ -133,7 +136,7 @@ impl PlantCore {
                 value: e.value,
             })
             .collect();
-        self.c.events_published += ev.len() as u64;
+        self.events_published += ev.len() as u64;
         ev
     }
 
@@ -249,26 +252,16 @@ impl PlantCore {
         wake_margin_ns: u64,
         stats_dropped: u64,
     ) -> PlantStatus {
-        let c = &self.c;
         PlantStatus {
-            tick: c.ticks,
             t_ns: seq.saturating_mul(self.ts_ns),
             engine: self.policy.engine.code(),
             lockstep: u32::from(self.policy.lockstep),
-            answered_commands: c.answered_commands,
-            missed_commands: c.missed_commands,
-            late_commands: c.late_commands,
-            rejected_commands: c.rejected_commands,
-            clamped_commands: c.clamped_commands,
-            lost_commands: c.lost_commands,
-            stray_commands: c.stray_commands,
-            overruns: c.overruns,
-            skipped_ticks: c.skipped_ticks,
             wake_margin_ns,
             stats_dropped,
             flags,
             ..PlantStatus::default()
         }
+        .with_counters(&self.c)
     }
 }
 
@@ -426,7 +419,7 @@ mod tests {
         let ev = c.take_events();
         assert_eq!(ev.len(), 1);
         assert_eq!(ev[0].kind, EVENT_LEVITATION_LOST);
-        assert_eq!(c.c.events_published, 1);
+        assert_eq!(c.events_published, 1);
     }
 
     #[test]

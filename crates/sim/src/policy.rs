@@ -35,30 +35,10 @@ pub enum TickError {
     Params(#[from] levsim_model::params::ParamError),
 }
 
-/// Counters of the timing contract; all are in `status` and the recording. Every tick is
-/// answered or missed: `answered_commands + missed_commands = ticks`.
-#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
-pub struct Counters {
-    pub ticks: u64,
-    /// Ticks whose command (with the tick's seq) arrived by the deadline.
-    pub answered_commands: u64,
-    /// Ticks with no command by the deadline (previous command, or ū, held).
-    pub missed_commands: u64,
-    /// Commands that arrived after their tick's deadline (discarded).
-    pub late_commands: u64,
-    /// Answered commands with a non-finite value (previous command held).
-    pub rejected_commands: u64,
-    /// Answered commands beyond ±10 V (clamped, applied).
-    pub clamped_commands: u64,
-    /// Answered commands dropped by a scheduled command loss or controller kill.
-    pub lost_commands: u64,
-    /// Commands whose seq answers no tick published yet (discarded).
-    pub stray_commands: u64,
-    pub overruns: u64,
-    pub skipped_ticks: u64,
-    /// Events published (fault start/end, touchdown, lift-off, levitation lost).
-    pub events_published: u64,
-}
+/// Counters of the timing contract, declared once with the status payload they are
+/// published in (`levsim_record::messages::PlantStatus`, the fields marked `=> name`). Every
+/// tick is answered or missed: `answered_commands + missed_commands = ticks`.
+pub use levsim_record::messages::Counters;
 
 /// The command deadline after each tick a real-time plant gives by default (µs).
 pub const DEFAULT_DEADLINE_US: u64 = 150;
