@@ -35,7 +35,8 @@ fn engines(c: &mut Criterion) {
 
 fn controller(c: &mut Criterion) {
     let sys = CoupledSystem::new(&Params::default()).expect("default parameters");
-    let mut ctrl = default_controller(&sys, &ControllerConfig::default());
+    let mut ctrl =
+        default_controller(&sys, &ControllerConfig::default()).expect("the reference loops");
     let zeta = sys.setup.zeta_trim_v;
     let mut k = 0u64;
     c.bench_function("controller_step_40_taps", |b| {

@@ -21,7 +21,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let seconds: f64 = args.get(2).map(|s| s.parse()).transpose()?.unwrap_or(6.0);
     let sys = CoupledSystem::new(&Params::default())?;
     let cfg = ControllerConfig::default();
-    let mut ctrl = default_controller(&sys, &cfg);
+    let mut ctrl = default_controller(&sys, &cfg)?;
     let mut eng = build(EngineKind::Sampled, &sys, &Initial::default());
     let meta = BTreeMap::from([
         ("engine".to_string(), "sampled".to_string()),

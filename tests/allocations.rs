@@ -91,7 +91,7 @@ fn the_reference_controller_step_does_not_allocate() {
     let sys = CoupledSystem::new(&Params::default()).unwrap();
     let mut cfg = ControllerConfig::default();
     cfg.liftoff.enabled = true;
-    let mut c = levsim::sim::in_process::default_controller(&sys, &cfg);
+    let mut c = levsim::sim::in_process::default_controller(&sys, &cfg).expect("controller");
     let zeta = sys.setup.zeta_trim_v;
     for k in 0..100 {
         std::hint::black_box(c.step(k, &zeta));
@@ -103,6 +103,41 @@ fn the_reference_controller_step_does_not_allocate() {
         }
     });
     assert_eq!(n, 0, "the controller step allocates");
+}
+
+#[test]
+fn a_state_space_controller_step_does_not_allocate() {
+    let sys = CoupledSystem::new(&Params::default()).unwrap();
+    let mut reference = ControllerConfig::default();
+    reference.liftoff.enabled = true;
+    // the reference as a state-space law, and a DAC-driving law reading ζ
+    let exported = levsim::control::export::to_state_space(&reference, sys.ts).expect("export");
+    let mut raw = ControllerConfig::default();
+    raw.state_space = Some(levsim::control::state_space::StateSpaceSpec {
+        input: levsim::control::state_space::InputSpace::Zeta,
+        output: levsim::control::state_space::OutputSpace::Dac,
+        domain: levsim::control::state_space::Domain::Continuous,
+        ts_s: None,
+        discretization: levsim::control::state_space::Discretization::Zoh,
+        prewarp_hz: None,
+        a: vec![vec![-10.0, 1.0], vec![0.0, -20.0]],
+        b: vec![vec![1.0; 6], vec![0.5; 6]],
+        c: vec![vec![0.1, 0.2]; 4],
+        d: vec![vec![0.01; 6]; 4],
+    });
+    for cfg in [exported, raw] {
+        let mut c = levsim::sim::in_process::default_controller(&sys, &cfg).expect("controller");
+        let zeta = sys.setup.zeta_trim_v;
+        for k in 0..100 {
+            std::hint::black_box(c.step(k, &zeta));
+        }
+        let n = allocations(|| {
+            for k in 100..30_000 {
+                std::hint::black_box(c.step(k, &zeta));
+            }
+        });
+        assert_eq!(n, 0, "the state-space controller step allocates");
+    }
 }
 
 #[test]
@@ -160,7 +195,7 @@ fn the_averaged_engine_re_linearizes_off_the_tick_during_a_lift_off() {
     let mut cfg = ControllerConfig::default();
     cfg.liftoff.enabled = true;
     cfg.disturbance = levsim::control::config::Disturbance::none();
-    let mut c = levsim::sim::in_process::default_controller(&sys, &cfg);
+    let mut c = levsim::sim::in_process::default_controller(&sys, &cfg).expect("controller");
     let z0 = e.output().q[2];
     let mut step = |k: u64, e: &mut AveragedEngine| {
         let (u, _) = c.step(k, &e.output().zeta);

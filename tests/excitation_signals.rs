@@ -27,7 +27,7 @@ fn worst_line_error(ex: Excitation) -> (usize, f64) {
     cfg.check_sampling(sys.ts).unwrap();
     let plan = levsim::control::excitation::ExcitationPlan::new(&cfg.excitation, sys.ts);
     let mut engine = build(EngineKind::Sampled, &sys, &Initial::default());
-    let mut ctrl = default_controller(&sys, &cfg);
+    let mut ctrl = default_controller(&sys, &cfg).expect("controller");
     let mut ticks = vec![];
     for k in 0..plan.end_sample() + 1 {
         let out = engine.output();
@@ -40,7 +40,7 @@ fn worst_line_error(ex: Excitation) -> (usize, f64) {
             r_v: tel.excitation_v,
             block: tel.excitation_block,
             period: tel.excitation_period,
-            settling: tel.flags & levsim::control::reference::TELEMETRY_EXCITATION_SETTLING != 0,
+            settling: tel.flags & levsim::control::controller::TELEMETRY_EXCITATION_SETTLING != 0,
             valid: true,
         });
     }

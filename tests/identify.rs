@@ -4,8 +4,8 @@
 mod common;
 use common::*;
 use levsim::control::config::ControllerConfig;
+use levsim::control::controller::Controller;
 use levsim::control::feedthrough::FirTaps;
-use levsim::control::reference::ReferenceController;
 use levsim::engine::{build, EngineKind, Initial};
 use levsim::model::params::Params;
 use levsim::model::system::CoupledSystem;
@@ -29,7 +29,8 @@ fn identified_taps_match_the_model_and_stabilize_the_carrier_engine() {
     // closed loop in-process on the carrier engine through the pulse experiment
     let sys = CoupledSystem::new(&Params::default()).unwrap();
     let (trim, _) = controller_setup(&sys, 40);
-    let mut ctrl = ReferenceController::new(&ControllerConfig::default(), trim, &taps);
+    let mut ctrl =
+        Controller::new(&ControllerConfig::default(), trim, &taps).expect("reference loops");
     let mut eng = build(EngineKind::Carrier, &sys, &Initial::default());
     let log = run_closed_loop(eng.as_mut(), &mut ctrl, 30000);
     let zmax = log.iter().map(|t| t.out.q[2].abs()).fold(0.0, f64::max);

@@ -7,7 +7,7 @@ mod common;
 use common::*;
 use levsim::analysis::margins::{self, Grid, LoopModel, Margins, Side};
 use levsim::analysis::{self, Analysis};
-use levsim::control::closed_loop::closed_loop_radius;
+use levsim::control::closed_loop::{closed_loop_radius, MimoController};
 use levsim::control::config::Loops;
 use levsim::model::params::Params;
 use levsim::model::system::CoupledSystem;
@@ -19,14 +19,15 @@ fn nominal() -> &'static (Analysis, Margins) {
     M.get_or_init(|| {
         let sys = CoupledSystem::new(&Params::default()).unwrap();
         let loops = Loops::default();
-        let a = analysis::analyse(&sys, &loops, true);
-        let m = margins::margins(&a.plant, &a.ft, &loops, 0.0, Grid::default());
+        let k = MimoController::new(&loops, sys.ts);
+        let a = analysis::analyse(&sys, &k, Some(&loops), true);
+        let m = margins::margins(&a.plant, &a.ft, &k, 0.0, Grid::default());
         (a, m)
     })
 }
 
 fn stable(a: &Analysis, loops: &Loops) -> bool {
-    closed_loop_radius(&a.plant, &a.ft, loops) < 1.0
+    closed_loop_radius(&a.plant, &a.ft, &MimoController::new(loops, a.plant.ts)) < 1.0
 }
 
 #[test]
@@ -94,7 +95,11 @@ fn each_disk_margin_is_reported_where_the_loop_touches_the_edge_of_its_disk() {
     // a complex gain f on the edge of channel j's disk, at the worst frequency, puts a
     // closed-loop pole on the unit circle: f·l_j(ω0) = −1 for some f with |δ| = α.
     let (a, m) = nominal();
-    let lm = LoopModel::new(&a.plant, &a.ft, &Loops::default());
+    let lm = LoopModel::new(
+        &a.plant,
+        &a.ft,
+        &MimoController::new(&Loops::default(), a.plant.ts),
+    );
     for c in &m.input.channels {
         let j = margins::INPUT_NAMES
             .iter()
@@ -122,7 +127,11 @@ fn the_multi_loop_input_margin_is_mu_exactly_with_three_channels() {
     // radius of diag(e^{iθ}) (S − I/2) at the worst frequency equals μ for complex
     // diagonal structures; with three channels the D-scaled upper bound is μ too
     let (a, m) = nominal();
-    let lm = LoopModel::new(&a.plant, &a.ft, &Loops::default());
+    let lm = LoopModel::new(
+        &a.plant,
+        &a.ft,
+        &MimoController::new(&Loops::default(), a.plant.ts),
+    );
     let w = 2.0 * std::f64::consts::PI * m.input.multi_loop.disk_margin_hz;
     let s = lm.at(w).sensitivity(Side::Input).unwrap();
     let x = s - DMatrix::identity(3, 3) * Complex::new(0.5, 0.0);

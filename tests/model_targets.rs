@@ -10,7 +10,9 @@ fn model() -> &'static (CoupledSystem, Analysis) {
     static M: OnceLock<(CoupledSystem, Analysis)> = OnceLock::new();
     M.get_or_init(|| {
         let sys = CoupledSystem::new(&Params::default()).unwrap();
-        let a = analysis::analyse(&sys, &Loops::default(), true);
+        let loops = Loops::default();
+        let k = levsim::control::closed_loop::MimoController::new(&loops, sys.ts);
+        let a = analysis::analyse(&sys, &k, Some(&loops), true);
         (sys, a)
     })
 }
@@ -187,8 +189,11 @@ fn reference_controller_closes_a_stable_loop() {
     let mut loops = Loops::default();
     loops.g_phi.gain = 1.0;
     loops.g_theta.gain = 1.0;
-    let rho =
-        levsim::control::closed_loop::closed_loop_radius(&model().1.plant, &model().1.ft, &loops);
+    let rho = levsim::control::closed_loop::closed_loop_radius(
+        &model().1.plant,
+        &model().1.ft,
+        &levsim::control::closed_loop::MimoController::new(&loops, model().1.plant.ts),
+    );
     assert!(rho > 1.0, "K_tilt = 1 should be unstable, ρ = {rho}");
 }
 

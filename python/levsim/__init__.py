@@ -19,7 +19,7 @@ import numpy as np
 
 from . import _levsim
 
-__all__ = ["Model", "Plant", "ReferenceController", "identify_closed_loop", "read_recording"]
+__all__ = ["Controller", "Model", "Plant", "ReferenceController", "identify_closed_loop", "read_recording"]
 
 Config = Union[None, str, "os.PathLike[str]", Mapping[str, Any]]
 
@@ -62,8 +62,8 @@ class Model:
 
     def export(self) -> Dict[str, Any]:
         """``levsim model --export``: matrices as numpy arrays (``phi``, ``gamma``, ``c``,
-        ``phi_ft``, ``gamma_ft``, ``c_ft``, ``m``, ``n``, the discretized loops ``k_a`` …
-        ``k_d``), ``u_bar``, ``zeta_trim`` (array), ``ts``, the state labels and notes."""
+        ``phi_ft``, ``gamma_ft``, ``c_ft``, ``m``, ``n``, the controller's discretized law
+        ``k_a`` … ``k_d`` with ``k_input`` and ``k_output``), ``u_bar``, ``zeta_trim`` (array), ``ts``, the state labels and notes."""
         d = json.loads(self._export)
         for k in _MATRICES:
             if k in d:
@@ -116,6 +116,22 @@ class ReferenceController:
 
     def __call__(self, seq: int, zeta: Sequence[float]) -> np.ndarray:
         return np.asarray(self._c(int(seq), list(map(float, zeta))))
+
+
+class Controller(ReferenceController):
+    """A controller file stepping in Rust: the reference loops or a state-space law of any
+    structure (docs/writing-your-own-controller.md), TOML or, by its ``.json`` extension,
+    JSON. ``plant``: the plant configuration its trim and feedthrough taps come from."""
+
+    def __init__(self, file: Union[str, "os.PathLike[str]"], plant: Config = None) -> None:
+        path = os.fspath(file)
+        with open(path, encoding="utf-8") as f:
+            body = f.read()
+        text, over = _config(plant)
+        if path.lower().endswith(".json"):
+            self._c = _levsim.ReferenceController(None, text, over, body)
+        else:
+            self._c = _levsim.ReferenceController(body, text, over)
 
 
 class Plant:

@@ -4,8 +4,9 @@
 //! unwraps user input).
 use std::sync::Mutex;
 
+use levsim_control::closed_loop::MimoController;
 use levsim_control::config::ControllerConfig;
-use levsim_control::reference::ReferenceController as RustController;
+use levsim_control::controller::Controller as RustController;
 use levsim_engine::{EngineKind, Initial};
 use levsim_model::params::Params;
 use levsim_model::system::CoupledSystem;
@@ -99,8 +100,10 @@ fn model_json(
     py.detach(|| {
         let sys = CoupledSystem::new(&p).map_err(|e| e.to_string())?;
         ctrl.check_sampling(sys.ts).map_err(|e| e.to_string())?;
-        let a = levsim_analysis::analyse(&sys, &ctrl.loops, true);
-        let export = levsim_analysis::report::export(&a, &sys, &ctrl.loops);
+        let k = MimoController::from_config(&ctrl, sys.ts).map_err(|e| e.to_string())?;
+        let loops = ctrl.state_space.is_none().then_some(&ctrl.loops);
+        let a = levsim_analysis::analyse(&sys, &k, loops, true);
+        let export = levsim_analysis::report::export(&a, &sys, &k);
         let report = serde_json::to_string(&a.report).map_err(|e| e.to_string())?;
         let export = serde_json::to_string(&export).map_err(|e| e.to_string())?;
         Ok::<_, String>((report, export))
@@ -353,7 +356,7 @@ impl Log {
     }
 }
 
-/// The reference controller stepping in Rust.
+/// A controller file (the reference loops or a state-space law) stepping in Rust.
 #[pyclass(frozen)]
 struct ReferenceController {
     /// The controller and the next seq.
@@ -363,17 +366,21 @@ struct ReferenceController {
 #[pymethods]
 impl ReferenceController {
     #[new]
-    #[pyo3(signature = (config=None, plant_config=None, plant_overrides=None))]
+    #[pyo3(signature = (config=None, plant_config=None, plant_overrides=None, config_json=None))]
     fn new(
         config: Option<&str>,
         plant_config: Option<&str>,
         plant_overrides: Option<&str>,
+        config_json: Option<&str>,
     ) -> PyResult<Self> {
-        let cfg = match config {
-            Some(t) => {
+        let cfg = match (config, config_json) {
+            (Some(t), _) => {
                 ControllerConfig::from_toml_str(t, "controller config").map_err(value_err)?
             }
-            None => ControllerConfig::default(),
+            (None, Some(j)) => {
+                ControllerConfig::from_json_str(j, "controller config").map_err(value_err)?
+            }
+            (None, None) => ControllerConfig::default(),
         };
         let p = params(plant_config, plant_overrides)?;
         let sys = CoupledSystem::new(&p).map_err(value_err)?;
@@ -385,7 +392,10 @@ impl ReferenceController {
             None => taps,
         };
         Ok(ReferenceController {
-            ctrl: Mutex::new((RustController::new(&cfg, trim, &taps), 0)),
+            ctrl: Mutex::new((
+                RustController::new(&cfg, trim, &taps).map_err(value_err)?,
+                0,
+            )),
         })
     }
 

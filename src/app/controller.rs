@@ -3,8 +3,8 @@ use clap::Parser;
 use levsim_bridge::udp_transport::udp_transport;
 use levsim_cli::{positive_seconds, u64_in, MAX_WAIT_S};
 use levsim_control::config::ControllerConfig;
+use levsim_control::controller::Controller;
 use levsim_control::feedthrough::FirTaps;
-use levsim_control::reference::ReferenceController;
 use levsim_model::params::Params;
 use levsim_model::system::CoupledSystem;
 use levsim_runtime::controller::{run_controller, serve, ControllerOptions};
@@ -102,7 +102,7 @@ pub fn main(argv: Vec<String>) {
             taps.ts, trim.ts
         ));
     }
-    let mut ctrl = ReferenceController::new(&cfg, trim.clone(), &taps);
+    let mut ctrl = Controller::new(&cfg, trim.clone(), &taps).unwrap_or_else(|e| fail(e));
     if !a.quiet {
         eprintln!(
             "levsim-controller: {} FIR taps ({}), ū = {:.4} V",

@@ -33,6 +33,8 @@ enum Command {
     /// Robustness to parameter uncertainty: the loop on plants drawn from `[uncertainty]`
     /// (or the default tolerances); `levsim robust merge part-*.json` joins shards.
     Robust(super::robust::RobustArgs),
+    /// Controller files as state-space laws: `levsim controller export`.
+    Controller(super::design::ControllerArgs),
 }
 
 /// `levsim ARGS…`: the hidden process subcommands, or one of the subcommands above.
@@ -64,6 +66,7 @@ pub fn main(argv: Vec<String>) {
         Command::Plot(a) => super::recording::plot(a),
         Command::Margins(a) => super::margins::run(a),
         Command::Robust(a) => super::robust::run(a),
+        Command::Controller(a) => super::design::run(a),
     };
     if let Err(e) = result {
         eprintln!("levsim: {e:#}");

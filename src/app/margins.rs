@@ -34,19 +34,20 @@ pub fn run(args: &MarginsArgs) -> Result<()> {
     let ctrl = levsim_control::config::ControllerConfig::load(args.controller_config.as_deref())?;
     let sys = CoupledSystem::new(&params)?;
     ctrl.check_sampling(sys.ts)?;
-    let a = analysis::analyse(&sys, &ctrl.loops, false);
+    let k = levsim_control::closed_loop::MimoController::from_config(&ctrl, sys.ts)?;
+    let a = analysis::analyse(&sys, &k, None, false);
     let grid = margins::Grid {
         points: args.points as usize,
         ..Default::default()
     };
-    let m = margins::margins(&a.plant, &a.ft, &ctrl.loops, args.skew, grid);
+    let m = margins::margins(&a.plant, &a.ft, &k, args.skew, grid);
     if args.json {
         emit(&format!("{}\n", serde_json::to_string_pretty(&m)?));
     } else {
         emit(&margins_report::summary(&m));
     }
     if let Some(dir) = &args.plots {
-        for p in levsim_plot::margins::figures(&a, &ctrl.loops, &m, dir)? {
+        for p in levsim_plot::margins::figures(&a, &k, &m, dir)? {
             eprintln!("wrote {} (+ .csv)", p.display());
         }
     }

@@ -8,6 +8,7 @@
 pub mod bench;
 pub mod bridge;
 pub mod controller;
+pub mod design;
 pub mod identify;
 pub mod levsim;
 pub mod margins;

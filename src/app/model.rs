@@ -33,9 +33,11 @@ pub fn model(args: &ModelArgs) -> Result<()> {
     let ctrl = crate::control::config::ControllerConfig::load(args.controller_config.as_deref())?;
     let sys = CoupledSystem::new(&params)?;
     ctrl.check_sampling(sys.ts)?;
-    let a = analysis::analyse(&sys, &ctrl.loops, !args.no_gain_intervals);
+    let k = crate::control::closed_loop::MimoController::from_config(&ctrl, sys.ts)?;
+    let loops = ctrl.state_space.is_none().then_some(&ctrl.loops);
+    let a = analysis::analyse(&sys, &k, loops, !args.no_gain_intervals);
     if let Some(path) = &args.export {
-        let doc = report::export(&a, &sys, &ctrl.loops);
+        let doc = report::export(&a, &sys, &k);
         std::fs::write(path, serde_json::to_vec(&doc)?)
             .with_context(|| format!("cannot write {}", path.display()))?;
     }
@@ -51,7 +53,7 @@ pub fn model(args: &ModelArgs) -> Result<()> {
         }
     }
     if let Some(dir) = &args.plots {
-        for p in crate::plot::model_figures(&a, &ctrl.loops, dir)? {
+        for p in crate::plot::model_figures(&a, loops, dir)? {
             eprintln!("wrote {} (+ .csv)", p.display());
         }
     }

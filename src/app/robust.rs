@@ -113,12 +113,12 @@ pub fn run(args: &RobustArgs) -> Result<()> {
         } else {
             params.uncertainty.clone()
         },
-        k_z: ctrl.loops.g_z.gain,
-        k_tilt: ctrl.loops.g_phi.gain,
+        k_z: ctrl.state_space.is_none().then_some(ctrl.loops.g_z.gain),
+        k_tilt: ctrl.state_space.is_none().then_some(ctrl.loops.g_phi.gain),
         grid_points: args.points as usize,
         validate_every: args.validate_every,
         plant_toml: toml::to_string(&params).context("cannot write the plant configuration")?,
-        loops_toml: toml::to_string(&ctrl.loops).context("cannot write the loops")?,
+        controller_toml: toml::to_string(&ctrl).context("cannot write the controller file")?,
         gain_grid: (!args.kz.is_empty()).then(|| robust::GainGrid {
             k_z: args.kz.clone(),
             k_tilt: args.ktilt.clone(),
@@ -134,7 +134,7 @@ pub fn run(args: &RobustArgs) -> Result<()> {
         (0..args.samples).filter(|i| i % s.n == s.k - 1).count() as u64
     });
     let bar = indicatif::ProgressBar::new(todo);
-    let r = robust::run(&params, &ctrl.loops, &cfg, args.shard, &|| bar.inc(1))?;
+    let r = robust::run(&params, &ctrl, &cfg, args.shard, &|| bar.inc(1))?;
     bar.finish_and_clear();
     write_json(output, &r)?;
     emit(&levsim_analysis::robust_report::summary(&r));

@@ -11,9 +11,9 @@ use crate::plant_id::{identify as identify_plant, IdOptions, InputBasis, PlantId
 use crate::plant_id_compare::{compare, Comparison};
 use crate::plant_id_report::IdReport;
 use levsim_control::config::ConfigError;
+use levsim_control::controller::TELEMETRY_EXCITATION_SETTLING;
 use levsim_control::excitation::{Excitation, ExcitationPlan, ExcitationSample, Point};
 use levsim_control::feedthrough::FirTaps;
-use levsim_control::reference::TELEMETRY_EXCITATION_SETTLING;
 use levsim_engine::EngineKind;
 use levsim_model::linearize::{averaged_sampled, carrier_sampled, SampledModel};
 use levsim_model::params::{ParamError, Params};

@@ -6,7 +6,7 @@
 use levsim_base::numerics::{
     continuous_equivalent, discrete_response, eigenvalues, eigenvector, SingularResponse,
 };
-use levsim_control::closed_loop::{closed_loop_radius, gain_interval, GainKind};
+use levsim_control::closed_loop::{closed_loop_radius, gain_interval, GainKind, MimoController};
 use levsim_control::config::Loops;
 use levsim_control::decoupling::{m_matrix, n_matrix};
 use levsim_model::linearize::{carrier_sampled, SampledModel};
@@ -113,10 +113,15 @@ fn label_vector(
     (name, block)
 }
 
+/// The frequency response of ζ to u1–u4 (6×4).
+pub fn raw_response(model: &SampledModel, omega: f64) -> DMatrix<Complex<f64>> {
+    discrete_response(&model.phi, &model.gamma, &model.c, omega, model.ts)
+        .unwrap_or_else(SingularResponse::unbounded)
+}
+
 /// The frequency response of the decoupled outputs v = M ζ to [u_z, u_φ, u_θ] (5×3).
 pub fn decoupled_response(model: &SampledModel, omega: f64) -> DMatrix<Complex<f64>> {
-    let r = discrete_response(&model.phi, &model.gamma, &model.c, omega, model.ts)
-        .unwrap_or_else(SingularResponse::unbounded);
+    let r = raw_response(model, omega);
     let m = m_matrix().map(|v| Complex::new(v, 0.0));
     let n = n_matrix().map(|v| Complex::new(v, 0.0));
     m * r * n
@@ -264,8 +269,14 @@ fn rows(m: &DMatrix<f64>) -> Vec<Vec<f64>> {
         .collect()
 }
 
-/// Build the carrier-level sampled plant and P_ft and analyse them with the loops.
-pub fn analyse(sys: &CoupledSystem, loops: &Loops, with_gain_intervals: bool) -> Analysis {
+/// Build the carrier-level sampled plant and P_ft and analyse them with the controller's
+/// law `k`; the gain intervals when asked for and the law is the reference `loops`.
+pub fn analyse(
+    sys: &CoupledSystem,
+    k: &MimoController,
+    loops: Option<&Loops>,
+    with_gain_intervals: bool,
+) -> Analysis {
     let steps = sys.params.numerics.magnus_steps_per_carrier as usize;
     let plant = carrier_sampled(sys, steps, false);
     let ft = carrier_sampled(sys, steps, true);
@@ -300,13 +311,10 @@ pub fn analyse(sys: &CoupledSystem, loops: &Loops, with_gain_intervals: bool) ->
         })
         .collect();
     let taps = markov_parameters(&ft, 4);
-    let radius = closed_loop_radius(&plant, &ft, loops);
-    let gi = |k| {
-        if with_gain_intervals {
-            gain_interval(&plant, &ft, loops, k)
-        } else {
-            None
-        }
+    let radius = closed_loop_radius(&plant, &ft, k);
+    let gi = |kind| match loops {
+        Some(loops) if with_gain_intervals => gain_interval(&plant, &ft, loops, kind),
+        _ => None,
     };
     let gain_intervals = GainIntervals {
         k_z: gi(GainKind::Vertical),

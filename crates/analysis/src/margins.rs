@@ -19,11 +19,10 @@ use nalgebra::Complex;
 use nalgebra::DMatrix;
 use serde::Serialize;
 
-use super::decoupled_plant;
 pub use super::disk::{disk_variations, mu_upper_bound};
+use super::raw_response;
 use levsim_base::numerics::{discrete_response, SingularResponse};
 use levsim_control::closed_loop::{closed_loop_radius, MimoController};
-use levsim_control::config::Loops;
 use levsim_model::linearize::SampledModel;
 
 type C = Complex<f64>;
@@ -93,15 +92,6 @@ pub enum Side {
     Output,
 }
 
-impl Side {
-    pub fn names(self) -> &'static [&'static str] {
-        match self {
-            Side::Input => &INPUT_NAMES,
-            Side::Output => &OUTPUT_NAMES,
-        }
-    }
-}
-
 /// The plant and the controller whose loop is analysed.
 pub struct LoopModel<'a> {
     pub plant: &'a SampledModel,
@@ -110,11 +100,19 @@ pub struct LoopModel<'a> {
 }
 
 impl<'a> LoopModel<'a> {
-    pub fn new(plant: &'a SampledModel, ft: &'a SampledModel, loops: &Loops) -> Self {
+    pub fn new(plant: &'a SampledModel, ft: &'a SampledModel, k: &MimoController) -> Self {
         LoopModel {
             plant,
             ft,
-            k: MimoController::new(loops, plant.ts),
+            k: k.clone(),
+        }
+    }
+
+    /// The channels of one side: the law's outputs (input side) or inputs (output side).
+    pub fn names(&self, side: Side) -> &'static [&'static str] {
+        match side {
+            Side::Input => self.k.output.names(),
+            Side::Output => self.k.input.names(),
         }
     }
 
@@ -126,7 +124,10 @@ impl<'a> LoopModel<'a> {
             + self.k.d.map(|v| C::new(v, 0.0));
         LoopAt {
             omega,
-            p: decoupled_plant(self.plant, self.ft, omega),
+            p: self.k.seen_plant(
+                &raw_response(self.plant, omega),
+                &raw_response(self.ft, omega),
+            ),
             k,
         }
     }
@@ -327,7 +328,7 @@ fn channel_margins(
         }
     }
     ChannelMargins {
-        channel: side.names()[j].to_string(),
+        channel: lm.names(side)[j].to_string(),
         gain_margin_low: low.map(|x| x.0),
         gain_margin_low_hz: low.map(|x| x.1 * HZ),
         gain_margin_high: high.map(|x| x.0),
@@ -342,7 +343,7 @@ fn channel_margins(
 }
 
 fn side_margins(lm: &LoopModel<'_>, side: Side, skew: f64, omegas: &[f64]) -> SideMargins {
-    let n = side.names().len();
+    let n = lm.names(side).len();
     let channels = (0..n)
         .map(|j| channel_margins(lm, side, j, skew, omegas))
         .collect();
@@ -388,19 +389,19 @@ fn side_margins(lm: &LoopModel<'_>, side: Side, skew: f64, omegas: &[f64]) -> Si
     }
 }
 
-/// The margins of the loop of `loops` on `plant`/`ft` with disks of skew `skew`.
+/// The margins of the loop of the law `k` on `plant`/`ft` with disks of skew `skew`.
 pub fn margins(
     plant: &SampledModel,
     ft: &SampledModel,
-    loops: &Loops,
+    k: &MimoController,
     skew: f64,
     grid: Grid,
 ) -> Margins {
-    let lm = LoopModel::new(plant, ft, loops);
+    let lm = LoopModel::new(plant, ft, k);
     let omegas = grid.omegas(plant.ts);
     Margins {
         skew,
-        spectral_radius: closed_loop_radius(plant, ft, loops),
+        spectral_radius: closed_loop_radius(plant, ft, k),
         input: side_margins(&lm, Side::Input, skew, &omegas),
         output: side_margins(&lm, Side::Output, skew, &omegas),
         grid,

@@ -1,7 +1,6 @@
 //! Presentation of the model analysis: the readable summary and the export file.
 use super::{Analysis, ModelReport};
 use levsim_control::closed_loop::MimoController;
-use levsim_control::config::Loops;
 use levsim_control::decoupling::{M, N};
 use levsim_model::system::CoupledSystem;
 use nalgebra::DMatrix;
@@ -15,9 +14,8 @@ fn nested(m: &DMatrix<f64>) -> Vec<Vec<f64>> {
 }
 
 /// The `--export` document: everything needed to design a controller elsewhere, and the
-/// reference loops of `loops` discretized (u = K v, negative feedback included).
-pub fn export(a: &Analysis, sys: &CoupledSystem, loops: &Loops) -> Value {
-    let k = MimoController::new(loops, a.plant.ts);
+/// controller's law `k` discretized (u = K y, negative feedback included).
+pub fn export(a: &Analysis, sys: &CoupledSystem, k: &MimoController) -> Value {
     json!({
         "k_a": nested(&k.a),
         "k_b": nested(&k.b),
@@ -38,9 +36,12 @@ pub fn export(a: &Analysis, sys: &CoupledSystem, loops: &Loops) -> Value {
         "n": N,
         "notes": "delta[k+1] = phi delta[k] + gamma (u[k] - u_bar); zeta[k] = c delta[k] + zeta_trim. \
                   States in SI units (m, rad, m/s, rad/s, C, A, V). The *_ft model is the feedthrough \
-                  P_ft: the disk frozen, mechanical states removed. k_*: the reference loops (Fig. 8) \
-                  as one discrete system x_k[k+1] = k_a x_k + k_b v, [u_z, u_phi, u_theta] = k_c x_k + k_d v \
-                  with v = M (zeta - zeta_trim - feedthrough) and u = u_bar + N [u_z, u_phi, u_theta].",
+                  P_ft: the disk frozen, mechanical states removed. k_*: the controller's law (the reference \
+                  loops of Fig. 8 by default) as one discrete system x_k[k+1] = k_a x_k + k_b y, out = k_c x_k + k_d y; \
+                  k_input says what y is (decoupled: v = M (zeta - zeta_trim - feedthrough); zeta: zeta - zeta_trim - feedthrough), \
+                  k_output what out is (decoupled: u = u_bar + N out; dac: u = u_bar + out).",
+        "k_input": k.input,
+        "k_output": k.output,
     })
 }
 

@@ -19,7 +19,7 @@ use super::robust_sample::Shared;
 use super::statistics::{quantile, spearman, wilson95};
 use levsim_base::rng::mix;
 use levsim_base::rng::Rng;
-use levsim_control::config::Loops;
+use levsim_control::config::ControllerConfig;
 use levsim_model::params::Params;
 use levsim_model::uncertainty::{self, Dist, Draws};
 
@@ -30,17 +30,17 @@ pub struct StudyConfig {
     pub seed: u64,
     /// The parameter distributions (the plant TOML's `[uncertainty]`, or the defaults).
     pub uncertainty: BTreeMap<String, Dist>,
-    /// K_z and K_tilt of the loops, for the record.
-    pub k_z: f64,
-    pub k_tilt: f64,
+    /// K_z and K_tilt of the reference loops, for the record (`None`: a state-space law).
+    pub k_z: Option<f64>,
+    pub k_tilt: Option<f64>,
     /// Frequency grid of the margins.
     pub grid_points: usize,
     /// Every this many samples is also checked on the carrier-level linearization (0: none).
     pub validate_every: u64,
-    /// The nominal plant (TOML, every default filled in) and the loops (TOML) of the study,
-    /// so a merge needs nothing but the shards.
+    /// The nominal plant (TOML, every default filled in) and the controller file (TOML) of
+    /// the study, so a merge needs nothing but the shards.
     pub plant_toml: String,
-    pub loops_toml: String,
+    pub controller_toml: String,
     /// Also the stability of every sample over a plane of (K_z, K_tilt).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub gain_grid: Option<GainGrid>,
@@ -104,7 +104,7 @@ pub struct SampleResult {
     pub disk_margin: f64,
     pub disk_margin_hz: f64,
     /// Loop-at-a-time input disk margins (u_z, u_φ, u_θ).
-    pub channel_disk_margins: [f64; 3],
+    pub channel_disk_margins: Vec<f64>,
     /// Real parts of the open-loop plant's unstable poles (rad/s, continuous equivalent).
     pub unstable_poles_rad_s: Vec<f64>,
     /// The carrier-level check of this sample: (spectral radius, disk margin).
@@ -168,8 +168,14 @@ pub struct StudyResult {
 pub enum StudyError {
     #[error(transparent)]
     Params(#[from] levsim_model::params::ParamError),
-    #[error("the study's loops: {0}")]
-    Loops(#[from] toml::de::Error),
+    #[error(transparent)]
+    Controller(#[from] levsim_control::config::ConfigError),
+    #[error(transparent)]
+    Law(#[from] levsim_control::state_space::StateSpaceError),
+    #[error(
+        "a gain plane varies the reference loops' gains; this controller is a state-space law"
+    )]
+    GainGridNeedsLoops,
     #[error("nothing to merge")]
     NothingToMerge,
     #[error("the parts are of different studies (config, seed or samples differ)")]
@@ -183,12 +189,12 @@ pub enum StudyError {
 /// Evaluates the samples of `shard` (all when `None`); `progress` is called after each.
 pub fn run(
     base: &Params,
-    loops: &Loops,
+    ctrl: &ControllerConfig,
     cfg: &StudyConfig,
     shard: Option<Shard>,
     progress: &(dyn Fn() + Sync),
 ) -> Result<StudyResult, StudyError> {
-    let shared = Shared::new(base, loops, cfg)?;
+    let shared = Shared::new(base, ctrl, cfg)?;
     let indices: Vec<u64> = (0..cfg.samples)
         .filter(|i| shard.is_none_or(|s| i % s.n == s.k - 1))
         .collect();
@@ -219,7 +225,7 @@ pub fn merge(parts: Vec<StudyResult>) -> Result<StudyResult, StudyError> {
     let first = parts.first().ok_or(StudyError::NothingToMerge)?;
     let cfg = first.config.clone();
     let base = Params::from_toml_str(&cfg.plant_toml, "the study's plant configuration")?;
-    let loops: Loops = toml::from_str(&cfg.loops_toml)?;
+    let ctrl = ControllerConfig::from_toml_str(&cfg.controller_toml, "the study's controller")?;
     let mut samples = Vec::new();
     for p in parts {
         if p.config != cfg {
@@ -246,7 +252,7 @@ pub fn merge(parts: Vec<StudyResult>) -> Result<StudyResult, StudyError> {
             want: cfg.samples,
         });
     }
-    let shared = Shared::new(&base, &loops, &cfg)?;
+    let shared = Shared::new(&base, &ctrl, &cfg)?;
     let summary = Some(summarize(&shared, &cfg, &samples));
     Ok(StudyResult {
         config: cfg,

@@ -9,11 +9,13 @@ pub fn summary(r: &StudyResult) -> String {
     let c = &r.config;
     let _ = writeln!(
         w,
-        "robustness study: {} samples, seed {}, K_z = {}, K_tilt = {}, {} uncertain parameters",
+        "robustness study: {} samples, seed {}, {}, {} uncertain parameters",
         c.samples,
         c.seed,
-        c.k_z,
-        c.k_tilt,
+        match (c.k_z, c.k_tilt) {
+            (Some(kz), Some(kt)) => format!("K_z = {kz}, K_tilt = {kt}"),
+            _ => "a state-space law".to_string(),
+        },
         c.uncertainty.len()
     );
     let Some(s) = &r.summary else {

@@ -4,11 +4,10 @@ use nalgebra::{Complex, DMatrix};
 
 use super::hessenberg::HessenbergModel;
 use super::margins::{mu_upper_bound, refine_max, Grid};
-use super::robust::{SampleResult, StudyConfig};
+use super::robust::{SampleResult, StudyConfig, StudyError};
 use levsim_base::numerics::{discrete_response, SingularResponse};
 use levsim_control::closed_loop::{closed_loop_radius, MimoController};
-use levsim_control::config::Loops;
-use levsim_control::decoupling::{m_matrix, n_matrix};
+use levsim_control::config::ControllerConfig;
 use levsim_engine::realism::mismatched_system;
 use levsim_model::linearize::{averaged_sampled, carrier_sampled, SampledModel};
 use levsim_model::params::Params;
@@ -20,24 +19,23 @@ type C = Complex<f64>;
 /// The nominal parts every sample shares: the canceller's P_ft, the controller, the grid.
 pub struct Shared {
     base: Params,
-    loops: Loops,
     ft: SampledModel,
-    /// M P_ft N and K on the grid.
+    /// The law's view of P_ft (zero without the canceller) and K on the grid.
     omegas: Vec<f64>,
     mft_n: Vec<DMatrix<C>>,
     k: Vec<DMatrix<C>>,
     km: MimoController,
     ft_carrier: Option<SampledModel>,
-    /// The loops at each point of the gain plane, K_z-major.
-    grid: Vec<Loops>,
+    /// The law at each point of the gain plane, K_z-major.
+    grid: Vec<MimoController>,
 }
 
 impl Shared {
     pub fn new(
         base: &Params,
-        loops: &Loops,
+        ctrl: &ControllerConfig,
         cfg: &StudyConfig,
-    ) -> Result<Self, levsim_model::params::ParamError> {
+    ) -> Result<Self, StudyError> {
         let sys = CoupledSystem::new(base)?;
         let ft = averaged_sampled(&sys, true);
         let omegas = Grid {
@@ -45,17 +43,18 @@ impl Shared {
             points: cfg.grid_points,
         }
         .omegas(sys.ts);
-        let km = MimoController::new(loops, sys.ts);
-        let (m, n) = (
-            m_matrix().map(|v| C::new(v, 0.0)),
-            n_matrix().map(|v| C::new(v, 0.0)),
-        );
+        let km = MimoController::from_config(ctrl, sys.ts)?;
+        let (m, n) = maps(&km);
         let mft_n = omegas
             .iter()
             .map(|&w| {
-                &m * discrete_response(&ft.phi, &ft.gamma, &ft.c, w, ft.ts)
-                    .unwrap_or_else(SingularResponse::unbounded)
-                    * &n
+                let p = discrete_response(&ft.phi, &ft.gamma, &ft.c, w, ft.ts)
+                    .unwrap_or_else(SingularResponse::unbounded);
+                if km.cancels_feedthrough {
+                    &m * p * &n
+                } else {
+                    DMatrix::zeros(m.nrows(), n.ncols())
+                }
             })
             .collect();
         let k = omegas
@@ -73,49 +72,52 @@ impl Shared {
                 true,
             )
         });
+        let grid = match (&cfg.gain_grid, &ctrl.state_space) {
+            (None, _) => Vec::new(),
+            (Some(_), Some(_)) => return Err(StudyError::GainGridNeedsLoops),
+            (Some(g), None) => g
+                .k_z
+                .iter()
+                .flat_map(|&kz| {
+                    g.k_tilt.iter().map(move |&kt| {
+                        let mut l = ctrl.loops.clone();
+                        l.g_z.gain = kz;
+                        l.g_phi.gain = kt;
+                        l.g_theta.gain = kt;
+                        let mut k = MimoController::new(&l, sys.ts);
+                        k.cancels_feedthrough = ctrl.feedthrough.enabled;
+                        k
+                    })
+                })
+                .collect(),
+        };
         Ok(Shared {
             base: base.clone(),
-            loops: loops.clone(),
             ft,
             omegas,
             mft_n,
             k,
             km,
             ft_carrier,
-            grid: cfg.gain_grid.as_ref().map_or(Vec::new(), |g| {
-                g.k_z
-                    .iter()
-                    .flat_map(|&kz| {
-                        g.k_tilt.iter().map(move |&kt| {
-                            let mut l = loops.clone();
-                            l.g_z.gain = kz;
-                            l.g_phi.gain = kt;
-                            l.g_theta.gain = kt;
-                            l
-                        })
-                    })
-                    .collect()
-            }),
+            grid,
         })
     }
 
     /// (multi-loop α, its ω, loop-at-a-time α) at the input of `plant` (Γ scaled by `gain`).
-    fn input_margins(&self, plant: &SampledModel, gain: &[f64; 4]) -> (f64, f64, [f64; 3]) {
+    fn input_margins(&self, plant: &SampledModel, gain: &[f64; 4]) -> (f64, f64, Vec<f64>) {
         let h = HessenbergModel::new(plant, gain);
-        let (m, n) = (
-            m_matrix().map(|v| C::new(v, 0.0)),
-            n_matrix().map(|v| C::new(v, 0.0)),
-        );
-        let mut peaks = [0.0f64; 3];
+        let (m, n) = maps(&self.km);
+        let nu = n.ncols();
+        let mut peaks = vec![0.0f64; nu];
         let mut cands: Vec<(f64, usize, DMatrix<C>)> = Vec::with_capacity(self.omegas.len());
         for (i, &w) in self.omegas.iter().enumerate() {
             let p = &m * h.response(w) * &n - &self.mft_n[i];
-            let x = DMatrix::identity(3, 3) - &self.k[i] * p;
+            let x = DMatrix::identity(nu, nu) - &self.k[i] * p;
             let Some(s) = x.try_inverse() else {
-                return (0.0, w, [0.0; 3]);
+                return (0.0, w, vec![0.0; nu]);
             };
-            let sh = s - DMatrix::identity(3, 3) * C::new(0.5, 0.0);
-            for j in 0..3 {
+            let sh = s - DMatrix::identity(nu, nu) * C::new(0.5, 0.0);
+            for j in 0..nu {
                 peaks[j] = peaks[j].max(sh[(j, j)].norm());
             }
             cands.push((sh.singular_values().max(), i, sh));
@@ -135,14 +137,21 @@ impl Shared {
         }
         // refine between the grid neighbours of the worst point (golden section on log ω)
         let mu_at = |w: f64| -> f64 {
-            let p = &m * h.response(w) * &n - &m * self.ft_response(w) * &n;
-            let x = DMatrix::identity(3, 3) - self.k_response(w) * p;
+            let mut p = &m * h.response(w) * &n;
+            if self.km.cancels_feedthrough {
+                p -= &m * self.ft_response(w) * &n;
+            }
+            let x = DMatrix::identity(nu, nu) - self.k_response(w) * p;
             x.try_inverse().map_or(f64::INFINITY, |s| {
-                mu_upper_bound(&(s - DMatrix::identity(3, 3) * C::new(0.5, 0.0)))
+                mu_upper_bound(&(s - DMatrix::identity(nu, nu) * C::new(0.5, 0.0)))
             })
         };
         let (w_best, mu_best) = refine_max(&mu_at, &self.omegas, at, best, 24);
-        (1.0 / mu_best, w_best, peaks.map(|p| 1.0 / p))
+        (
+            1.0 / mu_best,
+            w_best,
+            peaks.iter().map(|p| 1.0 / p).collect(),
+        )
     }
 
     fn ft_response(&self, w: f64) -> DMatrix<C> {
@@ -165,7 +174,7 @@ impl Shared {
             spectral_radius: f64::NAN,
             disk_margin: 0.0,
             disk_margin_hz: 0.0,
-            channel_disk_margins: [0.0; 3],
+            channel_disk_margins: Vec::new(),
             unstable_poles_rad_s: Vec::new(),
             carrier_check: None,
             grid_stable: Vec::new(),
@@ -190,13 +199,13 @@ impl Shared {
         };
         let gain: [f64; 4] = std::array::from_fn(|i| 1.0 + mm.u_gain[i]);
         let plant = scaled_inputs(averaged_sampled(&sys, false), &gain);
-        r.spectral_radius = closed_loop_radius(&plant, &self.ft, &self.loops);
+        r.spectral_radius = closed_loop_radius(&plant, &self.ft, &self.km);
         r.stable = r.spectral_radius < 1.0;
         r.unstable_poles_rad_s = unstable_poles(&plant);
         r.grid_stable = self
             .grid
             .iter()
-            .map(|l| closed_loop_radius(&plant, &self.ft, l) < 1.0)
+            .map(|k| closed_loop_radius(&plant, &self.ft, k) < 1.0)
             .collect();
         if r.stable {
             let (a, w, ch) = self.input_margins(&plant, &[1.0; 4]);
@@ -208,7 +217,7 @@ impl Shared {
             if let Some(ftc) = &self.ft_carrier {
                 let steps = sys.params.numerics.magnus_steps_per_carrier as usize;
                 let pc = scaled_inputs(carrier_sampled(&sys, steps, false), &gain);
-                let rc = closed_loop_radius(&pc, ftc, &self.loops);
+                let rc = closed_loop_radius(&pc, ftc, &self.km);
                 let ac = if rc < 1.0 {
                     self.input_margins(&pc, &[1.0; 4]).0
                 } else {
@@ -219,6 +228,14 @@ impl Shared {
         }
         r
     }
+}
+
+/// The law's input map M (or I) and output map N (or I), complex.
+fn maps(k: &MimoController) -> (DMatrix<C>, DMatrix<C>) {
+    (
+        k.input.map().map(|v| C::new(v, 0.0)),
+        k.output.map().map(|v| C::new(v, 0.0)),
+    )
 }
 
 fn scaled_inputs(mut m: SampledModel, gain: &[f64; 4]) -> SampledModel {

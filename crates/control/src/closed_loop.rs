@@ -1,27 +1,33 @@
-//! Closed-loop analysis of the reference controller on the sampled plant (Fig. 8):
-//! spectral radius and the stability interval of each loop gain.
+//! Closed-loop analysis of a controller's law on the sampled plant (Fig. 8 for the reference
+//! loops): the law as one MIMO system, the closed-loop spectral radius, and the stability
+//! interval of each reference loop gain.
 //!
 //! The feedthrough canceller is modelled by the state space of P_ft itself (the FIR H_fwd
 //! with infinitely many taps); u[k] is computed from ζ[k] with no extra delay (eq. 12).
-use super::config::Loops;
-use super::decoupling::{m_matrix, n_matrix};
+use super::config::{ControllerConfig, Loops};
 use super::lti::DiscreteSs;
+use super::state_space::{InputSpace, OutputSpace, StateSpaceError};
 use levsim_base::numerics::spectral_radius;
 use levsim_model::linearize::SampledModel;
 use nalgebra::DMatrix;
 
-/// The three loops as one discrete MIMO system from v (5) to [u_z, u_φ, u_θ].
+/// A controller's law as one discrete MIMO system, u = K y, from its input space (v − r, or
+/// ζ − ζ_trim) to its output space ([u_z, u_φ, u_θ], or the DAC deviations), and whether
+/// the feedthrough is cancelled before it.
 #[derive(Debug, Clone)]
 pub struct MimoController {
     pub a: DMatrix<f64>,
     pub b: DMatrix<f64>,
     pub c: DMatrix<f64>,
     pub d: DMatrix<f64>,
+    pub input: InputSpace,
+    pub output: OutputSpace,
+    pub cancels_feedthrough: bool,
 }
 
-/// Discretize the loops with Tustin at ts.
+/// Discretize the loops with Tustin at ts, each as the cascade of its factors' sections.
 pub fn discretize_loops(loops: &Loops, ts: f64) -> [DiscreteSs; 3] {
-    [&loops.g_z, &loops.g_phi, &loops.g_theta].map(|g| g.state_space().tustin(ts))
+    [&loops.g_z, &loops.g_phi, &loops.g_theta].map(|g| g.tustin_cascade(ts))
 }
 
 impl MimoController {
@@ -54,7 +60,62 @@ impl MimoController {
             d: d3 * &e,
             a,
             c,
+            input: InputSpace::Decoupled,
+            output: OutputSpace::Decoupled,
+            cancels_feedthrough: true,
         }
+    }
+
+    /// The law of a controller file at the plant's period `ts`.
+    pub fn from_config(cfg: &ControllerConfig, ts: f64) -> Result<Self, StateSpaceError> {
+        let mut k = match &cfg.state_space {
+            None => Self::new(&cfg.loops, ts),
+            Some(ss) => {
+                let d = ss.discretize(ts)?;
+                Self {
+                    a: d.a,
+                    b: d.b,
+                    c: d.c,
+                    d: d.d,
+                    input: ss.input,
+                    output: ss.output,
+                    cancels_feedthrough: true,
+                }
+            }
+        };
+        k.cancels_feedthrough = cfg.feedthrough.enabled;
+        Ok(k)
+    }
+
+    /// The law as a stepped system (state at zero).
+    pub fn discrete(&self) -> DiscreteSs {
+        DiscreteSs::new(
+            self.a.clone(),
+            self.b.clone(),
+            self.c.clone(),
+            self.d.clone(),
+        )
+    }
+
+    /// The law's poles (eigenvalues of A).
+    pub fn poles(&self) -> Vec<nalgebra::Complex<f64>> {
+        self.discrete().poles()
+    }
+
+    /// The plant as the law sees it, from its outputs to its inputs, at one frequency:
+    /// in_map · (P − P_ft, or P without the canceller) · out_map, given P (6×4) and P_ft (6×4).
+    pub fn seen_plant(
+        &self,
+        p: &DMatrix<nalgebra::Complex<f64>>,
+        p_ft: &DMatrix<nalgebra::Complex<f64>>,
+    ) -> DMatrix<nalgebra::Complex<f64>> {
+        let c = |m: DMatrix<f64>| m.map(|v| nalgebra::Complex::new(v, 0.0));
+        let raw = if self.cancels_feedthrough {
+            p - p_ft
+        } else {
+            p.clone()
+        };
+        c(self.input.map()) * raw * c(self.output.map())
     }
 }
 
@@ -65,13 +126,16 @@ pub fn closed_loop_matrix(
     k: &MimoController,
 ) -> DMatrix<f64> {
     let (np, nf, nk) = (plant.n(), ft.n(), k.a.nrows());
-    let m = m_matrix();
-    let nm = n_matrix();
-    // v = M (C δ − C_f δ_f) = Hv x
-    let mut hv = DMatrix::zeros(5, np + nf + nk);
-    hv.view_mut((0, 0), (5, np)).copy_from(&(&m * &plant.c));
-    hv.view_mut((0, np), (5, nf)).copy_from(&(-(&m * &ft.c)));
-    // u = N (C_k x_k + D_k v)
+    let m = k.input.map();
+    let nm = k.output.map();
+    let ny = m.nrows();
+    // y = M (C δ − C_f δ_f) = Hv x (without the canceller: M C δ)
+    let mut hv = DMatrix::zeros(ny, np + nf + nk);
+    hv.view_mut((0, 0), (ny, np)).copy_from(&(&m * &plant.c));
+    if k.cancels_feedthrough {
+        hv.view_mut((0, np), (ny, nf)).copy_from(&(-(&m * &ft.c)));
+    }
+    // u = N (C_k x_k + D_k y)
     let mut hu = &nm * &k.d * &hv;
     {
         let mut v = hu.view_mut((0, np + nf), (4, nk));
@@ -94,9 +158,8 @@ pub fn closed_loop_matrix(
 }
 
 /// The closed-loop spectral radius (scaled plant states for conditioning).
-pub fn closed_loop_radius(plant: &SampledModel, ft: &SampledModel, loops: &Loops) -> f64 {
-    let k = MimoController::new(loops, plant.ts);
-    let a = closed_loop_matrix(plant, ft, &k);
+pub fn closed_loop_radius(plant: &SampledModel, ft: &SampledModel, k: &MimoController) -> f64 {
+    let a = closed_loop_matrix(plant, ft, k);
     // similarity scaling with the plant's state units
     let mut s = plant.scales.clone();
     s.extend_from_slice(&ft.scales);
@@ -152,7 +215,10 @@ pub fn gain_interval(
     kind: GainKind,
 ) -> Option<[f64; 2]> {
     let k0 = nominal_gain(loops, kind);
-    let stable = |k: f64| closed_loop_radius(plant, ft, &with_gain(loops, kind, k)) < 1.0;
+    let stable = |k: f64| {
+        let km = MimoController::new(&with_gain(loops, kind, k), plant.ts);
+        closed_loop_radius(plant, ft, &km) < 1.0
+    };
     if !stable(k0) {
         return None;
     }

@@ -1,4 +1,5 @@
-//! The reference controller's configuration (TOML), defaults as in the README, "The reference controller".
+//! A controller file (TOML or JSON): the reference controller's configuration, defaults as in
+//! the README, "The reference controller", or a state-space law in its place.
 use super::lti::{Factor, TransferFunction};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
@@ -151,6 +152,9 @@ pub(crate) fn channel_index(name: &str) -> Option<usize> {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Feedthrough {
+    /// Cancel the feedthrough before the law (eq. 12); `false` leaves it in the
+    /// measurements, for a law that accounts for it itself.
+    pub enabled: bool,
     /// A taps file written by `levsim identify` (JSON); without it the taps are the
     /// Markov parameters of the model's P_ft.
     pub taps_file: Option<String>,
@@ -161,6 +165,7 @@ pub struct Feedthrough {
 impl Default for Feedthrough {
     fn default() -> Self {
         Self {
+            enabled: true,
             taps_file: None,
             model_taps: 40,
         }
@@ -202,11 +207,16 @@ impl Liftoff {
     }
 }
 
-/// The whole reference controller.
+/// A controller file: the law — the reference loops of Fig. 8, or a state-space law of any
+/// structure — and what surrounds it (canceller, set points, lift-off, pulses, DAC limit).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ControllerConfig {
+    /// The reference loops (used when there is no `state_space`).
     pub loops: Loops,
+    /// A MIMO state-space law in place of the loops.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub state_space: Option<super::state_space::StateSpaceSpec>,
     pub references: References,
     pub disturbance: Disturbance,
     pub feedthrough: Feedthrough,
@@ -221,6 +231,7 @@ impl Default for ControllerConfig {
     fn default() -> Self {
         Self {
             loops: Loops::default(),
+            state_space: None,
             references: References::default(),
             disturbance: Disturbance::default(),
             feedthrough: Feedthrough::default(),
@@ -241,6 +252,17 @@ impl ControllerConfig {
         Ok(c)
     }
 
+    /// The same file in JSON (a `.json` controller file).
+    pub fn from_json_str(text: &str, origin: &str) -> Result<Self, ConfigError> {
+        let c: ControllerConfig = serde_json::from_str(text).map_err(|e| ConfigError::Parse {
+            path: origin.into(),
+            message: e.to_string(),
+        })?;
+        c.validate()?;
+        Ok(c)
+    }
+
+    /// A controller file, TOML or (by its `.json` extension) JSON; `None`: the defaults.
     pub fn load(path: Option<&Path>) -> Result<Self, ConfigError> {
         match path {
             None => Ok(Self::default()),
@@ -249,7 +271,14 @@ impl ControllerConfig {
                     path: p.display().to_string(),
                     source,
                 })?;
-                Self::from_toml_str(&text, &p.display().to_string())
+                let origin = p.display().to_string();
+                if p.extension()
+                    .is_some_and(|e| e.eq_ignore_ascii_case("json"))
+                {
+                    Self::from_json_str(&text, &origin)
+                } else {
+                    Self::from_toml_str(&text, &origin)
+                }
             }
         }
     }

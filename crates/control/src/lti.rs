@@ -111,6 +111,24 @@ impl TransferFunction {
         poly_eval(&n, s) / poly_eval(&d, s)
     }
 
+    /// The Tustin map at period `ts` as a cascade of the factors' sections, each factor
+    /// realized and discretized on its own (Tustin is a substitution, so the cascade is the
+    /// map of the product exactly). A factor's order is that of its own polynomials (the
+    /// paper's are first and second order), so a pole near z = 1 is set by two or three
+    /// coefficients rather than by the expanded polynomial, whose roots near z = 1 move by
+    /// √ε under rounding (docs/writing-your-own-controller.md, "Realization").
+    pub fn tustin_cascade(&self, ts: f64) -> DiscreteSs {
+        let mut out = DiscreteSs::gain(self.gain);
+        for f in &self.factors {
+            let section = TransferFunction {
+                gain: 1.0,
+                factors: vec![f.clone()],
+            };
+            out = out.then(&section.state_space().tustin(ts));
+        }
+        out
+    }
+
     /// Controllable canonical realization (A, B, C, D).
     pub fn state_space(&self) -> ContinuousSs {
         let (num, den) = self.polynomials();
@@ -213,6 +231,36 @@ impl DiscreteSs {
         }
     }
 
+    /// A static gain k (no state).
+    pub fn gain(k: f64) -> Self {
+        Self::new(
+            DMatrix::zeros(0, 0),
+            DMatrix::zeros(0, 1),
+            DMatrix::zeros(1, 0),
+            DMatrix::from_element(1, 1, k),
+        )
+    }
+
+    /// The series connection: `self`, then `next` driven by its output (states of `self`
+    /// first; A lower block triangular).
+    pub fn then(&self, next: &DiscreteSs) -> DiscreteSs {
+        let (n1, n2) = (self.a.nrows(), next.a.nrows());
+        let mut a = DMatrix::zeros(n1 + n2, n1 + n2);
+        a.view_mut((0, 0), (n1, n1)).copy_from(&self.a);
+        a.view_mut((n1, n1), (n2, n2)).copy_from(&next.a);
+        a.view_mut((n1, 0), (n2, n1))
+            .copy_from(&(&next.b * &self.c));
+        let mut b = DMatrix::zeros(n1 + n2, self.b.ncols());
+        b.view_mut((0, 0), (n1, self.b.ncols())).copy_from(&self.b);
+        b.view_mut((n1, 0), (n2, self.b.ncols()))
+            .copy_from(&(&next.b * &self.d));
+        let mut c = DMatrix::zeros(next.c.nrows(), n1 + n2);
+        c.view_mut((0, 0), (next.c.nrows(), n1))
+            .copy_from(&(&next.d * &self.c));
+        c.view_mut((0, n1), (next.c.nrows(), n2)).copy_from(&next.c);
+        DiscreteSs::new(a, b, c, &next.d * &self.d)
+    }
+
     /// One sample of a SISO system: y[k] = C x + D u, then x ← A x + B u.
     pub fn step(&mut self, u: f64) -> f64 {
         let mut y = self.d[(0, 0)] * u;
@@ -224,6 +272,41 @@ impl DiscreteSs {
         self.next.axpy(u, &self.b.column(0), 1.0);
         std::mem::swap(&mut self.x, &mut self.next);
         y
+    }
+
+    /// One sample of a MIMO system: `y` ← C x + D u, then x ← A x + B u (no allocation).
+    /// `u` and `y` have the lengths of B's columns and C's rows.
+    pub fn step_mimo(&mut self, u: &[f64], y: &mut [f64]) {
+        let n = self.x.len();
+        for (r, yr) in y.iter_mut().enumerate() {
+            let mut acc = 0.0;
+            for j in 0..n {
+                acc += self.c[(r, j)] * self.x[j];
+            }
+            for (j, uj) in u.iter().enumerate() {
+                acc += self.d[(r, j)] * uj;
+            }
+            *yr = acc;
+        }
+        for i in 0..n {
+            let mut acc = 0.0;
+            for j in 0..n {
+                acc += self.a[(i, j)] * self.x[j];
+            }
+            for (j, uj) in u.iter().enumerate() {
+                acc += self.b[(i, j)] * uj;
+            }
+            self.next[i] = acc;
+        }
+        std::mem::swap(&mut self.x, &mut self.next);
+    }
+
+    /// The poles: the eigenvalues of A.
+    pub fn poles(&self) -> Vec<Complex<f64>> {
+        if self.a.nrows() == 0 {
+            return vec![];
+        }
+        self.a.complex_eigenvalues().iter().copied().collect()
     }
 
     /// Zero the state.

@@ -1,7 +1,9 @@
 //! [`ControllerConfig::validate`]: every controller setting finite and bounded, the loop
 //! transfer functions realizable (eqs. 14–16), and [`ControllerConfig::check_sampling`]:
 //! their Tustin maps exist at the plant's ts (README, "Reliability").
-use super::config::{channel_index, ConfigError, ControllerConfig};
+use super::config::{channel_index, ConfigError, ControllerConfig, Loops};
+use super::excitation::Point;
+use super::state_space::InputSpace;
 use levsim_model::validate::MAX_RUN_S;
 
 /// Most FIR taps taken from the model (`feedthrough.model_taps`): the FIR costs 4·taps
@@ -48,6 +50,7 @@ fn non_negative(field: &str, v: f64, open: bool, hi: f64) -> Result<(), ConfigEr
 impl ControllerConfig {
     /// Reject settings that cannot work, naming the field, the value and the range.
     pub fn validate(&self) -> Result<(), ConfigError> {
+        self.validate_law()?;
         for (name, tf) in [
             ("loops.g_z", &self.loops.g_z),
             ("loops.g_phi", &self.loops.g_phi),
@@ -100,9 +103,48 @@ impl ControllerConfig {
         self.excitation.validate()
     }
 
-    /// The loops' Tustin maps exist at the plant's sample period `ts`: no pole at s = 2/ts.
-    /// Run where ts is known (the controller process, `levsim model`).
+    /// A state-space law is well formed and fits its surroundings: one law per file, and a
+    /// ζ-input law has no decoupled set points to ramp or excite.
+    fn validate_law(&self) -> Result<(), ConfigError> {
+        let Some(ss) = &self.state_space else {
+            return Ok(());
+        };
+        ss.validate()
+            .map_err(|e| inv("state_space", e.to_string()))?;
+        if self.loops != Loops::default() {
+            return Err(inv(
+                "loops",
+                "a controller file holds one law: [loops] or [state_space], not both".into(),
+            ));
+        }
+        if ss.input == InputSpace::Zeta {
+            let r = &self.references;
+            if r.r_z_v != 0.0 || r.r_x_v != 0.0 || r.r_y_v != 0.0 {
+                return Err(inv(
+                    "references",
+                    "are set points of the decoupled outputs; a law with input = \"zeta\" has none"
+                        .into(),
+                ));
+            }
+            if self.liftoff.enabled {
+                return Err(inv("liftoff.enabled", "the lift-off ramps the decoupled set points; a law with input = \"zeta\" has none".into()));
+            }
+            if self.excitation.enabled && self.excitation.point == Point::Reference {
+                return Err(inv("excitation.point", "\"reference\" excites the decoupled set points; a law with input = \"zeta\" has none".into()));
+            }
+        }
+        Ok(())
+    }
+
+    /// The law's discrete form exists at the plant's sample period `ts`: no loop pole at
+    /// s = 2/ts, a discrete state-space law designed for `ts`. Run where ts is known (the
+    /// controller process, `levsim model`).
     pub fn check_sampling(&self, ts: f64) -> Result<(), ConfigError> {
+        if let Some(ss) = &self.state_space {
+            ss.discretize(ts)
+                .map_err(|e| inv("state_space", e.to_string()))?;
+            return self.excitation.check_sampling(ts);
+        }
         for (name, tf) in [
             ("loops.g_z", &self.loops.g_z),
             ("loops.g_phi", &self.loops.g_phi),

@@ -231,7 +231,7 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<BenchReport, 
     ));
     rep.lockstep_realtime_factor
         .insert("ipc".into(), lockstep_ipc(opts)?);
-    let mut ctrl = default_controller(&sys, &ControllerConfig::default());
+    let mut ctrl = default_controller(&sys, &ControllerConfig::default())?;
     let mut eng = build(EngineKind::Sampled, &sys, &Initial::default());
     let t = Instant::now();
     run_closed_loop(eng.as_mut(), &mut ctrl, opts.lockstep_ticks);

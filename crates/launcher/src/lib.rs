@@ -21,6 +21,8 @@ pub enum LaunchError {
     #[error(transparent)]
     Controller(#[from] levsim_control::config::ConfigError),
     #[error(transparent)]
+    Law(#[from] levsim_control::state_space::StateSpaceError),
+    #[error(transparent)]
     Ipc(#[from] levsim_ipc::services::IpcError),
     #[error(transparent)]
     Record(#[from] levsim_record::RecordError),

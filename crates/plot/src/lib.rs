@@ -49,16 +49,26 @@ pub const MODEL_FIGURES: [&str; 4] = [
     "eigen_splane.png",
 ];
 
-/// Writes the model figures (and their CSVs) into `dir`, creating it. Returns the PNG paths.
-pub fn model_figures(a: &Analysis, loops: &Loops, dir: &Path) -> Result<Vec<PathBuf>, PlotError> {
+/// Writes the model figures (and their CSVs) into `dir`, creating it; Fig. 9 (the reference
+/// loops' Nyquist plots) only for the reference loops. Returns the PNG paths.
+pub fn model_figures(
+    a: &Analysis,
+    loops: Option<&Loops>,
+    dir: &Path,
+) -> Result<Vec<PathBuf>, PlotError> {
     std::fs::create_dir_all(dir).map_err(|e| PlotError::Io {
         path: dir.display().to_string(),
         cause: format!("cannot create directory: {e}"),
     })?;
-    let paths: Vec<PathBuf> = MODEL_FIGURES.iter().map(|f| dir.join(f)).collect();
+    let mut paths: Vec<PathBuf> = MODEL_FIGURES.iter().map(|f| dir.join(f)).collect();
     bode::fig5_plant(a, &paths[0])?;
     bode::fig7_decoupled(a, &paths[1])?;
-    nyquist::fig9_nyquist(a, loops, &paths[2])?;
     eigen::eigen_splane(&a.report.eigen_labels, &paths[3])?;
+    match loops {
+        Some(loops) => nyquist::fig9_nyquist(a, loops, &paths[2])?,
+        None => {
+            paths.remove(2);
+        }
+    }
     Ok(paths)
 }

@@ -10,9 +10,9 @@ use plotters::prelude::*;
 use super::csv::{csv_path, write_columns};
 use super::style::{self, colour};
 use super::PlotError;
-use levsim_analysis::margins::{LoopModel, Margins, Side, INPUT_NAMES};
+use levsim_analysis::margins::{LoopModel, Margins, Side};
 use levsim_analysis::Analysis;
-use levsim_control::config::Loops;
+use levsim_control::closed_loop::MimoController;
 
 /// The critical region of the disk margin α (skew σ): l must avoid −1/f for every f in
 /// D(α, σ), a disk on the real axis between −1/γ_min and −1/γ_max (a half-plane when
@@ -26,12 +26,13 @@ pub fn exclusion_disk(gain_range: [f64; 2]) -> Option<(f64, f64)> {
     Some(((a + b) / 2.0, (b - a).abs() / 2.0))
 }
 
-fn nyquist(a: &Analysis, loops: &Loops, m: &Margins, png: &Path) -> Result<(), PlotError> {
-    let lm = LoopModel::new(&a.plant, &a.ft, loops);
+fn nyquist(a: &Analysis, k: &MimoController, m: &Margins, png: &Path) -> Result<(), PlotError> {
+    let lm = LoopModel::new(&a.plant, &a.ft, k);
+    let names = lm.names(Side::Input);
     let f_hz = style::log_grid(1e-3, 0.5 / a.plant.ts, 2000, &[]);
     let mut cols: Vec<Vec<f64>> = vec![f_hz.clone()];
     let mut curves = Vec::new();
-    for j in 0..3 {
+    for j in 0..names.len() {
         let l: Vec<Complex<f64>> = f_hz
             .iter()
             .map(|&f| {
@@ -47,19 +48,15 @@ fn nyquist(a: &Analysis, loops: &Loops, m: &Margins, png: &Path) -> Result<(), P
         curves.push(l);
     }
     let refs: Vec<&[f64]> = cols.iter().map(|c| c.as_slice()).collect();
-    write_columns(
-        &csv_path(png),
-        &[
-            "f_hz",
-            "l_uz_re",
-            "l_uz_im",
-            "l_uphi_re",
-            "l_uphi_im",
-            "l_utheta_re",
-            "l_utheta_im",
-        ],
-        &refs,
-    )?;
+    // l_uz_re, l_uz_im, l_uphi_re, … (l_u1_re, … for a law driving the DAC)
+    let mut header = vec!["f_hz".to_string()];
+    for n in names {
+        let short = n.replace('_', "");
+        header.push(format!("l_{short}_re"));
+        header.push(format!("l_{short}_im"));
+    }
+    let header: Vec<&str> = header.iter().map(String::as_str).collect();
+    write_columns(&csv_path(png), &header, &refs)?;
     style::init_fonts();
     let root = BitMapBackend::new(png, style::SIZE).into_drawing_area();
     root.fill(&WHITE)?;
@@ -69,13 +66,13 @@ fn nyquist(a: &Analysis, loops: &Loops, m: &Margins, png: &Path) -> Result<(), P
         (20, 8),
         style::title(),
     ))?;
-    let panels = body.split_evenly((1, 3));
+    let panels = body.split_evenly((1, names.len()));
     let (x, y) = ((-3.0, 1.0), (-2.0, 2.0));
     for (j, area) in panels.iter().enumerate() {
         let c = &m.input.channels[j];
         let mut chart = ChartBuilder::on(area)
             .caption(
-                format!("{}: disk α = {:.3}", INPUT_NAMES[j], c.disk_margin),
+                format!("{}: disk α = {:.3}", names[j], c.disk_margin),
                 style::text(18),
             )
             .margin(12)
@@ -203,7 +200,7 @@ fn sigma(m: &Margins, png: &Path) -> Result<(), PlotError> {
 /// Writes `margins_nyquist.png` and `margins_sigma.png` (each with its CSV) to `dir`.
 pub fn figures(
     a: &Analysis,
-    loops: &Loops,
+    k: &MimoController,
     m: &Margins,
     dir: &Path,
 ) -> Result<Vec<PathBuf>, PlotError> {
@@ -212,7 +209,7 @@ pub fn figures(
         cause: e.to_string(),
     })?;
     let ny = dir.join("margins_nyquist.png");
-    nyquist(a, loops, m, &ny)?;
+    nyquist(a, k, m, &ny)?;
     let sg = dir.join("margins_sigma.png");
     sigma(m, &sg)?;
     Ok(vec![ny, sg])

@@ -1,6 +1,6 @@
 //! The controller process: answer every ζ with exactly one u, publish telemetry, notice a
 //! silent plant (watchdog).
-use levsim_control::reference::{ReferenceController, Telemetry};
+use levsim_control::controller::{Controller as Law, Telemetry};
 use levsim_ipc::services::{Controller, Ipc, IpcError, Pub, Sub, Zeta, U};
 use levsim_record::messages::{
     ActuatorCommand, ControllerTelemetry, SensorSample, FLAG_END_OF_RUN, FLAG_LOCKSTEP,
@@ -230,7 +230,7 @@ impl PublishSchedule {
 /// Run the reference controller against an instance.
 pub fn run_controller(
     opts: &ControllerOptions,
-    ctrl: &mut ReferenceController,
+    ctrl: &mut Law,
     stop: &AtomicBool,
 ) -> Result<ControllerSummary, IpcError> {
     let ipc = Ipc::new(&opts.instance, "levsim-controller")?;
@@ -249,7 +249,7 @@ pub fn run_controller(
 /// run) resets the controller to its initial state.
 pub fn serve(
     opts: &ControllerOptions,
-    ctrl: &mut ReferenceController,
+    ctrl: &mut Law,
     zeta: &mut dyn SampleSource,
     sink: &mut dyn CommandSink,
     telemetry: Option<&Pub<Controller>>,

@@ -1,14 +1,15 @@
 //! Plant and controller in one process, in lockstep: the deterministic reference for the
 //! IPC runs and the in-process batch benchmark.
 use levsim_control::config::ControllerConfig;
+use levsim_control::controller::{Controller, PlantTrim};
 use levsim_control::feedthrough::FirTaps;
-use levsim_control::reference::{PlantTrim, ReferenceController};
+use levsim_control::state_space::StateSpaceError;
 use levsim_engine::{Engine, PlantOutput};
 use levsim_model::linearize::carrier_sampled;
 use levsim_model::linearize::markov_parameters;
 use levsim_model::system::CoupledSystem;
 
-/// The trim and the model's feedthrough taps for the reference controller.
+/// The trim and the model's feedthrough taps for a controller.
 pub fn controller_setup(sys: &CoupledSystem, n_taps: usize) -> (PlantTrim, FirTaps) {
     let steps = sys.params.numerics.magnus_steps_per_carrier as usize;
     let ft = carrier_sampled(sys, steps, true);
@@ -35,11 +36,7 @@ pub struct Tick {
 }
 
 /// Run `ticks` closed-loop samples: ζ[k] → u[k] → step.
-pub fn run_closed_loop(
-    engine: &mut dyn Engine,
-    ctrl: &mut ReferenceController,
-    ticks: u64,
-) -> Vec<Tick> {
+pub fn run_closed_loop(engine: &mut dyn Engine, ctrl: &mut Controller, ticks: u64) -> Vec<Tick> {
     let mut log = Vec::with_capacity(ticks as usize);
     for k in 0..ticks {
         let out = engine.output();
@@ -50,8 +47,11 @@ pub fn run_closed_loop(
     log
 }
 
-/// Convenience: the default reference controller for a system.
-pub fn default_controller(sys: &CoupledSystem, cfg: &ControllerConfig) -> ReferenceController {
+/// The controller of `cfg` for a system, its canceller's taps from the model.
+pub fn default_controller(
+    sys: &CoupledSystem,
+    cfg: &ControllerConfig,
+) -> Result<Controller, StateSpaceError> {
     let (trim, taps) = controller_setup(sys, cfg.feedthrough.model_taps);
-    ReferenceController::new(cfg, trim, &taps)
+    Controller::new(cfg, trim, &taps)
 }

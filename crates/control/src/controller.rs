@@ -1,12 +1,15 @@
-//! The reference controller (Figs. 6 and 8; README, "The reference controller"), one sample at a time:
-//! offset removal, M, feedthrough cancellation, G_z, G_φ, G_θ, the lateral loops through
-//! the tilt references, the disturbance pulses, N, the trim offset ū and DAC saturation.
+//! The controller, one sample at a time (Figs. 6 and 8; README, "The reference controller"):
+//! offset removal, feedthrough cancellation, M, the law — the reference loops G_z, G_φ, G_θ
+//! with the lateral loops through the tilt references, or a state-space law of any structure
+//! (docs/writing-your-own-controller.md) — the disturbance pulses, N, the trim offset ū and
+//! DAC saturation.
 use super::closed_loop::discretize_loops;
 use super::config::ControllerConfig;
 use super::decoupling::{decouple, recouple};
 use super::excitation::{ExcitationPlan, ExcitationSample, Point};
 use super::feedthrough::{FeedthroughFilter, FirTaps};
 use super::lti::DiscreteSs;
+use super::state_space::{InputSpace, OutputSpace, StateSpaceError};
 
 /// Everything the controller needs from the plant model.
 #[derive(Debug, Clone)]
@@ -52,11 +55,28 @@ pub struct Telemetry {
     pub excitation_period: u32,
 }
 
+/// The law between the cleaned measurements and the decoupled (or DAC) inputs.
+// one per controller, never moved on the tick: the variants' sizes do not matter
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone)]
-pub struct ReferenceController {
+enum Law {
+    /// The reference loops of Fig. 8 (eqs. 14–16), each a cascade of its factors' sections.
+    Loops([DiscreteSs; 3]),
+    /// u = K y, y = v − r (or ζ − ζ_trim), with scratch for y and u.
+    StateSpace {
+        k: DiscreteSs,
+        input: InputSpace,
+        output: OutputSpace,
+        y: [f64; 6],
+        u: [f64; 4],
+    },
+}
+
+#[derive(Clone)]
+pub struct Controller {
     cfg: ControllerConfig,
     trim: PlantTrim,
-    loops: [DiscreteSs; 3],
+    law: Law,
     ft: FeedthroughFilter,
     excitation: ExcitationPlan,
     /// Lift-off: the decoupled measurements [v_z, v_x, v_y] at rest (V), taken at the
@@ -64,16 +84,38 @@ pub struct ReferenceController {
     rest: Option<[f64; 3]>,
 }
 
-impl ReferenceController {
-    pub fn new(cfg: &ControllerConfig, trim: PlantTrim, taps: &FirTaps) -> Self {
-        Self {
+impl Controller {
+    /// The controller of `cfg` at the plant's period `trim.ts`; an error if its state-space
+    /// law was made for another period (`ControllerConfig::check_sampling` says so first).
+    pub fn new(
+        cfg: &ControllerConfig,
+        trim: PlantTrim,
+        taps: &FirTaps,
+    ) -> Result<Self, StateSpaceError> {
+        let law = match &cfg.state_space {
+            None => Law::Loops(discretize_loops(&cfg.loops, trim.ts)),
+            Some(ss) => Law::StateSpace {
+                k: ss.discretize(trim.ts)?,
+                input: ss.input,
+                output: ss.output,
+                y: [0.0; 6],
+                u: [0.0; 4],
+            },
+        };
+        let none = FirTaps {
+            ts: taps.ts,
+            taps: vec![],
+            source: "none (feedthrough.enabled = false)".into(),
+        };
+        let taps = if cfg.feedthrough.enabled { taps } else { &none };
+        Ok(Self {
             excitation: ExcitationPlan::new(&cfg.excitation, trim.ts),
-            loops: discretize_loops(&cfg.loops, trim.ts),
+            law,
             cfg: cfg.clone(),
             trim,
             ft: FeedthroughFilter::new(taps),
             rest: None,
-        }
+        })
     }
 
     /// Number of FIR taps in use.
@@ -116,32 +158,69 @@ impl ReferenceController {
                 u_bar = t0 + p * (u_bar - t0);
             }
         }
-        let l = &self.cfg.loops;
         let ex = self.excitation.at(seq);
-        let at = |p: Point, i: usize| {
-            if self.cfg.excitation.point == p {
-                ex.value_v[i]
-            } else {
-                0.0
+        let exc = Excitations::new(self.cfg.excitation.point, &ex);
+        let dist = self.cfg.disturbance.at(t_s);
+        let r_ex = exc.at(Point::Reference);
+        let r5 = [r.r_z_v + r_ex[0], r_ex[1], r_ex[2], r.r_x_v, r.r_y_v];
+        let (u, loop_out, reference_v) = match &mut self.law {
+            Law::Loops(g) => {
+                let l = &self.cfg.loops;
+                // Fig. 8: u_z = G_z(r_z − v_z), u_φ = G_φ(G_x(r_x − v_x) − v_φ),
+                // u_θ = G_θ(G_y(r_y − v_y) − v_θ)
+                let r_phi = l.g_x * (r.r_x_v - v[3]) + r_ex[1];
+                let r_theta = l.g_y * (r.r_y_v - v[4]) + r_ex[2];
+                let loop_out = [
+                    g[0].step(r5[0] - v[0]),
+                    g[1].step(r_phi - v[1]),
+                    g[2].step(r_theta - v[2]),
+                ];
+                let dec = exc.at(Point::Decoupled);
+                let total: [f64; 3] = std::array::from_fn(|i| loop_out[i] + dist[i] + dec[i]);
+                (
+                    recouple(&total),
+                    loop_out,
+                    [r5[0], r_phi, r_theta, r5[3], r5[4]],
+                )
+            }
+            Law::StateSpace {
+                k,
+                input,
+                output,
+                y,
+                u,
+            } => {
+                let y = &mut y[..input.channels()];
+                match input {
+                    InputSpace::Decoupled => {
+                        for (i, yi) in y.iter_mut().enumerate() {
+                            *yi = v[i] - r5[i];
+                        }
+                    }
+                    InputSpace::Zeta => y.copy_from_slice(&d),
+                }
+                let u = &mut u[..output.channels()];
+                k.step_mimo(y, u);
+                let dec = exc.at(Point::Decoupled);
+                match output {
+                    OutputSpace::Decoupled => {
+                        let out = [u[0], u[1], u[2]];
+                        let total: [f64; 3] = std::array::from_fn(|i| out[i] + dist[i] + dec[i]);
+                        (recouple(&total), out, r5)
+                    }
+                    OutputSpace::Dac => {
+                        let extra = recouple(&std::array::from_fn(|i| dist[i] + dec[i]));
+                        let total: [f64; 4] = std::array::from_fn(|i| u[i] + extra[i]);
+                        (total, [0.0; 3], r5)
+                    }
+                }
             }
         };
-        // Fig. 8: u_z = G_z(r_z − v_z), u_φ = G_φ(G_x(r_x − v_x) − v_φ), u_θ = G_θ(G_y(r_y − v_y) − v_θ)
-        let r_z = r.r_z_v + at(Point::Reference, 0);
-        let r_phi = l.g_x * (r.r_x_v - v[3]) + at(Point::Reference, 1);
-        let r_theta = l.g_y * (r.r_y_v - v[4]) + at(Point::Reference, 2);
-        let loop_out = [
-            self.loops[0].step(r_z - v[0]),
-            self.loops[1].step(r_phi - v[1]),
-            self.loops[2].step(r_theta - v[2]),
-        ];
-        let dist = self.cfg.disturbance.at(t_s);
-        let total: [f64; 3] =
-            std::array::from_fn(|i| loop_out[i] + dist[i] + at(Point::Decoupled, i));
-        let u = recouple(&total);
         let lim = self.cfg.dac_limit_v;
         let mut flags = 0;
+        let dac = exc.at(Point::Dac);
         let cmd: [f64; 4] = std::array::from_fn(|i| {
-            let c = u_bar + u[i] + at(Point::Dac, i);
+            let c = u_bar + u[i] + dac[i];
             if c.abs() > lim {
                 flags |= TELEMETRY_SATURATED;
             }
@@ -154,7 +233,7 @@ impl ReferenceController {
             v,
             feedthrough_v: ft_v,
             loop_out_v: loop_out,
-            reference_v: [r_z, r_phi, r_theta, r.r_x_v, r.r_y_v],
+            reference_v,
             disturbance_v: dist,
             u_v: cmd,
             flags,
@@ -178,12 +257,36 @@ impl ReferenceController {
     }
 }
 
+/// The identification signal of one sample at each injection point (zero elsewhere).
+struct Excitations {
+    point: Point,
+    value_v: [f64; 4],
+}
+
+impl Excitations {
+    fn new(point: Point, ex: &ExcitationSample) -> Self {
+        Self {
+            point,
+            value_v: ex.value_v,
+        }
+    }
+
+    /// The signal at `p`, per channel of that point (V).
+    fn at(&self, p: Point) -> [f64; 4] {
+        if self.point == p {
+            self.value_v
+        } else {
+            [0.0; 4]
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::excitation::Excitation;
 
-    fn controller(point: Point, enabled: bool) -> ReferenceController {
+    fn controller(point: Point, enabled: bool) -> Controller {
         let cfg = ControllerConfig {
             disturbance: super::super::config::Disturbance::none(),
             excitation: Excitation {
@@ -208,7 +311,7 @@ mod tests {
             taps: vec![],
             source: String::new(),
         };
-        ReferenceController::new(&cfg, trim, &taps)
+        Controller::new(&cfg, trim, &taps).expect("the reference loops")
     }
 
     /// The first sample (no feedback yet): with and without the excitation, the command
