@@ -251,7 +251,11 @@ fn a_controller_killed_in_real_time_is_survived_recorded_and_restarted() {
     assert!(held >= 2400, "held ticks {held}");
     let st = &s["last_status"];
     let n = |k: &str| st[k].as_u64().unwrap();
-    assert_eq!(n("answered_commands") + n("missed_commands"), n("tick"), "{st}");
+    assert_eq!(
+        n("answered_commands") + n("missed_commands"),
+        n("tick"),
+        "{st}"
+    );
     assert!(n("missed_commands") + n("lost_commands") >= 2499, "{st}");
     assert!(r.truth.iter().all(finite));
     assert_eq!(r.truth.len(), 25_000, "every tick recorded");

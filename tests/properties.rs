@@ -302,7 +302,7 @@ proptest! {
         let s = SensorSample { seq, t_ns: t, zeta: bits.map(f64::from_bits), flags };
         let mut buf = Vec::new();
         s.encode_proto(&mut buf);
-        let back = SensorSample::decode_proto(&buf).map_err(TestCaseError::fail)?;
+        let back = SensorSample::decode_proto(&buf).map_err(|e| TestCaseError::fail(e.to_string()))?;
         prop_assert_eq!((back.seq, back.t_ns, back.flags), (seq, t, flags));
         prop_assert_eq!(back.zeta.map(f64::to_bits), bits);
     }

@@ -66,7 +66,22 @@ pub fn main(argv: Vec<String>) {
         Command::Robust(a) => super::robust::run(a),
     };
     if let Err(e) = result {
-        eprintln!("levsim: {e:#}");
+        eprintln!("levsim: {}", one_line(&e));
         std::process::exit(1);
     }
+}
+
+/// `e` and its causes on one line, `context: error: cause` as anyhow's `{:#}` writes them,
+/// but each text once: levsim's errors end their message with their source's, so a cause
+/// the line already holds is not written again.
+fn one_line(e: &anyhow::Error) -> String {
+    let mut line = e.to_string();
+    for cause in e.chain().skip(1) {
+        let cause = cause.to_string();
+        if !line.contains(&cause) {
+            line.push_str(": ");
+            line.push_str(&cause);
+        }
+    }
+    line
 }

@@ -73,7 +73,7 @@ fn timestamp() -> String {
 }
 
 pub fn run(a: &RunArgs) -> Result<()> {
-    let stop = crate::runtime::stop_on_signal().map_err(anyhow::Error::msg)?;
+    let stop = crate::runtime::stop_on_signal()?;
     a.initial
         .parse::<crate::engine::Initial>()
         .map_err(anyhow::Error::msg)?;

@@ -16,8 +16,8 @@ pub enum ParamError {
     },
     #[error("config {path}: {message}")]
     Parse { path: String, message: String },
-    #[error("{0}")]
-    Uncertainty(String),
+    #[error(transparent)]
+    Uncertainty(#[from] super::uncertainty::UncertaintyError),
     #[error("invalid parameter `{field}` = {value}: {reason}")]
     Invalid {
         field: &'static str,

@@ -24,6 +24,24 @@ pub enum DistKind {
     Normal,
 }
 
+/// Why an `[uncertainty]` entry cannot be used (one line naming the entry).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum UncertaintyError {
+    #[error("[uncertainty] {name}: {what} = {value} must be finite and ≥ 0")]
+    OutOfRange {
+        name: String,
+        what: &'static str,
+        value: f64,
+    },
+    #[error("[uncertainty] {name}: {what} is missing")]
+    Missing { name: String, what: &'static str },
+    #[error(
+        "[uncertainty] {name}: unknown parameter (one of {})",
+        PARAMETERS.map(|p| p.0).join(", ")
+    )]
+    UnknownParameter { name: String },
+}
+
 /// One parameter's distribution of deviations.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -56,13 +74,18 @@ impl Dist {
     }
 
     /// Why the entry cannot be used, if it cannot.
-    pub fn check(&self, name: &str) -> Result<(), String> {
-        let finite_pos = |v: Option<f64>, what: &str| match v {
+    pub fn check(&self, name: &str) -> Result<(), UncertaintyError> {
+        let finite_pos = |v: Option<f64>, what: &'static str| match v {
             Some(x) if x.is_finite() && x >= 0.0 => Ok(()),
-            Some(x) => Err(format!(
-                "[uncertainty] {name}: {what} = {x} must be finite and ≥ 0"
-            )),
-            None => Err(format!("[uncertainty] {name}: {what} is missing")),
+            Some(value) => Err(UncertaintyError::OutOfRange {
+                name: name.into(),
+                what,
+                value,
+            }),
+            None => Err(UncertaintyError::Missing {
+                name: name.into(),
+                what,
+            }),
         };
         match self.dist {
             DistKind::Uniform => finite_pos(self.width, "width"),
@@ -75,10 +98,7 @@ impl Dist {
             }
         }?;
         if !PARAMETERS.iter().any(|p| p.0 == name) {
-            return Err(format!(
-                "[uncertainty] {name}: unknown parameter (one of {})",
-                PARAMETERS.map(|p| p.0).join(", ")
-            ));
+            return Err(UncertaintyError::UnknownParameter { name: name.into() });
         }
         Ok(())
     }
@@ -290,13 +310,29 @@ mod tests {
     #[test]
     fn unknown_names_and_bad_widths_are_refused_by_name() {
         assert!(Dist::uniform(0.1).check("gap").is_ok());
-        assert!(Dist::uniform(0.1)
-            .check("gapp")
-            .unwrap_err()
-            .contains("unknown parameter"));
-        assert!(Dist::uniform(f64::NAN)
-            .check("gap")
-            .unwrap_err()
-            .contains("width"));
+        let e = Dist::uniform(0.1).check("gapp").unwrap_err();
+        assert_eq!(
+            e,
+            UncertaintyError::UnknownParameter {
+                name: "gapp".into()
+            }
+        );
+        assert!(e.to_string().contains("unknown parameter"), "{e}");
+        let e = Dist::uniform(f64::NAN).check("gap").unwrap_err();
+        assert!(
+            matches!(e, UncertaintyError::OutOfRange { what: "width", .. }),
+            "{e}"
+        );
+        assert!(e.to_string().contains("width"), "{e}");
+        let no_sigma = Dist {
+            dist: DistKind::Normal,
+            width: None,
+            sigma: None,
+            bound: None,
+        };
+        assert_eq!(
+            no_sigma.check("gap").unwrap_err().to_string(),
+            "[uncertainty] gap: sigma is missing"
+        );
     }
 }

@@ -88,7 +88,7 @@ impl Params {
     /// Reject unphysical or inconsistent values, naming the field, its value and the range.
     pub fn validate(&self) -> Result<(), ParamError> {
         for (name, dist) in &self.uncertainty {
-            dist.check(name).map_err(ParamError::Uncertainty)?;
+            dist.check(name)?;
         }
         let d = &self.disk;
         positive("disk.radius_m", d.radius_m, 1.0)?;

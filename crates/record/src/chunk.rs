@@ -11,6 +11,35 @@ use mcap::records::{ChunkHeader, Record};
 /// Bytes of an MCAP record's opcode (u8) and length (u64) prefix.
 const OPCODE_LEN: usize = 9;
 
+/// Why a chunk is damaged (one line, e.g. `CRC mismatch (saved …, calculated …)`).
+#[derive(Debug, thiserror::Error)]
+pub(crate) enum ChunkError {
+    #[error("declares {declared} uncompressed bytes, more than the {limit} allowed")]
+    TooLarge { declared: u64, limit: usize },
+    #[error("zstd: {0}")]
+    Zstd(#[source] std::io::Error),
+    #[error("lz4: {0}")]
+    Lz4(#[source] std::io::Error),
+    #[error("unsupported compression {0:?}")]
+    Compression(String),
+    #[error("its header declares {declared} uncompressed bytes, it decompresses to more")]
+    Longer { declared: u64 },
+    #[error("its header declares {declared} uncompressed bytes, it holds {holds}")]
+    Shorter { declared: u64, holds: usize },
+    #[error("CRC mismatch (saved {saved:#010x}, calculated {calculated:#010x})")]
+    Crc { saved: u32, calculated: u32 },
+    #[error("{0} stray bytes after its last record")]
+    Stray(usize),
+    #[error("a record (opcode {opcode:#04x}) of {len} bytes overruns it")]
+    Overrun { opcode: u8, len: u64 },
+    #[error("bad record (opcode {opcode:#04x}): {source}")]
+    BadRecord {
+        opcode: u8,
+        #[source]
+        source: mcap::McapError,
+    },
+}
+
 /// The decompressed, CRC-checked records of one chunk.
 pub(crate) struct OpenChunk<'a> {
     pub records: Vec<Record<'a>>,
@@ -22,45 +51,40 @@ pub(crate) fn decompress<'a>(
     header: &ChunkHeader,
     data: &'a [u8],
     limit: usize,
-) -> Result<Cow<'a, [u8]>, String> {
+) -> Result<Cow<'a, [u8]>, ChunkError> {
     let declared = header.uncompressed_size;
     let declared_len = usize::try_from(declared)
         .ok()
         .filter(|&n| n <= limit)
-        .ok_or_else(|| {
-            format!("declares {declared} uncompressed bytes, more than the {limit} allowed")
-        })?;
+        .ok_or(ChunkError::TooLarge { declared, limit })?;
     let bytes: Cow<'a, [u8]> = match header.compression.as_str() {
         "" => Cow::Borrowed(data),
         "zstd" => {
-            let dec =
-                zstd::stream::read::Decoder::with_buffer(data).map_err(|e| format!("zstd: {e}"))?;
-            Cow::Owned(read_bounded(dec, declared_len).map_err(|e| format!("zstd: {e}"))?)
+            let dec = zstd::stream::read::Decoder::with_buffer(data).map_err(ChunkError::Zstd)?;
+            Cow::Owned(read_bounded(dec, declared_len).map_err(ChunkError::Zstd)?)
         }
         "lz4" => {
-            let dec = lz4::Decoder::new(data).map_err(|e| format!("lz4: {e}"))?;
-            Cow::Owned(read_bounded(dec, declared_len).map_err(|e| format!("lz4: {e}"))?)
+            let dec = lz4::Decoder::new(data).map_err(ChunkError::Lz4)?;
+            Cow::Owned(read_bounded(dec, declared_len).map_err(ChunkError::Lz4)?)
         }
-        other => return Err(format!("unsupported compression {other:?}")),
+        other => return Err(ChunkError::Compression(other.into())),
     };
     if bytes.len() > declared_len {
-        return Err(format!(
-            "its header declares {declared} uncompressed bytes, it decompresses to more"
-        ));
+        return Err(ChunkError::Longer { declared });
     }
     if bytes.len() < declared_len {
-        return Err(format!(
-            "its header declares {declared} uncompressed bytes, it holds {}",
-            bytes.len()
-        ));
+        return Err(ChunkError::Shorter {
+            declared,
+            holds: bytes.len(),
+        });
     }
     if header.uncompressed_crc != 0 {
         let calculated = crc32fast::hash(&bytes);
         if calculated != header.uncompressed_crc {
-            return Err(format!(
-                "CRC mismatch (saved {:#010x}, calculated {calculated:#010x})",
-                header.uncompressed_crc
-            ));
+            return Err(ChunkError::Crc {
+                saved: header.uncompressed_crc,
+                calculated,
+            });
         }
     }
     Ok(bytes)
@@ -75,12 +99,12 @@ fn read_bounded(r: impl Read, declared: usize) -> std::io::Result<Vec<u8>> {
 }
 
 /// Splits a chunk's bytes into records; every record must fit and parse.
-pub(crate) fn parse(bytes: &[u8]) -> Result<OpenChunk<'_>, String> {
+pub(crate) fn parse(bytes: &[u8]) -> Result<OpenChunk<'_>, ChunkError> {
     let mut records = Vec::new();
     let mut rest = bytes;
     while !rest.is_empty() {
         if rest.len() < OPCODE_LEN {
-            return Err(format!("{} stray bytes after its last record", rest.len()));
+            return Err(ChunkError::Stray(rest.len()));
         }
         let opcode = rest[0];
         let mut len_le = [0u8; 8];
@@ -90,9 +114,9 @@ pub(crate) fn parse(bytes: &[u8]) -> Result<OpenChunk<'_>, String> {
             .ok()
             .and_then(|l| l.checked_add(OPCODE_LEN))
             .filter(|&e| e <= rest.len())
-            .ok_or_else(|| format!("a record (opcode {opcode:#04x}) of {len} bytes overruns it"))?;
+            .ok_or(ChunkError::Overrun { opcode, len })?;
         let record = mcap::parse_record(opcode, &rest[OPCODE_LEN..body_end])
-            .map_err(|e| format!("bad record (opcode {opcode:#04x}): {e}"))?;
+            .map_err(|source| ChunkError::BadRecord { opcode, source })?;
         records.push(record);
         rest = &rest[body_end..];
     }

@@ -87,9 +87,9 @@ impl Encoding {
         self,
         payload: &P,
         buf: &mut Vec<u8>,
-    ) -> Result<(), String> {
+    ) -> Result<(), CodecError> {
         match self {
-            Encoding::Json => serde_json::to_writer(&mut *buf, payload).map_err(|e| e.to_string()),
+            Encoding::Json => Ok(serde_json::to_writer(&mut *buf, payload)?),
             Encoding::Protobuf => {
                 payload.encode_proto(buf);
                 Ok(())
@@ -101,12 +101,21 @@ impl Encoding {
     pub fn decode<P: serde::de::DeserializeOwned + proto::ProtoPayload>(
         self,
         data: &[u8],
-    ) -> Result<P, String> {
+    ) -> Result<P, CodecError> {
         match self {
-            Encoding::Json => serde_json::from_slice(data).map_err(|e| e.to_string()),
-            Encoding::Protobuf => P::decode_proto(data),
+            Encoding::Json => Ok(serde_json::from_slice(data)?),
+            Encoding::Protobuf => Ok(P::decode_proto(data)?),
         }
     }
+}
+
+/// Why a payload does not encode or decode in its [`Encoding`].
+#[derive(Debug, thiserror::Error)]
+pub enum CodecError {
+    #[error(transparent)]
+    Json(#[from] serde_json::Error),
+    #[error(transparent)]
+    Proto(#[from] proto::ProtoError),
 }
 
 /// Recorded topic names (MCAP channel topics).
@@ -147,16 +156,48 @@ pub fn gap_checked(topic: &str) -> bool {
 pub enum RecordError {
     #[error("{path}: {cause}")]
     Io { path: String, cause: String },
-    #[error("{path}: MCAP error: {cause}")]
-    Mcap { path: String, cause: String },
+    #[error("{path}: MCAP error: {source}")]
+    Mcap {
+        path: String,
+        #[source]
+        source: mcap::McapError,
+    },
+    /// Writing a message on `topic` failed.
+    #[error("{path}: MCAP error: {topic}: {source}")]
+    Write {
+        path: String,
+        topic: &'static str,
+        #[source]
+        source: mcap::McapError,
+    },
+    /// A payload does not encode for `topic`.
+    #[error("{path}: cannot encode a message for {topic}: {source}")]
+    Encode {
+        path: String,
+        topic: &'static str,
+        #[source]
+        source: CodecError,
+    },
     #[error("{path}: not an MCAP file or unreadable start: {cause}")]
     NotMcap { path: String, cause: String },
-    #[error("{path}: bad message on {topic} (message {index}): {cause}")]
-    Json {
+    /// Message `index` of `topic` does not decode as its payload.
+    #[error("{path}: bad message on {topic} (message {index}): {source}")]
+    Decode {
         path: String,
         topic: String,
         index: u64,
-        cause: String,
+        #[source]
+        source: CodecError,
+    },
+    /// Message `index` of `topic` is on a channel whose message encoding levsim cannot read.
+    #[error(
+        "{path}: bad message on {topic} (message {index}): unknown message encoding {encoding:?}"
+    )]
+    UnknownEncoding {
+        path: String,
+        topic: String,
+        index: u64,
+        encoding: String,
     },
     #[error("{0}")]
     Invalid(String),

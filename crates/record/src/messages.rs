@@ -334,8 +334,15 @@ mod tests {
         let counters = counters.as_object().expect("object");
         assert_eq!(counters.len(), 10);
         for (name, v) in counters {
-            let field = if name == "ticks" { "tick" } else { name.as_str() };
-            assert!(PLANT_STATUS.fields.iter().any(|f| f.name() == field), "{name}");
+            let field = if name == "ticks" {
+                "tick"
+            } else {
+                name.as_str()
+            };
+            assert!(
+                PLANT_STATUS.fields.iter().any(|f| f.name() == field),
+                "{name}"
+            );
             assert_eq!(&status[field], v, "{name}");
         }
     }

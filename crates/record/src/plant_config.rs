@@ -45,6 +45,37 @@ pub struct PlantConfigText {
     pub toml: Option<String>,
 }
 
+/// Why a [`PlantConfigText`] does not fit in a [`PlantConfig`]: a text over
+/// [`SHORT_TEXT_MAX`] bytes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum PlantConfigError {
+    #[error("engine name over {SHORT_TEXT_MAX} bytes")]
+    EngineTooLong,
+    #[error("initial condition over {SHORT_TEXT_MAX} bytes")]
+    InitialTooLong,
+}
+
+/// Why a received [`PlantConfig`] is malformed (a foreign publisher): which text field, and
+/// what is wrong with it.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{field}: {problem}")]
+pub struct MalformedPlantConfig {
+    /// `engine`, `initial` or `toml`.
+    pub field: &'static str,
+    #[source]
+    pub problem: TextProblem,
+}
+
+/// What is wrong with one text field of a [`PlantConfig`].
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum TextProblem {
+    /// Its length field says more bytes than the field has.
+    #[error("length {len} exceeds the field's {room} bytes")]
+    Length { len: u32, room: usize },
+    #[error("not UTF-8: {0}")]
+    Utf8(#[source] std::string::FromUtf8Error),
+}
+
 fn put(dst: &mut [u8], text: &str) -> Option<u32> {
     let b = text.as_bytes();
     (b.len() <= dst.len()).then(|| {
@@ -53,17 +84,22 @@ fn put(dst: &mut [u8], text: &str) -> Option<u32> {
     })
 }
 
-fn get(src: &[u8], len: u32) -> Result<String, String> {
-    let b = src
-        .get(..len as usize)
-        .ok_or_else(|| format!("length {len} exceeds the field's {} bytes", src.len()))?;
-    String::from_utf8(b.to_vec()).map_err(|e| format!("not UTF-8: {e}"))
+/// The text of the field `field` (`src`, of which `len` bytes are used).
+fn get(field: &'static str, src: &[u8], len: u32) -> Result<String, MalformedPlantConfig> {
+    let malformed = |problem| MalformedPlantConfig { field, problem };
+    let b = src.get(..len as usize).ok_or_else(|| {
+        malformed(TextProblem::Length {
+            len,
+            room: src.len(),
+        })
+    })?;
+    String::from_utf8(b.to_vec()).map_err(|e| malformed(TextProblem::Utf8(e)))
 }
 
 impl PlantConfig {
     /// The payload for `text` (boxed: it is 64 KiB). A TOML longer than [`PLANT_TOML_MAX`]
     /// is left out (`toml_complete = 0`); an engine or initial text too long is an error.
-    pub fn new(text: &PlantConfigText) -> Result<Box<PlantConfig>, String> {
+    pub fn new(text: &PlantConfigText) -> Result<Box<PlantConfig>, PlantConfigError> {
         let mut p = Box::new(PlantConfig {
             lockstep: u32::from(text.lockstep),
             toml_complete: 0,
@@ -75,9 +111,9 @@ impl PlantConfig {
             initial: [0; SHORT_TEXT_MAX],
             toml: [0; PLANT_TOML_MAX],
         });
-        p.engine_len = put(&mut p.engine, &text.engine).ok_or("engine name too long")?;
-        p.initial_len = put(&mut p.initial, &text.initial)
-            .ok_or_else(|| format!("initial condition over {SHORT_TEXT_MAX} bytes"))?;
+        p.engine_len = put(&mut p.engine, &text.engine).ok_or(PlantConfigError::EngineTooLong)?;
+        p.initial_len =
+            put(&mut p.initial, &text.initial).ok_or(PlantConfigError::InitialTooLong)?;
         if let Some(toml) = &text.toml {
             if let Some(n) = put(&mut p.toml, toml) {
                 p.toml_len = n;
@@ -88,14 +124,14 @@ impl PlantConfig {
     }
 
     /// The text fields back, or why the payload is malformed (a foreign publisher).
-    pub fn text(&self) -> Result<PlantConfigText, String> {
+    pub fn text(&self) -> Result<PlantConfigText, MalformedPlantConfig> {
         Ok(PlantConfigText {
-            engine: get(&self.engine, self.engine_len).map_err(|e| format!("engine: {e}"))?,
+            engine: get("engine", &self.engine, self.engine_len)?,
             lockstep: self.lockstep != 0,
             duration_s: self.duration_s.is_finite().then_some(self.duration_s),
-            initial: get(&self.initial, self.initial_len).map_err(|e| format!("initial: {e}"))?,
+            initial: get("initial", &self.initial, self.initial_len)?,
             toml: if self.toml_complete != 0 {
-                Some(get(&self.toml, self.toml_len).map_err(|e| format!("toml: {e}"))?)
+                Some(get("toml", &self.toml, self.toml_len)?)
             } else {
                 None
             },
@@ -134,9 +170,29 @@ mod tests {
     fn a_malformed_payload_is_an_error_not_a_panic() {
         let mut p = PlantConfig::new(&text(None)).unwrap();
         p.initial_len = u32::MAX;
-        assert!(p.text().unwrap_err().starts_with("initial: length"));
+        let e = p.text().unwrap_err();
+        assert_eq!(e.field, "initial");
+        assert!(matches!(e.problem, TextProblem::Length { .. }), "{e}");
+        assert!(e.to_string().starts_with("initial: length"), "{e}");
         p.initial_len = 2;
         p.initial[0] = 0xff;
-        assert!(p.text().unwrap_err().contains("UTF-8"));
+        let e = p.text().unwrap_err();
+        assert!(matches!(e.problem, TextProblem::Utf8(_)), "{e}");
+        assert!(e.to_string().contains("UTF-8"), "{e}");
+    }
+
+    #[test]
+    fn a_text_too_long_is_refused_by_name() {
+        let mut t = text(None);
+        t.initial = "z".repeat(SHORT_TEXT_MAX + 1);
+        assert_eq!(
+            PlantConfig::new(&t).unwrap_err(),
+            PlantConfigError::InitialTooLong
+        );
+        t.engine = "e".repeat(SHORT_TEXT_MAX + 1);
+        assert_eq!(
+            PlantConfig::new(&t).unwrap_err(),
+            PlantConfigError::EngineTooLong
+        );
     }
 }

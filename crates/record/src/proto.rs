@@ -9,8 +9,8 @@
 //!
 //! Decoding follows proto3: fields in any order, a scalar repeated takes its last value, a
 //! missing scalar is 0, an unknown field is skipped, repeated doubles may come packed or one
-//! by one. What levsim cannot use is an error naming the field: an array with other than its
-//! N values, a wrong wire type, a truncated buffer.
+//! by one. What levsim cannot use is a [`ProtoError`] naming the field: an array with other
+//! than its N values, a wrong wire type, a truncated buffer.
 use prost::bytes::{Buf, BufMut};
 use prost::encoding::{decode_varint, encode_key, encode_varint, WireType};
 use prost::Message as _;
@@ -30,15 +30,68 @@ pub trait ProtoPayload: Sized + Default {
     /// Appends the encoded message to `buf`.
     fn encode_proto(&self, buf: &mut Vec<u8>);
     /// Decodes a message; the error names the field.
-    fn decode_proto(buf: &[u8]) -> Result<Self, String>;
+    fn decode_proto(buf: &[u8]) -> Result<Self, ProtoError>;
+}
+
+/// Why a message does not decode as its payload (one line).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum ProtoError {
+    /// A field of the payload is malformed.
+    #[error("field {field}: {problem}")]
+    Field {
+        field: &'static str,
+        #[source]
+        problem: FieldProblem,
+    },
+    /// A field's key does not decode.
+    #[error(transparent)]
+    Key(prost::DecodeError),
+    /// A field the payload does not have cannot be skipped.
+    #[error("field {tag}: {source}")]
+    Skip {
+        tag: u32,
+        #[source]
+        source: prost::DecodeError,
+    },
+}
+
+/// What is wrong with one field of a message.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum FieldProblem {
+    /// The field came with a wire type its type cannot have (`expected`: what it takes).
+    #[error("wire type {found:?}, expected {expected}")]
+    WireType {
+        found: WireType,
+        expected: &'static str,
+    },
+    /// A varint (the value, or the length of packed doubles) does not decode.
+    #[error(transparent)]
+    Varint(prost::DecodeError),
+    /// Packed doubles whose length is not a multiple of 8 or overruns the message.
+    #[error("packed doubles of {len} bytes")]
+    PackedLength { len: u64 },
+    /// The message ends inside the field's value.
+    #[error("truncated")]
+    Truncated,
+    /// An array received more than its `max` values.
+    #[error("more than {max} values")]
+    TooMany { max: usize },
+    /// An array received fewer values than it has.
+    #[error("{found} values, expected {expected}")]
+    TooFew { found: usize, expected: usize },
 }
 
 /// One field's wire form. `filled` counts the values an array has received so far.
 pub(crate) trait ProtoField {
     fn encode(&self, tag: u32, buf: &mut Vec<u8>);
-    fn merge(&mut self, wire: WireType, buf: &mut &[u8], filled: &mut usize) -> Result<(), String>;
+    fn merge(
+        &mut self,
+        wire: WireType,
+        buf: &mut &[u8],
+        filled: &mut usize,
+    ) -> Result<(), FieldProblem>;
     /// Whether the field is complete after the whole message (an array has all its values).
-    fn complete(&self, filled: usize) -> Result<(), String>;
+    fn complete(&self, filled: usize) -> Result<(), FieldProblem>;
 }
 
 macro_rules! varint_field {
@@ -55,16 +108,19 @@ macro_rules! varint_field {
                 wire: WireType,
                 buf: &mut &[u8],
                 _: &mut usize,
-            ) -> Result<(), String> {
+            ) -> Result<(), FieldProblem> {
                 if wire != WireType::Varint {
-                    return Err(format!("wire type {wire:?}, expected a varint"));
+                    return Err(FieldProblem::WireType {
+                        found: wire,
+                        expected: "a varint",
+                    });
                 }
-                let v = decode_varint(buf).map_err(|e| e.to_string())?;
+                let v = decode_varint(buf).map_err(FieldProblem::Varint)?;
                 // proto3 truncates a uint32 read from a wider varint
                 *self = v as $t;
                 Ok(())
             }
-            fn complete(&self, _: usize) -> Result<(), String> {
+            fn complete(&self, _: usize) -> Result<(), FieldProblem> {
                 Ok(())
             }
         }
@@ -82,23 +138,33 @@ impl<const N: usize> ProtoField for [f64; N] {
         }
     }
 
-    fn merge(&mut self, wire: WireType, buf: &mut &[u8], filled: &mut usize) -> Result<(), String> {
+    fn merge(
+        &mut self,
+        wire: WireType,
+        buf: &mut &[u8],
+        filled: &mut usize,
+    ) -> Result<(), FieldProblem> {
         let n = match wire {
             WireType::SixtyFourBit => 1,
             WireType::LengthDelimited => {
-                let len = decode_varint(buf).map_err(|e| e.to_string())?;
+                let len = decode_varint(buf).map_err(FieldProblem::Varint)?;
                 if len % 8 != 0 || len > buf.len() as u64 {
-                    return Err(format!("packed doubles of {len} bytes"));
+                    return Err(FieldProblem::PackedLength { len });
                 }
                 (len / 8) as usize
             }
-            other => return Err(format!("wire type {other:?}, expected doubles")),
+            found => {
+                return Err(FieldProblem::WireType {
+                    found,
+                    expected: "doubles",
+                })
+            }
         };
         if buf.remaining() < 8 * n {
-            return Err("truncated".into());
+            return Err(FieldProblem::Truncated);
         }
         if *filled + n > N {
-            return Err(format!("more than {N} values"));
+            return Err(FieldProblem::TooMany { max: N });
         }
         for slot in &mut self[*filled..*filled + n] {
             *slot = buf.get_f64_le();
@@ -107,11 +173,14 @@ impl<const N: usize> ProtoField for [f64; N] {
         Ok(())
     }
 
-    fn complete(&self, filled: usize) -> Result<(), String> {
+    fn complete(&self, filled: usize) -> Result<(), FieldProblem> {
         if filled == N {
             Ok(())
         } else {
-            Err(format!("{filled} values, expected {N}"))
+            Err(FieldProblem::TooFew {
+                found: filled,
+                expected: N,
+            })
         }
     }
 }
@@ -133,11 +202,13 @@ macro_rules! proto_payload {
                 )*
             }
 
-            fn decode_proto(mut buf: &[u8]) -> Result<Self, String> {
+            fn decode_proto(mut buf: &[u8]) -> Result<Self, $crate::proto::ProtoError> {
+                use $crate::proto::ProtoError;
                 let mut out = Self::default();
                 let mut filled = [0usize; [$(stringify!($field)),*].len()];
                 while !buf.is_empty() {
-                    let (tag, wire) = ::prost::encoding::decode_key(&mut buf).map_err(|e| e.to_string())?;
+                    let (tag, wire) =
+                        ::prost::encoding::decode_key(&mut buf).map_err(ProtoError::Key)?;
                     let mut number = 0u32;
                     let mut known = false;
                     $(
@@ -145,19 +216,25 @@ macro_rules! proto_payload {
                         if tag == number {
                             let slot = &mut filled[number as usize - 1];
                             $crate::proto::ProtoField::merge(&mut out.$field, wire, &mut buf, slot)
-                                .map_err(|e| format!("field {}: {e}", stringify!($field)))?;
+                                .map_err(|problem| ProtoError::Field {
+                                    field: stringify!($field),
+                                    problem,
+                                })?;
                             known = true;
                         }
                     )*
                     if !known {
                         ::prost::encoding::skip_field(wire, tag, &mut buf, ::prost::encoding::DecodeContext::default())
-                            .map_err(|e| format!("field {tag}: {e}"))?;
+                            .map_err(|source| ProtoError::Skip { tag, source })?;
                     }
                 }
                 let mut number = 0usize;
                 $(
                     $crate::proto::ProtoField::complete(&out.$field, filled[number])
-                        .map_err(|e| format!("field {}: {e}", stringify!($field)))?;
+                        .map_err(|problem| ProtoError::Field {
+                            field: stringify!($field),
+                            problem,
+                        })?;
                     number += 1;
                 )*
                 let _ = number;
@@ -324,19 +401,70 @@ mod tests {
         let mut buf = Vec::new();
         c.encode_proto(&mut buf);
         let cut = ActuatorCommand::decode_proto(&buf[..buf.len() - 3]).unwrap_err();
-        assert!(cut.contains("field u"), "{cut}");
+        assert!(matches!(cut, ProtoError::Field { field: "u", .. }), "{cut}");
+        assert!(cut.to_string().contains("field u"), "{cut}");
         let mut long = buf.clone();
         encode_key(2, WireType::SixtyFourBit, &mut long);
         long.put_f64_le(5.0);
         let e = ActuatorCommand::decode_proto(&long).unwrap_err();
-        assert_eq!(e, "field u: more than 4 values");
+        assert_eq!(
+            e,
+            ProtoError::Field {
+                field: "u",
+                problem: FieldProblem::TooMany { max: 4 }
+            }
+        );
+        assert_eq!(e.to_string(), "field u: more than 4 values");
         let short = ActuatorCommand::decode_proto(&buf[..2]).unwrap_err();
-        assert!(short.contains("field u: 0 values, expected 4"), "{short}");
+        assert_eq!(
+            short,
+            ProtoError::Field {
+                field: "u",
+                problem: FieldProblem::TooFew {
+                    found: 0,
+                    expected: 4
+                }
+            }
+        );
+        assert!(
+            short.to_string().contains("field u: 0 values, expected 4"),
+            "{short}"
+        );
         let mut wrong = Vec::new();
         encode_key(1, WireType::SixtyFourBit, &mut wrong);
         wrong.put_f64_le(1.0);
         let e = ActuatorCommand::decode_proto(&wrong).unwrap_err();
-        assert!(e.contains("field seq"), "{e}");
+        assert!(
+            matches!(
+                e,
+                ProtoError::Field {
+                    field: "seq",
+                    problem: FieldProblem::WireType {
+                        found: WireType::SixtyFourBit,
+                        ..
+                    }
+                }
+            ),
+            "{e}"
+        );
+        assert_eq!(
+            e.to_string(),
+            "field seq: wire type SixtyFourBit, expected a varint"
+        );
+        // the varint's own error is kept as the problem
+        let bad_varint = [0x08, 0xff];
+        let e = ActuatorCommand::decode_proto(&bad_varint).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                ProtoError::Field {
+                    field: "seq",
+                    problem: FieldProblem::Varint(_)
+                }
+            ),
+            "{e}"
+        );
+        assert!(std::error::Error::source(&e).is_some());
     }
 
     #[test]

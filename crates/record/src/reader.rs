@@ -97,15 +97,24 @@ fn decode<T: DeserializeOwned + ProtoPayload>(
     data: &[u8],
     out: &mut Vec<T>,
 ) -> Result<(), RecordError> {
-    let bad = |cause: String| RecordError::Json {
-        path: at.path.display().to_string(),
-        topic: at.topic.into(),
-        index: at.index,
-        cause,
-    };
-    let encoding = super::Encoding::from_message_encoding(at.encoding)
-        .ok_or_else(|| bad(format!("unknown message encoding {:?}", at.encoding)))?;
-    out.push(encoding.decode(data).map_err(bad)?);
+    let path = || at.path.display().to_string();
+    let encoding = super::Encoding::from_message_encoding(at.encoding).ok_or_else(|| {
+        RecordError::UnknownEncoding {
+            path: path(),
+            topic: at.topic.into(),
+            index: at.index,
+            encoding: at.encoding.into(),
+        }
+    })?;
+    let payload = encoding
+        .decode(data)
+        .map_err(|source| RecordError::Decode {
+            path: path(),
+            topic: at.topic.into(),
+            index: at.index,
+            source,
+        })?;
+    out.push(payload);
     Ok(())
 }
 
@@ -174,4 +183,63 @@ pub fn damage_notice(damaged: &[super::Damage]) -> Option<String> {
         first.what,
         first.reason
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::proto::{FieldProblem, ProtoError};
+    use crate::CodecError;
+
+    #[test]
+    fn a_bad_message_is_an_error_naming_file_topic_index_and_field() {
+        let path = std::env::temp_dir().join(format!("levsim-bad-msg-{}.mcap", std::process::id()));
+        let mut good = Vec::new();
+        ActuatorCommand {
+            seq: 1,
+            u: [1.0; 4],
+        }
+        .encode_proto(&mut good);
+        let cut = good[..good.len() - 3].to_vec();
+        {
+            let file = std::io::BufWriter::new(std::fs::File::create(&path).expect("create"));
+            let mut w = mcap::Writer::new(file).expect("writer");
+            let ch = w
+                .add_channel(0, CH_U, "protobuf", &BTreeMap::new())
+                .expect("channel");
+            for (seq, data) in [(0, &good), (1, &cut)] {
+                let header = mcap::records::MessageHeader {
+                    channel_id: ch,
+                    sequence: seq,
+                    log_time: 0,
+                    publish_time: 0,
+                };
+                w.write_to_known_channel(&header, data).expect("message");
+            }
+            w.finish().expect("finish");
+        }
+        let e = read_recording(&path).expect_err("a bad message");
+        let _ = std::fs::remove_file(&path);
+        let shown = path.display().to_string();
+        assert!(
+            matches!(
+                &e,
+                RecordError::Decode {
+                    path,
+                    topic,
+                    index: 1,
+                    source: CodecError::Proto(ProtoError::Field {
+                        field: "u",
+                        problem: FieldProblem::PackedLength { .. }
+                    }),
+                } if *path == shown && topic == CH_U
+            ),
+            "{e:?}"
+        );
+        assert_eq!(
+            e.to_string(),
+            format!("{shown}: bad message on /u (message 1): field u: packed doubles of 32 bytes")
+        );
+        assert!(std::error::Error::source(&e).is_some());
+    }
 }

@@ -255,7 +255,7 @@ impl<F: FnMut(Item<'_>) -> Result<(), RecordError>> Scanner<'_, F> {
             self.lost_to = Some(self.end.damaged.len());
             self.end.damaged.push(Damage {
                 what,
-                reason,
+                reason: reason.to_string(),
                 lost: Default::default(),
             });
         }
@@ -282,7 +282,7 @@ fn read_chunk(
     limit: usize,
     topics: &mut Topics<'_>,
     f: &mut impl FnMut(Item<'_>) -> Result<(), RecordError>,
-) -> Result<Result<(), String>, RecordError> {
+) -> Result<Result<(), chunk::ChunkError>, RecordError> {
     let bytes = match chunk::decompress(header, data, limit) {
         Ok(b) => b,
         Err(reason) => return Ok(Err(reason)),

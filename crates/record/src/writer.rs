@@ -111,9 +111,9 @@ impl<W: Write + Seek> RecordWriter<W> {
         attachments: &[AttachmentData],
     ) -> Result<Self, RecordError> {
         opts.validate()?;
-        let err = |e: mcap::McapError| RecordError::Mcap {
+        let err = |source| RecordError::Mcap {
             path: path.clone(),
-            cause: e.to_string(),
+            source,
         };
         let mut mcap = WriteOptions::new()
             .compression(Some(Compression::Zstd))
@@ -202,24 +202,31 @@ impl<W: Write + Seek> RecordWriter<W> {
         })
     }
 
-    fn mcap_err(&self, e: mcap::McapError) -> RecordError {
+    fn mcap_err(&self, source: mcap::McapError) -> RecordError {
         RecordError::Mcap {
             path: self.path.clone(),
-            cause: e.to_string(),
+            source,
         }
     }
 
-    /// Encodes `payload` and writes it on `ch` (by reference into `self`).
+    /// Encodes `payload` and writes it on `ch` (by reference into `self`, with the file's
+    /// `path` for the error).
     fn put<P: Serialize + ProtoPayload>(
         mcap: &mut Writer<W>,
-        (scratch, encoding): (&mut Vec<u8>, super::Encoding),
+        (scratch, encoding, path): (&mut Vec<u8>, super::Encoding, &str),
         ch: &mut Channel,
         seq: u64,
         t_ns: u64,
         payload: &P,
-    ) -> Result<(), String> {
+    ) -> Result<(), RecordError> {
         scratch.clear();
-        encoding.encode(payload, scratch)?;
+        encoding
+            .encode(payload, scratch)
+            .map_err(|source| RecordError::Encode {
+                path: path.into(),
+                topic: ch.topic,
+                source,
+            })?;
         let header = MessageHeader {
             channel_id: ch.id,
             sequence: seq as u32,
@@ -227,43 +234,38 @@ impl<W: Write + Seek> RecordWriter<W> {
             publish_time: t_ns,
         };
         mcap.write_to_known_channel(&header, scratch)
-            .map_err(|e| format!("{}: {e}", ch.topic))?;
+            .map_err(|source| RecordError::Write {
+                path: path.into(),
+                topic: ch.topic,
+                source,
+            })?;
         ch.counts.messages += 1;
         ch.counts.seq.observe(seq);
         Ok(())
-    }
-
-    fn wrap(&self, r: Result<(), String>) -> Result<(), RecordError> {
-        r.map_err(|cause| RecordError::Mcap {
-            path: self.path.clone(),
-            cause,
-        })
     }
 
     /// Writes a ζ sample on `/zeta` (and `/viz/zeta` when due).
     pub fn write_zeta(&mut self, s: &SensorSample) -> Result<(), RecordError> {
         self.latest_zeta_t_ns = s.t_ns;
         self.zeta_times[(s.seq % U_TIME_RING as u64) as usize] = (s.seq, s.t_ns);
-        let r = Self::put(
+        Self::put(
             &mut self.mcap,
-            (&mut self.scratch, self.encoding),
+            (&mut self.scratch, self.encoding, &self.path),
             &mut self.zeta,
             s.seq,
             s.t_ns,
             s,
-        );
-        self.wrap(r)?;
+        )?;
         if let Some((vz, _, dz, _)) = &mut self.viz {
             if dz.pass(s.t_ns) {
-                let r = Self::put(
+                Self::put(
                     &mut self.mcap,
-                    (&mut self.scratch, self.encoding),
+                    (&mut self.scratch, self.encoding, &self.path),
                     vz,
                     s.seq,
                     s.t_ns,
                     s,
-                );
-                self.wrap(r)?;
+                )?;
             }
         }
         Ok(())
@@ -295,41 +297,38 @@ impl<W: Write + Seek> RecordWriter<W> {
     /// Writes a command on `/u`. Write the ζ it answers first (see the time convention).
     pub fn write_u(&mut self, c: &ActuatorCommand) -> Result<(), RecordError> {
         let t = self.u_time(c.seq);
-        let r = Self::put(
+        Self::put(
             &mut self.mcap,
-            (&mut self.scratch, self.encoding),
+            (&mut self.scratch, self.encoding, &self.path),
             &mut self.u,
             c.seq,
             t,
             c,
-        );
-        self.wrap(r)
+        )
     }
 
     /// Writes a truth sample on `/truth` (and `/viz/truth` when due).
     pub fn write_truth(&mut self, s: &TruthSample) -> Result<(), RecordError> {
         if !self.skip_truth {
-            let r = Self::put(
+            Self::put(
                 &mut self.mcap,
-                (&mut self.scratch, self.encoding),
+                (&mut self.scratch, self.encoding, &self.path),
                 &mut self.truth,
                 s.seq,
                 s.t_ns,
                 s,
-            );
-            self.wrap(r)?;
+            )?;
         }
         if let Some((_, vt, _, dt)) = &mut self.viz {
             if dt.pass(s.t_ns) {
-                let r = Self::put(
+                Self::put(
                     &mut self.mcap,
-                    (&mut self.scratch, self.encoding),
+                    (&mut self.scratch, self.encoding, &self.path),
                     vt,
                     s.seq,
                     s.t_ns,
                     s,
-                );
-                self.wrap(r)?;
+                )?;
             }
         }
         Ok(())
@@ -338,27 +337,25 @@ impl<W: Write + Seek> RecordWriter<W> {
     /// Writes controller telemetry on `/controller`.
     pub fn write_controller(&mut self, s: &ControllerTelemetry) -> Result<(), RecordError> {
         if !self.skip_controller {
-            let r = Self::put(
+            Self::put(
                 &mut self.mcap,
-                (&mut self.scratch, self.encoding),
+                (&mut self.scratch, self.encoding, &self.path),
                 &mut self.controller,
                 s.seq,
                 s.t_ns,
                 s,
-            );
-            self.wrap(r)?;
+            )?;
         }
         if let Some((vc, dc)) = &mut self.viz_controller {
             if dc.pass(s.t_ns) {
-                let r = Self::put(
+                Self::put(
                     &mut self.mcap,
-                    (&mut self.scratch, self.encoding),
+                    (&mut self.scratch, self.encoding, &self.path),
                     vc,
                     s.seq,
                     s.t_ns,
                     s,
-                );
-                self.wrap(r)?;
+                )?;
             }
         }
         Ok(())
@@ -368,28 +365,26 @@ impl<W: Write + Seek> RecordWriter<W> {
     /// [`super::gap_checked`]).
     pub fn write_status(&mut self, s: &PlantStatus) -> Result<(), RecordError> {
         self.last_status = Some(*s);
-        let r = Self::put(
+        Self::put(
             &mut self.mcap,
-            (&mut self.scratch, self.encoding),
+            (&mut self.scratch, self.encoding, &self.path),
             &mut self.status,
             s.tick,
             s.t_ns,
             s,
-        );
-        self.wrap(r)
+        )
     }
 
     /// Writes an event on `/events`.
     pub fn write_event(&mut self, e: &EventRecord) -> Result<(), RecordError> {
-        let r = Self::put(
+        Self::put(
             &mut self.mcap,
-            (&mut self.scratch, self.encoding),
+            (&mut self.scratch, self.encoding, &self.path),
             &mut self.events,
             e.seq,
             e.t_ns,
             e,
-        );
-        self.wrap(r)
+        )
     }
 
     /// Closes the current chunk and flushes the file if the flush interval has passed, so a

@@ -19,9 +19,9 @@ impl<W: Write + Seek> RecordWriter<W> {
         if self.plant_config_written {
             return Ok(false);
         }
-        let err = |e: mcap::McapError| RecordError::Mcap {
+        let err = |source| RecordError::Mcap {
             path: self.path.clone(),
-            cause: e.to_string(),
+            source,
         };
         let mut m = BTreeMap::new();
         m.insert("engine".to_string(), c.engine.clone());

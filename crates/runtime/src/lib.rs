@@ -24,13 +24,21 @@ pub enum LoopError {
     Invalid(String),
 }
 
+/// The Ctrl-C/SIGTERM handler of [`stop_on_signal`] could not be installed.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot install the signal handler: {source}")]
+pub struct SignalError {
+    #[source]
+    pub source: ctrlc::Error,
+}
+
 /// A flag that Ctrl-C or SIGTERM sets (ctrlc with its `termination` feature); every levsim
 /// program polls it to stop cleanly. iceoryx2's own signal handling is disabled on its nodes.
-pub fn stop_on_signal() -> Result<Arc<AtomicBool>, String> {
+pub fn stop_on_signal() -> Result<Arc<AtomicBool>, SignalError> {
     let stop = Arc::new(AtomicBool::new(false));
     let flag = stop.clone();
     ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed))
-        .map_err(|e| format!("cannot install the signal handler: {e}"))?;
+        .map_err(|source| SignalError { source })?;
     Ok(stop)
 }
 

@@ -3,7 +3,7 @@
 //! contract").
 use levsim_engine::{EngineKind, Initial};
 use levsim_model::params::Params;
-use levsim_record::plant_config::{PlantConfig, PlantConfigText};
+use levsim_record::plant_config::{PlantConfig, PlantConfigError, PlantConfigText};
 use levsim_rt::clock::RtRequest;
 use levsim_rt::latency::Percentiles;
 use levsim_rt::wake::{WakeMode, WakeReport};
@@ -96,7 +96,7 @@ pub enum PlantError {
     #[error("lockstep: the recorder stopped acknowledging (at tick {seq}, {seconds} s)")]
     RecorderSilent { seq: u64, seconds: f64 },
     #[error("cannot publish the effective configuration: {0}")]
-    EffectiveConfig(String),
+    EffectiveConfig(#[source] PlantConfigError),
     #[error("interrupted during setup")]
     Interrupted,
     #[error("--initial rest needs a nonlinear engine (carrier or averaged); the sampled engine is linear and has no contact")]
