@@ -27,8 +27,17 @@ fn commands(test: &str, engine: &str, controller: Option<&TempFile>) -> Vec<[f64
     let rec = TempFile(temp_path(test, "mcap"));
     let inst = instance(test);
     let mut cmd = bin("levsim");
-    cmd.args(["run", "--lockstep", "--engine", engine, "--instance", &inst, "--json", "--record"])
-        .arg(&rec.0);
+    cmd.args([
+        "run",
+        "--lockstep",
+        "--engine",
+        engine,
+        "--instance",
+        &inst,
+        "--json",
+        "--record",
+    ])
+    .arg(&rec.0);
     if let Some(c) = controller {
         cmd.arg("--controller-config").arg(&c.0);
     }
@@ -80,11 +89,18 @@ fn a_malformed_law_is_one_line_naming_the_field() {
         vec!["margins", "--controller-config"],
         vec!["controller", "export", "--controller-config"],
     ] {
-        let out = bin("levsim").args(&args).arg(&bad.0).output().expect("levsim");
+        let out = bin("levsim")
+            .args(&args)
+            .arg(&bad.0)
+            .output()
+            .expect("levsim");
         assert!(!out.status.success());
         let err = text(&out.stderr);
         assert_eq!(err.trim().lines().count(), 1, "{err}");
-        assert!(err.contains("state_space.b") && err.contains("1 × 5"), "{err}");
+        assert!(
+            err.contains("state_space.b") && err.contains("1 × 5"),
+            "{err}"
+        );
     }
     let out = bin("levsim-controller")
         .args(["--instance", &instance("ctlfile_bad"), "--config"])

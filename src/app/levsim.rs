@@ -33,6 +33,9 @@ enum Command {
     /// Robustness to parameter uncertainty: the loop on plants drawn from `[uncertainty]`
     /// (or the default tolerances); `levsim robust merge part-*.json` joins shards.
     Robust(super::robust::RobustArgs),
+    /// Fixed-structure robust tuning of the reference loops: the worst multi-loop disk
+    /// margins over the nominal plant and draws of the uncertainty, by CMA-ES.
+    Tune(super::tune::TuneArgs),
     /// Controller files as state-space laws: `levsim controller export`.
     Controller(super::design::ControllerArgs),
 }
@@ -67,6 +70,7 @@ pub fn main(argv: Vec<String>) {
         Command::Margins(a) => super::margins::run(a),
         Command::Robust(a) => super::robust::run(a),
         Command::Controller(a) => super::design::run(a),
+        Command::Tune(a) => super::tune::run(a),
     };
     if let Err(e) = result {
         eprintln!("levsim: {}", one_line(&e));

@@ -374,3 +374,6 @@ pub mod robust;
 pub mod robust_report;
 pub mod robust_sample;
 pub mod statistics;
+pub mod tune;
+pub mod tune_objective;
+pub mod tune_structure;

@@ -179,26 +179,13 @@ impl Shared {
             carrier_check: None,
             grid_stable: Vec::new(),
         };
-        let p = uncertainty::apply(&self.base, &r.draws);
-        if let Err(e) = p.validate() {
-            r.rejected = Some(e.to_string());
-            return r;
-        }
-        let sys = match CoupledSystem::new(&p) {
+        let SamplePlant { sys, gain, plant } = match sample_plant(&self.base, &r.draws) {
             Ok(s) => s,
             Err(e) => {
-                r.rejected = Some(e.to_string());
+                r.rejected = Some(e);
                 return r;
             }
         };
-        let mm = &p.realism.mismatch;
-        let sys = if mm.is_zero() {
-            sys
-        } else {
-            mismatched_system(&sys, mm)
-        };
-        let gain: [f64; 4] = std::array::from_fn(|i| 1.0 + mm.u_gain[i]);
-        let plant = scaled_inputs(averaged_sampled(&sys, false), &gain);
         r.spectral_radius = closed_loop_radius(&plant, &self.ft, &self.km);
         r.stable = r.spectral_radius < 1.0;
         r.unstable_poles_rad_s = unstable_poles(&plant);
@@ -236,6 +223,30 @@ fn maps(k: &MimoController) -> (DMatrix<C>, DMatrix<C>) {
         k.input.map().map(|v| C::new(v, 0.0)),
         k.output.map().map(|v| C::new(v, 0.0)),
     )
+}
+
+/// One drawn plant: its system (mismatch applied) and DAC gains, and its averaged-level
+/// sampled model with the gains in Γ.
+pub struct SamplePlant {
+    pub sys: CoupledSystem,
+    pub gain: [f64; 4],
+    pub plant: SampledModel,
+}
+
+/// The plant of the draws `draws` of `base`, or why it cannot be built (one line).
+pub fn sample_plant(base: &Params, draws: &Draws) -> Result<SamplePlant, String> {
+    let p = uncertainty::apply(base, draws);
+    p.validate().map_err(|e| e.to_string())?;
+    let sys = CoupledSystem::new(&p).map_err(|e| e.to_string())?;
+    let mm = &p.realism.mismatch;
+    let sys = if mm.is_zero() {
+        sys
+    } else {
+        mismatched_system(&sys, mm)
+    };
+    let gain: [f64; 4] = std::array::from_fn(|i| 1.0 + mm.u_gain[i]);
+    let plant = scaled_inputs(averaged_sampled(&sys, false), &gain);
+    Ok(SamplePlant { sys, gain, plant })
 }
 
 fn scaled_inputs(mut m: SampledModel, gain: &[f64; 4]) -> SampledModel {

@@ -30,36 +30,55 @@ pub fn discretize_loops(loops: &Loops, ts: f64) -> [DiscreteSs; 3] {
     [&loops.g_z, &loops.g_phi, &loops.g_theta].map(|g| g.tustin_cascade(ts))
 }
 
+/// e = E v (5 → 3): e_z = −v_z, e_φ = −v_φ − G_x C v_x, e_θ = −v_θ − G_y C v_y.
+fn error_map(loops: &Loops, ts: f64) -> DiscreteSs {
+    let lat = loops.lateral.tustin_cascade(ts);
+    let m = lat.a.nrows();
+    let mut a = DMatrix::zeros(2 * m, 2 * m);
+    let mut b = DMatrix::zeros(2 * m, 5);
+    let mut c = DMatrix::zeros(3, 2 * m);
+    #[rustfmt::skip]
+    let d = DMatrix::from_row_slice(3, 5, &[
+        -1.0, 0.0, 0.0, 0.0, 0.0,
+        0.0, -1.0, 0.0, -loops.g_x * lat.d[(0, 0)], 0.0,
+        0.0, 0.0, -1.0, 0.0, -loops.g_y * lat.d[(0, 0)],
+    ]);
+    for (j, g) in [loops.g_x, loops.g_y].into_iter().enumerate() {
+        let off = j * m;
+        a.view_mut((off, off), (m, m)).copy_from(&lat.a);
+        b.view_mut((off, 3 + j), (m, 1)).copy_from(&lat.b);
+        c.view_mut((1 + j, off), (1, m)).copy_from(&(&lat.c * -g));
+    }
+    DiscreteSs::new(a, b, c, d)
+}
+
 impl MimoController {
-    /// Negative feedback with zero references: e_z = −v_z, e_φ = −G_x v_x − v_φ,
-    /// e_θ = −G_y v_y − v_θ.
+    /// Negative feedback with zero references: e_z = −v_z, e_φ = −G_x C v_x − v_φ,
+    /// e_θ = −G_y C v_y − v_θ (C the lateral compensator, 1 in the paper), then the loops
+    /// G_z, G_φ, G_θ on e: the error map (C's states for x, then for y) in series with the
+    /// block-diagonal loops.
     pub fn new(loops: &Loops, ts: f64) -> Self {
         let g = discretize_loops(loops, ts);
         let n: usize = g.iter().map(|s| s.a.nrows()).sum();
         let mut a = DMatrix::zeros(n, n);
-        let mut b3 = DMatrix::zeros(n, 3);
+        let mut b = DMatrix::zeros(n, 3);
         let mut c = DMatrix::zeros(3, n);
-        let mut d3 = DMatrix::zeros(3, 3);
+        let mut d = DMatrix::zeros(3, 3);
         let mut off = 0;
         for (i, s) in g.iter().enumerate() {
             let k = s.a.nrows();
             a.view_mut((off, off), (k, k)).copy_from(&s.a);
-            b3.view_mut((off, i), (k, 1)).copy_from(&s.b);
+            b.view_mut((off, i), (k, 1)).copy_from(&s.b);
             c.view_mut((i, off), (1, k)).copy_from(&s.c);
-            d3[(i, i)] = s.d[(0, 0)];
+            d[(i, i)] = s.d[(0, 0)];
             off += k;
         }
-        #[rustfmt::skip]
-        let e = DMatrix::from_row_slice(3, 5, &[
-            -1.0, 0.0, 0.0, 0.0, 0.0,
-            0.0, -1.0, 0.0, -loops.g_x, 0.0,
-            0.0, 0.0, -1.0, 0.0, -loops.g_y,
-        ]);
+        let k = error_map(loops, ts).then(&DiscreteSs::new(a, b, c, d));
         Self {
-            b: b3 * &e,
-            d: d3 * &e,
-            a,
-            c,
+            a: k.a,
+            b: k.b,
+            c: k.c,
+            d: k.d,
             input: InputSpace::Decoupled,
             output: OutputSpace::Decoupled,
             cancels_feedthrough: true,

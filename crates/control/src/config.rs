@@ -32,6 +32,10 @@ pub struct Loops {
     /// Lateral gains G_x, G_y (eq. 16).
     pub g_x: f64,
     pub g_y: f64,
+    /// A lateral compensator C(s) in both lateral loops, r_φ = G_x C(r_x − v_x) and
+    /// r_θ = G_y C(r_y − v_y); 1 (eq. 16's static gains) unless given.
+    #[serde(skip_serializing_if = "TransferFunction::is_unity")]
+    pub lateral: TransferFunction,
 }
 
 /// The paper's tilt compensator (eq. 15) with gain k.
@@ -77,6 +81,7 @@ impl Default for Loops {
             g_theta: tilt_compensator(5.0),
             g_x: 1.0,
             g_y: -1.0,
+            lateral: TransferFunction::gain(1.0),
         }
     }
 }

@@ -60,8 +60,9 @@ pub struct Telemetry {
 #[allow(clippy::large_enum_variant)]
 #[derive(Clone)]
 enum Law {
-    /// The reference loops of Fig. 8 (eqs. 14–16), each a cascade of its factors' sections.
-    Loops([DiscreteSs; 3]),
+    /// The reference loops of Fig. 8 (eqs. 14–16), each a cascade of its factors' sections,
+    /// and the lateral compensator of the x and y loops.
+    Loops([DiscreteSs; 3], [DiscreteSs; 2]),
     /// u = K y, y = v − r (or ζ − ζ_trim), with scratch for y and u.
     StateSpace {
         k: DiscreteSs,
@@ -93,7 +94,10 @@ impl Controller {
         taps: &FirTaps,
     ) -> Result<Self, StateSpaceError> {
         let law = match &cfg.state_space {
-            None => Law::Loops(discretize_loops(&cfg.loops, trim.ts)),
+            None => Law::Loops(
+                discretize_loops(&cfg.loops, trim.ts),
+                [(); 2].map(|_| cfg.loops.lateral.tustin_cascade(trim.ts)),
+            ),
             Some(ss) => Law::StateSpace {
                 k: ss.discretize(trim.ts)?,
                 input: ss.input,
@@ -164,12 +168,12 @@ impl Controller {
         let r_ex = exc.at(Point::Reference);
         let r5 = [r.r_z_v + r_ex[0], r_ex[1], r_ex[2], r.r_x_v, r.r_y_v];
         let (u, loop_out, reference_v) = match &mut self.law {
-            Law::Loops(g) => {
+            Law::Loops(g, lateral) => {
                 let l = &self.cfg.loops;
-                // Fig. 8: u_z = G_z(r_z − v_z), u_φ = G_φ(G_x(r_x − v_x) − v_φ),
-                // u_θ = G_θ(G_y(r_y − v_y) − v_θ)
-                let r_phi = l.g_x * (r.r_x_v - v[3]) + r_ex[1];
-                let r_theta = l.g_y * (r.r_y_v - v[4]) + r_ex[2];
+                // Fig. 8: u_z = G_z(r_z − v_z), u_φ = G_φ(G_x C(r_x − v_x) − v_φ),
+                // u_θ = G_θ(G_y C(r_y − v_y) − v_θ), C = 1 in the paper
+                let r_phi = l.g_x * lateral[0].step(r.r_x_v - v[3]) + r_ex[1];
+                let r_theta = l.g_y * lateral[1].step(r.r_y_v - v[4]) + r_ex[2];
                 let loop_out = [
                     g[0].step(r5[0] - v[0]),
                     g[1].step(r_phi - v[1]),

@@ -72,6 +72,14 @@ mod tests {
         cfg.excitation.enabled = true;
         cfg.excitation.point = crate::excitation::Point::Reference;
         cfg.excitation.start_s = 0.0;
+        // with a lateral lead, whose states the export folds in
+        cfg.loops.lateral = crate::lti::TransferFunction {
+            gain: 10.0,
+            factors: vec![crate::lti::Factor {
+                num: vec![1.0, 0.5],
+                den: vec![1.0, 5.0],
+            }],
+        };
         let exported = to_state_space(&cfg, ts).expect("export");
         let text = toml::to_string(&exported).expect("toml");
         let back = ControllerConfig::from_toml_str(&text, "export").expect("reads back");

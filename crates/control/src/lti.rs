@@ -63,6 +63,11 @@ impl TransferFunction {
         }
     }
 
+    /// Whether this is the unit gain (no factors).
+    pub fn is_unity(&self) -> bool {
+        self.gain == 1.0 && self.factors.is_empty()
+    }
+
     /// Numerator and denominator polynomials of the product.
     pub fn polynomials(&self) -> (Vec<f64>, Vec<f64>) {
         let mut num = vec![self.gain];

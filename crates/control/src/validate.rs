@@ -55,6 +55,7 @@ impl ControllerConfig {
             ("loops.g_z", &self.loops.g_z),
             ("loops.g_phi", &self.loops.g_phi),
             ("loops.g_theta", &self.loops.g_theta),
+            ("loops.lateral", &self.loops.lateral),
         ] {
             tf.validate(name).map_err(|e| inv(name, e.to_string()))?;
         }
@@ -149,6 +150,7 @@ impl ControllerConfig {
             ("loops.g_z", &self.loops.g_z),
             ("loops.g_phi", &self.loops.g_phi),
             ("loops.g_theta", &self.loops.g_theta),
+            ("loops.lateral", &self.loops.lateral),
         ] {
             tf.state_space()
                 .check_tustin(ts, name)
