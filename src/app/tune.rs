@@ -5,6 +5,7 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use super::emit;
+use levsim_analysis::interlacing::parity_interlacing;
 use levsim_analysis::margins::{self, Grid};
 use levsim_analysis::tune::{self, TuneOptions, TuneResult};
 use levsim_analysis::tune_objective::{Goal, PlantSet, PlantSetSpec};
@@ -138,13 +139,25 @@ pub fn run(args: &TuneArgs) -> Result<()> {
     };
     let before = verify(&start, args.plots.as_ref().map(|d| d.join("before")))?;
     let after = verify(&r.controller, args.plots.as_ref().map(|d| d.join("after")))?;
+    let pip = parity_interlacing(&a.plant);
     emit(&summary(&r, &before, &after, effort0, wall_s));
+    emit(&format!(
+        "strong stabilization (parity interlacing on the sampled plant u → ζ, feedthrough included): real blocking zeros in |z| ≥ 1: {:?} and ∞; real unstable poles: {:?}; {}\n",
+        pip.blocking_zeros,
+        pip.unstable_real_poles,
+        if pip.satisfied {
+            "satisfied: a stable controller can stabilize it"
+        } else {
+            "violated: no stable controller stabilizes it"
+        }
+    ));
     if let Some(path) = &args.report {
         let doc = serde_json::json!({
             "tuning": r,
             "nominal_before": before,
             "nominal_after": after,
             "effort_start": effort0,
+            "parity_interlacing": pip,
             "wall_s": wall_s,
         });
         std::fs::write(path, serde_json::to_vec_pretty(&doc)?)

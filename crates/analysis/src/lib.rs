@@ -363,6 +363,7 @@ pub mod fd_subspace;
 pub mod feedthrough_id;
 pub mod frf;
 pub mod hessenberg;
+pub mod interlacing;
 pub mod margins;
 pub mod margins_report;
 pub mod mismatch;

@@ -74,8 +74,17 @@ pub fn tune(
         lateral: opts.lateral,
     };
     let theta0 = coords.theta(&p0);
+    // each coordinate within ±7 (a factor of 1100) of the start: the search stays among
+    // realizable loops and the closed-loop matrices finite
+    let clamp = |theta: &[f64]| -> Vec<f64> {
+        theta
+            .iter()
+            .zip(&theta0)
+            .map(|(t, t0)| t.clamp(t0 - 7.0, t0 + 7.0))
+            .collect()
+    };
     let value = |theta: &[f64]| -> f64 {
-        let e = plants.evaluate(&coords.parameters(theta).loops());
+        let e = plants.evaluate(&coords.parameters(&clamp(theta)).loops());
         opts.goal.objective(&e)
     };
     let mut starts = Vec::with_capacity(opts.starts);
@@ -111,7 +120,7 @@ pub fn tune(
             seed,
             objective,
             evaluations,
-            parameters: coords.parameters(&theta),
+            parameters: coords.parameters(&clamp(&theta)),
         });
     }
     let best = starts
@@ -132,4 +141,73 @@ pub fn tune(
         starts,
         controller: best.controller(start),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::tune_objective::PlantSetSpec;
+    use levsim_control::closed_loop::MimoController;
+    use levsim_model::params::Params;
+
+    fn small_set() -> PlantSet {
+        let spec = PlantSetSpec {
+            samples: 1,
+            seed: 3,
+            grid_points: 80,
+            uncertainty: levsim_model::uncertainty::default_tolerances(),
+        };
+        PlantSet::new(&Params::default(), &spec).expect("plants")
+    }
+
+    fn options(stable: bool) -> TuneOptions {
+        TuneOptions {
+            goal: Goal {
+                target_input: 0.7,
+                target_output: 0.4,
+                max_effort: f64::INFINITY,
+            },
+            stable,
+            lateral: stable,
+            starts: 2,
+            evaluations: 40,
+            seed: 11,
+            step: 0.3,
+        }
+    }
+
+    /// The same seed gives the same design; the design is no worse than the start (the
+    /// first start begins there) and, on this set, better.
+    #[test]
+    fn tuning_is_deterministic_for_a_seed_and_improves_the_objective() {
+        let set = small_set();
+        let start = ControllerConfig::default();
+        let opts = options(false);
+        let a = tune(&start, &set, &opts, &|| {}).expect("tune");
+        let b = tune(&start, &set, &opts, &|| {}).expect("tune");
+        assert_eq!(
+            serde_json::to_string(&a.parameters).unwrap(),
+            serde_json::to_string(&b.parameters).unwrap()
+        );
+        assert!(
+            a.after_objective > a.before_objective,
+            "{} → {}",
+            a.before_objective,
+            a.after_objective
+        );
+        assert_eq!(a.starts.len(), 2);
+        assert!(a.starts.iter().all(|s| s.evaluations >= 40));
+    }
+
+    /// With `stable`, every controller pole of the result lies strictly inside the unit circle.
+    #[test]
+    fn a_stable_tuning_returns_a_stable_controller() {
+        let set = small_set();
+        let r = tune(&ControllerConfig::default(), &set, &options(true), &|| {}).expect("tune");
+        let k = MimoController::new(&r.controller.loops, set.ts());
+        let radius = k.poles().iter().map(|p| p.norm()).fold(0.0, f64::max);
+        assert!(radius < 1.0, "largest controller pole |z| = {radius}");
+        assert!(r.parameters.tilt_pole_rad_s < 0.0);
+        assert!(r.parameters.lateral.is_some());
+    }
 }

@@ -153,7 +153,13 @@ impl Goal {
             return -1.0 - 100.0 * excess.min(10.0);
         }
         let m = (e.input_margin / self.target_input).min(e.output_margin / self.target_output);
-        m - 5.0 * (e.effort / self.max_effort - 1.0).max(0.0)
+        let v = m - 5.0 * (e.effort / self.max_effort - 1.0).max(0.0);
+        // a response that could not be computed counts as the worst unstable design
+        if v.is_finite() {
+            v
+        } else {
+            -1.0 - 100.0 * 10.0
+        }
     }
 }
 

@@ -57,9 +57,19 @@ pub fn zoh(a: &DMatrix<f64>, b: &DMatrix<f64>, t: f64) -> (DMatrix<f64>, DMatrix
     )
 }
 
-/// Eigenvalues of a real square matrix.
+/// Eigenvalues of a real square matrix; NaN for a matrix with a non-finite entry or whose
+/// QR iteration does not converge in 1000·n steps.
 pub fn eigenvalues(a: &DMatrix<f64>) -> Vec<Complex<f64>> {
-    a.clone().complex_eigenvalues().iter().copied().collect()
+    let n = a.nrows();
+    let failed = || vec![Complex::new(f64::NAN, f64::NAN); n];
+    // nalgebra's unbounded QR iteration never ends on a non-finite matrix
+    if a.iter().any(|v| !v.is_finite()) {
+        return failed();
+    }
+    match nalgebra::Schur::try_new(a.clone(), f64::EPSILON, 1000 * n.max(1)) {
+        Some(s) => s.complex_eigenvalues().iter().copied().collect(),
+        None => failed(),
+    }
 }
 
 /// A unit eigenvector for eigenvalue `mu` by inverse iteration.
@@ -94,9 +104,14 @@ pub fn continuous_equivalent(mu: Complex<f64>, t: f64) -> Complex<f64> {
     Complex::new(r.ln() / t, mu.im.atan2(mu.re) / t)
 }
 
-/// Spectral radius max |λ|.
+/// Spectral radius max |λ|; ∞ when the eigenvalues cannot be computed.
 pub fn spectral_radius(a: &DMatrix<f64>) -> f64 {
-    eigenvalues(a).iter().map(|l| l.norm()).fold(0.0, f64::max)
+    let e = eigenvalues(a);
+    if e.iter().any(|l| l.re.is_nan() || l.im.is_nan()) {
+        // not computable (a non-finite matrix, or no convergence): never "stable"
+        return f64::INFINITY;
+    }
+    e.iter().map(|l| l.norm()).fold(0.0, f64::max)
 }
 
 /// zI − Φ is singular at z = e^{jωT}: Φ has an eigenvalue on the unit circle at this
@@ -156,6 +171,15 @@ pub fn avx_available() -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_non_finite_matrix_has_no_spectral_radius_rather_than_a_hang() {
+        let mut a = DMatrix::<f64>::identity(4, 4) * 0.5;
+        assert_eq!(spectral_radius(&a), 0.5);
+        a[(1, 2)] = f64::NAN;
+        assert_eq!(spectral_radius(&a), f64::INFINITY);
+        assert!(eigenvalues(&a).iter().all(|l| l.re.is_nan()));
+    }
 
     #[test]
     fn a_pole_on_the_unit_circle_is_an_error_not_zeros() {
