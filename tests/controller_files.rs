@@ -112,3 +112,153 @@ fn a_malformed_law_is_one_line_naming_the_field() {
     assert_eq!(err.trim().lines().count(), 1, "{err}");
     assert!(err.contains("state_space.b"), "{err}");
 }
+
+/// The pulse peaks of a lockstep run on `engine` with `controller`, and whether it touched.
+fn pulse_peaks(test: &str, engine: &str, controller: Option<&str>) -> (Vec<f64>, bool) {
+    let inst = instance(test);
+    let mut cmd = bin("levsim");
+    cmd.args([
+        "run",
+        "--lockstep",
+        "--engine",
+        engine,
+        "--instance",
+        &inst,
+        "--json",
+    ]);
+    if let Some(c) = controller {
+        cmd.args(["--controller-config", c]);
+    }
+    let out = cmd.output().expect("levsim run");
+    assert!(out.status.success(), "levsim run: {}", text(&out.stderr));
+    let s: serde_json::Value = serde_json::from_slice(&out.stdout).expect("summary JSON");
+    let peaks = ["z_um", "theta_urad", "phi_urad", "x_um", "y_um"]
+        .iter()
+        .map(|c| s[c]["peak"].as_f64().expect("peak"))
+        .collect();
+    (peaks, s["touched"].as_bool().expect("touched"))
+}
+
+/// The committed stable design (`levsim tune --stable --lateral`) flies the pulse experiment on
+/// the carrier engine in `levsim-controller`, with every pulse peak below the reference's, and
+/// every one of its poles is inside the unit circle.
+#[test]
+fn the_tuned_stable_controller_flies_the_carrier_engine_below_the_references_peaks() {
+    let _s = serial();
+    let file = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/configs/controller-tuned-stable.toml"
+    );
+    let out = bin("levsim")
+        .args(["controller", "export", "--controller-config", file])
+        .output()
+        .expect("export");
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let header = text(&out.stdout);
+    assert!(
+        header
+            .lines()
+            .nth(1)
+            .is_some_and(|l| l.ends_with(", stable")),
+        "{header}"
+    );
+    let (reference, touched_ref) = pulse_peaks("ctlfile_carrier_ref", "carrier", None);
+    let (tuned, touched) = pulse_peaks("ctlfile_carrier_tuned", "carrier", Some(file));
+    println!("peaks z, θ, φ, x, y: reference {reference:?}, tuned-stable {tuned:?}");
+    assert!(!touched && !touched_ref);
+    for (t, r) in tuned.iter().zip(&reference) {
+        assert!(t <= r, "tuned {t} > reference {r}");
+    }
+}
+
+/// A tuned law run by `levsim-controller` in lockstep on the sampled engine commands what the
+/// linear closed loop of `levsim margins` (P, P_ft and K, the canceller as P_ft) commands, for
+/// a small pulse: the loop computed here from the exported matrices, step by step.
+#[test]
+fn a_tuned_law_in_the_runtime_is_the_linear_loop_the_margins_analyse() {
+    use levsim::control::closed_loop::MimoController;
+    use levsim::control::config::ControllerConfig;
+    use levsim::control::decoupling::{m_matrix, n_matrix};
+    use levsim::model::linearize::carrier_sampled;
+    use levsim::model::params::Params;
+    use levsim::model::system::CoupledSystem;
+    use nalgebra::DVector;
+    let _s = serial();
+    let file = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/configs/controller-tuned-stable.toml"
+    );
+    let mut cfg = ControllerConfig::load(Some(std::path::Path::new(file))).expect("tuned file");
+    cfg.disturbance.amplitude_v = 0.02;
+    cfg.disturbance.start_s = vec![0.1];
+    cfg.disturbance.channel = vec!["phi".into()];
+    // enough taps that the FIR is P_ft to well below 1e-9
+    cfg.feedthrough.model_taps = 4000;
+    let ctl = TempFile(temp_path("ctlfile_linear", "toml"));
+    std::fs::write(&ctl.0, toml::to_string(&cfg).unwrap()).unwrap();
+    let rec = TempFile(temp_path("ctlfile_linear", "mcap"));
+    let out = bin("levsim")
+        .args([
+            "run",
+            "--lockstep",
+            "--engine",
+            "sampled",
+            "--duration",
+            "1",
+            "--json",
+        ])
+        .args([
+            "--instance",
+            &instance("ctlfile_linear"),
+            "--controller-config",
+        ])
+        .arg(&ctl.0)
+        .arg("--record")
+        .arg(&rec.0)
+        .output()
+        .expect("levsim run");
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let recorded = read_recording(&rec.0).expect("recording").u;
+    let sys = CoupledSystem::new(&Params::default()).unwrap();
+    let steps = sys.params.numerics.magnus_steps_per_carrier as usize;
+    let (p, f) = (
+        carrier_sampled(&sys, steps, false),
+        carrier_sampled(&sys, steps, true),
+    );
+    let k = MimoController::from_config(&cfg, sys.ts).unwrap();
+    let (m, n) = (m_matrix(), n_matrix());
+    let (mut x, mut xf, mut xk) = (
+        DVector::zeros(p.n()),
+        DVector::zeros(f.n()),
+        DVector::zeros(k.a.nrows()),
+    );
+    let u_bar = sys.setup.u_bar_v;
+    let mut worst: f64 = 0.0;
+    let mut peak: f64 = 0.0;
+    for (i, c) in recorded.iter().enumerate() {
+        let t = i as f64 * sys.ts;
+        // the controller's pulse test (`Disturbance::at`), as it computes it
+        let d = if t >= 0.1 && t < 0.1 + 0.05 {
+            0.02
+        } else {
+            0.0
+        };
+        let y = &m * (&p.c * &x - &f.c * &xf);
+        let o = &k.c * &xk + &k.d * &y + DVector::from_vec(vec![0.0, d, 0.0]);
+        let du: DVector<f64> = &n * o;
+        xk = &k.a * &xk + &k.b * &y;
+        x = &p.phi * &x + &p.gamma * &du;
+        xf = &f.phi * &xf + &f.gamma * &du;
+        for j in 0..4 {
+            worst = worst.max((c.u[j] - u_bar - du[j]).abs());
+            peak = peak.max(du[j].abs());
+        }
+    }
+    println!(
+        "{} ticks: largest |u_runtime − u_linear| {worst:e} V of a {peak:e} V peak",
+        recorded.len()
+    );
+    assert_eq!(recorded.len(), 5000);
+    assert!(peak > 1e-3, "the pulse moves the commands");
+    assert!(worst <= 1e-9 * peak, "{worst:e} V vs {peak:e} V");
+}

@@ -205,3 +205,16 @@ def test_identify_closed_loop_is_levsim_identify(tmp_path):
     assert max(reliable) < 0.05
     with pytest.raises(ValueError, match="no excitation"):
         levsim.identify_closed_loop([EXAMPLE])
+
+
+def test_a_controller_file_steps_in_rust_like_the_reference(tmp_path):
+    """`levsim.Controller(file)`: the exported reference (JSON and TOML) commands what the
+    reference does; the committed stable design levitates the sampled plant."""
+    for name in ("ref.json", "ref.toml"):
+        f = tmp_path / name
+        run("controller", "export", "--output", str(f))
+        a = levsim.Plant("sampled").run(levsim.ReferenceController(), 6000)
+        b = levsim.Plant("sampled").run(levsim.Controller(f), 6000)
+        assert np.max(np.abs(a["u"] - b["u"])) <= 1e-12
+    tuned = levsim.Plant("sampled").run(levsim.Controller(ROOT / "configs" / "controller-tuned-stable.toml"), 30000)
+    assert np.max(np.abs(tuned["q"][:, 2])) < 5e-6  # z stays within 5 µm through the pulses

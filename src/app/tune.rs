@@ -98,12 +98,19 @@ pub fn run(args: &TuneArgs) -> Result<()> {
     for (i, why) in &plants.rejected {
         eprintln!("levsim tune: draw {i} left out: {why}");
     }
-    let effort0 = plants.evaluate(&start.loops).effort;
+    let e0 = plants.evaluate(&start.loops);
+    let effort0 = e0.effort;
     let opts = TuneOptions {
         goal: Goal {
             target_input: args.target_input,
             target_output: args.target_output,
             max_effort: args.max_effort * effort0,
+            // the slowest closed-loop mode no slower than the start's (unless it is unstable)
+            max_radius: if e0.spectral_radius < 1.0 {
+                e0.spectral_radius
+            } else {
+                1.0 - 1e-9
+            },
         },
         stable: args.stable,
         lateral: args.lateral,
@@ -168,7 +175,7 @@ pub fn run(args: &TuneArgs) -> Result<()> {
 
 fn write_controller(path: &PathBuf, r: &TuneResult) -> Result<()> {
     let text = format!(
-        "# levsim tune: {} plants, {} starts × {} evaluations, seed {}{}\n# worst over the set: input disk margin {:.3}, all outputs {:.3}, effort {:.3}\n{}",
+        "# levsim tune: {} plants, {} starts × {} evaluations, seed {}{}\n# worst over the set: input disk margin {:.3}, all outputs {:.3}, σ̄(KS) above 200 Hz {:.3}, closed-loop radius {:.7}\n{}",
         r.plants,
         r.options.starts,
         r.options.evaluations,
@@ -177,6 +184,7 @@ fn write_controller(path: &PathBuf, r: &TuneResult) -> Result<()> {
         r.after.input_margin,
         r.after.output_margin,
         r.after.effort,
+        r.after.spectral_radius,
         toml::to_string(&r.controller).context("cannot write the controller file")?
     );
     std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))

@@ -166,6 +166,7 @@ mod tests {
                 target_input: 0.7,
                 target_output: 0.4,
                 max_effort: f64::INFINITY,
+                max_radius: 1.0 - 1e-9,
             },
             stable,
             lateral: stable,

@@ -138,11 +138,14 @@ pub struct Goal {
     pub target_output: f64,
     /// Largest allowed effort (σ̄(K S_o) above 200 Hz).
     pub max_effort: f64,
+    /// Largest allowed closed-loop spectral radius over the set: the slowest closed-loop mode
+    /// decays no slower than this allows (e.g. the starting controller's).
+    pub max_radius: f64,
 }
 
 impl Goal {
-    /// min(α_in / target_in, α_out / target_out), less a penalty for effort beyond the
-    /// bound; below −1 when a plant of the set is closed-loop unstable (graded by how far).
+    /// min(α_in / target_in, α_out / target_out), less penalties for effort beyond its bound
+    /// and for a slowest closed-loop mode slower than allowed; below −1 when a plant of the set is closed-loop unstable (graded by how far).
     pub fn objective(&self, e: &Evaluation) -> f64 {
         if e.spectral_radius >= 1.0 || e.spectral_radius.is_nan() {
             let excess = if e.spectral_radius.is_finite() {
@@ -153,7 +156,9 @@ impl Goal {
             return -1.0 - 100.0 * excess.min(10.0);
         }
         let m = (e.input_margin / self.target_input).min(e.output_margin / self.target_output);
-        let v = m - 5.0 * (e.effort / self.max_effort - 1.0).max(0.0);
+        // decay rates −ln ρ: a slower slowest mode than allowed is penalized like the effort
+        let slow = 1.0 - e.spectral_radius.ln() / self.max_radius.ln();
+        let v = m - 5.0 * (e.effort / self.max_effort - 1.0).max(0.0) - 5.0 * slow.max(0.0);
         // a response that could not be computed counts as the worst unstable design
         if v.is_finite() {
             v
