@@ -4,7 +4,7 @@
 //! (docs/writing-your-own-controller.md) — the disturbance pulses, N, the trim offset ū and
 //! DAC saturation.
 use super::closed_loop::discretize_loops;
-use super::config::ControllerConfig;
+use super::config::{ControllerConfig, Loops, References};
 use super::decoupling::{decouple, recouple};
 use super::excitation::{ExcitationPlan, ExcitationSample, Point};
 use super::feedthrough::{FeedthroughFilter, FirTaps};
@@ -135,115 +135,89 @@ impl Controller {
         let d: [f64; 6] = std::array::from_fn(|i| zeta[i] - self.trim.zeta_trim_v[i] - ft[i]);
         let v = decouple(&d);
         let ft_v = decouple(&ft);
-        let mut r = self.cfg.references.clone();
-        let mut u_bar = self.trim.u_bar_v;
-        if self.cfg.liftoff.enabled && t_s < self.cfg.liftoff.delay_s {
-            // resting: hold the trim and take the resting measurements as the start of
-            // the ramp (the filters settle meanwhile)
-            self.rest = Some([v[0], v[3], v[4]]);
-            let cmd = [self.cfg.liftoff.trim_start_v.unwrap_or(self.trim.u_bar_v); 4];
-            self.ft.push(cmd.map(|c| c - self.trim.u_bar_v));
-            let tel = Telemetry {
-                v,
-                feedthrough_v: ft_v,
-                reference_v: [v[0], 0.0, 0.0, v[3], v[4]],
-                u_v: cmd,
-                ..Default::default()
-            };
-            return (cmd, tel);
-        }
-        if self.cfg.liftoff.enabled {
-            let rest = *self.rest.get_or_insert([v[0], v[3], v[4]]);
-            let p = self.cfg.liftoff.progress(t_s);
-            r.r_z_v = rest[0] + p * (r.r_z_v - rest[0]);
-            r.r_x_v = rest[1] + p * (r.r_x_v - rest[1]);
-            r.r_y_v = rest[2] + p * (r.r_y_v - rest[2]);
-            if let Some(t0) = self.cfg.liftoff.trim_start_v {
-                u_bar = t0 + p * (u_bar - t0);
-            }
-        }
+        let Some((r, u_bar)) = self.set_points(t_s, &v) else {
+            return self.resting(v, ft_v);
+        };
         let ex = self.excitation.at(seq);
         let exc = Excitations::new(self.cfg.excitation.point, &ex);
-        let dist = self.cfg.disturbance.at(t_s);
         let r_ex = exc.at(Point::Reference);
-        let r5 = [r.r_z_v + r_ex[0], r_ex[1], r_ex[2], r.r_x_v, r.r_y_v];
-        let (u, loop_out, reference_v) = match &mut self.law {
-            Law::Loops(g, lateral) => {
-                let l = &self.cfg.loops;
-                // Fig. 8: u_z = G_z(r_z − v_z), u_φ = G_φ(G_x C(r_x − v_x) − v_φ),
-                // u_θ = G_θ(G_y C(r_y − v_y) − v_θ), C = 1 in the paper
-                let r_phi = l.g_x * lateral[0].step(r.r_x_v - v[3]) + r_ex[1];
-                let r_theta = l.g_y * lateral[1].step(r.r_y_v - v[4]) + r_ex[2];
-                let loop_out = [
-                    g[0].step(r5[0] - v[0]),
-                    g[1].step(r_phi - v[1]),
-                    g[2].step(r_theta - v[2]),
-                ];
-                let dec = exc.at(Point::Decoupled);
-                let total: [f64; 3] = std::array::from_fn(|i| loop_out[i] + dist[i] + dec[i]);
-                (
-                    recouple(&total),
-                    loop_out,
-                    [r5[0], r_phi, r_theta, r5[3], r5[4]],
-                )
-            }
-            Law::StateSpace {
-                k,
-                input,
-                output,
-                y,
-                u,
-            } => {
-                let y = &mut y[..input.channels()];
-                match input {
-                    InputSpace::Decoupled => {
-                        for (i, yi) in y.iter_mut().enumerate() {
-                            *yi = v[i] - r5[i];
-                        }
-                    }
-                    InputSpace::Zeta => y.copy_from_slice(&d),
-                }
-                let u = &mut u[..output.channels()];
-                k.step_mimo(y, u);
-                let dec = exc.at(Point::Decoupled);
-                match output {
-                    OutputSpace::Decoupled => {
-                        let out = [u[0], u[1], u[2]];
-                        let total: [f64; 3] = std::array::from_fn(|i| out[i] + dist[i] + dec[i]);
-                        (recouple(&total), out, r5)
-                    }
-                    OutputSpace::Dac => {
-                        let extra = recouple(&std::array::from_fn(|i| dist[i] + dec[i]));
-                        let total: [f64; 4] = std::array::from_fn(|i| u[i] + extra[i]);
-                        (total, [0.0; 3], r5)
-                    }
-                }
-            }
+        let input = LawInput {
+            v,
+            d,
+            r5: [r.r_z_v + r_ex[0], r_ex[1], r_ex[2], r.r_x_v, r.r_y_v],
+            dist: self.cfg.disturbance.at(t_s),
+            dec: exc.at(Point::Decoupled),
         };
-        let lim = self.cfg.dac_limit_v;
-        let mut flags = 0;
-        let dac = exc.at(Point::Dac);
-        let cmd: [f64; 4] = std::array::from_fn(|i| {
-            let c = u_bar + u[i] + dac[i];
-            if c.abs() > lim {
-                flags |= TELEMETRY_SATURATED;
-            }
-            c.clamp(-lim, lim)
-        });
+        let out = self.law.step(&self.cfg.loops, &input);
+        let (cmd, flags) = self.command(u_bar, &out.du, &exc.at(Point::Dac));
         // the canceller is driven by what the DAC actually applies
         self.ft
             .push(std::array::from_fn(|i| cmd[i] - self.trim.u_bar_v));
         let tel = Telemetry {
             v,
             feedthrough_v: ft_v,
-            loop_out_v: loop_out,
-            reference_v,
-            disturbance_v: dist,
+            loop_out_v: out.loop_out,
+            reference_v: out.reference_v,
+            disturbance_v: input.dist,
             u_v: cmd,
             flags,
             ..Default::default()
         };
         (cmd, self.with_excitation(tel, &ex))
+    }
+
+    /// The set points and the trim offset at `t_s`, ramped from rest during a lift-off;
+    /// `None` while the disk still rests (before the ramp).
+    fn set_points(&mut self, t_s: f64, v: &[f64; 5]) -> Option<(References, f64)> {
+        let mut r = self.cfg.references.clone();
+        let mut u_bar = self.trim.u_bar_v;
+        let lo = &self.cfg.liftoff;
+        if !lo.enabled {
+            return Some((r, u_bar));
+        }
+        if t_s < lo.delay_s {
+            // resting: the resting measurements become the start of the ramp
+            self.rest = Some([v[0], v[3], v[4]]);
+            return None;
+        }
+        let rest = *self.rest.get_or_insert([v[0], v[3], v[4]]);
+        let p = lo.progress(t_s);
+        r.r_z_v = rest[0] + p * (r.r_z_v - rest[0]);
+        r.r_x_v = rest[1] + p * (r.r_x_v - rest[1]);
+        r.r_y_v = rest[2] + p * (r.r_y_v - rest[2]);
+        if let Some(t0) = lo.trim_start_v {
+            u_bar = t0 + p * (u_bar - t0);
+        }
+        Some((r, u_bar))
+    }
+
+    /// A resting sample of the lift-off: hold the trim (the filters settle meanwhile).
+    fn resting(&mut self, v: [f64; 5], ft_v: [f64; 5]) -> ([f64; 4], Telemetry) {
+        let cmd = [self.cfg.liftoff.trim_start_v.unwrap_or(self.trim.u_bar_v); 4];
+        self.ft.push(cmd.map(|c| c - self.trim.u_bar_v));
+        let tel = Telemetry {
+            v,
+            feedthrough_v: ft_v,
+            reference_v: [v[0], 0.0, 0.0, v[3], v[4]],
+            u_v: cmd,
+            ..Default::default()
+        };
+        (cmd, tel)
+    }
+
+    /// ū + the law's DAC deviations + a DAC excitation, clamped to the DAC range, and
+    /// whether a channel saturated.
+    fn command(&self, u_bar: f64, du: &[f64; 4], dac: &[f64; 4]) -> ([f64; 4], u32) {
+        let lim = self.cfg.dac_limit_v;
+        let mut flags = 0;
+        let cmd: [f64; 4] = std::array::from_fn(|i| {
+            let c = u_bar + du[i] + dac[i];
+            if c.abs() > lim {
+                flags |= TELEMETRY_SATURATED;
+            }
+            c.clamp(-lim, lim)
+        });
+        (cmd, flags)
     }
 
     /// The telemetry's excitation fields.
@@ -258,6 +232,86 @@ impl Controller {
             }
         }
         tel
+    }
+}
+
+/// What the law is given each sample.
+struct LawInput {
+    /// Decoupled outputs v and the cleaned measurements ζ − ζ_trim − feedthrough (V).
+    v: [f64; 5],
+    d: [f64; 6],
+    /// Set points of v: [r_z, r_φ, r_θ, r_x, r_y], a reference excitation included (V).
+    r5: [f64; 5],
+    /// Pulses and a decoupled excitation, added to [u_z, u_φ, u_θ] (V).
+    dist: [f64; 3],
+    dec: [f64; 4],
+}
+
+/// What the law computed: the DAC deviations from ū, and for the telemetry the decoupled
+/// loop outputs and the references.
+struct LawOutput {
+    du: [f64; 4],
+    loop_out: [f64; 3],
+    reference_v: [f64; 5],
+}
+
+impl Law {
+    fn step(&mut self, loops: &Loops, i: &LawInput) -> LawOutput {
+        let (v, r5, dist, dec) = (&i.v, &i.r5, &i.dist, &i.dec);
+        match self {
+            Law::Loops(g, lateral) => {
+                // Fig. 8: u_z = G_z(r_z − v_z), u_φ = G_φ(G_x C(r_x − v_x) − v_φ),
+                // u_θ = G_θ(G_y C(r_y − v_y) − v_θ), C = 1 in the paper
+                let r_phi = loops.g_x * lateral[0].step(r5[3] - v[3]) + r5[1];
+                let r_theta = loops.g_y * lateral[1].step(r5[4] - v[4]) + r5[2];
+                let loop_out = [
+                    g[0].step(r5[0] - v[0]),
+                    g[1].step(r_phi - v[1]),
+                    g[2].step(r_theta - v[2]),
+                ];
+                let total: [f64; 3] = std::array::from_fn(|k| loop_out[k] + dist[k] + dec[k]);
+                LawOutput {
+                    du: recouple(&total),
+                    loop_out,
+                    reference_v: [r5[0], r_phi, r_theta, r5[3], r5[4]],
+                }
+            }
+            Law::StateSpace {
+                k,
+                input,
+                output,
+                y,
+                u,
+            } => {
+                let y = &mut y[..input.channels()];
+                match input {
+                    InputSpace::Decoupled => {
+                        for (j, yj) in y.iter_mut().enumerate() {
+                            *yj = v[j] - r5[j];
+                        }
+                    }
+                    InputSpace::Zeta => y.copy_from_slice(&i.d),
+                }
+                let u = &mut u[..output.channels()];
+                k.step_mimo(y, u);
+                let (du, loop_out) = match output {
+                    OutputSpace::Decoupled => {
+                        let out = [u[0], u[1], u[2]];
+                        let total: [f64; 3] = std::array::from_fn(|j| out[j] + dist[j] + dec[j]);
+                        (recouple(&total), out)
+                    }
+                    OutputSpace::Dac => {
+                        let extra = recouple(&std::array::from_fn(|j| dist[j] + dec[j]));
+                        (std::array::from_fn(|j| u[j] + extra[j]), [0.0; 3])
+                    }
+                };
+                LawOutput {
+                    du,
+                    loop_out,
+                    reference_v: *r5,
+                }
+            }
+        }
     }
 }
 
