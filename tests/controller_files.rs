@@ -238,7 +238,7 @@ fn a_tuned_law_in_the_runtime_is_the_linear_loop_the_margins_analyse() {
     for (i, c) in recorded.iter().enumerate() {
         let t = i as f64 * sys.ts;
         // the controller's pulse test (`Disturbance::at`), as it computes it
-        let d = if t >= 0.1 && t < 0.1 + 0.05 {
+        let d = if (0.1..0.1 + 0.05).contains(&t) {
             0.02
         } else {
             0.0
