@@ -86,22 +86,27 @@ fn no_engine_allocates_per_tick_with_realism_and_contact_on() {
     }
 }
 
+/// Allocations of the controller of `cfg` over samples 100..30 000 (through a lift-off
+/// ramp, the pulses and steady state), after 100 samples of warm-up.
+fn controller_step_allocations(sys: &CoupledSystem, cfg: &ControllerConfig) -> u64 {
+    let mut c = levsim::sim::in_process::default_controller(sys, cfg).expect("controller");
+    let zeta = sys.setup.zeta_trim_v;
+    for k in 0..100 {
+        std::hint::black_box(c.step(k, &zeta));
+    }
+    allocations(|| {
+        for k in 100..30_000 {
+            std::hint::black_box(c.step(k, &zeta));
+        }
+    })
+}
+
 #[test]
 fn the_reference_controller_step_does_not_allocate() {
     let sys = CoupledSystem::new(&Params::default()).unwrap();
     let mut cfg = ControllerConfig::default();
     cfg.liftoff.enabled = true;
-    let mut c = levsim::sim::in_process::default_controller(&sys, &cfg).expect("controller");
-    let zeta = sys.setup.zeta_trim_v;
-    for k in 0..100 {
-        std::hint::black_box(c.step(k, &zeta));
-    }
-    // through the lift-off ramp, the pulses and steady state
-    let n = allocations(|| {
-        for k in 100..30_000 {
-            std::hint::black_box(c.step(k, &zeta));
-        }
-    });
+    let n = controller_step_allocations(&sys, &cfg);
     assert_eq!(n, 0, "the controller step allocates");
 }
 
@@ -126,16 +131,7 @@ fn a_state_space_controller_step_does_not_allocate() {
         d: vec![vec![0.01; 6]; 4],
     });
     for cfg in [exported, raw] {
-        let mut c = levsim::sim::in_process::default_controller(&sys, &cfg).expect("controller");
-        let zeta = sys.setup.zeta_trim_v;
-        for k in 0..100 {
-            std::hint::black_box(c.step(k, &zeta));
-        }
-        let n = allocations(|| {
-            for k in 100..30_000 {
-                std::hint::black_box(c.step(k, &zeta));
-            }
-        });
+        let n = controller_step_allocations(&sys, &cfg);
         assert_eq!(n, 0, "the state-space controller step allocates");
     }
 }

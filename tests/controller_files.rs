@@ -5,6 +5,7 @@
 mod common;
 use common::*;
 use levsim::record::reader::read_recording;
+use std::path::Path;
 
 fn export(test: &str, ext: &str) -> TempFile {
     let file = TempFile(temp_path(test, ext));
@@ -22,9 +23,15 @@ fn export(test: &str, ext: &str) -> TempFile {
     file
 }
 
-/// The pulse experiment in lockstep on `engine`, recorded; the commands sent.
-fn commands(test: &str, engine: &str, controller: Option<&TempFile>) -> Vec<[f64; 4]> {
-    let rec = TempFile(temp_path(test, "mcap"));
+/// `levsim run --lockstep` on `engine` with `controller` (the reference without it), recorded to
+/// `record` if given, with `extra` arguments; its summary.
+fn lockstep(
+    test: &str,
+    engine: &str,
+    controller: Option<&Path>,
+    record: Option<&Path>,
+    extra: &[&str],
+) -> serde_json::Value {
     let inst = instance(test);
     let mut cmd = bin("levsim");
     cmd.args([
@@ -35,15 +42,29 @@ fn commands(test: &str, engine: &str, controller: Option<&TempFile>) -> Vec<[f64
         "--instance",
         &inst,
         "--json",
-        "--record",
     ])
-    .arg(&rec.0);
+    .args(extra);
     if let Some(c) = controller {
-        cmd.arg("--controller-config").arg(&c.0);
+        cmd.arg("--controller-config").arg(c);
+    }
+    if let Some(r) = record {
+        cmd.arg("--record").arg(r);
     }
     let out = cmd.output().expect("levsim run");
     assert!(out.status.success(), "levsim run: {}", text(&out.stderr));
-    let s: serde_json::Value = serde_json::from_slice(&out.stdout).expect("summary JSON");
+    serde_json::from_slice(&out.stdout).expect("summary JSON")
+}
+
+/// The pulse experiment in lockstep on `engine`, recorded; the commands sent.
+fn commands(test: &str, engine: &str, controller: Option<&TempFile>) -> Vec<[f64; 4]> {
+    let rec = TempFile(temp_path(test, "mcap"));
+    let s = lockstep(
+        test,
+        engine,
+        controller.map(|c| c.0.as_path()),
+        Some(&rec.0),
+        &[],
+    );
     assert_eq!(s["touched"], false, "{s}");
     let r = read_recording(&rec.0).expect("recording");
     assert_eq!(r.u.len(), 30_000);
@@ -115,23 +136,7 @@ fn a_malformed_law_is_one_line_naming_the_field() {
 
 /// The pulse peaks of a lockstep run on `engine` with `controller`, and whether it touched.
 fn pulse_peaks(test: &str, engine: &str, controller: Option<&str>) -> (Vec<f64>, bool) {
-    let inst = instance(test);
-    let mut cmd = bin("levsim");
-    cmd.args([
-        "run",
-        "--lockstep",
-        "--engine",
-        engine,
-        "--instance",
-        &inst,
-        "--json",
-    ]);
-    if let Some(c) = controller {
-        cmd.args(["--controller-config", c]);
-    }
-    let out = cmd.output().expect("levsim run");
-    assert!(out.status.success(), "levsim run: {}", text(&out.stderr));
-    let s: serde_json::Value = serde_json::from_slice(&out.stdout).expect("summary JSON");
+    let s = lockstep(test, engine, controller.map(Path::new), None, &[]);
     let peaks = ["z_um", "theta_urad", "phi_urad", "x_um", "y_um"]
         .iter()
         .map(|c| s[c]["peak"].as_f64().expect("peak"))
@@ -197,27 +202,13 @@ fn a_tuned_law_in_the_runtime_is_the_linear_loop_the_margins_analyse() {
     let ctl = TempFile(temp_path("ctlfile_linear", "toml"));
     std::fs::write(&ctl.0, toml::to_string(&cfg).unwrap()).unwrap();
     let rec = TempFile(temp_path("ctlfile_linear", "mcap"));
-    let out = bin("levsim")
-        .args([
-            "run",
-            "--lockstep",
-            "--engine",
-            "sampled",
-            "--duration",
-            "1",
-            "--json",
-        ])
-        .args([
-            "--instance",
-            &instance("ctlfile_linear"),
-            "--controller-config",
-        ])
-        .arg(&ctl.0)
-        .arg("--record")
-        .arg(&rec.0)
-        .output()
-        .expect("levsim run");
-    assert!(out.status.success(), "{}", text(&out.stderr));
+    lockstep(
+        "ctlfile_linear",
+        "sampled",
+        Some(&ctl.0),
+        Some(&rec.0),
+        &["--duration", "1"],
+    );
     let recorded = read_recording(&rec.0).expect("recording").u;
     let sys = CoupledSystem::new(&Params::default()).unwrap();
     let steps = sys.params.numerics.magnus_steps_per_carrier as usize;
