@@ -4,7 +4,8 @@
 //! May use: levsim-base, levsim-model, levsim-engine, levsim-control, levsim-record (the
 //! recordings a closed-loop identification reads).
 use levsim_base::numerics::{
-    continuous_equivalent, discrete_response, eigenvalues, eigenvector, SingularResponse,
+    continuous_equivalent, discrete_response, eigenvalues, eigenvector, matrix_rows,
+    SingularResponse,
 };
 use levsim_control::closed_loop::{closed_loop_radius, gain_interval, GainKind, MimoController};
 use levsim_control::config::Loops;
@@ -263,12 +264,6 @@ pub struct Analysis {
     pub report: ModelReport,
 }
 
-fn rows(m: &DMatrix<f64>) -> Vec<Vec<f64>> {
-    (0..m.nrows())
-        .map(|r| m.row(r).iter().copied().collect())
-        .collect()
-}
-
 /// Build the carrier-level sampled plant and P_ft and analyse them with the controller's
 /// law `k`; the gain intervals when asked for and the law is the reference `loops`.
 pub fn analyse(
@@ -343,9 +338,9 @@ pub fn analyse(
         unstable_labels: unstable.iter().map(|e| e.label.clone()).collect(),
         lightly_damped,
         scale_factors: scale_factors(&plant, &ft, 1.0),
-        feedthrough_dc: rows(&ft_dc),
+        feedthrough_dc: matrix_rows(&ft_dc),
         feedthrough_db_vs_hz,
-        decoupled_plant_1hz_abs: rows(&pt1.map(|c| c.norm())),
+        decoupled_plant_1hz_abs: matrix_rows(&pt1.map(|c| c.norm())),
         decoupled_offpattern_max_rel: off_pattern_ratio(&pt1),
         tilt_low_freq_slope: slope,
         first_taps_zeta1_u1: taps.iter().map(|t| t[(0, 0)]).collect(),

@@ -1,17 +1,11 @@
 //! Presentation of the model analysis: the readable summary and the export file.
 use super::{Analysis, ModelReport};
+use levsim_base::numerics::matrix_rows as nested;
 use levsim_control::closed_loop::MimoController;
 use levsim_control::decoupling::{M, N};
 use levsim_model::system::CoupledSystem;
-use nalgebra::DMatrix;
 use serde_json::{json, Value};
 use std::fmt::Write;
-
-fn nested(m: &DMatrix<f64>) -> Vec<Vec<f64>> {
-    (0..m.nrows())
-        .map(|r| m.row(r).iter().copied().collect())
-        .collect()
-}
 
 /// The `--export` document: everything needed to design a controller elsewhere, and the
 /// controller's law `k` discretized (u = K y, negative feedback included).

@@ -57,6 +57,13 @@ pub fn zoh(a: &DMatrix<f64>, b: &DMatrix<f64>, t: f64) -> (DMatrix<f64>, DMatrix
     )
 }
 
+/// A matrix as its rows (the nested-array form of the export files and controller files).
+pub fn matrix_rows(m: &DMatrix<f64>) -> Vec<Vec<f64>> {
+    (0..m.nrows())
+        .map(|r| m.row(r).iter().copied().collect())
+        .collect()
+}
+
 /// Eigenvalues of a real square matrix; NaN for a matrix with a non-finite entry or whose
 /// QR iteration does not converge in 1000·n steps.
 pub fn eigenvalues(a: &DMatrix<f64>) -> Vec<Complex<f64>> {

@@ -284,11 +284,7 @@ pub fn discrete_spec(
     output: OutputSpace,
     ts: f64,
 ) -> StateSpaceSpec {
-    let rows = |m: &DMatrix<f64>| -> Vec<Vec<f64>> {
-        (0..m.nrows())
-            .map(|r| m.row(r).iter().copied().collect())
-            .collect()
-    };
+    let rows = levsim_base::numerics::matrix_rows;
     StateSpaceSpec {
         input,
         output,
