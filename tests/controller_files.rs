@@ -144,35 +144,43 @@ fn pulse_peaks(test: &str, engine: &str, controller: Option<&str>) -> (Vec<f64>,
     (peaks, s["touched"].as_bool().expect("touched"))
 }
 
-/// The committed stable design (`levsim tune --stable --lateral`) flies the pulse experiment on
-/// the carrier engine in `levsim-controller`, with every pulse peak below the reference's, and
-/// every one of its poles is inside the unit circle.
-#[test]
-fn the_tuned_stable_controller_flies_the_carrier_engine_below_the_references_peaks() {
-    let _s = serial();
-    let file = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/configs/controller-tuned-stable.toml"
-    );
+/// Whether `levsim controller export` says every pole of the file's law is inside the unit
+/// circle (its header's second line).
+fn exported_as_stable(file: &str) -> bool {
     let out = bin("levsim")
         .args(["controller", "export", "--controller-config", file])
         .output()
         .expect("export");
     assert!(out.status.success(), "{}", text(&out.stderr));
     let header = text(&out.stdout);
-    assert!(
-        header
-            .lines()
-            .nth(1)
-            .is_some_and(|l| l.ends_with(", stable")),
-        "{header}"
-    );
+    let second = header.lines().nth(1).unwrap_or_default().to_string();
+    assert!(second.ends_with("stable"), "{header}");
+    second.ends_with(", stable")
+}
+
+/// The committed designs fly the pulse experiment on the carrier engine in
+/// `levsim-controller`, each with every pulse peak below the reference's: the tuned stable
+/// one (`levsim tune --stable --lateral`, every pole inside the unit circle), the full-order
+/// H∞ design (unstable, as H∞ controllers of unstable plants often are) and the LQG
+/// (stable) of `python/examples/hinf.py`.
+#[test]
+fn the_committed_designs_fly_the_carrier_engine_below_the_references_peaks() {
+    let _s = serial();
     let (reference, touched_ref) = pulse_peaks("ctlfile_carrier_ref", "carrier", None);
-    let (tuned, touched) = pulse_peaks("ctlfile_carrier_tuned", "carrier", Some(file));
-    println!("peaks z, θ, φ, x, y: reference {reference:?}, tuned-stable {tuned:?}");
-    assert!(!touched && !touched_ref);
-    for (t, r) in tuned.iter().zip(&reference) {
-        assert!(t <= r, "tuned {t} > reference {r}");
+    assert!(!touched_ref);
+    for (name, stable) in [("tuned-stable", true), ("hinf", false), ("lqg", true)] {
+        let file = format!(
+            "{}/configs/controller-{name}.toml",
+            env!("CARGO_MANIFEST_DIR")
+        );
+        assert_eq!(exported_as_stable(&file), stable, "{name}");
+        let (peaks, touched) =
+            pulse_peaks(&format!("ctlfile_carrier_{name}"), "carrier", Some(&file));
+        println!("peaks z, θ, φ, x, y: reference {reference:?}, {name} {peaks:?}");
+        assert!(!touched, "{name} touched a plate");
+        for (t, r) in peaks.iter().zip(&reference) {
+            assert!(t <= r, "{name}: {t} > the reference's {r}");
+        }
     }
 }
 

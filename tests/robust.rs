@@ -223,3 +223,86 @@ fn samples_that_fail_validation_are_counted_and_a_bad_entry_is_refused_by_name()
         "{e}"
     );
 }
+
+/// Draws 4517 and 7937 of seed 1 close loops (171 states, with the LQG controller file) on
+/// which the QR iteration stalls at machine-epsilon deflation: they are judged stable, with
+/// their margins, not counted unstable because an eigenvalue solver gave up.
+#[test]
+fn a_closed_loop_whose_eigenvalues_are_hard_to_converge_is_still_judged() {
+    let out = TempFile(temp_path("robust_stall", "json"));
+    let lqg = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/controller-lqg.toml");
+    // shard 1098/3420 of 10 000 samples is exactly i = 1097, 4517, 7937
+    let r = robust(
+        &[
+            "--samples",
+            "10000",
+            "--shard",
+            "1098/3420",
+            "--controller-config",
+            lqg,
+        ],
+        &out.0,
+    );
+    let samples = r["samples"].as_array().expect("samples");
+    let index: Vec<u64> = samples
+        .iter()
+        .map(|s| s["index"].as_u64().unwrap())
+        .collect();
+    assert_eq!(index, [1097, 4517, 7937]);
+    for s in samples {
+        assert_eq!(s["stable"], true, "{s}");
+        let radius = s["spectral_radius"].as_f64().expect("a finite radius");
+        assert!(radius < 1.0, "{s}");
+        assert!(s["disk_margin"].as_f64().unwrap() > 1.0, "{s}");
+    }
+}
+
+/// `levsim tune --evaluate --worst-of` builds its plant set from a study's worst draws: the
+/// worst input margin it finds over them is the study's worst (two implementations, the
+/// study's μ and the tuning's cheaper bound, on their own grids), and a study whose
+/// file is not one is refused in one line.
+#[test]
+fn the_tuning_set_can_be_a_studys_worst_samples() {
+    let hinf = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/controller-hinf.toml");
+    let out = TempFile(temp_path("robust_worst_of", "json"));
+    let r = robust(&["--samples", "30", "--controller-config", hinf], &out.0);
+    let worst = r["summary"]["worst"][0]["disk_margin"].as_f64().unwrap();
+    let o = bin("levsim")
+        .args([
+            "tune",
+            "--evaluate",
+            "--samples",
+            "3",
+            "--controller-config",
+            hinf,
+        ])
+        .arg("--worst-of")
+        .arg(&out.0)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let stdout = text(&o.stdout);
+    assert!(
+        text(&o.stderr).contains("the 3 worst of 30 samples of seed 1"),
+        "{}",
+        text(&o.stderr)
+    );
+    let found: f64 = stdout
+        .split("worst input disk margin ")
+        .nth(1)
+        .and_then(|t| t.split(',').next())
+        .and_then(|t| t.parse().ok())
+        .unwrap_or_else(|| panic!("{stdout}"));
+    assert!(
+        (found - worst).abs() < 5e-3,
+        "{found} vs the study's {worst}"
+    );
+    let o = bin("levsim")
+        .args(["tune", "--evaluate", "--worst-of", hinf])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = text(&o.stderr);
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(err.contains("is not a `levsim robust` result"), "{err}");
+}

@@ -1,6 +1,5 @@
-"""Full-order H∞ and LQG controllers from levsim's model, with python-control and slycot, as
-the lower bound for the fixed-structure designs of `levsim tune` (README, "Designing a
-controller").
+"""Full-order H∞ and LQG controllers from levsim's model, with python-control and slycot, beside
+the fixed-structure designs of `levsim tune` (README, "Designing a controller").
 
 The design model is the plant the controller sees: P̃ = M (P − P_ft) N, from the decoupled
 inputs [u_z, u_φ, u_θ] to the decoupled outputs [v_z, v_φ, v_θ, v_x, v_y] (eq. 13, the
@@ -16,24 +15,23 @@ sampled plant, the w-plane plant has the same frequency response point by point 
 the controller designed there, mapped back by the same transform, is the discrete controller
 whose loop with the sampled plant has exactly the w-plane loop's stability and H∞ norms.
 
-Two results:
-- **Bounds.** For each channel j at the plant input and output, the smallest ‖S_jj − 1/2‖∞
-  any stabilizing LTI controller can reach (an H∞ problem), so 1/that is the largest
-  loop-at-a-time disk margin any controller can have there. A multi-loop disk margin (all
-  channels at once) cannot exceed the loop-at-a-time margin of any channel, so these are
-  upper bounds for every design, fixed-structure or not. The one-channel problems are
-  singular (one disturbance, five measurements); a disturbance of size ε on the other
-  channels regularizes them and only raises the norm, so the bounds are computed for
-  decreasing ε and converge.
+What it computes:
 - **Designs.** A mixed-sensitivity H∞ controller: minimize the norm from input and output
-  disturbances [d_i; d_o] to [w_i (S_i − I/2) ·, w_o (S_o − I/2) ·, W_u K S_o ·], i.e. the
-  unstructured disk margins at both sides with the control effort above 200 Hz weighted; then
-  balanced truncation of the controller; an LQG (discrete Kalman filter and state feedback on
-  a balanced reduction of the plant) beside it. Each is written as a levsim controller file
-  ([state_space], discrete at the plant's period) and checked on the full-order sampled
-  plant.
+  disturbances [d_i; v_o d_o] to [w_i (u_p − d_i/2), w_o (y − d_o/2), W_u u], whose diagonal
+  blocks are the disk-margin functions S_i − I/2 and S_o − I/2 and whose last row bounds the
+  control effort K S_o above 200 Hz; then balanced truncation of the controller; and an LQG
+  (discrete Kalman filter and state feedback on the design model) beside it. Each is written
+  as a levsim controller file ([state_space], discrete at the plant's period) and checked on
+  the full-order sampled plant.
+- **Bounds.** The optimal γ bounds that criterion from below for every stabilizing
+  controller, fixed-structure or full-order (--compare evaluates other controller files on
+  it). It is not a bound on levsim's multi-loop margins (a μ problem with diagonal
+  perturbations, not an H∞ norm); --side-optima gives each side's best unstructured disk
+  margin alone, a regularized problem whose value is achievable, so it shows what the
+  full-order problem leaves within reach.
 
-    python3 python/examples/hinf.py [--out-dir DIR] [--order 24] [--check target/release/levsim]
+    python3 python/examples/hinf.py [--out-dir DIR] [--order 16] [--check target/release/levsim]
+                                    [--compare FILE ...] [--side-optima] [--json FILE]
 
 With --check, each written controller is also run through `levsim margins` and a lockstep
 pulse experiment on the carrier engine (`levsim run --lockstep`), and the results printed.
@@ -149,6 +147,29 @@ def hinf_optimal(p, ny, nu, hi=1e4, rel=1e-4):
         else:
             hi, k = mid, km
     return hi, k
+
+
+def side_optimum(g, side, eps):
+    """min over stabilizing K of ‖S − I/2‖∞ at one side alone, with no effort limit: the
+    best unstructured disk margin is 1/that. The problem is singular (no measurement noise at
+    the input side, no control penalty at the output side); disturbances and a control
+    penalty of size ε regularize it, and also limit the gain, so the value depends on ε."""
+    ny, nu = g.D.shape
+    n = g.nstates
+    if side == "input":
+        # w = [d_i; ε d_o], z = u_p − d_i/2 = u + d_i/2
+        b1 = np.hstack([g.B, np.zeros((n, ny))])
+        c1, d11, d12 = np.zeros((nu, n)), np.hstack([0.5 * np.eye(nu), np.zeros((nu, ny))]), np.eye(nu)
+        d21 = np.hstack([g.D, eps * np.eye(ny)])
+    else:
+        # w = [d_o; ε d_i], z = [y − d_o/2; ε u]
+        b1 = np.hstack([np.zeros((n, ny)), eps * g.B])
+        c1 = np.vstack([g.C, np.zeros((nu, n))])
+        d11 = np.vstack([np.hstack([0.5 * np.eye(ny), eps * g.D]), np.zeros((nu, ny + nu))])
+        d12 = np.vstack([g.D, eps * np.eye(nu)])
+        d21 = np.hstack([np.eye(ny), eps * g.D])
+    gamma, _ = hinf_optimal(generalized(g, c1, d11, d12, b1, d21), ny, nu, rel=1e-3)
+    return gamma
 
 
 def mixed_sensitivity(g, w_in, w_out, k_u, ts, v_o=1.0):
@@ -348,6 +369,9 @@ def main():
     ap.add_argument("--k-u", type=float, default=0.03, help="high-frequency gain of W_u")
     ap.add_argument("--compare", nargs="*", default=[], metavar="FILE",
                     help="controller files (with --check) judged on the same H∞ criterion")
+    ap.add_argument("--json", metavar="FILE", help="also the figures printed, as JSON")
+    ap.add_argument("--side-optima", action="store_true",
+                    help="also each side's best unstructured disk margin alone, for several ε")
     ap.add_argument("--check", metavar="LEVSIM", help="run the files through this levsim binary")
     args = ap.parse_args()
 
@@ -358,6 +382,16 @@ def main():
     print(f"design model: P̃ = M (P − P_ft) N, {full.nstates} states, minimal {g.nstates} "
           f"(relative error {err:.1e} over the band), in the w-plane")
 
+    if args.side_optima:
+        for side in ("input", "output"):
+            values = []
+            for eps in (1.0, 0.1, 0.03, 0.01):
+                try:
+                    values.append(f"ε {eps}: {1 / side_optimum(g, side, eps):.3f}")
+                except RuntimeError:
+                    values.append(f"ε {eps}: no solution (numerically)")
+            print(f"best unstructured disk margin at the {side} alone, any controller: " + "; ".join(values))
+
     reference = Loop(e, (e["k_a"], e["k_b"], e["k_c"], e["k_d"]))
     ref = reference.figures()
     weights = (args.w_in, args.w_out, args.k_u, args.v_out)
@@ -365,10 +399,11 @@ def main():
     print(f"H∞: weights w_in {args.w_in}, w_out {args.w_out}, k_u {args.k_u}, v_out {args.v_out}; "
           f"optimal γ {gamma:.4f} (no stabilizing controller does better); "
           f"controller of {k_w.nstates} states")
-    print(f"    on the same criterion: the reference {reference.criterion(*weights):.4f}")
+    report = {"gamma_opt": gamma, "criterion": {"reference": reference.criterion(*weights)}, "designs": {}}
     for path in args.compare if args.check else []:
-        k = exported(args.check, path)
-        print(f"    on the same criterion: {path} {Loop(e, k).criterion(*weights):.4f}")
+        report["criterion"][path] = Loop(e, exported(args.check, path)).criterion(*weights)
+    for name, value in report["criterion"].items():
+        print(f"    on the same criterion: {name} {value:.4f}")
 
     designs = {}
     for name, k_c in (("hinf-full", k_w), ("hinf", reduce_controller(k_w, args.order))):
@@ -385,7 +420,10 @@ def main():
                    f"{fig['input_unstructured']:.3f}, output {fig['output_unstructured']:.3f}; "
                    f"σ̄(K S_o) above 200 Hz {fig['effort'] / ref['effort']:.2f} × the reference's; "
                    f"H∞ criterion {crit:.4f} (optimum {gamma:.4f})")
-        print(f"{name}: {k[0].shape[0]} states, max |pole| {np.abs(np.linalg.eigvals(k[0])).max():.7f}; {summary}")
+        max_pole = float(np.abs(np.linalg.eigvals(k[0])).max())
+        report["designs"][name] = {"states": k[0].shape[0], "max_pole": max_pole, "radius": radius,
+                                   "criterion": crit, "effort_ratio": fig["effort"] / ref["effort"], **fig}
+        print(f"{name}: {k[0].shape[0]} states, max |pole| {max_pole:.7f}; {summary}")
         if radius >= 1.0:
             raise SystemExit(f"{name}: the closed loop on the full sampled plant is unstable")
         if name == "hinf-full":
@@ -393,12 +431,18 @@ def main():
         path = os.path.join(args.out_dir, f"controller-{name}.toml")
         write_controller(path, k, ts, [f"{command} ({name}): u = K v, discrete at the plant's period", summary])
         print(f"    → {path}")
+        report["designs"][name]["file"] = path
         if args.check:
             c = check(args.check, path)
+            report["designs"][name]["check"] = c
             print(f"    levsim margins: input {c['input_margin']:.3f}, all outputs {c['output_margin']:.3f}; "
                   f"lockstep carrier run: peaks " + ", ".join(
                       f"{q} {c['run'][q]['peak']:.3g}" for q in ("z_um", "theta_urad", "phi_urad", "x_um", "y_um"))
                   + f"; touched: {c['run']['touched']}")
+
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as f:
+            json.dump(report, f, indent=1)
 
 
 if __name__ == "__main__":

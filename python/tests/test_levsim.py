@@ -218,3 +218,39 @@ def test_a_controller_file_steps_in_rust_like_the_reference(tmp_path):
         assert np.max(np.abs(a["u"] - b["u"])) <= 1e-12
     tuned = levsim.Plant("sampled").run(levsim.Controller(ROOT / "configs" / "controller-tuned-stable.toml"), 30000)
     assert np.max(np.abs(tuned["q"][:, 2])) < 5e-6  # z stays within 5 µm through the pulses
+
+
+def test_the_hinf_example_designs_controllers_that_levsim_confirms(tmp_path):
+    """python/examples/hinf.py with python-control and slycot: the H∞ optimum bounds the
+    criterion of every other controller (the reference, the tuned stable design); its written
+    H∞ and LQG files stabilize the full sampled plant, `levsim margins` (an independent
+    implementation, in Rust) finds the input margin the script computed and an all-outputs
+    margin no smaller than the unstructured one, and each flies the carrier engine in lockstep
+    without touching, below the reference's peaks."""
+    need("control")
+    need("slycot")
+    import sys
+
+    report = tmp_path / "hinf.json"
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "python" / "examples" / "hinf.py"), "--out-dir", str(tmp_path),
+         "--check", LEVSIM, "--compare", str(ROOT / "configs" / "controller-tuned-stable.toml"),
+         "--json", str(report)],
+        capture_output=True, text=True, cwd=tmp_path,
+    )
+    assert out.returncode == 0, out.stdout + out.stderr
+    r = json.loads(report.read_text())
+    for name, value in r["criterion"].items():
+        assert value >= r["gamma_opt"], (name, value, r["gamma_opt"])
+    reference = json.loads(run("run", "--engine", "carrier", "--lockstep", "--no-record", "--json"))
+    for name in ("hinf", "lqg"):
+        d = r["designs"][name]
+        assert d["radius"] < 1.0
+        c = d["check"]
+        assert abs(c["input_margin"] - d["input_unstructured"]) < 2e-3, (name, c, d)
+        assert c["output_margin"] >= d["output_unstructured"] - 2e-3, (name, c, d)
+        assert not c["run"]["touched"]
+        for q in ("z_um", "theta_urad", "phi_urad", "x_um", "y_um"):
+            assert c["run"][q]["peak"] < reference[q]["peak"], (name, q)
+    # balanced truncation to 16 states changes the loop by nothing visible
+    assert abs(r["designs"]["hinf"]["input_unstructured"] - r["designs"]["hinf-full"]["input_unstructured"]) < 1e-3

@@ -7,6 +7,7 @@ use std::path::PathBuf;
 use super::emit;
 use levsim_analysis::interlacing::parity_interlacing;
 use levsim_analysis::margins::{self, Grid};
+use levsim_analysis::robust::StudyResult;
 use levsim_analysis::tune::{self, TuneOptions, TuneResult};
 use levsim_analysis::tune_objective::{Goal, PlantSet, PlantSetSpec};
 use levsim_control::closed_loop::MimoController;
@@ -24,9 +25,14 @@ pub struct TuneArgs {
     /// reference controller without it.
     #[arg(long)]
     controller_config: Option<PathBuf>,
-    /// Plants besides the nominal: the first N draws of `levsim robust --seed SEED`.
+    /// Plants besides the nominal: the first N draws of `levsim robust --seed SEED`, or with
+    /// --worst-of the N worst samples of that study.
     #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u64).range(0..=10_000))]
     samples: u64,
+    /// A `levsim robust -o` result: tune on its plant, with its --samples worst draws (the
+    /// unstable ones first, then the smallest input margins) beside the nominal.
+    #[arg(long, value_name = "RESULT.json", conflicts_with = "config")]
+    worst_of: Option<PathBuf>,
     /// Seed of the plant draws and of the optimizer.
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -53,9 +59,13 @@ pub struct TuneArgs {
     /// Frequency points of the tuning grid (the report recomputes on `levsim margins`'s).
     #[arg(long, default_value_t = 300, value_parser = clap::value_parser!(u64).range(20..=100_000))]
     points: u64,
+    /// Judge the --controller-config (any controller file, a state-space law included) on the
+    /// plant set, beside the reference, and tune nothing.
+    #[arg(long, conflicts_with_all = ["output", "plots", "stable", "lateral"])]
+    evaluate: bool,
     /// The tuned controller file (TOML).
-    #[arg(long, short, value_name = "FILE")]
-    output: PathBuf,
+    #[arg(long, short, value_name = "FILE", required_unless_present = "evaluate")]
+    output: Option<PathBuf>,
     /// Also the report as JSON.
     #[arg(long, value_name = "FILE")]
     report: Option<PathBuf>,
@@ -76,28 +86,30 @@ struct Verified {
 
 /// Runs `levsim tune`.
 pub fn run(args: &TuneArgs) -> Result<()> {
-    let params = Params::load(args.config.as_deref())?;
+    let (params, spec) = plant_set_spec(args)?;
     let start = ControllerConfig::load(args.controller_config.as_deref())?;
     let sys = CoupledSystem::new(&params)?;
     start.check_sampling(sys.ts)?;
-    let spec = PlantSetSpec {
-        samples: args.samples,
-        seed: args.seed,
-        grid_points: args.points as usize,
-        uncertainty: if params.uncertainty.is_empty() {
-            uncertainty::default_tolerances()
-        } else {
-            params.uncertainty.clone()
-        },
-    };
     eprintln!(
-        "levsim tune: building the nominal plant and {} draws…",
-        args.samples
+        "levsim tune: building the nominal plant and {}…",
+        spec.source
     );
     let plants = PlantSet::new(&params, &spec)?;
     for (i, why) in &plants.rejected {
         eprintln!("levsim tune: draw {i} left out: {why}");
     }
+    if args.evaluate {
+        return evaluate(args, &start, &plants, sys.ts);
+    }
+    if start.state_space.is_some() {
+        anyhow::bail!(
+            "levsim tune tunes the reference structure, and {} holds a [state_space] law; `levsim tune --evaluate --controller-config {0}` judges it on the plant set",
+            args.controller_config.as_deref().unwrap_or(std::path::Path::new("?")).display()
+        );
+    }
+    let Some(output) = &args.output else {
+        anyhow::bail!("levsim tune needs --output FILE for the tuned controller");
+    };
     let e0 = plants.evaluate(&start.loops);
     let effort0 = e0.effort;
     let opts = TuneOptions {
@@ -124,7 +136,7 @@ pub fn run(args: &TuneArgs) -> Result<()> {
     let r = tune::tune(&start, &plants, &opts, &|| bar.inc(1))?;
     bar.finish_and_clear();
     let wall_s = t0.elapsed().as_secs_f64();
-    write_controller(&args.output, &r)?;
+    write_controller(output, &r, &spec.source)?;
     let a = levsim_analysis::analyse(
         &sys,
         &MimoController::new(&start.loops, sys.ts),
@@ -173,9 +185,66 @@ pub fn run(args: &TuneArgs) -> Result<()> {
     Ok(())
 }
 
-fn write_controller(path: &PathBuf, r: &TuneResult) -> Result<()> {
+/// The plant and which draws make the set: the first draws of the plant TOML's
+/// `[uncertainty]` (or the default tolerances), or the worst samples of a study.
+fn plant_set_spec(args: &TuneArgs) -> Result<(Params, PlantSetSpec)> {
+    let points = args.points as usize;
+    if let Some(path) = &args.worst_of {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read {}", path.display()))?;
+        let study: StudyResult = serde_json::from_str(&text).map_err(|e| {
+            anyhow::anyhow!("{} is not a `levsim robust` result ({e})", path.display())
+        })?;
+        let params = Params::from_toml_str(&study.config.plant_toml, &path.display().to_string())?;
+        let spec = PlantSetSpec::worst_of(&study, args.samples as usize, points);
+        return Ok((params, spec));
+    }
+    let params = Params::load(args.config.as_deref())?;
+    let uncertainty = if params.uncertainty.is_empty() {
+        uncertainty::default_tolerances()
+    } else {
+        params.uncertainty.clone()
+    };
+    let spec = PlantSetSpec::first(args.samples, args.seed, &uncertainty, points);
+    Ok((params, spec))
+}
+
+/// `levsim tune --evaluate`: the controller and the reference on the plant set.
+fn evaluate(args: &TuneArgs, cfg: &ControllerConfig, plants: &PlantSet, ts: f64) -> Result<()> {
+    let k = MimoController::from_config(cfg, ts)?;
+    let e = plants.evaluate_controller(&k)?;
+    let reference = plants.evaluate(&ControllerConfig::default().loops);
+    let name = args
+        .controller_config
+        .as_deref()
+        .map_or("the reference".to_string(), |p| p.display().to_string());
+    let mut s = format!("{name} on {} plants (nominal + draws):\n", plants.len());
+    let _ = writeln!(
+        s,
+        "  worst input disk margin {:.4}, worst all-outputs disk margin {:.4} (lower bounds)",
+        e.input_margin, e.output_margin
+    );
+    let _ = writeln!(
+        s,
+        "  largest closed-loop spectral radius {:.7}; σ̄(K S) above 200 Hz {:.4} ({:.2} × the reference's {:.4})",
+        e.spectral_radius,
+        e.effort,
+        e.effort / reference.effort,
+        reference.effort
+    );
+    emit(&s);
+    if let Some(path) = &args.report {
+        let doc =
+            serde_json::json!({ "evaluation": e, "reference": reference, "plants": plants.len() });
+        std::fs::write(path, serde_json::to_vec_pretty(&doc)?)
+            .with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    Ok(())
+}
+
+fn write_controller(path: &PathBuf, r: &TuneResult, source: &str) -> Result<()> {
     let text = format!(
-        "# levsim tune: {} plants, {} starts × {} evaluations, seed {}{}\n# worst over the set: input disk margin {:.3}, all outputs {:.3}, σ̄(KS) above 200 Hz {:.3}, closed-loop radius {:.7}\n{}",
+        "# levsim tune: {} plants (the nominal and {source}), {} starts × {} evaluations, seed {}{}\n# worst over the set: input disk margin {:.3}, all outputs {:.3}, σ̄(KS) above 200 Hz {:.3}, closed-loop radius {:.7}\n{}",
         r.plants,
         r.options.starts,
         r.options.evaluations,

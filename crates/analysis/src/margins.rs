@@ -21,7 +21,6 @@ use serde::Serialize;
 
 pub use super::disk::{disk_variations, mu_upper_bound};
 use super::raw_response;
-use levsim_base::numerics::{discrete_response, SingularResponse};
 use levsim_control::closed_loop::{closed_loop_radius, MimoController};
 use levsim_model::linearize::SampledModel;
 
@@ -119,9 +118,7 @@ impl<'a> LoopModel<'a> {
     /// The responses at ω (rad/s).
     pub fn at(&self, omega: f64) -> LoopAt {
         let ts = self.plant.ts;
-        let k = discrete_response(&self.k.a, &self.k.b, &self.k.c, omega, ts)
-            .unwrap_or_else(SingularResponse::unbounded)
-            + self.k.d.map(|v| C::new(v, 0.0));
+        let k = self.k.response(omega, ts);
         LoopAt {
             omega,
             p: self.k.seen_plant(

@@ -262,6 +262,28 @@ pub fn merge(parts: Vec<StudyResult>) -> Result<StudyResult, StudyError> {
     })
 }
 
+/// Samples by margin, smallest (the unstable ones, at 0) first, index order among equals.
+fn worst_first(mut v: Vec<&SampleResult>) -> Vec<&SampleResult> {
+    v.sort_by(|a, b| {
+        a.disk_margin
+            .total_cmp(&b.disk_margin)
+            .then(a.index.cmp(&b.index))
+    });
+    v
+}
+
+impl StudyResult {
+    /// The `n` evaluated samples with the smallest margins (unstable ones first).
+    pub fn worst_samples(&self, n: usize) -> Vec<&SampleResult> {
+        let ev = self
+            .samples
+            .iter()
+            .filter(|s| s.rejected.is_none())
+            .collect();
+        worst_first(ev).into_iter().take(n).collect()
+    }
+}
+
 fn summarize(shared: &Shared, cfg: &StudyConfig, samples: &[SampleResult]) -> Summary {
     let ev: Vec<&SampleResult> = samples.iter().filter(|s| s.rejected.is_none()).collect();
     let stable = ev.iter().filter(|s| s.stable).count() as u64;
@@ -269,13 +291,11 @@ fn summarize(shared: &Shared, cfg: &StudyConfig, samples: &[SampleResult]) -> Su
     let mut margins: Vec<f64> = ev.iter().map(|s| s.disk_margin).collect();
     margins.sort_by(f64::total_cmp);
     let qs = [0.01, 0.05, 0.25, 0.5, 0.75, 0.95, 0.99].map(|q| quantile(&margins, q));
-    let mut worst: Vec<&SampleResult> = ev.clone();
-    worst.sort_by(|a, b| {
-        a.disk_margin
-            .total_cmp(&b.disk_margin)
-            .then(a.index.cmp(&b.index))
-    });
-    let worst = worst.into_iter().take(5).cloned().collect();
+    let worst = worst_first(ev.clone())
+        .into_iter()
+        .take(5)
+        .cloned()
+        .collect();
     let y: Vec<f64> = ev.iter().map(|s| s.disk_margin).collect();
     let nominal = shared.evaluate(u64::MAX, Draws::new(), false).disk_margin;
     let mut sensitivity = Vec::new();

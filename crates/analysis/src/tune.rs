@@ -151,12 +151,7 @@ mod tests {
     use levsim_model::params::Params;
 
     fn small_set() -> PlantSet {
-        let spec = PlantSetSpec {
-            samples: 1,
-            seed: 3,
-            grid_points: 80,
-            uncertainty: levsim_model::uncertainty::default_tolerances(),
-        };
+        let spec = PlantSetSpec::first(1, 3, &levsim_model::uncertainty::default_tolerances(), 80);
         PlantSet::new(&Params::default(), &spec).expect("plants")
     }
 

@@ -13,13 +13,14 @@ use serde::Serialize;
 
 use super::decoupled_plant;
 use super::robust_sample::sample_plant;
+use crate::robust::StudyResult;
 use levsim_base::rng::{mix, Rng};
 use levsim_control::closed_loop::{closed_loop_radius, MimoController};
 use levsim_control::config::Loops;
 use levsim_model::linearize::{averaged_sampled, SampledModel};
 use levsim_model::params::Params;
 use levsim_model::system::CoupledSystem;
-use levsim_model::uncertainty::{self, Dist};
+use levsim_model::uncertainty::{self, Dist, Draws};
 use std::collections::BTreeMap;
 use std::f64::consts::PI;
 
@@ -45,15 +46,53 @@ pub struct PlantSet {
     pub rejected: Vec<(u64, String)>,
 }
 
-/// Which plants: the nominal and the first `samples` draws of a robustness study with
-/// `seed` (the same draws `levsim robust --seed` evaluates, sample i from `mix(seed, i)`).
+/// Which plants: the nominal and draws of the parameter uncertainty, each named by its index
+/// in a robustness study (sample i of `levsim robust --seed s` is drawn from `mix(s, i)`).
 #[derive(Debug, Clone, Serialize)]
 pub struct PlantSetSpec {
-    pub samples: u64,
-    pub seed: u64,
-    pub grid_points: usize,
+    /// Where the draws come from, e.g. "the first 20 draws of seed 1".
+    pub source: String,
+    /// The study's indices of the draws.
+    pub indices: Vec<u64>,
     #[serde(skip)]
-    pub uncertainty: BTreeMap<String, Dist>,
+    pub draws: Vec<Draws>,
+    pub grid_points: usize,
+}
+
+impl PlantSetSpec {
+    /// The first `samples` draws of `levsim robust --seed seed` from `uncertainty`.
+    pub fn first(
+        samples: u64,
+        seed: u64,
+        uncertainty: &BTreeMap<String, Dist>,
+        grid_points: usize,
+    ) -> Self {
+        PlantSetSpec {
+            source: format!("the first {samples} draws of seed {seed}"),
+            indices: (0..samples).collect(),
+            draws: (0..samples)
+                .map(|i| uncertainty::draw(uncertainty, &mut Rng::new(mix(seed, i))))
+                .collect(),
+            grid_points,
+        }
+    }
+
+    /// The `n` worst samples of a robustness study (the unstable ones first, then the
+    /// smallest input margins), with the draws the study recorded.
+    pub fn worst_of(study: &StudyResult, n: usize, grid_points: usize) -> Self {
+        let worst = study.worst_samples(n);
+        PlantSetSpec {
+            source: format!(
+                "the {} worst of {} samples of seed {}",
+                worst.len(),
+                study.samples.len(),
+                study.config.seed
+            ),
+            indices: worst.iter().map(|s| s.index).collect(),
+            draws: worst.iter().map(|s| s.draws.clone()).collect(),
+            grid_points,
+        }
+    }
 }
 
 impl PlantSet {
@@ -67,9 +106,8 @@ impl PlantSet {
         let omegas = grid(spec.grid_points, ts);
         let mut models = vec![averaged_sampled(&sys, false)];
         let mut rejected = Vec::new();
-        for i in 0..spec.samples {
-            let draws = uncertainty::draw(&spec.uncertainty, &mut Rng::new(mix(spec.seed, i)));
-            match sample_plant(base, &draws) {
+        for (&i, draws) in spec.indices.iter().zip(&spec.draws) {
+            match sample_plant(base, draws) {
                 Ok(s) => models.push(s.plant),
                 Err(e) => rejected.push((i, e)),
             }
@@ -221,13 +259,43 @@ fn worst_mu(s: Option<DMatrix<C>>) -> f64 {
     }
 }
 
+/// A law that [`PlantSet::evaluate_controller`] cannot close on P̃.
+#[derive(Debug, thiserror::Error)]
+#[error("the plant set holds P̃ = M (P − P_ft) N: only a law from the decoupled outputs to the decoupled inputs behind the canceller can be judged on it")]
+pub struct NotDecoupled;
+
 impl PlantSet {
-    /// The loops `loops` on every plant of the set.
+    /// The loops `loops` on every plant of the set (their response from the exact Tustin
+    /// image of each factor).
     pub fn evaluate(&self, loops: &Loops) -> Evaluation {
-        let km = MimoController::new(loops, self.ts);
+        let ks: Vec<DMatrix<C>> = self
+            .omegas
+            .iter()
+            .map(|&w| k_response(loops, w, self.ts))
+            .collect();
+        self.evaluate_responses(&MimoController::new(loops, self.ts), &ks)
+    }
+
+    /// Any law of a controller file, a state-space one included (its response from its
+    /// realization), on every plant of the set.
+    pub fn evaluate_controller(&self, k: &MimoController) -> Result<Evaluation, NotDecoupled> {
+        if !k.is_decoupled() {
+            return Err(NotDecoupled);
+        }
+        let ks: Vec<DMatrix<C>> = self
+            .omegas
+            .iter()
+            .map(|&w| k.response(w, self.ts))
+            .collect();
+        Ok(self.evaluate_responses(k, &ks))
+    }
+
+    /// The closed-loop radius over the set, then (when every plant is stable) the margins
+    /// and the effort from the law's responses `ks` on the grid.
+    fn evaluate_responses(&self, km: &MimoController, ks: &[DMatrix<C>]) -> Evaluation {
         let mut radius: f64 = 0.0;
         for p in &self.plants {
-            radius = radius.max(closed_loop_radius(&p.model, &self.ft, &km));
+            radius = radius.max(closed_loop_radius(&p.model, &self.ft, km));
             if radius >= 1.0 || radius.is_nan() {
                 return Evaluation {
                     spectral_radius: radius,
@@ -237,11 +305,6 @@ impl PlantSet {
                 };
             }
         }
-        let ks: Vec<DMatrix<C>> = self
-            .omegas
-            .iter()
-            .map(|&w| k_response(loops, w, self.ts))
-            .collect();
         let (mut mu_in, mut mu_out, mut effort) = (0.0f64, 0.0f64, 0.0f64);
         for (pi, p) in self.plants.iter().enumerate() {
             for (i, (k, pt)) in ks.iter().zip(&p.p).enumerate() {
@@ -335,5 +398,28 @@ mod tests {
             let k = k_response(&loops, w, ts);
             assert!((&direct - &k).norm() <= 1e-9 * k.norm(), "ω = {w}");
         }
+    }
+
+    /// A law judged through its realization (as a state-space controller file is) scores
+    /// what its loops score; a law that bypasses the canceller is refused.
+    #[test]
+    fn a_state_space_law_is_judged_like_the_loops_it_realizes() {
+        let params = Params::default();
+        let spec = PlantSetSpec::first(2, 3, &uncertainty::default_tolerances(), 60);
+        let plants = PlantSet::new(&params, &spec).unwrap();
+        let loops = Loops::default();
+        let by_loops = plants.evaluate(&loops);
+        let mut k = MimoController::new(&loops, plants.ts());
+        let by_law = plants.evaluate_controller(&k).unwrap();
+        for (a, b) in [
+            (by_loops.input_margin, by_law.input_margin),
+            (by_loops.output_margin, by_law.output_margin),
+            (by_loops.effort, by_law.effort),
+            (by_loops.spectral_radius, by_law.spectral_radius),
+        ] {
+            assert!(a > 0.0 && (a - b).abs() <= 1e-9 * a, "{a} vs {b}");
+        }
+        k.cancels_feedthrough = false;
+        assert!(plants.evaluate_controller(&k).is_err());
     }
 }

@@ -65,18 +65,23 @@ pub fn matrix_rows(m: &DMatrix<f64>) -> Vec<Vec<f64>> {
 }
 
 /// Eigenvalues of a real square matrix; NaN for a matrix with a non-finite entry or whose
-/// QR iteration does not converge in 1000·n steps.
+/// QR iteration does not converge in 1000·n steps at any of the deflation tolerances tried.
 pub fn eigenvalues(a: &DMatrix<f64>) -> Vec<Complex<f64>> {
     let n = a.nrows();
-    let failed = || vec![Complex::new(f64::NAN, f64::NAN); n];
     // nalgebra's unbounded QR iteration never ends on a non-finite matrix
     if a.iter().any(|v| !v.is_finite()) {
-        return failed();
+        return vec![Complex::new(f64::NAN, f64::NAN); n];
     }
-    match nalgebra::Schur::try_new(a.clone(), f64::EPSILON, 1000 * n.max(1)) {
-        Some(s) => s.complex_eigenvalues().iter().copied().collect(),
-        None => failed(),
+    // Deflating only at |h_{i+1,i}| ≤ ε (|h_ii| + |h_{i+1,i+1}|) with ε the machine epsilon
+    // can stall (nalgebra's Francis iteration has no exceptional shifts): a few closed loops
+    // of 171 states drawn by `levsim robust` never converge there and do at a looser one, which
+    // moves an eigenvalue by about ε·‖A‖, far below any stability question asked.
+    for eps in [f64::EPSILON, 1e-14, 1e-12] {
+        if let Some(s) = nalgebra::Schur::try_new(a.clone(), eps, 1000 * n.max(1)) {
+            return s.complex_eigenvalues().iter().copied().collect();
+        }
     }
+    vec![Complex::new(f64::NAN, f64::NAN); n]
 }
 
 /// A unit eigenvector for eigenvalue `mu` by inverse iteration.

@@ -7,7 +7,7 @@
 use super::config::{ControllerConfig, Loops};
 use super::lti::DiscreteSs;
 use super::state_space::{InputSpace, OutputSpace, StateSpaceError};
-use levsim_base::numerics::spectral_radius;
+use levsim_base::numerics::{discrete_response, spectral_radius, SingularResponse};
 use levsim_model::linearize::SampledModel;
 use nalgebra::DMatrix;
 
@@ -114,6 +114,21 @@ impl MimoController {
             self.c.clone(),
             self.d.clone(),
         )
+    }
+
+    /// K(e^{jωts}) (outputs × inputs); unbounded entries where e^{jωts} is a pole.
+    pub fn response(&self, omega_rad_s: f64, ts: f64) -> DMatrix<nalgebra::Complex<f64>> {
+        discrete_response(&self.a, &self.b, &self.c, omega_rad_s, ts)
+            .unwrap_or_else(SingularResponse::unbounded)
+            + self.d.map(|v| nalgebra::Complex::new(v, 0.0))
+    }
+
+    /// Whether the law maps the decoupled outputs to the decoupled inputs behind the
+    /// canceller, so that it closes the loop on P̃ = M (P − P_ft) N (eq. 13) as it is.
+    pub fn is_decoupled(&self) -> bool {
+        self.input == InputSpace::Decoupled
+            && self.output == OutputSpace::Decoupled
+            && self.cancels_feedthrough
     }
 
     /// The law's poles (eigenvalues of A).
