@@ -208,12 +208,38 @@ fn disk_margins_agree_with_a_direct_sweep_in_numpy_from_the_export() {
     for f in [
         "margins_nyquist.png",
         "margins_nyquist.csv",
+        "margins_bode.png",
+        "margins_bode.csv",
         "margins_sigma.png",
         "margins_sigma.csv",
     ] {
         let len = std::fs::metadata(figs.join(f)).map_or(0, |m| m.len());
         assert!(len > 1000, "{f}: {len} bytes");
     }
+    // the Bode data crosses 0 dB where the reported phase margin of u_z is read, at the
+    // phase −180° + PM
+    let pm = ours["input"]["channels"][0]["phase_margin_deg"]
+        .as_f64()
+        .unwrap();
+    let pm_hz = ours["input"]["channels"][0]["phase_margin_hz"]
+        .as_f64()
+        .unwrap();
+    let csv = std::fs::read_to_string(figs.join("margins_bode.csv")).unwrap();
+    let rows: Vec<Vec<f64>> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    let k = rows.iter().position(|r| r[0] >= pm_hz).unwrap();
+    let (a, b) = (&rows[k - 1], &rows[k]);
+    let t = (pm_hz.ln() - a[0].ln()) / (b[0].ln() - a[0].ln());
+    let db = a[1] + t * (b[1] - a[1]);
+    let deg = a[2] + t * (b[2] - a[2]);
+    assert!(db.abs() < 0.2, "|l_z| {db} dB at the crossover {pm_hz} Hz");
+    assert!(
+        (deg.abs() - (180.0 - pm)).abs() < 1.0,
+        "∠l_z {deg}° vs PM {pm}°"
+    );
     let _ = std::fs::remove_dir_all(&figs);
     let script =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/disk_margin_sweep.py");

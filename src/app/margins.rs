@@ -21,7 +21,7 @@ pub struct MarginsArgs {
     /// Print one JSON object instead of the summary.
     #[arg(long)]
     pub json: bool,
-    /// Write the figures (loop-at-a-time Nyquist with the disks, σ(S) and σ(T)) to DIR.
+    /// Write the figures (loop-at-a-time Nyquist with the disks and Bode, σ(S) and σ(T)) to DIR.
     #[arg(long, value_name = "DIR")]
     pub plots: Option<PathBuf>,
 }

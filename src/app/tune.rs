@@ -69,7 +69,7 @@ pub struct TuneArgs {
     /// Also the report as JSON.
     #[arg(long, value_name = "FILE")]
     report: Option<PathBuf>,
-    /// Margins figures (Nyquist with the disks, σ̄(S), σ̄(T)) of the start and of the tuned
+    /// Margins figures (Nyquist with the disks, Bode, σ̄(S), σ̄(T)) of the start and of the tuned
     /// controller, in DIR/before and DIR/after.
     #[arg(long, value_name = "DIR")]
     plots: Option<PathBuf>,

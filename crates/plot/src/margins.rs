@@ -26,26 +26,33 @@ pub fn exclusion_disk(gain_range: [f64; 2]) -> Option<(f64, f64)> {
     Some(((a + b) / 2.0, (b - a).abs() / 2.0))
 }
 
+/// The loop-at-a-time loop gains l_j = 1/S_jj − 1 at the plant input (the other loops
+/// closed) on `f_hz`, one curve per channel.
+fn loops_at_a_time(lm: &LoopModel<'_>, f_hz: &[f64]) -> Vec<Vec<Complex<f64>>> {
+    (0..lm.names(Side::Input).len())
+        .map(|j| {
+            f_hz.iter()
+                .map(|&f| {
+                    lm.at(2.0 * PI * f)
+                        .sensitivity(Side::Input)
+                        .map_or(Complex::new(f64::NAN, 0.0), |s| {
+                            Complex::new(1.0, 0.0) / s[(j, j)] - 1.0
+                        })
+                })
+                .collect()
+        })
+        .collect()
+}
+
 fn nyquist(a: &Analysis, k: &MimoController, m: &Margins, png: &Path) -> Result<(), PlotError> {
     let lm = LoopModel::new(&a.plant, &a.ft, k);
     let names = lm.names(Side::Input);
     let f_hz = style::log_grid(1e-3, 0.5 / a.plant.ts, 2000, &[]);
+    let curves = loops_at_a_time(&lm, &f_hz);
     let mut cols: Vec<Vec<f64>> = vec![f_hz.clone()];
-    let mut curves = Vec::new();
-    for j in 0..names.len() {
-        let l: Vec<Complex<f64>> = f_hz
-            .iter()
-            .map(|&f| {
-                lm.at(2.0 * PI * f)
-                    .sensitivity(Side::Input)
-                    .map_or(Complex::new(f64::NAN, 0.0), |s| {
-                        Complex::new(1.0, 0.0) / s[(j, j)] - 1.0
-                    })
-            })
-            .collect();
+    for l in &curves {
         cols.push(l.iter().map(|c| c.re).collect());
         cols.push(l.iter().map(|c| c.im).collect());
-        curves.push(l);
     }
     let refs: Vec<&[f64]> = cols.iter().map(|c| c.as_slice()).collect();
     // l_uz_re, l_uz_im, l_uphi_re, … (l_u1_re, … for a law driving the DAC)
@@ -197,7 +204,98 @@ fn sigma(m: &Margins, png: &Path) -> Result<(), PlotError> {
     Ok(())
 }
 
-/// Writes `margins_nyquist.png` and `margins_sigma.png` (each with its CSV) to `dir`.
+/// One curve per channel, and a dashed reference line if given.
+fn bode_curves<'a>(
+    f_hz: &'a [f64],
+    ys: &'a [Vec<f64>],
+    names: &[&str],
+    line: Option<&'a [f64]>,
+) -> Vec<super::bode::Curve<'a>> {
+    let solid = ys.iter().enumerate().map(|(j, y)| super::bode::Curve {
+        label: names[j].to_string(),
+        x: f_hz,
+        y,
+        colour: colour(j),
+        dashed: false,
+        width: 2,
+        alpha: 1.0,
+    });
+    let dashed = line.map(|y| super::bode::Curve {
+        label: "0 dB".into(),
+        x: f_hz,
+        y,
+        colour: RGBColor(120, 120, 120),
+        dashed: true,
+        width: 1,
+        alpha: 1.0,
+    });
+    solid.chain(dashed).collect()
+}
+
+/// Bode diagram of the same loop gains: |l_j| (dB) and ∠l_j (°), the 0 dB line and the
+/// gain crossovers where the phase margins are read.
+fn bode(a: &Analysis, k: &MimoController, png: &Path) -> Result<(), PlotError> {
+    let lm = LoopModel::new(&a.plant, &a.ft, k);
+    let names = lm.names(Side::Input);
+    let f_hz = style::log_grid(1e-3, 0.5 / a.plant.ts, 600, &[]);
+    let curves = loops_at_a_time(&lm, &f_hz);
+    let db: Vec<Vec<f64>> = curves
+        .iter()
+        .map(|l| l.iter().map(|c| 20.0 * c.norm().log10()).collect())
+        .collect();
+    let deg: Vec<Vec<f64>> = curves
+        .iter()
+        .map(|l| l.iter().map(|c| c.arg().to_degrees()).collect())
+        .collect();
+    let mut header = vec!["f_hz".to_string()];
+    let mut cols: Vec<&[f64]> = vec![&f_hz];
+    for (j, n) in names.iter().enumerate() {
+        let short = n.replace('_', "");
+        header.push(format!("l_{short}_db"));
+        header.push(format!("l_{short}_deg"));
+        cols.push(&db[j]);
+        cols.push(&deg[j]);
+    }
+    let header: Vec<&str> = header.iter().map(String::as_str).collect();
+    write_columns(&csv_path(png), &header, &cols)?;
+    style::init_fonts();
+    let zero = vec![0.0; f_hz.len()];
+    let x_range = (f_hz[0], *f_hz.last().unwrap_or(&2500.0));
+    let root = BitMapBackend::new(png, style::SIZE).into_drawing_area();
+    root.fill(&WHITE)?;
+    let (top, bottom) = root.split_vertically(470);
+    let (lo, hi) = style::range(db.iter().flatten().copied().filter(|v| v.is_finite()), 0.05);
+    let lo = lo.max(hi - 160.0);
+    super::bode::freq_panel(
+        &top,
+        "Loop at a time at the plant input (the other loops closed): l_j",
+        "|l_j| (dB)",
+        x_range,
+        lo..hi,
+        (lo, hi),
+        &|v| format!("{v:.0}"),
+        false,
+        &bode_curves(&f_hz, &db, names, Some(&zero)),
+        Some(SeriesLabelPosition::LowerLeft),
+    )?;
+    super::bode::freq_panel(
+        &bottom,
+        "",
+        "∠l_j (°)",
+        x_range,
+        -180.0..180.0,
+        (-180.0, 180.0),
+        &|v| format!("{v:.0}"),
+        false,
+        &bode_curves(&f_hz, &deg, names, None),
+        None,
+    )?;
+    root.present()?;
+    Ok(())
+}
+
+/// Writes `margins_nyquist.png`, `margins_bode.png` and `margins_sigma.png` (each with its
+/// CSV) to `dir`.
 pub fn figures(
     a: &Analysis,
     k: &MimoController,
@@ -210,7 +308,9 @@ pub fn figures(
     })?;
     let ny = dir.join("margins_nyquist.png");
     nyquist(a, k, m, &ny)?;
+    let bd = dir.join("margins_bode.png");
+    bode(a, k, &bd)?;
     let sg = dir.join("margins_sigma.png");
     sigma(m, &sg)?;
-    Ok(vec![ny, sg])
+    Ok(vec![ny, bd, sg])
 }
