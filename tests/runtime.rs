@@ -225,10 +225,13 @@ fn a_killed_controller_is_counted_and_a_restarted_one_resumes_control() {
             "--quiet",
         ],
     );
-    // the first controller is in control before it is killed
+    // the first controller is in control, and has had 1 s to take the disk from z = 1 µm to
+    // equilibrium, before it is killed: then the outage, however long a loaded machine takes
+    // to start the second controller, starts from a disk at rest (the unstable z mode grows
+    // e^{6.4 t}; from 1 µm a 1 s outage alone would reach the plates)
     let mut watch = StatusWatch::open(&inst);
-    let at_kill = watch.wait_for(&mut plant, "the plant", "answered commands", |s| {
-        s.answered_commands > 0
+    let at_kill = watch.wait_for(&mut plant, "the plant", "1 s of answered commands", |s| {
+        s.answered_commands > 5000
     });
     signal(&ctrl, libc::SIGKILL);
     let killed = wait_output(ctrl, Duration::from_secs(5));
