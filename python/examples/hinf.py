@@ -98,9 +98,10 @@ def design_model(e):
 
 # --- H∞ synthesis ------------------------------------------------------------------------
 def generalized(g, c1, d11, d12, b1, d21):
-    """The generalized plant [z; y] = P [w; u] around G: z = C1 x + D11 w + D12 u and
-    y = G (u + ...) with B1, D21 given, D22 = D_G taken out by a loop shift: the controller
-    is designed for y0 = y − D_G u and becomes K = K0 (I + D_G K0)⁻¹ (`unshift`)."""
+    """The generalized plant [z; y] = P [w; u] around G: x' = A x + B1 w + B u,
+    z = C1 x + D11 w + D12 u, y0 = C x + D21 w, i.e. the measurement y = y0 + D_G u with its
+    direct term taken out (a loop shift): the controller K0 designed for y0 becomes
+    K = K0 (I + D_G K0)⁻¹ on y (`unshift`)."""
     ny, nu = g.D.shape
     return control.ss(
         g.A,
@@ -173,10 +174,15 @@ def side_optimum(g, side, eps):
 
 
 def mixed_sensitivity(g, w_in, w_out, k_u, ts, v_o=1.0):
-    """The generalized plant of the design: w = [d_i; d_o], z = [w_in (u_p − d_i/2);
+    """The generalized plant of the design: w = [d_i; w_o] with d_o = v_o w_o, z = [w_in (u_p − d_i/2);
     w_out (y − d_o/2); W_u u] with u_p = u + d_i, y = G u_p + d_o and W_u(s) = k_u s/(s + ω_c),
-    a high-pass at the warped 200 Hz, so ‖·‖∞ ≤ γ guarantees ‖S_i − I/2‖ ≤ γ/w_in,
-    ‖S_o − I/2‖ ≤ γ/w_out and σ̄(K S_o) ≤ γ/|W_u| (the effort bounded where it is measured)."""
+    a high-pass at the warped 200 Hz. Its closed loop is
+        [w_in (S_i − I/2)   w_in v_o S_i K    ]
+        [w_out G S_i        w_out v_o (S_o − I/2)]
+        [W_u (S_i − I)      W_u v_o S_i K     ]
+    so ‖·‖∞ ≤ γ guarantees ‖S_i − I/2‖ ≤ γ/w_in, ‖S_o − I/2‖ ≤ γ/(w_out v_o) (unstructured
+    disk margins w_in/γ and w_out v_o/γ) and σ̄(K S_o) ≤ γ/(v_o |W_u|) (the effort bounded
+    where it is measured); v_o trades the two cross terms against each other."""
     ny, nu = g.D.shape
     n = g.nstates
     wc = 2 / ts * np.tan(np.pi * EFFORT_FROM_HZ * ts)
@@ -197,7 +203,7 @@ def mixed_sensitivity(g, w_in, w_out, k_u, ts, v_o=1.0):
     ])
     d12 = np.vstack([w_in * np.eye(nu), w_out * g.D, k_u * np.eye(nu)])
     d21 = np.hstack([g.D, np.eye(ny)])
-    # d_o scaled by v_o: the cross terms S_i K and G S_i are weighted w_in v_o and w_out
+    # d_o scaled by v_o
     scale = np.concatenate([np.ones(nu), v_o * np.ones(ny)])
     b1, d11, d21 = b1 * scale, d11 * scale, d21 * scale
     p = control.ss(a, np.hstack([b1, b2]), np.vstack([c1, cy]),
