@@ -41,6 +41,14 @@ pub struct RunArgs {
     /// Real time: skip the one-second check of the machine's wake-up lateness.
     #[arg(long)]
     pub no_machine_check: bool,
+    /// Fail the run (exit code 3) when more than this fraction of the ticks had no command
+    /// by the deadline, e.g. `0.001`.
+    #[arg(long, value_name = "FRACTION", value_parser = crate::cli::f64_in(0.0, false, 1.0, "fraction of the ticks"))]
+    pub max_missed: Option<f64>,
+    /// Fail the run (exit code 3) when more than this fraction of the ticks overran (the
+    /// engine's step ended after the next tick).
+    #[arg(long, value_name = "FRACTION", value_parser = crate::cli::f64_in(0.0, false, 1.0, "fraction of the ticks"))]
+    pub max_overruns: Option<f64>,
     /// An argument passed to levsim-recorder (repeatable), e.g. `--recorder-arg=--viz-rate-hz=250`.
     #[arg(long, allow_hyphen_values = true)]
     pub recorder_arg: Vec<String>,
@@ -101,6 +109,10 @@ pub fn run(a: &RunArgs) -> Result<()> {
         live_rate_hz: a.live_rate_hz,
         allow_loss: a.allow_loss,
         skip_machine_check: a.no_machine_check,
+        limits: crate::launcher::verdict::Limits {
+            max_missed: a.max_missed,
+            max_overruns: a.max_overruns,
+        },
     };
     let summary = crate::launcher::launcher::run(&opts, &stop)?;
     if a.json {
@@ -108,5 +120,9 @@ pub fn run(a: &RunArgs) -> Result<()> {
     } else {
         emit(&summary.to_string());
     }
-    Ok(())
+    // the verdict is the exit code: interrupted 130, a limit broken 3
+    match summary.verdict.exit_code() {
+        0 => Ok(()),
+        code => std::process::exit(code),
+    }
 }

@@ -91,6 +91,7 @@ mod tests {
             live_rate_hz: 250.0,
             allow_loss: false,
             skip_machine_check: true,
+            limits: crate::verdict::Limits::default(),
         };
         let (p, c) = (Params::default(), ControllerConfig::default());
         let a = ConfigFiles::new(&opts, &p, &c).unwrap();

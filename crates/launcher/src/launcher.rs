@@ -11,6 +11,7 @@
 use super::children::{Kid, Kids, GRACE};
 use super::config_files::ConfigFiles;
 use super::run_summary::{quiet_window, MachineCheck, RunSummary, SummarySource, Tracker};
+use super::verdict::{Interruption, Limits, Verdict};
 use crate::{Doing, LaunchError};
 use levsim_control::config::ControllerConfig;
 use levsim_engine::levitation::LossCause;
@@ -59,6 +60,8 @@ pub struct RunOptions {
     pub allow_loss: bool,
     /// Real time: skip the one-second machine check.
     pub skip_machine_check: bool,
+    /// The limits that turn the verdict into the exit code.
+    pub limits: Limits,
 }
 
 /// A command that runs the levsim program `name` (`levsim-plant`, …): the sibling executable
@@ -223,6 +226,18 @@ pub fn run(opts: &RunOptions, stop: &AtomicBool) -> Result<RunSummary, LaunchErr
     if !opts.lockstep && !opts.skip_machine_check {
         summary.machine_check = Some(check_machine(&opts.plant_args)?);
     }
+    if stop.load(Ordering::Relaxed) {
+        // Ctrl-C before any process started: nothing ran, and nothing failed
+        summary.verdict = Verdict::judge(
+            None,
+            opts.lockstep,
+            ts_s,
+            Some(by_signal(None)),
+            true,
+            opts.limits,
+        );
+        return Ok(summary);
+    }
     let ipc = Ipc::new(&opts.instance, "levsim-run")?;
     ipc.cleanup_stale()?;
     let kills = if opts.lockstep {
@@ -256,11 +271,21 @@ pub fn run(opts: &RunOptions, stop: &AtomicBool) -> Result<RunSummary, LaunchErr
             event_seq: 0,
         },
         interrupted: false,
+        signalled: None,
         failure: None,
     };
     sup.supervise(stop)?;
+    let signalled = sup.signalled.clone();
     let (seen, kills) = sup.finish()?;
-    summarize(opts, &ctrl_cfg, ts_s, seen, &kills, summary)
+    summarize(opts, &ctrl_cfg, ts_s, seen, &kills, signalled, summary)
+}
+
+/// An interruption by Ctrl-C or a termination request, at the last sample seen.
+fn by_signal(at_s: Option<f64>) -> Interruption {
+    Interruption {
+        at_s,
+        by: "SIGINT or SIGTERM (Ctrl-C)".into(),
+    }
 }
 
 /// The machine check before a real-time run, said in one line when the plant's deadline is
@@ -350,6 +375,8 @@ struct Supervision<'a> {
     seen: Seen,
     /// The children were asked to stop (Ctrl-C, levitation lost, or a failure).
     interrupted: bool,
+    /// Ctrl-C or SIGTERM stopped the run, at the last sample seen.
+    signalled: Option<Interruption>,
     /// The first child that failed, as one line.
     failure: Option<String>,
 }
@@ -369,7 +396,12 @@ impl Supervision<'_> {
                 self.apply_kills()?;
             }
             let lost = self.seen.lost.is_some() && !self.opts.allow_loss;
-            if (stop.load(Ordering::Relaxed) || lost) && !self.interrupted {
+            let signalled = stop.load(Ordering::Relaxed);
+            if signalled && self.signalled.is_none() {
+                let at_s = self.seen.tracker.prev_seq.map(|k| k as f64 * self.ts_s);
+                self.signalled = Some(by_signal(at_s));
+            }
+            if (signalled || lost) && !self.interrupted {
                 self.interrupted = true;
                 self.kids.interrupt();
             }
@@ -477,7 +509,9 @@ impl Supervision<'_> {
             eprintln!();
         }
         if let Some(f) = failure {
-            if self.seen.lost.is_none() || self.opts.allow_loss {
+            // a child that ended on the launcher's own Ctrl-C (a plant still in its set-up
+            // exits 130) did not fail: the verdict says the run was interrupted
+            if self.signalled.is_none() && (self.seen.lost.is_none() || self.opts.allow_loss) {
                 return Err(LaunchError::Failed(f));
             }
         }
@@ -493,6 +527,7 @@ fn summarize(
     ts_s: f64,
     seen: Seen,
     kills: &[ControllerKill],
+    signalled: Option<Interruption>,
     mut summary: RunSummary,
 ) -> Result<RunSummary, LaunchError> {
     let d = &ctrl_cfg.disturbance;
@@ -526,6 +561,14 @@ fn summarize(
         .map(|k| k.outage_ticks().map(|t| t as f64 * ts_s))
         .collect();
     summary.record = opts.record.as_ref().map(|p| p.display().to_string());
+    summary.verdict = Verdict::judge(
+        seen.last_status.as_ref(),
+        opts.lockstep,
+        ts_s,
+        signalled,
+        seen.lost.is_none(),
+        opts.limits,
+    );
     if let Some((t, cause)) = seen.lost {
         summary.levitation_lost_at_s = Some(t);
         summary.levitation_lost_cause = Some(cause.clone());

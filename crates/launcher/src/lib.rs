@@ -1,7 +1,7 @@
 //! `levsim run` and `levsim bench`: the launcher that starts plant, controller and recorder
 //! as separate processes and supervises them ([`launcher`], its children [`children`] and
-//! their configuration files [`config_files`]), the run's summary ([`run_summary`]) and the
-//! real-time bench ([`bench`]).
+//! their configuration files [`config_files`]), the run's summary ([`run_summary`]) and its
+//! verdict ([`verdict`]), and the real-time bench ([`bench`]).
 //!
 //! May use: levsim-model, levsim-engine, levsim-control, levsim-faults, levsim-record,
 //! levsim-sim, levsim-rt, levsim-ipc, levsim-runtime. It is its own crate so an edit here
@@ -11,6 +11,7 @@ pub mod children;
 pub mod config_files;
 pub mod launcher;
 pub mod run_summary;
+pub mod verdict;
 
 /// Why `levsim run` or `levsim bench` could not run, or how a run failed: one line, with
 /// its source kept.

@@ -1,6 +1,7 @@
 //! The summary of `levsim run`: peak and final deviation and settling of z, θ, φ, x, y,
 //! the timing counts, and what the summary was computed from. It is computed from every
 //! truth sample of the run, or says plainly how many it saw.
+use super::verdict::Verdict;
 use levsim_record::messages::{PlantStatus, TruthSample, FLAG_TOUCHDOWN};
 
 /// Peak and final deviation and settling time of one coordinate.
@@ -69,6 +70,8 @@ pub struct RunSummary {
     pub jitter_window_s: Option<[f64; 2]>,
     pub machine_check: Option<MachineCheck>,
     pub record: Option<String>,
+    /// Real time, interrupted, levitation: the run's verdict (printed last).
+    pub verdict: Verdict,
 }
 
 /// Tracks a truth stream for the summary.
@@ -248,6 +251,9 @@ impl std::fmt::Display for RunSummary {
         )?;
         match (&self.levitation_lost_at_s, &self.levitation_lost_cause) {
             (Some(t), Some(c)) => writeln!(f, "LEVITATION LOST at t = {t:.4} s: {c}")?,
+            _ if self.verdict.interrupted.is_some() => {
+                writeln!(f, "levitation: held until the run was interrupted")?
+            }
             _ => writeln!(f, "levitation: held for the whole run")?,
         }
         if let (Some(j), Some(w)) = (&self.jitter, &self.jitter_window_s) {
@@ -260,6 +266,6 @@ impl std::fmt::Display for RunSummary {
         if let Some(r) = &self.record {
             writeln!(f, "recording: {r}")?;
         }
-        Ok(())
+        write!(f, "{}", self.verdict)
     }
 }

@@ -1,0 +1,189 @@
+//! The verdict of `levsim run`, printed last and in `--json`, and its exit code: a lockstep
+//! run that ends well, a real-time run whose engine cannot keep the 200 µs period (said
+//! without limits, failed with `--max-overruns`), and Ctrl-C mid-run and during start-up
+//! (exit 130, an interruption rather than a failure).
+mod common;
+use common::*;
+use std::time::Duration;
+
+/// `levsim run ARGS… --json` to its end: (exit code, the summary).
+fn run_json(args: &[&str]) -> (Option<i32>, serde_json::Value) {
+    let out = bin("levsim")
+        .args(["run", "--no-record", "--json"])
+        .args(args)
+        .output()
+        .unwrap();
+    let summary = serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|e| panic!("{e}: {} {}", text(&out.stdout), text(&out.stderr)));
+    (out.status.code(), summary)
+}
+
+#[test]
+fn a_lockstep_run_ends_with_its_verdict() {
+    let _s = serial();
+    let inst = instance("verdict_lockstep");
+    let out = bin("levsim")
+        .args([
+            "run",
+            "--lockstep",
+            "--no-record",
+            "--duration",
+            "0.5",
+            "--instance",
+            &inst,
+        ])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let s = text(&out.stdout);
+    let last = s.lines().last().unwrap_or_default();
+    assert!(
+        last.starts_with("verdict: lockstep (real time not asked;")
+            && last.ends_with("ran to its end; levitation held"),
+        "{s}"
+    );
+    let (code, j) = run_json(&["--lockstep", "--duration", "0.5", "--instance", &inst]);
+    assert_eq!(code, Some(0));
+    let v = &j["verdict"];
+    assert_eq!(v["real_time"]["asked"], false, "{v}");
+    assert_eq!(v["real_time"]["ticks"], 2500, "{v}");
+    assert!(
+        v["interrupted"].is_null() && v["levitation_held"] == true,
+        "{v}"
+    );
+}
+
+/// A carrier engine integrating 512 steps per carrier period (64 times the default) costs
+/// far more than the 200 µs period on any machine: the run goes on (the plant skips the
+/// ticks it cannot make) and its verdict says real time was not met; with
+/// `--max-overruns` that is a failure, exit code 3, naming the limit.
+#[test]
+fn a_run_that_cannot_keep_time_says_so_and_a_limit_fails_it() {
+    let _s = serial();
+    let inst = instance("verdict_slow");
+    let cfg = TempFile(temp_path("verdict_slow", "toml"));
+    std::fs::write(
+        &cfg.0,
+        "[numerics]\ncarrier_engine_steps_per_carrier = 512\n",
+    )
+    .unwrap();
+    let base = [
+        "--engine",
+        "carrier",
+        "--duration",
+        "0.2",
+        "--no-machine-check",
+        "--instance",
+        &inst,
+        "--config",
+        cfg.0.to_str().unwrap(),
+    ];
+    let (code, j) = run_json(&base);
+    let v = &j["verdict"];
+    println!("{v}");
+    assert_eq!(
+        code,
+        Some(0),
+        "no limit given: the verdict does not fail the run"
+    );
+    assert_eq!(v["real_time"]["asked"], true);
+    assert_eq!(v["real_time"]["met"], false, "{v}");
+    let step_us = v["real_time"]["step_p50_us"].as_f64().unwrap();
+    assert!(step_us > 200.0, "the engine step {step_us} µs");
+    assert!(
+        v["real_time"]["overrun_fraction"].as_f64().unwrap() > 0.5,
+        "{v}"
+    );
+    let mut limited = base.to_vec();
+    limited.extend(["--max-overruns", "0.01"]);
+    let (code, j) = run_json(&limited);
+    let v = &j["verdict"];
+    assert_eq!(code, Some(3), "{v}");
+    let exceeded = v["exceeded"].as_array().unwrap();
+    assert_eq!(exceeded.len(), 1, "{v}");
+    assert!(
+        exceeded[0]
+            .as_str()
+            .unwrap()
+            .contains("--max-overruns 1.000 %"),
+        "{v}"
+    );
+}
+
+/// Ctrl-C half a second into a run: the launcher stops its children, prints the summary of
+/// what ran, and exits 130 with the interruption (and when) in the verdict.
+#[test]
+fn ctrl_c_mid_run_exits_130_with_the_interruption_in_the_verdict() {
+    let _s = serial();
+    let inst = instance("verdict_sigint");
+    let mut run = spawn(
+        "levsim",
+        &[
+            "run",
+            "--no-record",
+            "--json",
+            "--no-machine-check",
+            "--duration",
+            "5",
+            "--instance",
+            &inst,
+        ],
+    );
+    let mut watch = StatusWatch::open(&inst);
+    watch.wait_for(&mut run, "levsim run", "0.5 s of ticks", |s| s.tick > 2500);
+    signal(&run, libc::SIGINT);
+    let out = wait_output(run, Duration::from_secs(30));
+    assert_eq!(out.status.code(), Some(130), "{}", text(&out.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&out.stdout).expect("the summary");
+    let i = &j["verdict"]["interrupted"];
+    let at = i["at_s"].as_f64().unwrap_or_else(|| panic!("{i}"));
+    assert!((0.5..5.0).contains(&at), "interrupted at {at} s");
+    assert!(i["by"].as_str().unwrap().contains("SIGINT"), "{i}");
+    assert!(j["last_status"]["tick"].as_u64().unwrap() < 25_000);
+}
+
+/// Ctrl-C once the plant and the controller are started but before the first tick (the
+/// plant is still building its model): not "the plant failed (exit status: 130)" but an
+/// interruption during start-up, exit 130.
+#[test]
+fn ctrl_c_during_start_up_is_an_interruption_not_a_failure() {
+    let _s = serial();
+    let inst = instance("verdict_startup");
+    // a linearization 16 times finer makes the start-up seconds long: long enough to
+    // interrupt in it for certain
+    let cfg = TempFile(temp_path("verdict_startup", "toml"));
+    std::fs::write(&cfg.0, "[numerics]\nmagnus_steps_per_carrier = 4096\n").unwrap();
+    let mut run = spawn(
+        "levsim",
+        &[
+            "run",
+            "--no-record",
+            "--no-machine-check",
+            "--instance",
+            &inst,
+            "--config",
+            cfg.0.to_str().unwrap(),
+        ],
+    );
+    wait_for_signal_handler(&mut run, "levsim run", libc::SIGINT);
+    // the plant is among the launcher's children (it is started last)
+    let pid = run.id();
+    wait_until(
+        "levsim run to start its children",
+        CONDITION_TIMEOUT,
+        || {
+            let kids = std::fs::read_to_string(format!("/proc/{pid}/task/{pid}/children")).ok()?;
+            (kids.split_whitespace().count() >= 2).then_some(())
+        },
+    );
+    signal(&run, libc::SIGINT);
+    let out = wait_output(run, Duration::from_secs(60));
+    let (stdout, stderr) = (text(&out.stdout), text(&out.stderr));
+    assert_eq!(out.status.code(), Some(130), "{stdout} {stderr}");
+    assert!(!stderr.contains("failed"), "{stderr}");
+    let last = stdout.lines().last().unwrap_or_default();
+    assert!(
+        last.contains("INTERRUPTED during start-up by SIGINT"),
+        "{stdout}"
+    );
+}
