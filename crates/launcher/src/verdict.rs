@@ -100,26 +100,31 @@ impl Verdict {
         limits: Limits,
     ) -> Self {
         let real_time = RealTime::judge(status, lockstep, ts_s, &limits);
-        let mut exceeded = Vec::new();
         let pct = |f: f64| format!("{:.3} %", 100.0 * f);
-        if let Some(m) = limits.max_overruns {
-            if real_time.overrun_fraction > m {
-                exceeded.push(format!(
-                    "overruns {} of the ticks > --max-overruns {}",
-                    pct(real_time.overrun_fraction),
-                    pct(m)
-                ));
-            }
-        }
-        if let Some(m) = limits.max_missed {
-            if real_time.missed_fraction > m {
-                exceeded.push(format!(
-                    "missed commands {} of the ticks > --max-missed {}",
-                    pct(real_time.missed_fraction),
-                    pct(m)
-                ));
-            }
-        }
+        let exceeded = [
+            (
+                "overruns",
+                real_time.overrun_fraction,
+                limits.max_overruns,
+                "--max-overruns",
+            ),
+            (
+                "missed commands",
+                real_time.missed_fraction,
+                limits.max_missed,
+                "--max-missed",
+            ),
+        ]
+        .into_iter()
+        .filter_map(|(what, got, limit, flag)| {
+            let limit = limit.filter(|&m| got > m)?;
+            Some(format!(
+                "{what} {} of the ticks > {flag} {}",
+                pct(got),
+                pct(limit)
+            ))
+        })
+        .collect();
         Verdict {
             real_time,
             interrupted,
