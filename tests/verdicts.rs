@@ -187,3 +187,100 @@ fn ctrl_c_during_start_up_is_an_interruption_not_a_failure() {
         "{stdout}"
     );
 }
+
+/// The pids of `pid`'s children (forked by its main thread).
+fn children_of(pid: u32) -> Vec<u32> {
+    std::fs::read_to_string(format!("/proc/{pid}/task/{pid}/children"))
+        .unwrap_or_default()
+        .split_whitespace()
+        .filter_map(|p| p.parse().ok())
+        .collect()
+}
+
+/// Whether process `pid` still runs (exists and is not a zombie).
+fn runs(pid: u32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/stat"))
+        .ok()
+        .and_then(|s| {
+            s.rsplit(')')
+                .next()
+                .map(|r| r.trim_start().starts_with('Z'))
+        })
+        .is_some_and(|zombie| !zombie)
+}
+
+/// SIGKILL of `levsim run` mid-run (no handler can run): the plant and the controller get
+/// SIGTERM from the kernel as their parent dies and end, and the private configuration
+/// directory the killed launcher left is removed by the next `levsim run`.
+#[test]
+fn a_killed_launcher_takes_its_children_with_it_and_its_directory_is_swept() {
+    let _s = serial();
+    let inst = instance("verdict_sigkill");
+    let mut run = spawn(
+        "levsim",
+        &[
+            "run",
+            "--no-record",
+            "--no-machine-check",
+            "--duration",
+            "120",
+            "--instance",
+            &inst,
+        ],
+    );
+    let mut watch = StatusWatch::open(&inst);
+    watch.wait_for(&mut run, "levsim run", "0.2 s of ticks", |s| s.tick > 1000);
+    drop(watch);
+    let kids = children_of(run.id());
+    assert_eq!(kids.len(), 2, "the plant and the controller: {kids:?}");
+    // the configuration directory, from a child's command line (`--config DIR/plant.toml`)
+    let dir = kids
+        .iter()
+        .find_map(|k| {
+            let cmdline = std::fs::read(format!("/proc/{k}/cmdline")).ok()?;
+            let args: Vec<String> = cmdline
+                .split(|&b| b == 0)
+                .map(|a| String::from_utf8_lossy(a).into_owned())
+                .collect();
+            let i = args
+                .iter()
+                .position(|a| a == "--config" || a == "--plant-config")?;
+            std::path::Path::new(&args[i + 1])
+                .parent()
+                .map(|p| p.to_path_buf())
+        })
+        .expect("a child with a configuration file");
+    assert!(
+        dir.to_string_lossy().contains("levsim-run-"),
+        "{}",
+        dir.display()
+    );
+    signal(&run, libc::SIGKILL);
+    let _ = run.wait();
+    // at once (their SIGTERM handling), not when something else notices the launcher gone
+    // nor at the end of the 120 s run
+    wait_until(
+        "the children to end with the launcher",
+        Duration::from_secs(2),
+        || kids.iter().all(|&k| !runs(k)).then_some(()),
+    );
+    assert!(
+        dir.exists(),
+        "a killed launcher cannot remove its directory"
+    );
+    let next = instance("verdict_sigkill_next");
+    let out = bin("levsim")
+        .args([
+            "run",
+            "--lockstep",
+            "--no-record",
+            "--duration",
+            "0.1",
+            "--instance",
+            &next,
+        ])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(!dir.exists(), "the next run removed {}", dir.display());
+}

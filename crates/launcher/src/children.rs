@@ -1,6 +1,7 @@
 //! The processes `levsim run` starts: each one's stderr is relayed line by line (its last
 //! line kept, so a failure can be named by its cause), a failure anywhere stops the rest,
-//! and none is ever left behind (SIGINT, then SIGKILL after a grace period).
+//! and none is ever left behind (SIGINT, then SIGKILL after a grace period) — not even when
+//! the launcher itself is killed: each child asks the kernel for SIGTERM when its parent dies.
 use std::io::{BufRead, BufReader, Write};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::{Arc, Mutex};
@@ -20,8 +21,27 @@ pub struct Kid {
 }
 
 impl Kid {
-    /// Spawns `cmd` with its stderr relayed to ours (unless `quiet`) and its last line kept.
+    /// Spawns `cmd` with its stderr relayed to ours (unless `quiet`) and its last line kept;
+    /// the child gets SIGTERM (its clean stop) if the launcher dies first. The kernel sends
+    /// it when the *thread* that forked ends, so kids are spawned from the launcher's main
+    /// thread, which lives until the run is over.
     pub fn spawn(name: &'static str, cmd: &mut Command, quiet: bool) -> std::io::Result<Self> {
+        use std::os::unix::process::CommandExt;
+        let parent = std::process::id() as libc::pid_t;
+        // SAFETY: between fork and exec the closure calls only async-signal-safe functions
+        // (prctl, getppid) and allocates nothing.
+        unsafe {
+            cmd.pre_exec(move || {
+                if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+                // the launcher may have died before the prctl, and then no signal comes
+                if libc::getppid() != parent {
+                    return Err(std::io::Error::other("levsim run ended while starting it"));
+                }
+                Ok(())
+            });
+        }
         let mut child = cmd.stdin(Stdio::null()).stderr(Stdio::piped()).spawn()?;
         let last_line = Arc::new(Mutex::new((String::new(), String::new())));
         let relay = child.stderr.take().map(|err| {

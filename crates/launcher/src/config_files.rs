@@ -9,11 +9,45 @@ use std::path::PathBuf;
 
 /// The config files handed to the children: the user's, or the effective values written
 /// into a private temporary directory (mode 0700, created with a random name and removed
-/// when dropped), so no other user can plant or read them.
+/// when dropped), so no other user can plant or read them. Its name carries the launcher's
+/// pid, `levsim-run-<pid>-…`, so a directory left by a launcher that was killed (no drop)
+/// is recognized and removed by the next one ([`remove_stale_dirs`]).
 pub struct ConfigFiles {
     _dir: Option<tempfile::TempDir>,
     pub plant: PathBuf,
     pub controller: PathBuf,
+}
+
+const PREFIX: &str = "levsim-run-";
+
+/// Removes the `levsim-run-<pid>-…` directories in `tmp` that belong to this user and whose
+/// launcher is gone; returns how many. A directory that cannot be read or removed is left.
+pub fn remove_stale_dirs(tmp: &std::path::Path) -> usize {
+    use std::os::unix::fs::MetadataExt;
+    // SAFETY: getuid has no preconditions.
+    let uid = unsafe { libc::getuid() };
+    let Ok(entries) = std::fs::read_dir(tmp) else {
+        return 0;
+    };
+    let mut removed = 0;
+    for e in entries.flatten() {
+        let name = e.file_name();
+        let Some(pid) = name
+            .to_str()
+            .and_then(|n| n.strip_prefix(PREFIX))
+            .and_then(|rest| rest.split('-').next())
+            .and_then(|p| p.parse::<u32>().ok())
+        else {
+            continue;
+        };
+        // a directory of ours (not a symlink), whose launcher no longer runs
+        let ours = std::fs::symlink_metadata(e.path()).is_ok_and(|m| m.is_dir() && m.uid() == uid);
+        let alive = std::path::Path::new(&format!("/proc/{pid}")).exists();
+        if ours && !alive && std::fs::remove_dir_all(e.path()).is_ok() {
+            removed += 1;
+        }
+    }
+    removed
 }
 
 impl ConfigFiles {
@@ -25,9 +59,10 @@ impl ConfigFiles {
         let need = opts.plant_config.is_none() || opts.controller_config.is_none();
         let dir = if need {
             use std::os::unix::fs::PermissionsExt;
+            remove_stale_dirs(&std::env::temp_dir());
             Some(
                 tempfile::Builder::new()
-                    .prefix("levsim-run-")
+                    .prefix(&format!("{PREFIX}{}-", std::process::id()))
                     .permissions(std::fs::Permissions::from_mode(0o700))
                     .tempdir()
                     .doing("cannot create a private temporary directory")?,
