@@ -110,27 +110,33 @@ fn a_run_that_cannot_keep_time_says_so_and_a_limit_fails_it() {
     );
 }
 
+/// `levsim run` in real time on `inst` for `duration` s (no recording, no machine check),
+/// once the plant's status shows more than `ticks` ticks.
+fn real_time_run(inst: &str, duration: &str, extra: &[&str], ticks: u64) -> std::process::Child {
+    let mut args = vec![
+        "run",
+        "--no-record",
+        "--no-machine-check",
+        "--duration",
+        duration,
+    ];
+    args.extend(["--instance", inst]);
+    args.extend(extra);
+    let mut run = spawn("levsim", &args);
+    let mut watch = StatusWatch::open(inst);
+    watch.wait_for(&mut run, "levsim run", &format!("{ticks} ticks"), |s| {
+        s.tick > ticks
+    });
+    run
+}
+
 /// Ctrl-C half a second into a run: the launcher stops its children, prints the summary of
 /// what ran, and exits 130 with the interruption (and when) in the verdict.
 #[test]
 fn ctrl_c_mid_run_exits_130_with_the_interruption_in_the_verdict() {
     let _s = serial();
     let inst = instance("verdict_sigint");
-    let mut run = spawn(
-        "levsim",
-        &[
-            "run",
-            "--no-record",
-            "--json",
-            "--no-machine-check",
-            "--duration",
-            "5",
-            "--instance",
-            &inst,
-        ],
-    );
-    let mut watch = StatusWatch::open(&inst);
-    watch.wait_for(&mut run, "levsim run", "0.5 s of ticks", |s| s.tick > 2500);
+    let run = real_time_run(&inst, "5", &["--json"], 2500);
     signal(&run, libc::SIGINT);
     let out = wait_output(run, Duration::from_secs(30));
     assert_eq!(out.status.code(), Some(130), "{}", text(&out.stderr));
@@ -216,21 +222,7 @@ fn runs(pid: u32) -> bool {
 fn a_killed_launcher_takes_its_children_with_it_and_its_directory_is_swept() {
     let _s = serial();
     let inst = instance("verdict_sigkill");
-    let mut run = spawn(
-        "levsim",
-        &[
-            "run",
-            "--no-record",
-            "--no-machine-check",
-            "--duration",
-            "120",
-            "--instance",
-            &inst,
-        ],
-    );
-    let mut watch = StatusWatch::open(&inst);
-    watch.wait_for(&mut run, "levsim run", "0.2 s of ticks", |s| s.tick > 1000);
-    drop(watch);
+    let mut run = real_time_run(&inst, "120", &[], 1000);
     let kids = children_of(run.id());
     assert_eq!(kids.len(), 2, "the plant and the controller: {kids:?}");
     // the configuration directory, from a child's command line (`--config DIR/plant.toml`)
