@@ -26,6 +26,11 @@ fn json(out: &std::process::Output, what: &str) -> serde_json::Value {
         out.status,
         text(&out.stderr)
     );
+    json_line(out, what)
+}
+
+/// The last line of a program's stdout, parsed as JSON, whatever its exit status.
+fn json_line(out: &std::process::Output, what: &str) -> serde_json::Value {
     let stdout = text(&out.stdout);
     let line = stdout.lines().last().unwrap_or("");
     serde_json::from_str(line).unwrap_or_else(|e| panic!("{what} JSON {e}: {stdout:?}"))
@@ -675,4 +680,54 @@ fn a_persistent_udp_controller_starts_each_run_from_its_initial_state() {
     signal(&ctrl, libc::SIGINT);
     let out = wait_output(ctrl, Duration::from_secs(10));
     assert!(out.status.success(), "{}", text(&out.stderr));
+}
+
+/// A plant that goes away mid-run (here the test's ζ publisher, dropped after three samples
+/// without an end-of-run) ends the bridge's run not as planned: it says so and exits 1.
+#[test]
+fn the_bridge_exits_1_when_the_plant_goes_away_before_the_end_of_the_run() {
+    let _serial = serial();
+    let inst = instance("bridge_plant_gone");
+    let ipc = Ipc::new(&inst, "test").unwrap();
+    let zeta = ipc.publisher::<Zeta>().unwrap();
+    let ctl = UdpSocket::bind("127.0.0.1:0").unwrap();
+    ctl.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    let peer = ctl.local_addr().unwrap().to_string();
+    let bind = free_port().to_string();
+    let bridge = spawn(
+        "levsim-bridge",
+        &[
+            "--instance",
+            &inst,
+            "--bind",
+            &bind,
+            "--peer",
+            &peer,
+            "--report",
+            "0",
+            "--json",
+        ],
+    );
+    assert!(zeta
+        .wait_for_subscribers(1, Duration::from_secs(20), || false)
+        .unwrap());
+    for seq in 0..3 {
+        let s = SensorSample {
+            seq,
+            t_ns: seq * 200_000,
+            zeta: [0.0; 6],
+            flags: 0,
+        };
+        zeta.send(&s).unwrap();
+        assert_eq!(recv_sensor(&ctl).0.seq, seq, "forwarded");
+    }
+    drop(zeta);
+    let out = wait_output(bridge, Duration::from_secs(20));
+    let err = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("the plant went away before the end of the run"),
+        "{err}"
+    );
+    assert_eq!(json_line(&out, "levsim-bridge")["plant_gone"], true);
 }

@@ -446,6 +446,10 @@ fn a_diverging_sampled_run_fails_with_levitation_lost() {
         .as_str()
         .unwrap()
         .contains("linear range"));
+    // the plant ended its run with exit code 4 (not a failure to the launcher) and the
+    // verdict says the disk was lost
+    assert_eq!(s["verdict"]["levitation_held"], false, "{s}");
+    assert!(!err.contains("failed"), "{err}");
 }
 
 #[test]
@@ -538,4 +542,32 @@ fn ctrl_c_during_a_long_setup_ends_the_plant_and_the_controller_at_once() {
             "{program} stopped at once"
         );
     }
+}
+
+/// A hand-started plant whose disk is lost runs on to its end, as asked, and then says so
+/// in its exit code (4), not 0.
+#[test]
+fn a_standalone_plant_that_lost_its_disk_exits_4() {
+    let _serial = serial();
+    let inst = instance("plant_lost");
+    let ctrl = spawn("levsim-controller", &["--instance", &inst, "--quiet"]);
+    let plant = spawn(
+        "levsim-plant",
+        &[
+            "--instance",
+            &inst,
+            "--lockstep",
+            "--duration",
+            "0.2",
+            "--initial",
+            "z=1e-3",
+        ],
+    );
+    let out = wait_output(plant, Duration::from_secs(60));
+    let err = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(4), "{err}");
+    assert!(err.contains("levitation lost at t = 0.0000 s"), "{err}");
+    assert!(err.contains("1000 ticks"), "it ran to its end: {err}");
+    let c = wait_output(ctrl, Duration::from_secs(10));
+    assert!(c.status.success(), "{}", text(&c.stderr));
 }

@@ -45,7 +45,8 @@ struct Args {
     quiet: bool,
 }
 
-/// `levsim-bridge ARGS…`; exits 2 on bad arguments, 1 when the bridge fails.
+/// `levsim-bridge ARGS…`; exits 2 on bad arguments, 1 when the bridge fails or the plant
+/// went away before the end of its run.
 pub fn main(argv: Vec<String>) {
     let a: Args = super::parse_or_exit("levsim-bridge", argv);
     let stop = crate::runtime::stop_on_signal().unwrap_or_else(|e| {
@@ -76,6 +77,10 @@ pub fn main(argv: Vec<String>) {
         Ok(sum) => {
             if a.json {
                 println!("{}", serde_json::to_string(&sum).unwrap_or_default());
+            }
+            // the run did not end as planned: the plant went away before its end-of-run
+            if sum.plant_gone {
+                std::process::exit(1);
             }
         }
         Err(e) => {

@@ -143,9 +143,12 @@ pub fn main(argv: Vec<String>) {
                         w.margin_us, w.lateness_quantile_us, 100.0 * w.cpu_share, 100.0 * w.budget
                     );
                 }
-                if let (Some(t), Some(c)) = (sum.levitation_lost_at_s, sum.levitation_lost_cause) {
+                if let (Some(t), Some(c)) = (sum.levitation_lost_at_s, &sum.levitation_lost_cause) {
                     eprintln!("levsim-plant: levitation lost at t = {t:.4} s: {c}");
                 }
+            }
+            if sum.levitation_lost_at_s.is_some() {
+                std::process::exit(levsim_runtime::plant_types::EXIT_LEVITATION_LOST);
             }
         }
         Err(e) => {

@@ -7,6 +7,8 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+use levsim_runtime::plant_types::EXIT_LEVITATION_LOST;
+
 /// How long a child may take to finish after SIGINT before it is killed.
 pub const GRACE: Duration = Duration::from_secs(3);
 
@@ -69,6 +71,15 @@ impl Kid {
             relay,
             status: None,
         })
+    }
+
+    /// It exited unsuccessfully. A plant that ends its run with the disk lost (exit code
+    /// [`EXIT_LEVITATION_LOST`]) did not fail: the launcher judges the loss itself, from the
+    /// `events` topic.
+    pub fn has_failed(&self) -> bool {
+        let disk_lost =
+            |s: ExitStatus| self.name == "plant" && s.code() == Some(EXIT_LEVITATION_LOST);
+        self.status.is_some_and(|s| !s.success() && !disk_lost(s))
     }
 
     /// The exit status, if it has exited (reaped once).
@@ -183,9 +194,7 @@ impl Kids {
         for k in &mut self.0 {
             k.poll();
         }
-        self.0
-            .iter_mut()
-            .find(|k| k.status.is_some_and(|s| !s.success()))
+        self.0.iter_mut().find(|k| k.has_failed())
     }
 
     pub fn all_exited(&mut self) -> bool {

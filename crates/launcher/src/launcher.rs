@@ -501,7 +501,7 @@ impl Supervision<'_> {
             failure = self
                 .kids
                 .get("plant")
-                .filter(|k| k.status.is_some_and(|s| !s.success()))
+                .filter(|k| k.has_failed())
                 .map(|k| k.failure());
         }
         self.watch.drain(&mut self.seen);

@@ -81,6 +81,10 @@ impl Default for PlantOptions {
 }
 
 /// A run that could not proceed.
+/// `levsim-plant`'s exit code when its run ended with the disk lost (it ran to its end, or
+/// until stopped, as asked; the loss is also on the `events` topic and in `--json`).
+pub const EXIT_LEVITATION_LOST: i32 = 4;
+
 #[derive(Debug, thiserror::Error)]
 pub enum PlantError {
     #[error(transparent)]
