@@ -30,6 +30,7 @@ import time
 PROG = "python_controller"
 
 FLAG_END_OF_RUN = 1 << 5
+FLAG_INTERRUPTED = 1 << 8  # with bit 5: the plant's marker after an interrupted run
 
 
 def fail(msg, code=1):
@@ -324,6 +325,12 @@ def main():
             seq, flags, z = p.seq, p.flags, list(p.zeta)
             del sample  # release the slot at once
             last_seen = time.monotonic()
+            if flags & FLAG_INTERRUPTED:
+                # the plant was stopped mid-run: its marker asks for no answer
+                print(f"{PROG}: the plant was interrupted", file=sys.stderr)
+                if not args.persist:
+                    break
+                continue
             if last is not None and seq == last[0]:
                 # the same sample again (a re-send): the same answer, not a second step
                 cmd = last[1]

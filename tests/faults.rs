@@ -99,8 +99,13 @@ fn nan_inf_and_huge_commands_are_held_or_clamped_and_counted() {
                 _ => [TRIM; 4],
             },
         );
-        assert!(out.status.success(), "{}", text(&out.stderr));
         let sum: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        // the ±10 V of the clamped commands throw the disk off (out of the sampled model's
+        // linear range at 0.063 s, onto a stop at 0.11 s on the carrier engine): the run
+        // goes on to its end, and the exit code says the disk was lost
+        println!("{engine}: lost at {}", sum["levitation_lost_at_s"]);
+        assert!(sum["levitation_lost_at_s"].as_f64().is_some(), "{sum}");
+        assert_eq!(out.status.code(), Some(4), "{}", text(&out.stderr));
         let c = &sum["counters"];
         println!("{engine}: {c}");
         assert_eq!(c["ticks"], 1000);
@@ -548,9 +553,14 @@ fn without_control_the_disk_touches_down_without_nan() {
             ],
             |_, _| [TRIM; 4],
         );
-        assert!(out.status.success(), "{}", text(&out.stderr));
         let sum: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
         assert_eq!(sum["touched"], true, "{engine}");
+        assert_eq!(
+            out.status.code(),
+            Some(4),
+            "the disk lost: {}",
+            text(&out.stderr)
+        );
         assert!(truth.iter().all(finite));
         let limit = 134e-6 - levsim::engine::contact::DEFAULT_CLEARANCE_M;
         assert!(

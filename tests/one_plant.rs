@@ -107,7 +107,12 @@ fn a_second_plant_process_and_a_replay_publish_are_refused() {
     drop(watch);
     common::signal(&first, libc::SIGINT);
     let out = wait_output(first, Duration::from_secs(30));
-    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert_eq!(
+        out.status.code(),
+        Some(130),
+        "stopped mid-run: {}",
+        text(&out.stderr)
+    );
     let _ = std::fs::remove_dir_all(&d);
 }
 

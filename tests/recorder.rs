@@ -281,11 +281,13 @@ fn sigint_finishes_a_valid_file(encoding: &str, schema_encoding: &str) {
     signal(&rec, libc::SIGINT);
     let out = wait_exit(rec, Duration::from_secs(10));
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "recorder failed: {stdout}\n{}",
+    assert_eq!(
+        out.status.code(),
+        Some(130),
+        "stopped before the end of the run: {stdout}\n{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    assert!(stdout.contains("INTERRUPTED"), "{stdout}");
     assert!(stdout.contains("total gaps: 0"), "{stdout}");
 
     let r = read_recording(&path).expect("read");
@@ -446,7 +448,11 @@ fn sigterm_finishes_a_valid_file() {
     synth.wait_for_written(&mut rec, 999);
     signal(&rec, libc::SIGTERM);
     let out = wait_exit(rec, Duration::from_secs(10));
-    assert!(out.status.success());
+    assert_eq!(
+        out.status.code(),
+        Some(130),
+        "stopped before any end of run"
+    );
     let r = read_recording(&path).expect("read");
     assert!(!r.truncated);
     assert_eq!(r.zeta.len(), 1_000);

@@ -121,9 +121,13 @@ fn open_loop_diverges_at_the_z_eigenvalue() {
         ],
     );
     let out = wait_output(plant, Duration::from_secs(30));
-    assert!(out.status.success(), "{}", text(&out.stderr));
     let r = finish_recording(recorder, &rec_file.0);
     let sum: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    // unanswered, z leaves the sampled model's linear range (h/4 = 33.5 µm, e^(6.4 t)·0.1 µm)
+    // at about 0.91 s: the run goes on to its end and the plant exits 4, the disk lost
+    assert_eq!(out.status.code(), Some(4), "{} {sum}", text(&out.stderr));
+    let lost_at = sum["levitation_lost_at_s"].as_f64().expect("lost");
+    assert!((0.85..0.95).contains(&lost_at), "lost at {lost_at} s");
     assert_eq!(sum["counters"]["ticks"], 6000);
     assert_eq!(
         sum["counters"]["missed_commands"], 6000,
@@ -197,7 +201,12 @@ fn a_second_controller_is_refused() {
     signal(&first, libc::SIGINT);
     let p = wait_output(plant, Duration::from_secs(10));
     let _ = wait_output(first, Duration::from_secs(10));
-    assert!(p.status.success(), "plant: {}", text(&p.stderr));
+    assert_eq!(
+        p.status.code(),
+        Some(130),
+        "plant stopped mid-run: {}",
+        text(&p.stderr)
+    );
 }
 
 #[test]

@@ -1,7 +1,8 @@
 //! The verdict of `levsim run`, printed last and in `--json`, and its exit code: a lockstep
 //! run that ends well, a real-time run whose engine cannot keep the 200 µs period (said
 //! without limits, failed with `--max-overruns`), and Ctrl-C mid-run and during start-up
-//! (exit 130, an interruption rather than a failure).
+//! (exit 130, an interruption rather than a failure), the verdict the recording keeps, and a
+//! hand-started plant stopped mid-run (its controller and recorder end on its marker).
 mod common;
 use common::*;
 use std::time::Duration;
@@ -110,16 +111,10 @@ fn a_run_that_cannot_keep_time_says_so_and_a_limit_fails_it() {
     );
 }
 
-/// `levsim run` in real time on `inst` for `duration` s (no recording, no machine check),
-/// once the plant's status shows more than `ticks` ticks.
+/// `levsim run` in real time on `inst` for `duration` s (no machine check; `extra` says
+/// where to record, or `--no-record`), once the plant's status shows more than `ticks` ticks.
 fn real_time_run(inst: &str, duration: &str, extra: &[&str], ticks: u64) -> std::process::Child {
-    let mut args = vec![
-        "run",
-        "--no-record",
-        "--no-machine-check",
-        "--duration",
-        duration,
-    ];
+    let mut args = vec!["run", "--no-machine-check", "--duration", duration];
     args.extend(["--instance", inst]);
     args.extend(extra);
     let mut run = spawn("levsim", &args);
@@ -136,7 +131,9 @@ fn real_time_run(inst: &str, duration: &str, extra: &[&str], ticks: u64) -> std:
 fn ctrl_c_mid_run_exits_130_with_the_interruption_in_the_verdict() {
     let _s = serial();
     let inst = instance("verdict_sigint");
-    let run = real_time_run(&inst, "5", &["--json"], 2500);
+    let file = TempFile(temp_path("verdict_sigint", "mcap"));
+    let record = file.0.to_str().unwrap();
+    let run = real_time_run(&inst, "5", &["--json", "--record", record], 2500);
     signal(&run, libc::SIGINT);
     let out = wait_output(run, Duration::from_secs(30));
     assert_eq!(out.status.code(), Some(130), "{}", text(&out.stderr));
@@ -145,7 +142,78 @@ fn ctrl_c_mid_run_exits_130_with_the_interruption_in_the_verdict() {
     let at = i["at_s"].as_f64().unwrap_or_else(|| panic!("{i}"));
     assert!((0.5..5.0).contains(&at), "interrupted at {at} s");
     assert!(i["by"].as_str().unwrap().contains("SIGINT"), "{i}");
-    assert!(j["last_status"]["tick"].as_u64().unwrap() < 25_000);
+    let ticks = j["last_status"]["tick"].as_u64().unwrap();
+    assert!(ticks < 25_000);
+    // the recorder, stopped by the same Ctrl-C, waited for the plant's end: its levsim.end
+    // holds the final status the summary shows, and the same verdict
+    let r = levsim::record::reader::read_recording(&file.0).expect("the recording reads");
+    let end = &r.metadata[levsim::record::META_END];
+    assert_eq!(end["status.tick"], ticks.to_string(), "{end:?}");
+    assert_eq!(r.truth.len() as u64, ticks, "a truth sample per tick run");
+    assert!(
+        end["verdict.run"].starts_with("interrupted at t = "),
+        "{end:?}"
+    );
+    assert!(end["verdict"].contains("INTERRUPTED"), "{end:?}");
+}
+
+/// SIGINT to a plant started by hand, mid-run: it publishes its end-of-run marker, so the
+/// controller and the recorder started by hand beside it end too instead of waiting; all
+/// three exit 130 (their run did not end as planned), and the recording's `levsim.end`
+/// holds the plant's final counts and says the run was interrupted.
+#[test]
+fn a_hand_started_plant_stopped_mid_run_ends_its_controller_and_recorder() {
+    let _s = serial();
+    let inst = instance("verdict_by_hand");
+    let file = TempFile(temp_path("verdict_by_hand", "mcap"));
+    let rec = spawn_recorder(&inst, &file.0);
+    let ctrl = spawn("levsim-controller", &["--instance", &inst]);
+    let mut plant = spawn(
+        "levsim-plant",
+        &[
+            "--instance",
+            &inst,
+            "--lockstep",
+            "--wait-recorder",
+            "--min-subscribers",
+            "2",
+            "--duration",
+            "600",
+            "--json",
+        ],
+    );
+    let mut watch = StatusWatch::open(&inst);
+    watch.wait_for(&mut plant, "levsim-plant", "2500 ticks", |s| s.tick > 2500);
+    signal(&plant, libc::SIGINT);
+    let p = wait_output(plant, Duration::from_secs(30));
+    assert_eq!(p.status.code(), Some(130), "{}", text(&p.stderr));
+    assert!(text(&p.stderr).contains("end-of-run marker published"));
+    let sum: serde_json::Value = serde_json::from_slice(&p.stdout).expect("the plant's JSON");
+    assert_eq!(sum["interrupted"], true);
+    let ticks = sum["counters"]["ticks"].as_u64().unwrap();
+    assert!((2500..3_000_000).contains(&ticks), "{ticks}");
+    let c = wait_output(ctrl, Duration::from_secs(10));
+    assert_eq!(c.status.code(), Some(130), "{}", text(&c.stderr));
+    assert!(text(&c.stderr).contains("the plant was interrupted at t = "));
+    let r = wait_output(rec, Duration::from_secs(10));
+    assert_eq!(r.status.code(), Some(130), "{}", text(&r.stderr));
+    let rec = levsim::record::reader::read_recording(&file.0).expect("the recording reads");
+    assert!(!rec.truncated);
+    let end = &rec.metadata[levsim::record::META_END];
+    assert_eq!(end["status.tick"], ticks.to_string(), "{end:?}");
+    assert_eq!(rec.truth.len() as u64, ticks);
+    assert!(
+        rec.zeta
+            .iter()
+            .all(|z| z.flags & levsim::record::messages::FLAG_INTERRUPTED == 0),
+        "the marker is not recorded as a sample"
+    );
+    assert_eq!(end["verdict.real_time"], "lockstep");
+    assert!(
+        end["verdict.run"].ends_with("by SIGINT or SIGTERM to the plant"),
+        "{end:?}"
+    );
+    assert_eq!(end["verdict.levitation"], "held");
 }
 
 /// Ctrl-C once the plant and the controller are started but before the first tick (the
@@ -222,7 +290,7 @@ fn runs(pid: u32) -> bool {
 fn a_killed_launcher_takes_its_children_with_it_and_its_directory_is_swept() {
     let _s = serial();
     let inst = instance("verdict_sigkill");
-    let mut run = real_time_run(&inst, "120", &[], 1000);
+    let mut run = real_time_run(&inst, "120", &["--no-record"], 1000);
     let kids = children_of(run.id());
     assert_eq!(kids.len(), 2, "the plant and the controller: {kids:?}");
     // the configuration directory, from a child's command line (`--config DIR/plant.toml`)

@@ -86,7 +86,7 @@ pub fn main(argv: Vec<String>) {
     })
     .unwrap_or_else(|| {
         eprintln!("levsim-controller: interrupted during setup");
-        std::process::exit(130)
+        std::process::exit(levsim_runtime::verdict::EXIT_INTERRUPTED)
     });
     cfg.check_sampling(sys.ts).unwrap_or_else(|e| fail(e));
     let fir_path = a
@@ -136,6 +136,9 @@ pub fn main(argv: Vec<String>) {
         Ok(sum) => {
             if a.json {
                 println!("{}", serde_json::to_string(&sum).unwrap_or_default());
+            }
+            if sum.plant_interrupted && opts.exit_on_end {
+                std::process::exit(levsim_runtime::verdict::EXIT_INTERRUPTED);
             }
         }
         Err(e) => {

@@ -147,6 +147,15 @@ pub fn main(argv: Vec<String>) {
                     eprintln!("levsim-plant: levitation lost at t = {t:.4} s: {c}");
                 }
             }
+            if sum.interrupted {
+                if !a.quiet {
+                    eprintln!(
+                        "levsim-plant: interrupted at t = {:.4} s (SIGINT/SIGTERM); end-of-run marker published",
+                        sum.simulated_s
+                    );
+                }
+                std::process::exit(levsim_runtime::verdict::EXIT_INTERRUPTED);
+            }
             if sum.levitation_lost_at_s.is_some() {
                 std::process::exit(levsim_runtime::plant_types::EXIT_LEVITATION_LOST);
             }
@@ -154,7 +163,11 @@ pub fn main(argv: Vec<String>) {
         Err(e) => {
             eprintln!("levsim-plant: {e}");
             let interrupted = matches!(e, levsim_runtime::plant_types::PlantError::Interrupted);
-            std::process::exit(if interrupted { 130 } else { 1 });
+            std::process::exit(if interrupted {
+                levsim_runtime::verdict::EXIT_INTERRUPTED
+            } else {
+                1
+            });
         }
     }
 }

@@ -224,7 +224,19 @@ pub fn main(argv: Vec<String>) -> ExitCode {
                 );
             }
             println!("  total gaps: {}", report.summary.total_gaps());
-            ExitCode::SUCCESS
+            if let Some(v) = &report.verdict {
+                print!("levsim-recorder: {v}");
+            }
+            // the recording holds a whole run, or it was stopped (or its plant was) first
+            let interrupted = match &report.verdict {
+                Some(v) => v.interrupted.is_some(),
+                None => report.stop_reason == recorder::StopReason::Signal,
+            };
+            if interrupted {
+                ExitCode::from(levsim_runtime::verdict::EXIT_INTERRUPTED as u8)
+            } else {
+                ExitCode::SUCCESS
+            }
         }
         Err(e) => {
             eprintln!("levsim-recorder: error: {e}");

@@ -8,6 +8,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use levsim_runtime::plant_types::EXIT_LEVITATION_LOST;
+use levsim_runtime::verdict::EXIT_INTERRUPTED;
 
 /// How long a child may take to finish after SIGINT before it is killed.
 pub const GRACE: Duration = Duration::from_secs(3);
@@ -80,6 +81,12 @@ impl Kid {
         let disk_lost =
             |s: ExitStatus| self.name == "plant" && s.code() == Some(EXIT_LEVITATION_LOST);
         self.status.is_some_and(|s| !s.success() && !disk_lost(s))
+    }
+
+    /// It exited with [`EXIT_INTERRUPTED`]: it was stopped, or (controller, recorder) its
+    /// plant's run was.
+    pub fn was_interrupted(&self) -> bool {
+        self.status.and_then(|s| s.code()) == Some(EXIT_INTERRUPTED)
     }
 
     /// The exit status, if it has exited (reaped once).

@@ -23,7 +23,7 @@ use levsim_faults::{
 };
 use levsim_ipc::services::{Events, Ipc, Progress, Pub, Status, Sub, Truth, U};
 use levsim_model::params::Params;
-use levsim_record::messages::{EventRecord, PlantStatus, RecorderProgress};
+use levsim_record::messages::{EventRecord, PlantStatus, RecorderProgress, FLAG_INTERRUPTED};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -410,10 +410,20 @@ impl Supervision<'_> {
                 self.print_status_line();
             }
             if !self.interrupted {
-                if let Some(k) = self.kids.failed() {
-                    self.failure = Some(k.failure());
+                let failed = self.kids.failed().map(|k| k.was_interrupted());
+                if let Some(was_interrupted) = failed {
+                    if was_interrupted && self.plant_interrupted() {
+                        // SIGINT/SIGTERM to the plant alone: the others end on its marker
+                        let at_s = self.seen.tracker.prev_seq.map(|k| k as f64 * self.ts_s);
+                        self.signalled = Some(Interruption {
+                            at_s,
+                            by: "SIGINT or SIGTERM to the plant".into(),
+                        });
+                    } else {
+                        self.failure = self.kids.failed().map(|k| k.failure());
+                        self.kids.stop_all(GRACE);
+                    }
                     self.interrupted = true;
-                    self.kids.stop_all(GRACE);
                 }
             }
             let plant_done = self.kids.get("plant").is_none_or(|k| k.poll().is_some());
@@ -423,6 +433,17 @@ impl Supervision<'_> {
                 return Ok(());
             }
         }
+    }
+
+    /// The plant was stopped before the end of its run: it exited with [`EXIT_INTERRUPTED`],
+    /// or its final status (drained now) says so.
+    fn plant_interrupted(&mut self) -> bool {
+        self.watch.drain(&mut self.seen);
+        let by_status = self
+            .seen
+            .last_status
+            .is_some_and(|s| s.flags & FLAG_INTERRUPTED != 0);
+        by_status || self.kids.get("plant").is_some_and(|k| k.was_interrupted())
     }
 
     /// A restarted controller's first answer ends its outage.

@@ -11,7 +11,7 @@ pub mod children;
 pub mod config_files;
 pub mod launcher;
 pub mod run_summary;
-pub mod verdict;
+pub use levsim_runtime::verdict;
 
 /// Why `levsim run` or `levsim bench` could not run, or how a run failed: one line, with
 /// its source kept.

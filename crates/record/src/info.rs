@@ -295,6 +295,9 @@ impl fmt::Display for Info {
                     .filter_map(|k| m.get(*k).map(|v| format!("{k}={v}")))
                     .collect();
                 writeln!(f, "end:       {}", shown.join(" "))?;
+                if let Some(v) = m.get("verdict") {
+                    writeln!(f, "{v}")?;
+                }
             }
             None => writeln!(f, "end:       no end record (recorder did not finish)")?,
         }

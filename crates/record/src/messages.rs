@@ -33,6 +33,11 @@ pub const FLAG_LOCKSTEP: u32 = 1 << 6;
 /// `flags` bit 7: levitation was lost (the disk left the gap, touched the landing stops
 /// after it had levitated, or left the sampled model's linear range); latched to the end.
 pub const FLAG_LEVITATION_LOST: u32 = 1 << 7;
+/// `flags` bit 8: the plant was stopped (SIGINT/SIGTERM) before the end of its run. Set, with
+/// bit 5, on the plant's final status and on the end-of-run marker ζ it publishes after its
+/// last tick so that controllers and recorders started by hand end too: the marker's seq is
+/// the first tick not run and its ζ repeats the last sample; it asks for no answer.
+pub const FLAG_INTERRUPTED: u32 = 1 << 8;
 
 /// Declares a recorded payload once: the `#[repr(C)]` struct (with its fixed iceoryx2 type
 /// name under `zero-copy`), its schema — the field table the JSON Schema and the protobuf

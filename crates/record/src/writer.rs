@@ -361,6 +361,11 @@ impl<W: Write + Seek> RecordWriter<W> {
         Ok(())
     }
 
+    /// The latest status written (the plant's final one once its run has ended).
+    pub fn last_status(&self) -> Option<&PlantStatus> {
+        self.last_status.as_ref()
+    }
+
     /// Writes a status on `/status` (`sequence` = `tick`; not gap-checked, see
     /// [`super::gap_checked`]).
     pub fn write_status(&mut self, s: &PlantStatus) -> Result<(), RecordError> {

@@ -3,7 +3,8 @@
 use levsim_control::controller::{Controller as Law, Telemetry};
 use levsim_ipc::services::{Controller, Ipc, IpcError, Pub, Sub, Zeta, U};
 use levsim_record::messages::{
-    ActuatorCommand, ControllerTelemetry, SensorSample, FLAG_END_OF_RUN, FLAG_LOCKSTEP,
+    ActuatorCommand, ControllerTelemetry, SensorSample, FLAG_END_OF_RUN, FLAG_INTERRUPTED,
+    FLAG_LOCKSTEP,
 };
 use levsim_rt::clock::now_ns;
 use levsim_rt::wake::{WakeMode, WakeReport};
@@ -61,6 +62,8 @@ pub struct ControllerSummary {
     pub wake: Option<WakeReport>,
     /// What the real-time setup obtained.
     pub realtime: String,
+    /// The plant's last run ended early (its end-of-run marker carried `FLAG_INTERRUPTED`).
+    pub plant_interrupted: bool,
 }
 
 /// Where commands go: the `u` service (or, for the bridge, somewhere else).
@@ -308,6 +311,19 @@ pub fn serve(
         }
         last_arrival = now;
         lockstep_like = s.flags & FLAG_LOCKSTEP != 0;
+        if s.flags & FLAG_INTERRUPTED != 0 {
+            // the plant's end-of-run marker after an interrupted run: nothing to answer
+            sum.plant_interrupted = true;
+            say(format!(
+                "the plant was interrupted at t = {:.4} s: end of run after {} samples",
+                s.t_ns as f64 * 1e-9,
+                sum.answered
+            ));
+            if opts.exit_on_end {
+                break;
+            }
+            continue;
+        }
         match last {
             // the same sample again: the same answer, the controller not stepped twice
             Some(prev) if s.seq == prev.seq => {

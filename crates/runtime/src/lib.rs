@@ -9,6 +9,7 @@ pub mod plant_types;
 pub mod recorder;
 pub mod replay;
 pub mod tick_stats;
+pub mod verdict;
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;

@@ -41,6 +41,8 @@ struct Plant<'a> {
     core: PlantCore,
     stats: TickStats,
     tuner: WakeTuner,
+    /// The last ζ published (repeated by the end-of-run marker of an interrupted run).
+    last_zeta: [f64; 6],
 }
 
 /// What one tick is: its seq, its slot on the grid and how late it woke, and what its
@@ -131,9 +133,9 @@ impl Plant<'_> {
         self.publish_events()?;
         let out = sampled?;
         let flags = self.core.flags(&out, t.overrun, t.last);
-        self.ports
-            .zeta
-            .send(&self.core.sensor_sample(seq, &out, flags))?;
+        let sample = self.core.sensor_sample(seq, &out, flags);
+        self.ports.zeta.send(&sample)?;
+        self.last_zeta = sample.zeta;
         let sent = now_ns();
         let deadline = if self.opts.lockstep {
             sent.saturating_add((self.opts.liveness_timeout_s * 1e9) as u64)
@@ -228,10 +230,14 @@ pub fn run_plant(
         core: plant_core(opts, params, &sys, engine, ts_ns),
         stats,
         tuner: opts.wake.tuner(ts_ns),
+        last_zeta: [0.0; 6],
     };
     let wall_start = std::time::Instant::now();
     let (seq, last_flags) = plant.run_ticks(sys.ts, progress.as_ref(), stop)?;
-    let mut summary = plant.finish(seq, last_flags, sys.ts)?;
+    let interrupted = opts
+        .duration_s
+        .is_none_or(|d| seq < (d / sys.ts).round() as u64);
+    let mut summary = plant.finish(seq, last_flags, sys.ts, interrupted)?;
     summary.wall_s = wall_start.elapsed().as_secs_f64();
     summary.realtime = realtime.map(|r: RtReport| r.to_string());
     Ok(summary)
@@ -412,19 +418,45 @@ impl Plant<'_> {
     }
 
     /// The end of the run: the final status (the statistics thread's whole-run
-    /// percentiles) and the summary (its wall time and real-time setup are the caller's).
-    fn finish(self, seq: u64, last_flags: u32, ts_s: f64) -> Result<PlantSummary, PlantError> {
-        let last_status = self.status(seq, last_flags | FLAG_END_OF_RUN);
+    /// percentiles), after an interrupted run the end-of-run marker, and the summary (its
+    /// wall time and real-time setup are the caller's).
+    fn finish(
+        self,
+        seq: u64,
+        last_flags: u32,
+        ts_s: f64,
+        interrupted: bool,
+    ) -> Result<PlantSummary, PlantError> {
+        let end = if interrupted {
+            FLAG_END_OF_RUN | FLAG_INTERRUPTED
+        } else {
+            FLAG_END_OF_RUN
+        };
+        let last_status = self.status(seq, last_flags | end);
         let wake = (!self.opts.lockstep).then(|| self.tuner.report());
         let stats_dropped = self.stats.dropped();
         let lost = self.core.levitation.lost();
         let Plant {
-            stats, core, opts, ..
+            stats,
+            core,
+            opts,
+            ports,
+            last_zeta,
+            ..
         } = self;
         let PlantCore {
             c, touched, engine, ..
         } = core;
         let timings = stats.finish(last_status)?;
+        if interrupted {
+            // after the final status, so whoever ends on the marker has the final counts
+            ports.zeta.send(&SensorSample {
+                seq,
+                t_ns: seq * (ts_s * 1e9).round() as u64,
+                zeta: last_zeta,
+                flags: (last_flags & !FLAG_END_OF_RUN) | end,
+            })?;
+        }
         Ok(PlantSummary {
             engine: opts.engine.name(),
             lockstep: opts.lockstep,
@@ -440,6 +472,7 @@ impl Plant<'_> {
             touched,
             levitation_lost_at_s: lost.map(|(k, _)| k as f64 * ts_s),
             levitation_lost_cause: lost.map(|(_, c)| c.describe()),
+            interrupted,
         })
     }
 }

@@ -127,4 +127,6 @@ pub struct PlantSummary {
     /// Simulated time at which levitation was lost (s), and why.
     pub levitation_lost_at_s: Option<f64>,
     pub levitation_lost_cause: Option<&'static str>,
+    /// Stopped by SIGINT/SIGTERM before the end of the run.
+    pub interrupted: bool,
 }

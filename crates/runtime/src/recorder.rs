@@ -6,6 +6,10 @@
 //! topic each time; the 1024-sample buffers (~200 ms) leave ample margin. It stops when `stop`
 //! is set (Ctrl-C/SIGTERM in the binary) or, after a ζ with `FLAG_END_OF_RUN`, once no data
 //! has arrived for [`RecorderConfig::end_grace`]; either way the file is finished properly.
+//! Stopped while the plant still runs, it drains for up to [`STOP_DRAIN`] more, until the
+//! plant's end-of-run marker (a plant stopped by the same Ctrl-C publishes one), so the
+//! `levsim.end` metadata holds the plant's final status and the run's [`Verdict`], judged
+//! from it.
 //!
 //! Besides the file, every drained message can go to a [`Tap`] (the live view, `view::live`);
 //! with a tap, the file is optional.
@@ -20,11 +24,19 @@ use levsim_record::tap::{Drained, Tap};
 use levsim_record::writer::{AttachmentData, RecordWriter, WriteSummary, WriterOptions};
 use levsim_record::{rfc3339_utc, unix_now_ns, RecordError};
 
+use crate::verdict::{Interruption, Limits, Verdict};
 use crate::LoopError;
 use levsim_ipc::services::{
     Controller, Events, Ipc, PlantConfig, Progress, Status, Sub, Truth, Zeta, U,
 };
-use levsim_record::messages::{ActuatorCommand, RecorderProgress, FLAG_END_OF_RUN};
+use levsim_record::messages::{
+    ActuatorCommand, PlantStatus, RecorderProgress, FLAG_END_OF_RUN, FLAG_INTERRUPTED,
+    FLAG_LEVITATION_LOST,
+};
+
+/// How long a stopped recorder keeps draining while the plant still publishes, waiting for
+/// its end-of-run marker (wall time).
+pub const STOP_DRAIN: Duration = Duration::from_secs(1);
 
 /// What to record and how.
 #[derive(Debug, Clone)]
@@ -111,6 +123,8 @@ pub struct RecorderReport {
     pub stop_reason: StopReason,
     /// Wall time recorded.
     pub wall: Duration,
+    /// The run's verdict, from the plant's last status (`None`: no status was recorded).
+    pub verdict: Option<Verdict>,
 }
 
 struct Subs {
@@ -170,6 +184,9 @@ fn drain_all(
     let mut last = None;
     while let Some(z) = s.zeta.try_recv()? {
         end |= z.flags & FLAG_END_OF_RUN != 0;
+        if z.flags & FLAG_INTERRUPTED != 0 {
+            continue; // the end-of-run marker of an interrupted run: no tick of its own
+        }
         last = Some(z.seq);
         w.put(Drained::Zeta(&z))?;
         n += 1;
@@ -227,6 +244,102 @@ fn start_meta(cfg: &RecorderConfig, start_ns: u128) -> BTreeMap<String, String> 
     }
     m.extend(cfg.meta.clone()); // the caller's entries win (e.g. engine=carrier)
     m
+}
+
+/// When the recording ends: after the end-of-run ζ once the data has stopped for the grace
+/// period; after `stop`, once the plant's end was seen, nothing came for the grace period, or
+/// [`STOP_DRAIN`] has passed.
+struct Ending {
+    end_seen: bool,
+    last_data: Instant,
+    stopped_at: Option<Instant>,
+}
+
+impl Ending {
+    fn new() -> Self {
+        Ending {
+            end_seen: false,
+            last_data: Instant::now(),
+            stopped_at: None,
+        }
+    }
+
+    /// A drain of `n` messages, `end` if one was the end-of-run ζ.
+    fn observe(&mut self, n: usize, end: bool) {
+        self.end_seen |= end;
+        if n > 0 {
+            self.last_data = Instant::now();
+        }
+    }
+
+    /// Why to stop now, if it is time.
+    fn reason(&mut self, stop: &AtomicBool, grace: Duration) -> Option<StopReason> {
+        let quiet = self.last_data.elapsed() >= grace;
+        if stop.load(Ordering::Relaxed) {
+            let at = *self.stopped_at.get_or_insert_with(Instant::now);
+            return (self.end_seen || quiet || at.elapsed() >= STOP_DRAIN)
+                .then_some(StopReason::Signal);
+        }
+        (self.end_seen && quiet).then_some(StopReason::EndOfRun)
+    }
+}
+
+/// The run's verdict from the plant's last status: real time against the default limits,
+/// interrupted when the plant said so or `end_seen` is false (the recorder stopped before
+/// the end-of-run ζ), levitation as flagged.
+pub fn judge(s: &PlantStatus, end_seen: bool) -> Verdict {
+    let ts_s = if s.tick > 0 {
+        s.t_ns as f64 * 1e-9 / s.tick as f64
+    } else {
+        levsim_model::params::Params::default().ts_s()
+    };
+    let at_s = Some(s.t_ns as f64 * 1e-9);
+    let interrupted = if s.flags & FLAG_INTERRUPTED != 0 {
+        Some(Interruption {
+            at_s,
+            by: "SIGINT or SIGTERM to the plant".into(),
+        })
+    } else if !end_seen {
+        Some(Interruption {
+            at_s,
+            by: "the recorder's stop (the plant's end was not seen)".into(),
+        })
+    } else {
+        None
+    };
+    Verdict::judge(
+        Some(s),
+        s.lockstep != 0,
+        ts_s,
+        interrupted,
+        s.flags & FLAG_LEVITATION_LOST == 0,
+        Limits::default(),
+    )
+}
+
+/// The verdict as `levsim.end` entries: the line `levsim run` prints, and its three parts.
+fn verdict_meta(v: &Verdict) -> BTreeMap<String, String> {
+    let r = &v.real_time;
+    let real_time = match (r.asked, r.met) {
+        (false, _) => "lockstep",
+        (true, true) => "met",
+        (true, false) => "not met",
+    };
+    let ended = match &v.interrupted {
+        None => "ran to its end".to_string(),
+        Some(i) => format!(
+            "interrupted at t = {:.3} s by {}",
+            i.at_s.unwrap_or(0.0),
+            i.by
+        ),
+    };
+    let lev = if v.levitation_held { "held" } else { "lost" };
+    BTreeMap::from([
+        ("verdict".into(), v.to_string().trim_end().to_string()),
+        ("verdict.real_time".into(), real_time.into()),
+        ("verdict.run".into(), ended),
+        ("verdict.levitation".into(), lev.into()),
+    ])
 }
 
 /// Records `cfg.instance` into `cfg.output` (and `tap`) until `stop` is set or the run ends.
@@ -287,38 +400,43 @@ pub fn run(
         guards.push(waitset.attach_notification(l).map_err(|e| ws_err(&e))?);
     }
     let mut u_buf = Vec::new();
-    let mut end_seen = false;
-    let mut last_data = Instant::now();
-    let timeout = Duration::from_millis(100).min(cfg.end_grace.max(Duration::from_millis(1)));
-    let reason = loop {
-        if stop.load(Ordering::Relaxed) {
-            break StopReason::Signal;
-        }
-        waitset
-            .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout)
-            .map_err(|e| ws_err(&e))?;
-        subs.clear_notifications()?;
-        let (n, end, last_zeta) = drain_all(&subs, &mut w, &mut u_buf)?;
-        end_seen |= end;
-        written += n as u64;
+    let drain = |w: &mut Outputs<'_>, u_buf: &mut Vec<ActuatorCommand>, written: &mut u64| {
+        let (n, end, last_zeta) = drain_all(&subs, w, u_buf)?;
+        *written += n as u64;
         if let Some(seq) = last_zeta {
             progress.send(&RecorderProgress {
                 seq,
-                messages: written,
+                messages: *written,
             })?;
         }
         if let Some(f) = w.file.as_mut() {
             f.maybe_flush()?;
         }
+        Ok::<_, LoopError>((n, end))
+    };
+    let mut ending = Ending::new();
+    let timeout = Duration::from_millis(100).min(cfg.end_grace.max(Duration::from_millis(1)));
+    let reason = loop {
+        if let Some(reason) = ending.reason(stop, cfg.end_grace) {
+            break reason;
+        }
+        waitset
+            .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout)
+            .map_err(|e| ws_err(&e))?;
+        subs.clear_notifications()?;
+        let (n, end) = drain(&mut w, &mut u_buf, &mut written)?;
+        ending.observe(n, end);
         if n > 0 {
-            last_data = Instant::now();
             std::thread::sleep(cfg.batch);
-        } else if end_seen && last_data.elapsed() >= cfg.end_grace {
-            break StopReason::EndOfRun;
         }
     };
     drop(guards);
-    drain_all(&subs, &mut w, &mut u_buf)?;
+    drain(&mut w, &mut u_buf, &mut written)?;
+    let verdict = w
+        .file
+        .as_ref()
+        .and_then(|f| f.last_status())
+        .map(|s| judge(s, ending.end_seen));
     let mut end_meta = BTreeMap::new();
     end_meta.insert("stop_reason".into(), reason.as_str().into());
     end_meta.insert("end_time".into(), rfc3339_utc(unix_now_ns()));
@@ -326,6 +444,9 @@ pub fn run(
         "wall_duration_ms".into(),
         started.elapsed().as_millis().to_string(),
     );
+    if let Some(v) = &verdict {
+        end_meta.extend(verdict_meta(v));
+    }
     let summary = match w.file {
         Some(f) => f.finish(end_meta)?,
         None => WriteSummary::default(),
@@ -334,5 +455,6 @@ pub fn run(
         summary,
         stop_reason: reason,
         wall: started.elapsed(),
+        verdict,
     })
 }

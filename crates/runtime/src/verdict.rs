@@ -1,7 +1,8 @@
-//! The verdict of `levsim run`, printed last and in `--json`: whether the run was real time,
-//! whether it ran to its end, whether the disk stayed levitated, and whether it kept the
-//! limits it was given (`--max-missed`, `--max-overruns`), which turn the verdict into the
-//! exit code.
+//! The verdict of a run: whether it was real time, whether it ran to its end, whether the
+//! disk stayed levitated, and whether it kept the limits it was given (`--max-missed`,
+//! `--max-overruns`), which turn the verdict into the exit code. `levsim run` prints it last
+//! and in `--json`; the recorder writes it, judged from the plant's final status, into the
+//! recording's `levsim.end` metadata.
 use levsim_record::messages::PlantStatus;
 
 /// Without a limit, real time counts as met when at most this fraction of the ticks overran
