@@ -3,20 +3,23 @@ use std::fmt::Write;
 
 use super::margins::{ChannelMargins, Margins, SideMargins};
 
-fn opt(v: Option<f64>, digits: usize) -> String {
-    v.map_or("none".into(), |x| format!("{x:.digits$}"))
+/// A margin and where it is: "1.234 (at 0.56 Hz)" (`unit` after the value), or "—" when the
+/// loop has no such crossing.
+fn at(v: Option<f64>, hz: Option<f64>, (digits, unit, hz_digits): (usize, &str, usize)) -> String {
+    match (v, hz) {
+        (Some(v), Some(hz)) => format!("{v:.digits$}{unit} (at {hz:.hz_digits$} Hz)"),
+        (Some(v), None) => format!("{v:.digits$}{unit}"),
+        (None, _) => "—".into(),
+    }
 }
 
 fn channel_line(c: &ChannelMargins) -> String {
     format!(
-        "  {:<8} GM {} (at {} Hz) / {} (at {} Hz)   PM {}° (at {} Hz)   disk α {:.3} at {:.3} Hz: gain [{:.3}, {}], phase ±{:.1}°",
+        "  {:<8} GM {} / {}   PM {}   disk α {:.3} at {:.3} Hz: gain [{:.3}, {}], phase ±{:.1}°",
         c.channel,
-        opt(c.gain_margin_low, 3),
-        opt(c.gain_margin_low_hz, 3),
-        opt(c.gain_margin_high, 3),
-        opt(c.gain_margin_high_hz, 2),
-        opt(c.phase_margin_deg, 1),
-        opt(c.phase_margin_hz, 3),
+        at(c.gain_margin_low, c.gain_margin_low_hz, (3, "", 3)),
+        at(c.gain_margin_high, c.gain_margin_high_hz, (3, "", 2)),
+        at(c.phase_margin_deg, c.phase_margin_hz, (1, "°", 3)),
         c.disk_margin,
         c.disk_margin_hz,
         c.disk_gain_range[0],
@@ -76,4 +79,32 @@ pub fn summary(m: &Margins) -> String {
     side(&mut w, &m.input, "input");
     side(&mut w, &m.output, "output");
     w
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_crossing_that_does_not_exist_reads_as_a_dash() {
+        let c = ChannelMargins {
+            channel: "v_x".into(),
+            gain_margin_low: None,
+            gain_margin_low_hz: None,
+            gain_margin_high: Some(5.55),
+            gain_margin_high_hz: Some(0.9),
+            phase_margin_deg: Some(18.1),
+            phase_margin_hz: Some(0.36),
+            disk_margin: 0.314,
+            disk_margin_hz: 0.4,
+            disk_gain_range: [0.728, 1.37],
+            disk_phase_deg: 18.0,
+        };
+        let line = channel_line(&c);
+        assert!(
+            line.contains("GM — / 5.550 (at 0.90 Hz)   PM 18.1° (at 0.360 Hz)"),
+            "{line}"
+        );
+        assert!(!line.contains("none"), "{line}");
+    }
 }
