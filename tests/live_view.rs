@@ -97,7 +97,8 @@ fn read_json(p: &Path) -> Value {
 /// `levsim run` with `args`, its JSON summary, and how long it took.
 fn run(inst: &str, args: &[&str]) -> (Value, Duration) {
     let t0 = Instant::now();
-    let out = run_end(start_run(inst, args));
+    let live = args.iter().any(|a| a.starts_with("--live="));
+    let out = run_end(start_run(inst, args), live);
     (out, t0.elapsed())
 }
 
@@ -112,10 +113,16 @@ fn start_run(inst: &str, args: &[&str]) -> Child {
         .expect("spawn levsim run")
 }
 
-/// The JSON summary of a started `levsim run`, once it ended (successfully).
-fn run_end(child: Child) -> Value {
+/// The JSON summary of a started `levsim run`, once it ended (successfully) and, when `live`,
+/// said what its live view sent.
+fn run_end(child: Child, live: bool) -> Value {
     let out = wait_output(child, Duration::from_secs(180));
-    assert!(out.status.success(), "levsim run: {}", text(&out.stderr));
+    let err = text(&out.stderr);
+    assert!(out.status.success(), "levsim run: {err}");
+    assert!(
+        !live || (err.contains("levsim-recorder: live view: ") && err.contains(" frames sent, ")),
+        "the live view's counts: {err}"
+    );
     serde_json::from_slice(&out.stdout).expect("summary JSON")
 }
 
@@ -170,6 +177,11 @@ fn assert_saw_the_run_in(
     assert_eq!(n(status, "decode_failures"), 0, "{status}");
     assert!(n(status, "count") > 0);
     assert_eq!(
+        n(status, "non_increasing"),
+        0,
+        "each status once (the last tick's is the final one): {status}"
+    );
+    assert_eq!(
         n(status, "last_seq"),
         last_tick,
         "the final status: {status}"
@@ -199,7 +211,7 @@ fn watch_a_lockstep_run(encoding: &str) {
     let port = free_port();
     let name = format!("live_lockstep_{encoding}");
     let rec = TempFile(temp_path(&name, "mcap"));
-    let c = client(&name, port, "/truth,/status", false);
+    let c = client(&name, port, "/zeta,/u,/truth,/controller,/status", false);
     let live = format!("--live=127.0.0.1:{port}");
     let (sum, _) = run(
         &common::instance(&name),
@@ -222,11 +234,19 @@ fn watch_a_lockstep_run(encoding: &str) {
         assert_eq!(topic(&s, "/truth")["schema_encoding"], "jsonschema");
         assert_eq!(n(topic(&s, "/truth"), "required_violations"), 0);
     }
-    assert!(
-        n(topic(&s, "/truth"), "count") >= 1_350,
-        "a reading client loses little: {}",
-        topic(&s, "/truth")
-    );
+    // the same ticks pass on every decimated topic, /u (timed by the ζ it answers) too
+    for t in ["/zeta", "/u", "/truth", "/controller"] {
+        let c = topic(&s, t);
+        assert!(
+            n(c, "count") >= 1_350,
+            "a reading client loses little: {t} {c}"
+        );
+        assert_eq!(
+            (n(c, "first_seq"), n(c, "last_seq")),
+            (0, 29_980),
+            "{t} {c}"
+        );
+    }
     // the first live sample, decoded by protobufjs with the advertised schema, is the
     // recording's, bit for bit (JSON numbers print the shortest round-trip form)
     let first = &topic(&s, "/truth")["first_message"];
@@ -379,7 +399,7 @@ fn a_client_that_never_reads_does_not_cost_real_time_ticks() {
             );
         }
         drop(watch);
-        let sum = run_end(run);
+        let sum = run_end(run, true);
         let s = reader.summary();
         if let Some(x) = stalled {
             let x = x.stop();
@@ -469,4 +489,49 @@ fn a_foxglove_client_watches_a_replay() {
     let s = c.summary();
     // 2 s at 250 Hz: ticks 0, 20, …, 9 980; the last status is tick 10 000
     assert_saw_the_run(&s, 9_980, 10_000, 500);
+}
+
+/// The status line of the server's answer to a WebSocket upgrade offering `subprotocols`.
+fn handshake_status(port: u16, subprotocols: &str) -> String {
+    use std::io::{Read, Write};
+    let mut s = std::net::TcpStream::connect(("127.0.0.1", port)).expect("connect");
+    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    write!(
+        s,
+        "GET / HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n\
+         Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\
+         Sec-WebSocket-Protocol: {subprotocols}\r\n\r\n"
+    )
+    .unwrap();
+    let mut buf = [0u8; 512];
+    let n = s.read(&mut buf).expect("an answer");
+    let answer = String::from_utf8_lossy(&buf[..n]).into_owned();
+    answer.lines().next().unwrap_or_default().to_string()
+}
+
+/// The subprotocols docs/live-view.md names: `foxglove.sdk.v1` is accepted, alone or offered
+/// beside the old name; the old name `foxglove.websocket.v1` alone gets HTTP 400.
+#[test]
+fn the_live_view_serves_the_sdk_subprotocol_and_refuses_the_old_name_alone() {
+    let _g = serial();
+    let port = free_port();
+    let mut rec = bin("levsim-recorder")
+        .args(["--instance", &common::instance("live_subprotocol")])
+        .arg(format!("--live=127.0.0.1:{port}"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn levsim-recorder");
+    common::wait_until("the live view listening", Duration::from_secs(30), || {
+        common::assert_running(&mut rec, "levsim-recorder", "the live view");
+        std::net::TcpStream::connect(("127.0.0.1", port)).ok()
+    });
+    let sdk = handshake_status(port, "foxglove.sdk.v1");
+    let both = handshake_status(port, "foxglove.sdk.v1, foxglove.websocket.v1");
+    let old = handshake_status(port, "foxglove.websocket.v1");
+    signal(&rec, libc::SIGINT);
+    let _ = wait_output(rec, Duration::from_secs(10));
+    assert!(sdk.starts_with("HTTP/1.1 101"), "{sdk}");
+    assert!(both.starts_with("HTTP/1.1 101"), "{both}");
+    assert!(old.starts_with("HTTP/1.1 400"), "{old}");
 }

@@ -208,7 +208,8 @@ pub fn main(argv: Vec<String>) -> ExitCode {
     );
     if let Some(v) = view {
         let stats = v.finish(std::time::Duration::from_secs(1));
-        println!("levsim-recorder: live view: {stats}");
+        // on stderr, which `levsim run` relays (it discards the recorder's stdout)
+        eprintln!("levsim-recorder: live view: {stats}");
     }
     match result {
         Ok(report) => {

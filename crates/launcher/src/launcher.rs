@@ -513,6 +513,9 @@ impl Supervision<'_> {
     /// that was not caused by the launcher's own stop (a lost disk is reported by the
     /// summary instead); returns what was seen and the kills.
     fn finish(mut self) -> Result<(Seen, Vec<ControllerKill>), LaunchError> {
+        if self.opts.live {
+            eprintln!(); // ends the status line before the children's last lines
+        }
         self.kids.finish(GRACE);
         let mut failure = self.failure.take();
         if failure.is_none() && !self.interrupted {
@@ -526,9 +529,6 @@ impl Supervision<'_> {
                 .map(|k| k.failure());
         }
         self.watch.drain(&mut self.seen);
-        if self.opts.live {
-            eprintln!();
-        }
         if let Some(f) = failure {
             // a child that ended on the launcher's own Ctrl-C (a plant still in its set-up
             // exits 130) did not fail: the verdict says the run was interrupted

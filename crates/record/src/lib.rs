@@ -35,6 +35,7 @@ mod topics;
 pub mod writer;
 mod writer_meta;
 mod writer_types;
+pub mod zeta_times;
 
 /// How the messages of a recording are encoded (MCAP message and schema encodings).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]

@@ -4,8 +4,8 @@ use crate::messages::{
     ActuatorCommand, ControllerTelemetry, EventRecord, PlantStatus, SensorSample, TruthSample,
 };
 
-/// One drained message, as a [`Tap`] sees it. `/u` has no time of its own: `t_ns` is the latest
-/// ζ's (the file writer times `/u` by the ζ of the same `seq` instead).
+/// One drained message, as a [`Tap`] sees it. `/u` has no time of its own: `t_ns` is the time
+/// of the ζ it answers (the one of the same `seq`, see [`crate::zeta_times`]), as in the file.
 #[derive(Debug, Clone, Copy)]
 pub enum Drained<'a> {
     Zeta(&'a SensorSample),

@@ -30,8 +30,8 @@ use crate::messages::{
     ActuatorCommand, ControllerTelemetry, EventRecord, PlantStatus, SensorSample, TruthSample,
 };
 
-/// ζ samples remembered to timestamp `/u` by `seq`.
-pub const U_TIME_RING: usize = 4096;
+use crate::zeta_times::ZetaTimes;
+pub use crate::zeta_times::U_TIME_RING;
 
 struct Channel {
     id: u16,
@@ -56,8 +56,7 @@ pub struct RecordWriter<W: Write + Seek = BufWriter<File>> {
     /// Topics written only on their viz channel, not at full rate.
     skip_truth: bool,
     skip_controller: bool,
-    zeta_times: Vec<(u64, u64)>,
-    pub(super) latest_zeta_t_ns: u64,
+    pub(super) zeta_times: ZetaTimes,
     encoding: super::Encoding,
     last_status: Option<PlantStatus>,
     flush_interval: Duration,
@@ -190,8 +189,7 @@ impl<W: Write + Seek> RecordWriter<W> {
             viz_controller,
             skip_truth: opts.exclude.iter().any(|t| t == "truth"),
             skip_controller: opts.exclude.iter().any(|t| t == "controller"),
-            zeta_times: vec![(u64::MAX, 0); U_TIME_RING],
-            latest_zeta_t_ns: 0,
+            zeta_times: ZetaTimes::default(),
             encoding: opts.encoding,
             last_status: None,
             flush_interval: opts.flush_interval,
@@ -246,8 +244,7 @@ impl<W: Write + Seek> RecordWriter<W> {
 
     /// Writes a ζ sample on `/zeta` (and `/viz/zeta` when due).
     pub fn write_zeta(&mut self, s: &SensorSample) -> Result<(), RecordError> {
-        self.latest_zeta_t_ns = s.t_ns;
-        self.zeta_times[(s.seq % U_TIME_RING as u64) as usize] = (s.seq, s.t_ns);
+        self.zeta_times.observe(s.seq, s.t_ns);
         Self::put(
             &mut self.mcap,
             (&mut self.scratch, self.encoding, &self.path),
@@ -286,12 +283,7 @@ impl<W: Write + Seek> RecordWriter<W> {
 
     /// The `log_time` `/u` gets for a command answering `seq`.
     pub fn u_time(&self, seq: u64) -> u64 {
-        let (s, t) = self.zeta_times[(seq % U_TIME_RING as u64) as usize];
-        if s == seq {
-            t
-        } else {
-            self.latest_zeta_t_ns
-        }
+        self.zeta_times.time_of(seq)
     }
 
     /// Writes a command on `/u`. Write the ζ it answers first (see the time convention).

@@ -45,7 +45,7 @@ impl<W: Write + Seek> RecordWriter<W> {
         {
             self.mcap
                 .attach(&Attachment {
-                    log_time: self.latest_zeta_t_ns,
+                    log_time: self.zeta_times.latest_t_ns(),
                     create_time: super::unix_now_ns() as u64,
                     name: name.into(),
                     media_type: "application/toml".into(),

@@ -409,7 +409,8 @@ impl Plant<'_> {
             } else {
                 schedule.advance(now_ns(), &mut self.core.c)
             };
-            if seq.is_multiple_of(status_every) {
+            // the last tick's status is the final one (`finish`), published once
+            if seq.is_multiple_of(status_every) && !plan.last {
                 let st = self.status(seq, flags);
                 self.stats.status(st);
             }

@@ -22,6 +22,7 @@ use iceoryx2::prelude::*;
 
 use levsim_record::tap::{Drained, Tap};
 use levsim_record::writer::{AttachmentData, RecordWriter, WriteSummary, WriterOptions};
+use levsim_record::zeta_times::ZetaTimes;
 use levsim_record::{rfc3339_utc, unix_now_ns, RecordError};
 
 use crate::verdict::{Interruption, Limits, Verdict};
@@ -79,15 +80,15 @@ impl RecorderConfig {
 struct Outputs<'t> {
     file: Option<RecordWriter>,
     tap: Option<&'t mut dyn Tap>,
-    /// The latest ζ time, for `/u` on the tap.
-    zeta_t_ns: u64,
+    /// The recent ζ times, for `/u` on the tap.
+    zeta_times: ZetaTimes,
 }
 
 impl Outputs<'_> {
     /// One message to the tap and the file.
     fn put(&mut self, m: Drained<'_>) -> Result<(), RecordError> {
         if let Drained::Zeta(z) = m {
-            self.zeta_t_ns = z.t_ns;
+            self.zeta_times.observe(z.seq, z.t_ns);
         }
         if let Some(t) = self.tap.as_mut() {
             t.message(m);
@@ -192,7 +193,7 @@ fn drain_all(
         n += 1;
     }
     for c in u_buf.iter() {
-        let t_ns = w.zeta_t_ns;
+        let t_ns = w.zeta_times.time_of(c.seq);
         w.put(Drained::U(c, t_ns))?;
     }
     while let Some(v) = s.truth.try_recv()? {
@@ -375,7 +376,7 @@ pub fn run(
     let mut w = Outputs {
         file,
         tap,
-        zeta_t_ns: 0,
+        zeta_times: ZetaTimes::default(),
     };
     let ws_err = |e: &dyn std::fmt::Display| {
         LoopError::Invalid(format!(
