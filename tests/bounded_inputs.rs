@@ -105,6 +105,42 @@ fn durations_rates_and_counts_from_the_command_line_are_range_checked() {
         &["identify", "--taps", "100000000"],
         &["--taps", "[1, 10000]"],
     );
+    // a negative number reaches the range check, not clap's "unexpected argument"
+    for name in ["levsim-plant", "levsim"] {
+        let args: &[&str] = if name == "levsim" {
+            &["run", "--duration", "-1"]
+        } else {
+            &["--duration", "-1"]
+        };
+        refused(name, args, &["--duration", "'-1'", "(0, 31536000]"]);
+    }
+    // an initial condition beyond the gap, refused before anything starts
+    refused(
+        "levsim",
+        &["run", "--lockstep", "--no-record", "--initial", "z=2e-3"],
+        &["--initial z=2e-3", "2000.0 µm", "beyond the 134.0 µm gap"],
+    );
+    refused(
+        "levsim-plant",
+        &["--initial", "theta=5e-3"],
+        &["--initial theta=5e-3", "beyond the 134.0 µm gap"],
+    );
+    // a missing file says whose it is, once
+    refused(
+        "levsim",
+        &[
+            "run",
+            "--lockstep",
+            "--controller-config",
+            "/nonexistent/c.toml",
+        ],
+        &["cannot read the controller file /nonexistent/c.toml"],
+    );
+    refused(
+        "levsim",
+        &["run", "--lockstep", "--config", "/nonexistent/p.toml"],
+        &["cannot read config /nonexistent/p.toml"],
+    );
 }
 
 fn toml_file(test: &str, text: &str) -> TempFile {

@@ -155,6 +155,16 @@ fn ctrl_c_mid_run_exits_130_with_the_interruption_in_the_verdict() {
         "{end:?}"
     );
     assert!(end["verdict"].contains("INTERRUPTED"), "{end:?}");
+    // the recording names the configurations the user gave, not the run's temporary copies
+    let start = &r.metadata[levsim::record::META_START];
+    assert_eq!(
+        start["controller_config_path"], "(built-in defaults)",
+        "{start:?}"
+    );
+    assert_eq!(
+        start["plant_config_path"], "(built-in defaults)",
+        "{start:?}"
+    );
 }
 
 /// SIGINT to a plant started by hand, mid-run: it publishes its end-of-run marker, so the

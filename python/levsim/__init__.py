@@ -195,21 +195,44 @@ class Plant:
         return _columns(self._p.run_callable(f, n), n)
 
 
+_TOPICS = ("zeta", "u", "truth", "controller", "status", "events")
+
+
+class Topics(dict):
+    """The topics of a recording by name: ``"truth"`` and the channel's own ``"/truth"`` are
+    the same key."""
+
+    def __getitem__(self, key):
+        return super().__getitem__(key.lstrip("/") if isinstance(key, str) else key)
+
+    def __contains__(self, key):
+        return super().__contains__(key.lstrip("/") if isinstance(key, str) else key)
+
+    def get(self, key, default=None):
+        return self[key] if key in self else default
+
+
 def read_recording(path: Union[str, "os.PathLike[str]"], topics: Optional[Sequence[str]] = None) -> Dict[str, Dict[str, np.ndarray]]:
     """A levsim recording as numpy columns, read in Rust: ``{topic: {field: array}}`` for
     ``zeta``, ``u``, ``truth``, ``controller``, ``status``, ``events`` (or only ``topics``).
-    Arrays have one row per message; vector fields are 2-D. Protobuf and JSON recordings both
-    read (each channel says its encoding). A truncated file is read up to its last complete
-    chunk, with a warning."""
-    cols, notice = _levsim.read_recording(os.fspath(path), list(topics) if topics is not None else None)
+    The keys are the channel names without their slash, and either spelling works, in
+    ``topics`` and in the result: ``r["/truth"] is r["truth"]``. Arrays have one row per
+    message; vector fields are 2-D. Protobuf and JSON recordings both read (each channel says
+    its encoding). A truncated file is read up to its last complete chunk, with a warning."""
+    if topics is not None:
+        topics = [t.lstrip("/") for t in topics]
+        unknown = [t for t in topics if t not in _TOPICS]
+        if unknown:
+            raise ValueError(f"unknown topic(s) {unknown}: a recording has {list(_TOPICS)}")
+    cols, notice = _levsim.read_recording(os.fspath(path), topics)
     if notice:
         import warnings
 
         warnings.warn(f"{os.fspath(path)}: {notice}")
-    return {
-        t: {k: np.frombuffer(b, dtype=dt).reshape(shape) for k, (b, dt, shape) in fields.items()}
+    return Topics(
+        (t, {k: np.frombuffer(b, dtype=dt).reshape(shape) for k, (b, dt, shape) in fields.items()})
         for t, fields in cols.items()
-    }
+    )
 
 
 def identify_closed_loop(

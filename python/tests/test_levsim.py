@@ -81,6 +81,11 @@ def test_read_recording_matches_the_official_mcap_reader():
                 want.setdefault(topic, []).append(json.loads(message.data))
     assert set(want) <= set(ours)
     assert {"zeta", "u", "status"} <= set(want)
+    # the channel's own name (with its slash) is the same key
+    assert ours["/truth"] is ours["truth"] and "/zeta" in ours
+    assert set(levsim.read_recording(EXAMPLE, topics=["/u"])) == {"u"}
+    with pytest.raises(ValueError, match="unknown topic"):
+        levsim.read_recording(EXAMPLE, topics=["/nope"])
     for topic, msgs in want.items():
         for field in msgs[0]:
             col = np.asarray([m[field] for m in msgs], dtype=float)

@@ -93,6 +93,12 @@ pub fn main(argv: Vec<String>) {
             std::process::exit(2);
         }
     };
+    let geo = levsim_model::geometry::Geometry::new(&params);
+    let monitor = levsim_engine::levitation::LevitationMonitor::new(geo, false, false);
+    if let Err(e) = monitor.check_initial(&a.initial) {
+        eprintln!("levsim-plant: error: {e}");
+        std::process::exit(2);
+    }
     if let Err(e) = levsim_cli::within_period(
         params.ts_s(),
         &[

@@ -115,14 +115,17 @@ fn config(args: &Args) -> Result<RecorderConfig, String> {
     cfg.meta = args.meta.iter().cloned().collect::<BTreeMap<_, _>>();
     if let Some(p) = &args.plant_config {
         cfg.attachments.push(attachment(ATTACH_PLANT_CONFIG, p)?);
+        // a --meta entry wins (the launcher names the user's file, not its temporary copy)
         cfg.meta
-            .insert("plant_config_path".into(), p.display().to_string());
+            .entry("plant_config_path".into())
+            .or_insert_with(|| p.display().to_string());
     }
     if let Some(p) = &args.controller_config {
         cfg.attachments
             .push(attachment(ATTACH_CONTROLLER_CONFIG, p)?);
         cfg.meta
-            .insert("controller_config_path".into(), p.display().to_string());
+            .entry("controller_config_path".into())
+            .or_insert_with(|| p.display().to_string());
     }
     Ok(cfg)
 }

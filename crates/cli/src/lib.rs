@@ -100,12 +100,23 @@ pub fn parse_args<T: clap::Parser>(
     name: &str,
     argv: impl IntoIterator<Item = String>,
 ) -> Result<T, ArgsExit> {
-    T::try_parse_from(argv).map_err(|e| {
+    let invalid = |e: clap::Error| {
         if !e.use_stderr() {
             return ArgsExit::Info(e);
         }
         ArgsExit::Invalid(format!("{name}: {}", one_line(&e.render().to_string())))
-    })
+    };
+    let mut matches = numbers_may_be_negative(T::command())
+        .try_get_matches_from(argv)
+        .map_err(invalid)?;
+    T::from_arg_matches_mut(&mut matches).map_err(invalid)
+}
+
+/// Every option's value may be a negative number, so `--duration -1` reaches its parser and
+/// gets that parser's error ("must be > 0"), not clap's "unexpected argument '-1'".
+fn numbers_may_be_negative(cmd: clap::Command) -> clap::Command {
+    cmd.mut_args(|a| a.allow_negative_numbers(true))
+        .mut_subcommands(numbers_may_be_negative)
 }
 
 /// clap's message up to its usage, on one line: `error: the following required arguments
@@ -149,5 +160,37 @@ mod tests {
         );
         assert_eq!(duration(f64::NAN), Duration::ZERO);
         assert_eq!(duration(1e300), Duration::MAX);
+    }
+
+    #[derive(clap::Parser, Debug)]
+    struct Demo {
+        #[arg(long, value_parser = positive_seconds(MAX_RUN_S))]
+        duration: Option<f64>,
+        #[arg(long)]
+        flag: bool,
+    }
+
+    #[test]
+    fn a_negative_number_reaches_the_value_parser() {
+        let parse = |a: &[&str]| {
+            let argv = std::iter::once("demo")
+                .chain(a.iter().copied())
+                .map(String::from);
+            parse_args::<Demo>("demo", argv)
+        };
+        let Err(ArgsExit::Invalid(line)) = parse(&["--duration", "-1"]) else {
+            panic!("--duration -1 accepted");
+        };
+        assert!(
+            line.starts_with("demo: error: invalid value '-1' for '--duration")
+                && line.contains("(0, "),
+            "{line}"
+        );
+        assert!(!line.contains("unexpected argument"), "{line}");
+        let Ok(d) = parse(&["--duration", "2", "--flag"]) else {
+            panic!("valid arguments refused");
+        };
+        assert_eq!((d.duration, d.flag), (Some(2.0), true));
+        assert!(matches!(parse(&["-1"]), Err(ArgsExit::Invalid(_))));
     }
 }

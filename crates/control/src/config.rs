@@ -8,7 +8,7 @@ use std::path::Path;
 /// A controller file could not be used.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
-    #[error("cannot read {path}: {source}")]
+    #[error("cannot read the controller file {path}: {source}")]
     Read {
         path: String,
         source: std::io::Error,

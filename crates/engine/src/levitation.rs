@@ -106,6 +106,21 @@ impl LevitationMonitor {
         })
     }
 
+    /// An initial condition the run can start from: unless it starts at rest, the disk is
+    /// inside the gap (checked before any process starts; a disk beyond a plate would end
+    /// the run at t = 0).
+    pub fn check_initial(&self, init: &crate::Initial) -> Result<(), String> {
+        let height = self.max_height_m(&init.q);
+        if init.rest || height < self.geo.gap_m {
+            return Ok(());
+        }
+        Err(format!(
+            "--initial {init}: the disk would start {:.1} µm from the mid-plane (at its centroids or rim), beyond the {:.1} µm gap",
+            height * 1e6,
+            self.geo.gap_m * 1e6
+        ))
+    }
+
     /// Checks tick `seq`; returns the cause the first time levitation is lost.
     pub fn check(&mut self, seq: u64, q: &[f64; 5], touchdown: bool) -> Option<LossCause> {
         if self.lost.is_some() {
@@ -143,6 +158,19 @@ impl LevitationMonitor {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_initial_condition_beyond_the_gap_is_refused_before_the_run() {
+        let geo = Geometry::new(&levsim_model::params::Params::default());
+        let m = LevitationMonitor::new(geo, false, false);
+        let at = |s: &str| m.check_initial(&s.parse().unwrap());
+        assert_eq!(at("z=1e-6,phi=1e-4"), Ok(()));
+        assert_eq!(at("rest"), Ok(()));
+        let e = at("z=2e-3").unwrap_err();
+        assert!(e.contains("2000.0 µm") && e.contains("134.0 µm gap"), "{e}");
+        // a tilt of 4 mrad lifts the rim (r = 41 mm) by 164 µm
+        assert!(at("theta=4e-3").is_err());
+    }
     use levsim_model::params::Params;
 
     fn monitor(linear: bool) -> LevitationMonitor {

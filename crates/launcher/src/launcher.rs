@@ -216,6 +216,7 @@ pub fn default_duration_s(ctrl: &ControllerConfig, ts_s: f64) -> f64 {
 /// Run plant, controller and (optionally) recorder; returns the summary or the first failure.
 pub fn run(opts: &RunOptions, stop: &AtomicBool) -> Result<RunSummary, LaunchError> {
     let params = Params::load(opts.plant_config.as_deref())?;
+    check_initial(&params, &opts.initial)?;
     let ctrl_cfg = ControllerConfig::load(opts.controller_config.as_deref())?;
     let files = ConfigFiles::new(opts, &params, &ctrl_cfg)?;
     let ts_s = params.ts_s();
@@ -280,6 +281,15 @@ pub fn run(opts: &RunOptions, stop: &AtomicBool) -> Result<RunSummary, LaunchErr
     summarize(opts, &ctrl_cfg, ts_s, seen, &kills, signalled, summary)
 }
 
+/// The plant's `--initial` (its text), checked against the gap before anything starts.
+fn check_initial(params: &Params, initial: &str) -> Result<(), LaunchError> {
+    let init: levsim_engine::Initial = initial.parse().map_err(LaunchError::Invalid)?;
+    let geo = levsim_model::geometry::Geometry::new(params);
+    levsim_engine::levitation::LevitationMonitor::new(geo, false, false)
+        .check_initial(&init)
+        .map_err(LaunchError::Invalid)
+}
+
 /// An interruption by Ctrl-C or a termination request, at the last sample seen.
 fn by_signal(at_s: Option<f64>) -> Interruption {
     Interruption {
@@ -317,6 +327,20 @@ fn spawn_recorder(opts: &RunOptions, files: &ConfigFiles) -> Result<Kid, LaunchE
         c.arg(format!("--live={addr}"))
             .arg(format!("--live-rate-hz={}", opts.live_rate_hz));
     }
+    // the configuration is attached from the run's private copy, but the recording names
+    // the user's file (the copy is gone after the run)
+    let named = |p: &Option<PathBuf>| {
+        p.as_ref()
+            .map_or("(built-in defaults)".into(), |p| p.display().to_string())
+    };
+    c.arg(format!(
+        "--meta=controller_config_path={}",
+        named(&opts.controller_config)
+    ));
+    c.arg(format!(
+        "--meta=plant_config_path={}",
+        named(&opts.plant_config)
+    ));
     c.arg(format!("--encoding={}", opts.encoding.message_encoding()))
         .arg("--controller-config")
         .arg(&files.controller)

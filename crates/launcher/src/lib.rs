@@ -41,6 +41,9 @@ pub enum LaunchError {
     },
     #[error("another recorder holds this instance's progress service: {0}")]
     ProgressTaken(levsim_ipc::services::IpcError),
+    /// An option the run cannot start with, said before any process starts.
+    #[error("{0}")]
+    Invalid(String),
     /// A child failed: its one-line failure.
     #[error("{0}")]
     Failed(String),
