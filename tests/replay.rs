@@ -202,6 +202,10 @@ fn a_recorder_started_by_hand_gets_the_plants_configuration_and_the_recording_re
     );
 }
 
+/// At the recorded pace, to a recorder and a live controller: the recorder gets every ζ, the
+/// replay counts the controller's answers (as many as the controller says it gave), and it
+/// republishes the recorded plant configuration, so the recording of the replay names its
+/// engine and resimulates.
 #[test]
 fn publish_plays_a_recording_to_a_subscriber() {
     let _s = serial();
@@ -209,6 +213,10 @@ fn publish_plays_a_recording_to_a_subscriber() {
     let inst = instance("publish_play");
     let out_file = TempFile(temp_path("publish_play_out", "mcap"));
     let recorder = spawn_recorder(&inst, &out_file.0);
+    let ctrl = spawn(
+        "levsim-controller",
+        &["--instance", &inst, "--quiet", "--json", "--watchdog", "60"],
+    );
     let player = spawn(
         "levsim-replay",
         &[
@@ -218,14 +226,50 @@ fn publish_plays_a_recording_to_a_subscriber() {
             &inst,
             "--speed",
             "1",
+            "--min-subscribers",
+            "2",
+            "--wait-subscribers",
+            "60",
         ],
     );
-    let out = wait_output(player, Duration::from_secs(30));
+    let out = wait_output(player, Duration::from_secs(60));
     assert!(out.status.success(), "{}", text(&out.stderr));
-    let got = finish_recording(recorder, &out_file.0).zeta;
-    let want = read_recording(&rec.0).unwrap().zeta;
-    assert_eq!(got.len(), want.len());
-    assert_eq!(got, want);
+    let report = text(&out.stdout);
+    let got = finish_recording(recorder, &out_file.0);
+    let want = read_recording(&rec.0).unwrap();
+    assert_eq!(got.zeta.len(), want.zeta.len());
+    assert_eq!(got.zeta, want.zeta);
+    let c = wait_output(ctrl, Duration::from_secs(20));
+    assert!(c.status.success(), "{}", text(&c.stderr));
+    let csum: serde_json::Value =
+        serde_json::from_str(text(&c.stdout).lines().last().unwrap()).unwrap();
+    let answered = csum["answered"].as_u64().unwrap();
+    assert!(answered > 0, "{csum}");
+    assert!(
+        report.contains(&format!("{answered} answered by a live controller")),
+        "{report} vs the controller's {answered}"
+    );
+    assert!(
+        report.contains("the plant configuration republished"),
+        "{report}"
+    );
+    assert_eq!(
+        levsim::record::recorded_meta(&got, "engine"),
+        Some("sampled"),
+        "{:?}",
+        got.metadata
+    );
+    let resim = bin("levsim-replay")
+        .arg(&out_file.0)
+        .arg("--resimulate")
+        .output()
+        .unwrap();
+    assert!(
+        resim.status.success(),
+        "the replay's recording resimulates: {} {}",
+        text(&resim.stdout),
+        text(&resim.stderr)
+    );
 }
 
 #[test]

@@ -222,8 +222,13 @@ fn publish_run(
     }
     let r = result.map_err(|e| e.to_string())?;
     println!(
-        "republished {} ζ, {} truth, {} status, {} events, {} commands in {:.2} s to {} subscriber(s); {} answered by a live controller, {} sent on unpaced",
-        r.zeta, r.truth, r.status, r.events, r.commands, r.wall_s, r.subscribers, r.answered, r.unpaced
+        "republished {} ζ, {} truth, {} status, {} events, {} commands in {:.2} s to {} subscriber(s); {} answered by a live controller, {} sent on unpaced; {}",
+        r.zeta, r.truth, r.status, r.events, r.commands, r.wall_s, r.subscribers, r.answered, r.unpaced,
+        if r.plant_config {
+            "the plant configuration republished"
+        } else {
+            "no plant configuration in the recording to republish"
+        }
     );
     Ok(0)
 }

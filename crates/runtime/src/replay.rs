@@ -7,10 +7,14 @@ use levsim_record::ATTACH_PLANT_CONFIG;
 use crate::plant::RECORDER_LAG;
 use crate::LoopError;
 use levsim_engine::{self as engine, EngineKind, Initial};
-use levsim_ipc::services::{Controller, Events, Ipc, Progress, Pub, Status, Sub, Truth, Zeta, U};
+use levsim_ipc::services::{
+    Controller, Events, Ipc, PlantConfig as PlantConfigTopic, Progress, Pub, Status, Sub, Truth,
+    Zeta, U,
+};
 use levsim_model::params::Params;
 use levsim_model::system::CoupledSystem;
 use levsim_record::messages::{SensorSample, FLAG_END_OF_RUN, FLAG_LOCKSTEP};
+use levsim_record::plant_config::{PlantConfig, PlantConfigText};
 use levsim_rt::clock::now_ns;
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -64,8 +68,12 @@ pub struct PublishReport {
     pub wall_s: f64,
     /// ζ subscribers connected when the playback started.
     pub subscribers: usize,
-    /// `Fast`: samples a live controller answered before the next was sent.
+    /// Samples a live controller answered (`Fast`: before the next was sent; at a speed:
+    /// counted as the answers come, and for the last one up to the answer timeout).
     pub answered: u64,
+    /// The recording's plant configuration was republished on `plant_config` (so a
+    /// recording of the replay can be resimulated); false when the recording has none.
+    pub plant_config: bool,
     /// `Fast`: samples sent on after the answer timeout (a controller or recorder fell
     /// behind by more than its buffer could hold, so it may have lost them).
     pub unpaced: u64,
@@ -97,6 +105,7 @@ pub fn publish(
     )?;
     r.zeta.update_connections()?;
     r.rep.subscribers = r.zeta.subscriber_count();
+    r.republish_plant_config()?;
     let start = now_ns();
     let t_first = rec.zeta.first().map_or(0, |z| z.t_ns);
     for z in &rec.zeta {
@@ -118,6 +127,7 @@ pub fn publish(
     // the status and events after the last ζ (the final status, a levitation-lost event)
     if !stopped() {
         r.status_and_events(None)?;
+        r.last_answer(stop)?;
     }
     r.rep.wall_s = (now_ns() - start) as f64 * 1e-9;
     Ok(r.rep)
@@ -133,8 +143,11 @@ struct Republisher<'r, 't> {
     events: Pub<Events>,
     /// The recorded commands and telemetry, with `commands`.
     commands: Option<(Pub<U>, Pub<Controller>)>,
-    /// `Fast`: a live controller's answers, and a recorder's progress.
+    /// A live controller's answers (without `commands`), and (`Fast`) a recorder's progress.
     answers: Option<Sub<U>>,
+    fast: bool,
+    /// The recording's plant configuration, republished to whoever subscribes.
+    plant_config: Option<(Pub<PlantConfigTopic>, Box<PlantConfig>)>,
     progress: Option<Sub<Progress>>,
     acked: Option<u64>,
     timeout_ns: u64,
@@ -172,10 +185,15 @@ impl<'r, 't> Republisher<'r, 't> {
             } else {
                 None
             },
-            answers: if fast && !opts.commands {
-                Some(ipc.subscriber::<U>()?)
-            } else {
+            answers: if opts.commands {
                 None
+            } else {
+                Some(ipc.subscriber::<U>()?)
+            },
+            fast,
+            plant_config: match recorded_plant_config(rec) {
+                Some(c) => Some((ipc.publisher::<PlantConfigTopic>()?, c)),
+                None => None,
             },
             progress: if fast {
                 Some(ipc.subscriber::<Progress>()?)
@@ -194,6 +212,47 @@ impl<'r, 't> Republisher<'r, 't> {
         })
     }
 
+    /// The recording's plant configuration on `plant_config` (history 1: a subscriber that
+    /// connects later gets it too, see [`Self::status_and_events`]).
+    fn republish_plant_config(&mut self) -> Result<(), LoopError> {
+        if let Some((p, c)) = &self.plant_config {
+            p.send(c)?;
+            self.rep.plant_config = true;
+        }
+        Ok(())
+    }
+
+    /// At a speed: the answers that have come, counted without waiting.
+    fn count_answers(&mut self) -> Result<(), LoopError> {
+        if let Some(u) = &self.answers {
+            let mut n = 0;
+            u.drain(|_| n += 1)?;
+            self.rep.answered += n;
+        }
+        Ok(())
+    }
+
+    /// At a speed, after the last ζ: its answer, waited for up to the answer timeout if a
+    /// controller is there.
+    fn last_answer(&mut self, stop: &AtomicBool) -> Result<(), LoopError> {
+        if self.fast || self.rep.zeta == 0 {
+            return Ok(());
+        }
+        let since = now_ns();
+        let controller = |r: &Self| r.answers.as_ref().is_some_and(|u| u.publisher_count() > 0);
+        while self.rep.answered < self.rep.zeta
+            && controller(self)
+            && now_ns().saturating_sub(since) < self.timeout_ns
+            && !stop.load(Ordering::Relaxed)
+        {
+            self.count_answers()?;
+            if let Some(u) = &self.answers {
+                u.wait(Duration::from_millis(5))?;
+            }
+        }
+        self.count_answers()
+    }
+
     /// One message to the tap.
     fn tap(&mut self, m: Drained<'_>) {
         if let Some(t) = self.tap.as_mut() {
@@ -206,6 +265,9 @@ impl<'r, 't> Republisher<'r, 't> {
         let rec = self.rec;
         let due = |t: u64| t_ns.is_none_or(|until| t <= until);
         while let Some(st) = rec.status.get(self.next_status).filter(|s| due(s.t_ns)) {
+            if let Some((p, _)) = &self.plant_config {
+                p.update_connections()?; // late subscribers get the configuration too
+            }
             self.status.send(st)?;
             self.tap(Drained::Status(st));
             self.next_status += 1;
@@ -253,15 +315,18 @@ impl<'r, 't> Republisher<'r, 't> {
     fn sample(&mut self, z: &SensorSample, stop: &AtomicBool) -> Result<(), LoopError> {
         // a controller present when ζ goes out owes its answer (which stays readable even
         // if it exits right after answering the last sample)
-        let owes = self
-            .answers
-            .as_ref()
-            .is_some_and(|u| u.publisher_count() > 0);
+        let owes = self.fast
+            && self
+                .answers
+                .as_ref()
+                .is_some_and(|u| u.publisher_count() > 0);
         self.zeta.send(z)?;
         self.tap(Drained::Zeta(z));
         self.rep.zeta += 1;
         if owes {
             self.await_answer(z.seq, stop)?;
+        } else if !self.fast {
+            self.count_answers()?;
         }
         let rec = self.rec;
         if let Some(&i) = self.truth_at.get(&z.seq) {
@@ -310,6 +375,23 @@ impl<'r, 't> Republisher<'r, 't> {
         }
         Ok(())
     }
+}
+
+/// The plant configuration a recording was made with, as the plant published it: engine,
+/// mode, duration and initial condition from the metadata, the TOML from the attachment.
+/// `None` without a recorded engine.
+fn recorded_plant_config(rec: &Recording) -> Option<Box<PlantConfig>> {
+    let engine = recorded_meta(rec, "engine")?.to_string();
+    let text = PlantConfigText {
+        engine,
+        lockstep: recorded_meta(rec, "lockstep") == Some("true"),
+        duration_s: recorded_meta(rec, "duration_s").and_then(|d| d.parse().ok()),
+        initial: recorded_meta(rec, "initial")
+            .unwrap_or_default()
+            .to_string(),
+        toml: rec.attachment_text(ATTACH_PLANT_CONFIG).map(str::to_string),
+    };
+    PlantConfig::new(&text).ok()
 }
 
 /// What `--drive-controller` found.
