@@ -7,8 +7,8 @@ mod common;
 use common::*;
 use std::time::Duration;
 
-/// `levsim run ARGS… --json` to its end: (exit code, the summary).
-fn run_json(args: &[&str]) -> (Option<i32>, serde_json::Value) {
+/// `levsim run ARGS… --json` to its end: (exit code, the summary, stderr).
+fn run_json(args: &[&str]) -> (Option<i32>, serde_json::Value, String) {
     let out = bin("levsim")
         .args(["run", "--no-record", "--json"])
         .args(args)
@@ -16,7 +16,7 @@ fn run_json(args: &[&str]) -> (Option<i32>, serde_json::Value) {
         .unwrap();
     let summary = serde_json::from_slice(&out.stdout)
         .unwrap_or_else(|e| panic!("{e}: {} {}", text(&out.stdout), text(&out.stderr)));
-    (out.status.code(), summary)
+    (out.status.code(), summary, text(&out.stderr))
 }
 
 #[test]
@@ -43,7 +43,7 @@ fn a_lockstep_run_ends_with_its_verdict() {
             && last.ends_with("ran to its end; levitation held"),
         "{s}"
     );
-    let (code, j) = run_json(&["--lockstep", "--duration", "0.5", "--instance", &inst]);
+    let (code, j, _) = run_json(&["--lockstep", "--duration", "0.5", "--instance", &inst]);
     assert_eq!(code, Some(0));
     let v = &j["verdict"];
     assert_eq!(v["real_time"]["asked"], false, "{v}");
@@ -79,7 +79,13 @@ fn a_run_that_cannot_keep_time_says_so_and_a_limit_fails_it() {
         "--config",
         cfg.0.to_str().unwrap(),
     ];
-    let (code, j) = run_json(&base);
+    let (code, j, err) = run_json(&base);
+    // said at start-up, from the plant's probe of its engine, before any tick ran
+    assert!(
+        err.contains("levsim-plant: warning: the carrier engine steps in")
+            && err.contains("this run cannot keep real time"),
+        "{err}"
+    );
     let v = &j["verdict"];
     println!("{v}");
     assert_eq!(
@@ -97,7 +103,7 @@ fn a_run_that_cannot_keep_time_says_so_and_a_limit_fails_it() {
     );
     let mut limited = base.to_vec();
     limited.extend(["--max-overruns", "0.01"]);
-    let (code, j) = run_json(&limited);
+    let (code, j, _) = run_json(&limited);
     let v = &j["verdict"];
     assert_eq!(code, Some(3), "{v}");
     let exceeded = v["exceeded"].as_array().unwrap();

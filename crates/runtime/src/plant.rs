@@ -261,15 +261,67 @@ fn build_model(
         return Err(PlantError::RestNeedsNonlinear);
     }
     let (kind, initial, setup_params) = (opts.engine, opts.initial, params.clone());
-    super::during_setup(stop, move || {
+    let probe = !opts.lockstep;
+    let (sys, engine, step) = super::during_setup(stop, move || {
         CoupledSystem::new(&setup_params).map(|sys| {
+            let step = probe.then(|| probe_step(kind, &sys, &initial));
             let engine = engine::build(kind, &sys, &initial);
-            (sys, engine)
+            (sys, engine, step)
         })
     })
     .ok_or(PlantError::Interrupted)?
-    .map_err(PlantError::from)
+    .map_err(PlantError::from)?;
+    if let Some(step) = step {
+        warn_if_too_slow(opts, &step, sys.ts);
+    }
+    Ok((sys, engine))
 }
+
+/// The engine's step cost on this machine, measured before the run on a second engine.
+struct StepProbe {
+    p50_us: f64,
+    steps: usize,
+}
+
+/// Steps a probe engine at the trim command for up to 200 ticks or 100 ms.
+fn probe_step(kind: EngineKind, sys: &CoupledSystem, initial: &engine::Initial) -> StepProbe {
+    let mut probe = engine::build(kind, sys, initial);
+    let u = sys.trim_command();
+    let started = std::time::Instant::now();
+    let mut costs_us = Vec::with_capacity(200);
+    while costs_us.len() < 200 && started.elapsed() < Duration::from_millis(100) {
+        let t = std::time::Instant::now();
+        probe.step(&u);
+        costs_us.push(t.elapsed().as_secs_f64() * 1e6);
+    }
+    costs_us.sort_by(f64::total_cmp);
+    StepProbe {
+        p50_us: costs_us[costs_us.len() / 2],
+        steps: costs_us.len(),
+    }
+}
+
+/// Real time is out of reach when one engine step takes most of the period: said at
+/// start-up, even when quiet (the run's verdict says it again from the measured ticks).
+fn warn_if_too_slow(opts: &PlantOptions, step: &StepProbe, ts_s: f64) {
+    let period_us = ts_s * 1e6;
+    let m = format!(
+        "the {} engine steps in {:.1} µs (p50 of {} probe steps) of the {:.0} µs period",
+        opts.engine.name(),
+        step.p50_us,
+        step.steps,
+        period_us
+    );
+    if step.p50_us > STEP_SHARE_MAX * period_us {
+        eprintln!("levsim-plant: warning: {m}: this run cannot keep real time (expect overruns and skipped ticks); --lockstep runs it deterministically");
+    } else {
+        say(opts, m);
+    }
+}
+
+/// The share of the period an engine step may take and real time still be in reach (the
+/// rest is the command's round trip and the wake-up).
+const STEP_SHARE_MAX: f64 = 0.75;
 
 impl Ports {
     fn open(ipc: &Ipc) -> Result<Self, PlantError> {
