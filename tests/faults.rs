@@ -271,6 +271,15 @@ fn a_controller_killed_in_real_time_is_survived_recorded_and_restarted() {
         .expect("the restarted controller answered");
     println!("controller outage: {outage:.3} s");
     assert!(outage >= 0.5, "outage {outage} s");
+    // the restart reused the first controller's model setup (how close the outage comes to
+    // the scheduled 0.5 s is the machine's matter: docs/faults.md)
+    let err = text(&out.stderr);
+    assert_eq!(
+        err.matches("levsim-controller: warm start: the model setup from its cache")
+            .count(),
+        1,
+        "the restart, and only it, started warm: {err}"
+    );
     let answered = r
         .events
         .iter()

@@ -3,12 +3,13 @@ use clap::Parser;
 use levsim_bridge::udp_transport::udp_transport;
 use levsim_cli::{positive_seconds, u64_in, MAX_WAIT_S};
 use levsim_control::config::ControllerConfig;
-use levsim_control::controller::Controller;
+use levsim_control::controller::{Controller, PlantTrim};
 use levsim_control::feedthrough::FirTaps;
 use levsim_model::params::Params;
 use levsim_model::system::CoupledSystem;
 use levsim_runtime::controller::{run_controller, serve, ControllerOptions};
 use levsim_sim::in_process::controller_setup;
+use levsim_sim::setup_cache;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 
@@ -65,6 +66,43 @@ struct Args {
     /// without a valid tag are dropped.
     #[arg(long, requires = "udp")]
     key_file: Option<PathBuf>,
+    /// Keep the model setup (trim and model FIR taps) in this file and reuse it when it is
+    /// for the same plant configuration: a restarted controller then starts in milliseconds
+    /// instead of linearizing the model again (levsim run passes one per run).
+    #[arg(long)]
+    setup_cache: Option<PathBuf>,
+}
+
+/// The trim and the model FIR taps: from the setup cache when it holds this plant's, else
+/// computed from the model (interruptible) and cached for the next start.
+fn model_setup(
+    params: &Params,
+    n_taps: usize,
+    cache: Option<&std::path::Path>,
+    stop: &std::sync::atomic::AtomicBool,
+) -> (PlantTrim, FirTaps) {
+    if let Some(hit) = cache.and_then(|c| setup_cache::load(c, params, n_taps)) {
+        eprintln!("levsim-controller: warm start: the model setup from its cache");
+        return hit;
+    }
+    let setup_params = params.clone();
+    let (trim, taps) = levsim_runtime::during_setup(stop, move || {
+        let sys = CoupledSystem::new(&setup_params).unwrap_or_else(|e| fail(e));
+        controller_setup(&sys, n_taps)
+    })
+    .unwrap_or_else(|| {
+        eprintln!("levsim-controller: interrupted during setup");
+        std::process::exit(levsim_runtime::verdict::EXIT_INTERRUPTED)
+    });
+    if let Some(c) = cache {
+        if let Err(e) = setup_cache::store(c, params, n_taps, &trim, &taps) {
+            eprintln!(
+                "levsim-controller: warning: cannot write the setup cache {}: {e}",
+                c.display()
+            );
+        }
+    }
+    (trim, taps)
 }
 
 fn fail(m: impl std::fmt::Display) -> ! {
@@ -78,17 +116,13 @@ pub fn main(argv: Vec<String>) {
     let stop = levsim_runtime::stop_on_signal().unwrap_or_else(|e| fail(e));
     let cfg = ControllerConfig::load(a.config.as_deref()).unwrap_or_else(|e| fail(e));
     let params = Params::load(a.plant_config.as_deref()).unwrap_or_else(|e| fail(e));
-    let (setup_params, model_taps) = (params.clone(), cfg.feedthrough.model_taps);
-    let (sys, (trim, model_taps)) = levsim_runtime::during_setup(&stop, move || {
-        let sys = CoupledSystem::new(&setup_params).unwrap_or_else(|e| fail(e));
-        let setup = controller_setup(&sys, model_taps);
-        (sys, setup)
-    })
-    .unwrap_or_else(|| {
-        eprintln!("levsim-controller: interrupted during setup");
-        std::process::exit(levsim_runtime::verdict::EXIT_INTERRUPTED)
-    });
-    cfg.check_sampling(sys.ts).unwrap_or_else(|e| fail(e));
+    let (trim, model_taps) = model_setup(
+        &params,
+        cfg.feedthrough.model_taps,
+        a.setup_cache.as_deref(),
+        &stop,
+    );
+    cfg.check_sampling(trim.ts).unwrap_or_else(|e| fail(e));
     let fir_path = a
         .fir
         .or(cfg.feedthrough.taps_file.as_ref().map(PathBuf::from));

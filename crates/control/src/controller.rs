@@ -12,7 +12,7 @@ use super::lti::DiscreteSs;
 use super::state_space::{InputSpace, OutputSpace, StateSpaceError};
 
 /// Everything the controller needs from the plant model.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PlantTrim {
     /// Trim offset ū (V).
     pub u_bar_v: f64,

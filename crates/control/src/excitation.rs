@@ -390,12 +390,15 @@ impl ExcitationPlan {
         let period = cfg.period_len().max(1);
         let a = cfg.amplitude_v;
         let (wave, step_bins) = match cfg.signal {
+            Signal::SteppedSine => (vec![], cfg.bins(ts)),
+            // a disabled excitation is never sampled (`at`): its waveform, tens of ms of
+            // cosines for a multisine, is not built (a restarted controller starts at once)
+            _ if !cfg.enabled => (vec![], vec![]),
             Signal::Prbs => {
                 let chips = mls(cfg.prbs_order);
                 let clock = cfg.prbs_clock.max(1);
                 ((0..period).map(|n| a * chips[n / clock]).collect(), vec![])
             }
-            Signal::SteppedSine => (vec![], cfg.bins(ts)),
             Signal::Multisine => {
                 let bins = cfg.bins(ts);
                 let l = bins.len();

@@ -13,9 +13,11 @@ use std::path::PathBuf;
 /// pid, `levsim-run-<pid>-…`, so a directory left by a launcher that was killed (no drop)
 /// is recognized and removed by the next one ([`remove_stale_dirs`]).
 pub struct ConfigFiles {
-    _dir: Option<tempfile::TempDir>,
+    _dir: tempfile::TempDir,
     pub plant: PathBuf,
     pub controller: PathBuf,
+    /// The controller's model setup, kept for its restart after a kill (a warm start).
+    pub setup_cache: PathBuf,
 }
 
 const PREFIX: &str = "levsim-run-";
@@ -56,28 +58,21 @@ impl ConfigFiles {
         params: &Params,
         ctrl: &ControllerConfig,
     ) -> Result<Self, LaunchError> {
-        let need = opts.plant_config.is_none() || opts.controller_config.is_none();
-        let dir = if need {
-            use std::os::unix::fs::PermissionsExt;
-            remove_stale_dirs(&std::env::temp_dir());
-            Some(
-                tempfile::Builder::new()
-                    .prefix(&format!("{PREFIX}{}-", std::process::id()))
-                    .permissions(std::fs::Permissions::from_mode(0o700))
-                    .tempdir()
-                    .doing("cannot create a private temporary directory")?,
-            )
-        } else {
-            None
-        };
+        // a private directory for the effective configurations and the controller's setup
+        // cache
+        use std::os::unix::fs::PermissionsExt;
+        remove_stale_dirs(&std::env::temp_dir());
+        let dir = tempfile::Builder::new()
+            .prefix(&format!("{PREFIX}{}-", std::process::id()))
+            .permissions(std::fs::Permissions::from_mode(0o700))
+            .tempdir()
+            .doing("cannot create a private temporary directory")?;
         let place =
             |given: &Option<PathBuf>, text: String, name: &str| -> Result<PathBuf, LaunchError> {
                 if let Some(p) = given {
                     return Ok(p.clone());
                 }
-                let path = dir.as_ref().map(|d| d.path().join(name)).ok_or_else(|| {
-                    LaunchError::Failed("no temporary directory for the configuration".into())
-                })?;
+                let path = dir.path().join(name);
                 let mut f = std::fs::OpenOptions::new()
                     .write(true)
                     .create_new(true)
@@ -93,10 +88,12 @@ impl ConfigFiles {
             toml::to_string(ctrl)?,
             "controller.toml",
         )?;
+        let setup_cache = dir.path().join("controller-setup.json");
         Ok(Self {
             _dir: dir,
             plant,
             controller,
+            setup_cache,
         })
     }
 }

@@ -357,6 +357,8 @@ fn spawn_controller(opts: &RunOptions, files: &ConfigFiles) -> Result<Kid, Launc
         .arg(&files.controller)
         .arg("--plant-config")
         .arg(&files.plant)
+        .arg("--setup-cache")
+        .arg(&files.setup_cache)
         .arg("--quiet")
         .stdout(Stdio::null());
     Kid::spawn("controller", &mut c, false).doing("cannot start levsim-controller")
