@@ -297,6 +297,12 @@ fn synthetic_recording(path: &Path, with_status: bool) {
                 rtt_p99_ns: 60_000 + 3 * k,
                 rtt_p999_ns: 90_000 + 4 * k,
                 rtt_max_ns: 150_000 + 5 * k,
+                // the last one is the final status, over the whole run
+                flags: if k == 9_500 {
+                    levsim::record::messages::FLAG_END_OF_RUN
+                } else {
+                    0
+                },
                 ..PlantStatus::default()
             })
             .expect("status");
@@ -334,8 +340,13 @@ fn plot_draws_a_recording_and_its_latency() {
     assert!(pulses[0].starts_with("pulse uz,") && pulses[0].contains(",0.2,"));
     let (h, rows) = read_csv(&d.join("fig10_latency.csv"));
     assert_eq!(h[0], "t_s");
+    assert_eq!(h[5], "whole_run");
     assert_eq!(rows.len(), 20);
     assert!((rows[1][2] - 61.5).abs() < 1e-9, "{:?}", rows[1]);
+    // the final status is marked (the figure says it in its caption, not as a window)
+    let marked: Vec<f64> = rows.iter().map(|r| r[5]).collect();
+    assert_eq!(marked[19], 1.0);
+    assert!(marked[..19].iter().all(|&m| m == 0.0), "{marked:?}");
 }
 
 #[test]

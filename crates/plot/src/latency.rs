@@ -7,7 +7,9 @@ use super::csv::{csv_path, write_columns};
 use super::style::{self, colour};
 use super::timeseries::{time_panel, trace, Trace};
 use super::PlotError;
+use levsim_record::messages::{PlantStatus, FLAG_END_OF_RUN};
 use levsim_record::reader::Recording;
+use plotters::coord::Shift;
 
 /// `OUT.png` → `OUT_latency.png`.
 pub fn latency_path(png: &Path) -> PathBuf {
@@ -18,37 +20,47 @@ pub fn latency_path(png: &Path) -> PathBuf {
     png.with_file_name(format!("{stem}_latency.png"))
 }
 
+/// The plant's default command deadline (µs), drawn as a line: a turnaround above it is a
+/// missed command.
+const DEADLINE_US: f64 = 150.0;
+
+/// The windows' percentiles over time (each status covers the 0.1 s before it; the final
+/// status, over the whole run, is said in the caption instead of drawn as a window), with the
+/// command deadline, and a histogram of the windows' p99.
 pub(super) fn plot_latency(rec: &Recording, title: &str, png: &Path) -> Result<(), PlotError> {
     style::init_fonts();
-    let st = &rec.status;
+    let whole_run = |s: &PlantStatus| s.flags & FLAG_END_OF_RUN != 0;
+    let st: Vec<&PlantStatus> = rec.status.iter().filter(|s| !whole_run(s)).collect();
     let t: Vec<f64> = st.iter().map(|s| s.t_ns as f64 * 1e-9).collect();
-    let us = |f: fn(&levsim_record::messages::PlantStatus) -> u64| {
-        st.iter().map(|s| f(s) as f64 * 1e-3).collect::<Vec<f64>>()
-    };
+    let us =
+        |f: fn(&PlantStatus) -> u64| st.iter().map(|s| f(s) as f64 * 1e-3).collect::<Vec<f64>>();
     let series = [
         ("p50", us(|s| s.rtt_p50_ns)),
         ("p99", us(|s| s.rtt_p99_ns)),
         ("p99.9", us(|s| s.rtt_p999_ns)),
         ("max", us(|s| s.rtt_max_ns)),
     ];
-    write_columns(
-        &csv_path(png),
-        &[
-            "t_s",
-            "rtt_p50_us",
-            "rtt_p99_us",
-            "rtt_p999_us",
-            "rtt_max_us",
-        ],
-        &[&t, &series[0].1, &series[1].1, &series[2].1, &series[3].1],
-    )?;
+    write_latency_csv(png, &rec.status)?;
     let root = BitMapBackend::new(png, style::SIZE).into_drawing_area();
     root.fill(&WHITE)?;
-    let lockstep = st.iter().any(|s| s.lockstep == 1);
+    let lockstep = rec.status.iter().any(|s| s.lockstep == 1);
     let (left, right) = root.split_horizontally(760);
+    let run = rec
+        .status
+        .iter()
+        .rev()
+        .find(|s| whole_run(s))
+        .map_or(String::new(), |s| {
+            format!(
+                "; whole run p50 {:.1}, p99 {:.1}, max {:.1} µs",
+                s.rtt_p50_ns as f64 * 1e-3,
+                s.rtt_p99_ns as f64 * 1e-3,
+                s.rtt_max_ns as f64 * 1e-3
+            )
+        });
     let caption = format!(
-        "{title}: turnaround latency (rtt) from /status{}",
-        if lockstep { " — lockstep run" } else { "" }
+        "{title}: turnaround (rtt) per 0.1 s{}{run}",
+        if lockstep { ", lockstep run" } else { "" }
     );
     let traces: Vec<Trace> = series
         .iter()
@@ -66,15 +78,7 @@ pub(super) fn plot_latency(rec: &Recording, title: &str, png: &Path) -> Result<(
     } else {
         style::range(t.iter().copied(), 0.0)
     };
-    time_panel(
-        &left,
-        &caption,
-        "rtt (µs)",
-        t_range,
-        &traces,
-        &[],
-        "no /status messages (e.g. an in-process run)",
-    )?;
+    rtt_panel(&left, &caption, t_range, &traces)?;
 
     // Histogram of the reported p99 values.
     let p99 = &series[1].1;
@@ -89,7 +93,7 @@ pub(super) fn plot_latency(rec: &Recording, title: &str, png: &Path) -> Result<(
     let cmax = counts.iter().copied().max().unwrap_or(0).max(1) as f64;
     let mut chart = ChartBuilder::on(&right)
         .caption(
-            format!("histogram of p99 ({} status samples)", st.len()),
+            format!("histogram of p99 ({} windows)", st.len()),
             style::text(20),
         )
         .margin(8)
@@ -99,7 +103,7 @@ pub(super) fn plot_latency(rec: &Recording, title: &str, png: &Path) -> Result<(
     chart
         .configure_mesh()
         .x_desc("rtt p99 (µs)")
-        .y_desc("status samples")
+        .y_desc("windows")
         .label_style(style::tick())
         .axis_desc_style(style::axis())
         .light_line_style(RGBColor(235, 235, 235))
@@ -116,5 +120,91 @@ pub(super) fn plot_latency(rec: &Recording, title: &str, png: &Path) -> Result<(
             }),
     )?;
     root.present()?;
+    Ok(())
+}
+
+/// The percentile traces from 0 µs up, with the command deadline dashed across.
+fn rtt_panel(
+    area: &DrawingArea<BitMapBackend<'_>, Shift>,
+    caption: &str,
+    t_range: (f64, f64),
+    traces: &[Trace],
+) -> Result<(), PlotError> {
+    if traces.iter().all(|t| t.pts.is_empty()) {
+        return time_panel(
+            area,
+            caption,
+            "rtt (µs)",
+            t_range,
+            traces,
+            &[],
+            "no /status windows (e.g. an in-process run)",
+        );
+    }
+    // a latency is never negative: the axis starts at 0 and reaches past the deadline
+    let top = style::range(traces.iter().flat_map(|t| t.pts.iter().map(|p| p.1)), 0.08).1;
+    let hi = top.max(1.1 * DEADLINE_US);
+    let mut chart = ChartBuilder::on(area)
+        .caption(caption, style::text(18))
+        .margin(8)
+        .x_label_area_size(42)
+        .y_label_area_size(75)
+        .build_cartesian_2d(t_range.0..t_range.1, 0.0..hi)?;
+    chart
+        .configure_mesh()
+        .x_desc("time (s)")
+        .y_desc("rtt (µs)")
+        .label_style(style::tick())
+        .axis_desc_style(style::axis())
+        .light_line_style(RGBColor(235, 235, 235))
+        .draw()?;
+    for t in traces {
+        let col = t.colour;
+        chart
+            .draw_series(LineSeries::new(
+                t.pts.iter().map(|&(x, y)| (x, y.clamp(0.0, hi))),
+                col.stroke_width(2),
+            ))?
+            .label(t.name.clone())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(3)));
+    }
+    let deadline = [(t_range.0, DEADLINE_US), (t_range.1, DEADLINE_US)];
+    chart
+        .draw_series(DashedLineSeries::new(deadline, 8, 6, BLACK.stroke_width(2)))?
+        .label(format!("command deadline {DEADLINE_US:.0} µs (default)"))
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(2)));
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .label_font(style::text(14))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()?;
+    Ok(())
+}
+
+/// `OUT_latency.csv`: every status's percentiles, the final one flagged `whole_run` (its
+/// percentiles are over the whole run, not a window).
+fn write_latency_csv(png: &Path, st: &[PlantStatus]) -> Result<(), PlotError> {
+    let col = |f: fn(&PlantStatus) -> f64| st.iter().map(f).collect::<Vec<f64>>();
+    write_columns(
+        &csv_path(png),
+        &[
+            "t_s",
+            "rtt_p50_us",
+            "rtt_p99_us",
+            "rtt_p999_us",
+            "rtt_max_us",
+            "whole_run",
+        ],
+        &[
+            &col(|s| s.t_ns as f64 * 1e-9),
+            &col(|s| s.rtt_p50_ns as f64 * 1e-3),
+            &col(|s| s.rtt_p99_ns as f64 * 1e-3),
+            &col(|s| s.rtt_p999_ns as f64 * 1e-3),
+            &col(|s| s.rtt_max_ns as f64 * 1e-3),
+            &col(|s| f64::from(u8::from(s.flags & FLAG_END_OF_RUN != 0))),
+        ],
+    )?;
     Ok(())
 }

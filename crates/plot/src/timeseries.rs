@@ -122,9 +122,9 @@ pub fn pulses(rec: &Recording) -> Vec<Pulse> {
 
 /// One plotted series: name, unit scale applied, decimated points.
 pub(super) struct Trace {
-    name: String,
-    pts: Vec<(f64, f64)>,
-    colour: RGBColor,
+    pub(super) name: String,
+    pub(super) pts: Vec<(f64, f64)>,
+    pub(super) colour: RGBColor,
 }
 
 pub(super) fn trace(name: &str, t: &[f64], y: Vec<f64>, colour: RGBColor) -> Trace {
