@@ -10,7 +10,9 @@
 //!   does; in real time without one, it says how much it saw.
 use super::children::{Kid, Kids, GRACE};
 use super::config_files::ConfigFiles;
-use super::run_summary::{quiet_window, MachineCheck, RunSummary, SummarySource, Tracker};
+use super::run_summary::{
+    quiet_window, Experiment, MachineCheck, RunSummary, SummarySource, Tracker,
+};
 use super::verdict::{Interruption, Limits, Verdict};
 use crate::{Doing, LaunchError};
 use levsim_control::config::ControllerConfig;
@@ -601,6 +603,21 @@ fn summarize(
         summary.source = SummarySource::LivePartial;
     }
     tracker.fill(&mut summary, quiet_from, ts_s);
+    summary.experiment = Experiment::of(ctrl_cfg, ts_s);
+    if matches!(summary.experiment, Experiment::Excitation { .. }) {
+        // the motion is the excitation's: no settling, no jitter to speak of
+        summary.jitter = None;
+        summary.jitter_window_s = None;
+        for e in [
+            &mut summary.z_um,
+            &mut summary.theta_urad,
+            &mut summary.phi_urad,
+            &mut summary.x_um,
+            &mut summary.y_um,
+        ] {
+            e.settling_s = None;
+        }
+    }
     summary.last_status = seen.last_status;
     summary.controller_outages_s = kills
         .iter()

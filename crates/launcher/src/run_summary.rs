@@ -2,6 +2,8 @@
 //! the timing counts, and what the summary was computed from. It is computed from every
 //! truth sample of the run, or says plainly how many it saw.
 use super::verdict::Verdict;
+use levsim_control::config::ControllerConfig;
+use levsim_control::excitation::ExcitationPlan;
 use levsim_record::messages::{PlantStatus, TruthSample, FLAG_TOUCHDOWN};
 
 /// Peak and final deviation and settling time of one coordinate.
@@ -42,6 +44,48 @@ pub struct MachineCheck {
     pub deadline_out_of_reach: bool,
 }
 
+/// What the controller ran, so that the summary reports what fits it.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Experiment {
+    /// Disturbance pulses (the paper's experiment): settling after the last one ends, jitter
+    /// in a quiet window between them.
+    Pulses { count: usize, last_end_s: f64 },
+    /// An identification excitation, on from `start_s` to `end_s`: the motion it drives is
+    /// the point, so neither settling nor jitter is reported.
+    Excitation {
+        signal: String,
+        start_s: f64,
+        end_s: f64,
+    },
+    /// Neither: settling from the start.
+    #[default]
+    Quiet,
+}
+
+impl Experiment {
+    /// From the controller configuration (`ts_s`: the sample period).
+    pub fn of(cfg: &ControllerConfig, ts_s: f64) -> Self {
+        let e = &cfg.excitation;
+        if e.enabled {
+            let plan = ExcitationPlan::new(e, ts_s);
+            return Experiment::Excitation {
+                signal: format!("{:?}", e.signal).to_lowercase(),
+                start_s: e.start_s,
+                end_s: plan.end_sample() as f64 * ts_s,
+            };
+        }
+        let d = &cfg.disturbance;
+        match d.start_s.iter().copied().reduce(f64::max) {
+            Some(last) if d.width_s > 0.0 => Experiment::Pulses {
+                count: d.start_s.len(),
+                last_end_s: last + d.width_s,
+            },
+            _ => Experiment::Quiet,
+        }
+    }
+}
+
 /// The end-of-run summary of `levsim run`.
 #[derive(Debug, Clone, Default, serde::Serialize)]
 pub struct RunSummary {
@@ -72,6 +116,8 @@ pub struct RunSummary {
     pub record: Option<String>,
     /// Real time, interrupted, levitation: the run's verdict (printed last).
     pub verdict: Verdict,
+    /// What the controller ran (what settling and jitter are reported for).
+    pub experiment: Experiment,
 }
 
 /// Tracks a truth stream for the summary.
@@ -186,10 +232,25 @@ impl std::fmt::Display for RunSummary {
                 m.lateness_p50_us, m.lateness_p99_us, m.lateness_max_us, m.later_than_deadline, m.ticks, m.deadline_us
             )?;
         }
-        writeln!(
-            f,
-            "coordinate      peak       final    settling (after the last pulse)"
-        )?;
+        let excited = matches!(self.experiment, Experiment::Excitation { .. });
+        match &self.experiment {
+            Experiment::Pulses { count, last_end_s } => writeln!(
+                f,
+                "coordinate      peak       final    settling (after the last of {count} pulses, t = {last_end_s:.2} s)"
+            )?,
+            Experiment::Excitation {
+                signal,
+                start_s,
+                end_s,
+            } => writeln!(
+                f,
+                "coordinate      peak       final    (driven by the {signal} identification excitation, t = {start_s:.2}–{end_s:.2} s)"
+            )?,
+            Experiment::Quiet => writeln!(
+                f,
+                "coordinate      peak       final    settling (from the start)"
+            )?,
+        }
         for (name, unit, e) in [
             ("z", "µm", &self.z_um),
             ("theta", "µrad", &self.theta_urad),
@@ -197,9 +258,11 @@ impl std::fmt::Display for RunSummary {
             ("x", "µm", &self.x_um),
             ("y", "µm", &self.y_um),
         ] {
-            let st = e
-                .settling_s
-                .map_or("not settled".to_string(), |s| format!("{s:.2} s"));
+            let st = match e.settling_s {
+                _ if excited => String::new(),
+                Some(s) => format!("{s:.2} s"),
+                None => "not settled".to_string(),
+            };
             writeln!(
                 f,
                 "  {name:<6} {:>9.4} {unit:<4} {:>9.4} {unit:<4} {st}",
@@ -256,7 +319,7 @@ impl std::fmt::Display for RunSummary {
             }
             _ => writeln!(f, "levitation: held for the whole run")?,
         }
-        if let (Some(j), Some(w)) = (&self.jitter, &self.jitter_window_s) {
+        if let (Some(j), Some(w), false) = (&self.jitter, &self.jitter_window_s, excited) {
             writeln!(
                 f,
                 "jitter (RMS about the trend, {:.2}–{:.2} s): z {:.4} µm, θ {:.4} µrad, φ {:.4} µrad, x {:.4} µm, y {:.4} µm",
@@ -267,5 +330,52 @@ impl std::fmt::Display for RunSummary {
             writeln!(f, "recording: {r}")?;
         }
         write!(f, "{}", self.verdict)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_summary_speaks_of_what_the_controller_ran() {
+        let ts = 2e-4;
+        let mut cfg = ControllerConfig::default();
+        let pulses = Experiment::of(&cfg, ts);
+        assert_eq!(
+            pulses,
+            Experiment::Pulses {
+                count: 3,
+                last_end_s: 4.25
+            }
+        );
+        let s = RunSummary {
+            experiment: pulses,
+            ..RunSummary::default()
+        };
+        assert!(
+            s.to_string()
+                .contains("settling (after the last of 3 pulses, t = 4.25 s)"),
+            "{s}"
+        );
+        cfg.excitation.enabled = true;
+        let ex = Experiment::of(&cfg, ts);
+        let Experiment::Excitation { start_s, end_s, .. } = ex.clone() else {
+            panic!("{ex:?}");
+        };
+        assert!(end_s > start_s, "{ex:?}");
+        let s = RunSummary {
+            experiment: ex,
+            jitter: Some([1.0; 5]),
+            jitter_window_s: Some([1.0, 2.0]),
+            ..RunSummary::default()
+        };
+        let text = s.to_string();
+        assert!(text.contains("identification excitation"), "{text}");
+        assert!(
+            !text.contains("pulse") && !text.contains("jitter"),
+            "{text}"
+        );
+        assert!(!text.contains("not settled"), "{text}");
     }
 }
