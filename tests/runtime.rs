@@ -407,7 +407,7 @@ fn a_plant_that_fails_at_start_up_ends_the_run_with_its_cause() {
 fn a_diverging_sampled_run_fails_with_levitation_lost() {
     let _serial = serial();
     let inst = instance("diverge");
-    // 1 mm: far outside the 134 µm gap
+    // 1 mm: far outside the 134 µm gap, refused before any process starts
     let (code, out, err, _) = levsim_run(
         &[
             "--instance",
@@ -421,11 +421,30 @@ fn a_diverging_sampled_run_fails_with_levitation_lost() {
     );
     println!("{out}\n{err}");
     assert_eq!(code, Some(1));
+    assert_eq!(
+        err.trim_end(),
+        "levsim: --initial z=1e-3: the disk would start 1000.0 µm from the mid-plane (at its centroids or rim), beyond the 134.0 µm gap"
+    );
+    // a disk inside the gap that the run itself loses at t = 0: a tilt past the sampled
+    // model's linear range (h/4 at the rim)
+    let inst = instance("diverge_lost");
+    let (code, out, err, _) = levsim_run(
+        &[
+            "--instance",
+            &inst,
+            "--no-record",
+            "--lockstep",
+            "--initial",
+            "phi=9e-4",
+        ],
+        Duration::from_secs(60),
+    );
+    println!("{out}\n{err}");
+    assert_eq!(code, Some(1));
     let last = err.lines().last().unwrap_or_default();
     assert!(
-        last.starts_with(
-            "levsim: levitation lost at t = 0.0000 s: the disk reached an electrode plate"
-        ),
+        last.starts_with("levsim: levitation lost at t = 0.0000 s: ")
+            && last.contains("linear range"),
         "{last}"
     );
     // a tilt past the sampled model's linear range (h/4 at the rim), found by the check,
@@ -569,7 +588,7 @@ fn a_standalone_plant_that_lost_its_disk_exits_4() {
             "--duration",
             "0.2",
             "--initial",
-            "z=1e-3",
+            "phi=9e-4",
         ],
     );
     let out = wait_output(plant, Duration::from_secs(60));
