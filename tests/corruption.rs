@@ -343,3 +343,229 @@ fn sigterm_ends_a_replay_paused_on_a_huge_time_jump() {
     assert_eq!(seqs, [0, 1], "nothing after the jump was published");
     let _ = std::fs::remove_dir_all(&d);
 }
+
+#[test]
+fn a_zstd_bomb_is_refused_in_little_memory_and_time() {
+    let d = mcap_util::dir("bomb");
+    let bomb = d.join("bomb.mcap");
+    let size = mcap_util::zstd_bomb(&bomb, 256 << 20);
+    assert!(size < 16 << 10, "the bomb is small: {size} bytes");
+    // the library: damaged, nothing allocated for it
+    let rec = read_recording(&bomb).expect("read");
+    assert_eq!(rec.damaged.len(), 1, "{:?}", rec.damaged);
+    assert!(
+        rec.damaged[0]
+            .reason
+            .contains("more than the 33554432 allowed"),
+        "{:?}",
+        rec.damaged
+    );
+    // every reading command, as a process: peak memory and time bounded, the damage said
+    let png = d.join("bomb.png");
+    let runs: [(&str, &[&std::ffi::OsStr]); 4] = [
+        ("levsim", &["info".as_ref(), bomb.as_os_str()]),
+        (
+            "levsim",
+            &[
+                "plot".as_ref(),
+                "-o".as_ref(),
+                png.as_os_str(),
+                bomb.as_os_str(),
+            ],
+        ),
+        (
+            "levsim",
+            &[
+                "identify".as_ref(),
+                "--closed-loop".as_ref(),
+                bomb.as_os_str(),
+            ],
+        ),
+        (
+            "levsim-replay",
+            &["--resimulate".as_ref(), bomb.as_os_str()],
+        ),
+    ];
+    for (program, args) in runs {
+        let exe = common::bin_path(program);
+        let cost = common::run_measured(&exe, args);
+        println!(
+            "{program} {args:?}: rc {:?}, {} MiB, {:?}: {}",
+            cost.code,
+            cost.max_rss_bytes >> 20,
+            cost.elapsed,
+            cost.stderr.trim()
+        );
+        assert!(cost.max_rss_bytes < 100 << 20, "{program} {args:?}");
+        // (a bound on a hang, not a speed figure: the refusal itself takes milliseconds)
+        assert!(cost.elapsed < Duration::from_secs(10), "{program} {args:?}");
+        assert!(!cost.stderr.contains("panicked"), "{}", cost.stderr);
+        let said = format!("{}{}", cost.stdout, cost.stderr);
+        assert!(
+            said.to_lowercase().contains("damaged"),
+            "{program} {args:?}: {said}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+/// The byte range of chunk `k`'s record together with the message index records after it
+/// (up to the next chunk record, or the data end).
+fn chunk_unit(bytes: &[u8], chunks: &[mcap_util::ChunkAt], k: usize) -> std::ops::Range<usize> {
+    let start = chunks[k].body - 9;
+    let end = chunks.get(k + 1).map_or_else(
+        || {
+            // the data-end record (opcode 0x0F) follows the last unit
+            let mut at = chunks[k].body + chunks[k].len;
+            while bytes[at] == 0x07 {
+                let len = u64::from_le_bytes(bytes[at + 1..at + 9].try_into().unwrap()) as usize;
+                at += 9 + len;
+            }
+            at
+        },
+        |c| c.body - 9,
+    );
+    start..end
+}
+
+/// What a reordered or copied file must give: damage named by the library and by `levsim
+/// info`, never "complete", never read as a plant restart; the ζ read are strictly in order.
+fn assert_order_damage(bad: &std::path::Path, reason: &str) -> levsim::record::reader::Recording {
+    let info = summarize(bad).expect("summarize");
+    assert!(!info.is_complete(), "{info}");
+    assert!(
+        info.damaged.iter().any(|d| d.reason.contains(reason)),
+        "{:?}",
+        info.damaged
+    );
+    let out = bin("levsim").arg("info").arg(bad).output().expect("info");
+    let stdout = text(&out.stdout);
+    assert!(
+        stdout.contains("DAMAGED") && !stdout.contains("complete"),
+        "{stdout}"
+    );
+    let rec = read_recording(bad).expect("read");
+    assert!(
+        rec.zeta.windows(2).all(|w| w[1].seq > w[0].seq),
+        "ζ read out of order: the damage was not caught"
+    );
+    let out = bin("levsim-replay")
+        .arg("--resimulate")
+        .arg(bad)
+        .output()
+        .expect("replay");
+    let stderr = text(&out.stderr);
+    assert!(!stderr.contains("restarted"), "{stderr}");
+    rec
+}
+
+#[test]
+fn swapped_or_copied_chunks_are_damage_not_a_restart() {
+    let d = mcap_util::dir("reorder");
+    let (_, bytes) = recording(&d);
+    let chunks = mcap_util::chunks(&bytes);
+    let (a, b) = (
+        chunk_unit(&bytes, &chunks, 2),
+        chunk_unit(&bytes, &chunks, 3),
+    );
+    // two chunks (with their message indexes) swapped
+    let mut swapped = bytes[..a.start].to_vec();
+    swapped.extend_from_slice(&bytes[b.clone()]);
+    swapped.extend_from_slice(&bytes[a.clone()]);
+    swapped.extend_from_slice(&bytes[b.end..]);
+    let bad = d.join("swapped.mcap");
+    std::fs::write(&bad, &swapped).expect("write");
+    let rec = assert_order_damage(&bad, "the index lists it");
+    assert!(rec.zeta.len() < TICKS as usize);
+    // one chunk copied after itself: the copy is damage, nothing is read twice
+    let mut copied = bytes[..a.end].to_vec();
+    copied.extend_from_slice(&bytes[a.clone()]);
+    copied.extend_from_slice(&bytes[a.end..]);
+    let bad = d.join("copied.mcap");
+    std::fs::write(&bad, &copied).expect("write");
+    // (the copy shifts the summary, so the footer no longer finds it: the /zeta order tells)
+    let rec = assert_order_damage(&bad, "out of order");
+    assert_eq!(rec.zeta.len() as u64, TICKS, "every ζ once");
+    // the same without a summary (a truncated file): the /zeta sequence tells
+    let cut = &copied[..chunk_unit(&copied, &mcap_util::chunks(&copied), 5).end];
+    let bad = d.join("copied-cut.mcap");
+    std::fs::write(&bad, cut).expect("write");
+    assert_order_damage(&bad, "out of order");
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn a_corrupted_length_field_loses_one_chunk_not_the_rest_of_the_file() {
+    let d = mcap_util::dir("length");
+    let (_, bytes) = recording(&d);
+    let chunks = mcap_util::chunks(&bytes);
+    let k = chunks.len() / 3;
+    let len_at = chunks[k].body - 8;
+    let true_len = chunks[k].len as u64;
+    for (name, len) in [
+        ("huge", u64::MAX / 2),
+        ("short", true_len - 40),
+        ("long", true_len + 300),
+    ] {
+        let mut bad_bytes = bytes.clone();
+        bad_bytes[len_at..len_at + 8].copy_from_slice(&len.to_le_bytes());
+        let bad = d.join(format!("{name}.mcap"));
+        std::fs::write(&bad, &bad_bytes).expect("write");
+        let info = summarize(&bad).expect("summarize");
+        println!("{name}: {:?}", info.damaged);
+        assert!(!info.is_complete());
+        let rec = read_recording(&bad).expect("read");
+        let lost = rec.messages_lost();
+        // the chunks after the bad one are read again from the chunk index
+        assert!(
+            rec.zeta.len() as u64 > TICKS * 3 / 4,
+            "{name}: only {} of {TICKS} ζ recovered",
+            rec.zeta.len()
+        );
+        assert_eq!(
+            rec.total_messages() + lost,
+            3 * TICKS,
+            "{name}: every message read or counted lost: {:?}",
+            rec.damaged
+        );
+        assert!(rec.zeta.windows(2).all(|w| w[1].seq > w[0].seq));
+        assert!(
+            rec.metadata.contains_key("levsim.end")
+                || !bytes.windows(10).any(|w| w == b"levsim.end"),
+            "{name}: the end metadata after the chunks is still read"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn identify_and_resimulate_refuse_a_damaged_recording_unless_told() {
+    let d = mcap_util::dir("refuse");
+    let (_, mut bytes) = recording(&d);
+    let chunks = mcap_util::chunks(&bytes);
+    let c = chunks[2];
+    bytes[c.records + (c.body + c.len - c.records) / 2] ^= 0x10;
+    let bad = d.join("bad.mcap");
+    std::fs::write(&bad, &bytes).expect("write");
+    let out = bin("levsim")
+        .args(["identify", "--closed-loop"])
+        .arg(&bad)
+        .output()
+        .expect("identify");
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("damaged") && stderr.contains("--allow-damaged"),
+        "{stderr}"
+    );
+    assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+    let out = bin("levsim-replay")
+        .arg("--resimulate")
+        .arg(&bad)
+        .output()
+        .expect("replay");
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("--allow-damaged"), "{stderr}");
+    let _ = std::fs::remove_dir_all(&d);
+}

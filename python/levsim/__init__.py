@@ -212,23 +212,31 @@ class Topics(dict):
         return self[key] if key in self else default
 
 
-def read_recording(path: Union[str, "os.PathLike[str]"], topics: Optional[Sequence[str]] = None) -> Dict[str, Dict[str, np.ndarray]]:
+def read_recording(
+    path: Union[str, "os.PathLike[str]"], topics: Optional[Sequence[str]] = None, allow_damaged: bool = False
+) -> Dict[str, Dict[str, np.ndarray]]:
     """A levsim recording as numpy columns, read in Rust: ``{topic: {field: array}}`` for
     ``zeta``, ``u``, ``truth``, ``controller``, ``status``, ``events`` (or only ``topics``).
     The keys are the channel names without their slash, and either spelling works, in
     ``topics`` and in the result: ``r["/truth"] is r["truth"]``. Arrays have one row per
     message; vector fields are 2-D. Protobuf and JSON recordings both read (each channel says
-    its encoding). A truncated file is read up to its last complete chunk, with a warning."""
+    its encoding). A truncated file is read up to its last complete chunk, with a warning. A
+    damaged file (a chunk that fails its CRC, moved or copied chunks) raises ``ValueError``
+    naming the damage, unless ``allow_damaged=True``: then its intact part is returned, with a
+    warning that says what was skipped."""
     if topics is not None:
         topics = [t.lstrip("/") for t in topics]
         unknown = [t for t in topics if t not in _TOPICS]
         if unknown:
             raise ValueError(f"unknown topic(s) {unknown}: a recording has {list(_TOPICS)}")
-    cols, notice = _levsim.read_recording(os.fspath(path), topics)
-    if notice:
-        import warnings
+    cols, notice, damage = _levsim.read_recording(os.fspath(path), topics)
+    if damage and not allow_damaged:
+        raise ValueError(f"{os.fspath(path)}: damaged: {damage}; pass allow_damaged=True to use what is intact")
+    import warnings
 
-        warnings.warn(f"{os.fspath(path)}: {notice}")
+    for said in (notice, damage):
+        if said:
+            warnings.warn(f"{os.fspath(path)}: {said}")
     return Topics(
         (t, {k: np.frombuffer(b, dtype=dt).reshape(shape) for k, (b, dt, shape) in fields.items()})
         for t, fields in cols.items()

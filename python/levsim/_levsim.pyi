@@ -6,8 +6,8 @@ Columns = Dict[str, bytes]
 def model_json(config: Optional[str] = None, overrides: Optional[str] = None, controller: Optional[str] = None) -> Tuple[str, str]:
     """(``levsim model --json``, ``levsim model --export``) as JSON texts."""
 
-def read_recording(path: str, topics: Optional[List[str]] = None) -> Tuple[Dict[str, Dict[str, Tuple[bytes, str, Tuple[int, ...]]]], Optional[str]]:
-    """({topic: {field: (little-endian bytes, dtype, shape)}}, truncation notice)."""
+def read_recording(path: str, topics: Optional[List[str]] = None) -> Tuple[Dict[str, Dict[str, Tuple[bytes, str, Tuple[int, ...]]]], Optional[str], Optional[str]]:
+    """({topic: {field: (little-endian bytes, dtype, shape)}}, truncation notice, damage notice)."""
 
 def identify_closed_loop_json(recordings: List[str], config: Optional[str] = None, overrides: Optional[str] = None, excitation: Optional[str] = None, feedthrough: Optional[str] = None, fit_max_hz: float = 30.0, max_order: int = 20, compare_model: bool = False) -> str:
     """``levsim identify --closed-loop``'s ``id.json`` as JSON text."""

@@ -423,7 +423,7 @@ fn read_recording<'py>(
     py: Python<'py>,
     path: &str,
     topics: Option<Vec<String>>,
-) -> PyResult<(Bound<'py, PyDict>, Option<String>)> {
+) -> PyResult<(Bound<'py, PyDict>, Option<String>, Option<String>)> {
     let p = std::path::PathBuf::from(path);
     let rec = py
         .detach(|| levsim_record::reader::read_recording(&p))
@@ -443,7 +443,7 @@ fn read_recording<'py>(
     topic!("controller", rec.controller);
     topic!("status", rec.status);
     topic!("events", rec.events);
-    Ok((out, rec.truncation_notice()))
+    Ok((out, rec.truncation_notice(), rec.damage_notice()))
 }
 
 /// Column-wise: each field of the messages as (little-endian bytes, dtype, shape).

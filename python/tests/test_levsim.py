@@ -129,6 +129,19 @@ def test_a_truncated_recording_reads_as_far_as_it_is_complete(tmp_path):
     assert np.array_equal(r["zeta"]["seq"], np.arange(n))
 
 
+def test_a_damaged_recording_raises_unless_its_intact_part_is_asked_for(tmp_path):
+    bad = tmp_path / "bad.mcap"
+    data = bytearray(EXAMPLE.read_bytes())
+    data[len(data) // 2] ^= 0xFF  # inside a chunk's compressed records
+    bad.write_bytes(bytes(data))
+    with pytest.raises(ValueError, match="damaged.*allow_damaged=True"):
+        levsim.read_recording(bad)
+    with pytest.warns(UserWarning, match="damaged chunk"):
+        r = levsim.read_recording(bad, topics=["zeta"], allow_damaged=True)
+    n = len(r["zeta"]["seq"])
+    assert 0 < n < 30000
+
+
 def test_bad_configs_raise_value_errors_that_name_the_field():
     with pytest.raises(ValueError, match="electrodes.gap_mm"):
         levsim.Model({"electrodes": {"gap_mm": 1.0}})

@@ -40,6 +40,10 @@ pub struct IdentifyArgs {
     /// Identify the plant from recordings of closed-loop runs with an `[excitation]`.
     #[arg(long, value_name = "REC.mcap", num_args = 1..)]
     pub closed_loop: Vec<PathBuf>,
+    /// --closed-loop: use what is intact of a damaged recording (the gaps are not trusted)
+    /// instead of refusing it.
+    #[arg(long, requires = "closed_loop")]
+    pub allow_damaged: bool,
     /// Compare with the model (of --config, else of the recording's plant configuration).
     #[arg(long)]
     pub compare_model: bool,
@@ -123,6 +127,11 @@ fn closed_loop(a: &IdentifyArgs) -> Result<()> {
             read_recording(path).with_context(|| format!("cannot read {}", path.display()))?;
         if let Some(n) = rec.truncation_notice() {
             eprintln!("{}: {n}", path.display());
+        }
+        match rec.check_intact(a.allow_damaged) {
+            Ok(Some(n)) => eprintln!("{}: {n}", path.display()),
+            Ok(None) => {}
+            Err(e) => bail!("{}: {e}", path.display()),
         }
         recordings.push((path.display().to_string(), rec));
     }

@@ -53,6 +53,10 @@ pub struct Args {
     /// non-zero (V) [default: 0].
     #[arg(long, requires = "compare", value_parser = f64_in(0.0, false, 1e3, "number of volts"))]
     tolerance: Option<f64>,
+    /// --drive-controller, --resimulate: use what is intact of a damaged recording (and say
+    /// how much) instead of refusing it.
+    #[arg(long, requires = "compare")]
+    allow_damaged: bool,
     /// --publish: also serve a Foxglove live view on ADDR (default 127.0.0.1:8765), so the
     /// recording can be watched at any --speed; add --min-subscribers 0 if nothing else
     /// subscribes.
@@ -148,8 +152,19 @@ pub fn main(argv: Vec<String>) {
     if let Some(n) = rec.truncation_notice() {
         eprintln!("levsim-replay: {}: {n}", a.file.display());
     }
-    if let Some(n) = rec.damage_notice() {
-        eprintln!("levsim-replay: warning: {}: {n}", a.file.display());
+    if a.publish {
+        if let Some(n) = rec.damage_notice() {
+            eprintln!("levsim-replay: warning: {}: {n}", a.file.display());
+        }
+    } else {
+        match rec.check_intact(a.allow_damaged) {
+            Ok(None) => {}
+            Ok(Some(n)) => eprintln!("levsim-replay: {}: {n}", a.file.display()),
+            Err(e) => {
+                eprintln!("levsim-replay: {}: {e}", a.file.display());
+                std::process::exit(2);
+            }
+        }
     }
     let runs = segments(&rec);
     if runs.len() > 1 {
@@ -191,7 +206,7 @@ fn replay_run(
             tolerance_v,
             timeout,
         } => drive_run(rec, &a.instance, *tolerance_v, *timeout, stop),
-        Mode::Resimulate { tolerance_v } => resimulate_run(rec, *tolerance_v),
+        Mode::Resimulate { tolerance_v } => resimulate_run(rec, *tolerance_v, a.allow_damaged),
     };
     result.unwrap_or_else(|e| {
         eprintln!("levsim-replay: {e}");
@@ -257,12 +272,27 @@ fn drive_run(
 }
 
 /// `--resimulate`: exit code 0, or 3 beyond the tolerance (NaN is never within it).
-fn resimulate_run(rec: &crate::record::reader::Recording, tolerance_v: f64) -> Result<i32, String> {
+/// Resimulates one run; a comparison that stopped before the run's end (a gap, a missing
+/// command) fails unless `allow_damaged`, and says how much it checked either way.
+fn resimulate_run(
+    rec: &crate::record::reader::Recording,
+    tolerance_v: f64,
+    allow_damaged: bool,
+) -> Result<i32, String> {
     let r = resimulate(rec).map_err(|e| e.to_string())?;
     println!(
         "resimulated {} samples on the {} engine; max |ζ_sim − ζ_recorded| = {:.3e} V (tolerance {:.1e} V)",
         r.samples, r.engine, r.max_abs_diff_v, tolerance_v
     );
+    if let Some(why) = &r.stopped {
+        let checked = format!("checked {} of {} samples: {why}", r.samples, r.recorded);
+        if !allow_damaged {
+            return Err(format!(
+                "{checked} (--allow-damaged accepts a partial check)"
+            ));
+        }
+        eprintln!("levsim-replay: {checked}");
+    }
     Ok(if r.max_abs_diff_v <= tolerance_v {
         0
     } else {

@@ -190,7 +190,7 @@ pub fn run(args: &TuneArgs) -> Result<()> {
 fn plant_set_spec(args: &TuneArgs) -> Result<(Params, PlantSetSpec)> {
     let points = args.points as usize;
     if let Some(path) = &args.worst_of {
-        let text = std::fs::read_to_string(path)
+        let text = levsim_base::files::read_text(path, 1 << 30)
             .with_context(|| format!("cannot read {}", path.display()))?;
         let study: StudyResult = serde_json::from_str(&text).map_err(|e| {
             anyhow::anyhow!("{} is not a `levsim robust` result ({e})", path.display())

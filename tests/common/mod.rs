@@ -23,7 +23,12 @@ pub fn temp_path(test: &str, ext: &str) -> PathBuf {
 }
 
 pub fn bin(name: &str) -> Command {
-    let path = match name {
+    Command::new(bin_path(name))
+}
+
+/// The path of one of levsim's binaries.
+pub fn bin_path(name: &str) -> PathBuf {
+    PathBuf::from(match name {
         "levsim" => env!("CARGO_BIN_EXE_levsim"),
         "levsim-plant" => env!("CARGO_BIN_EXE_levsim-plant"),
         "levsim-controller" => env!("CARGO_BIN_EXE_levsim-controller"),
@@ -31,8 +36,7 @@ pub fn bin(name: &str) -> Command {
         "levsim-replay" => env!("CARGO_BIN_EXE_levsim-replay"),
         "levsim-bridge" => env!("CARGO_BIN_EXE_levsim-bridge"),
         other => panic!("unknown binary {other}"),
-    };
-    Command::new(path)
+    })
 }
 
 pub fn spawn(name: &str, args: &[&str]) -> Child {
@@ -354,4 +358,49 @@ pub fn iceoryx2_files(inst: &str) -> usize {
             std::fs::read(e.path()).is_ok_and(|b| String::from_utf8_lossy(&b).contains(&needle))
         })
         .count()
+}
+
+/// What a finished child cost: its exit code, peak resident memory (bytes) and wall time.
+#[allow(dead_code)]
+pub struct Cost {
+    pub code: Option<i32>,
+    pub max_rss_bytes: u64,
+    pub elapsed: Duration,
+    pub stdout: String,
+    pub stderr: String,
+}
+
+/// Runs `cmd` to its end and measures its peak memory. Python's `subprocess` starts it, so the
+/// figure is the program's (and at most a small Python's before `exec`), not this test
+/// process's: a child's peak resident size counts the memory it was started from.
+#[allow(dead_code)]
+pub fn run_measured(program: &std::path::Path, args: &[&std::ffi::OsStr]) -> Cost {
+    const SCRIPT: &str = "import resource, subprocess, sys\n\
+r = subprocess.run(sys.argv[1:], stdout=subprocess.PIPE, stderr=subprocess.PIPE)\n\
+sys.stdout.buffer.write(r.stdout)\n\
+sys.stderr.buffer.write(r.stderr)\n\
+sys.stderr.write('\\nrc=%d maxrss_kb=%d\\n' % (r.returncode, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss))\n";
+    let started = Instant::now();
+    let out = Command::new("python3")
+        .arg("-c")
+        .arg(SCRIPT)
+        .arg(program)
+        .args(args)
+        .output()
+        .expect("python3 runs");
+    let elapsed = started.elapsed();
+    let stderr = text(&out.stderr);
+    let (stderr, last) = stderr.rsplit_once("\nrc=").expect("the measurement line");
+    let (rc, kb) = last
+        .trim()
+        .split_once(" maxrss_kb=")
+        .expect("rc and maxrss");
+    let rc: i32 = rc.parse().expect("rc");
+    Cost {
+        code: (rc >= 0).then_some(rc),
+        max_rss_bytes: kb.parse::<u64>().expect("maxrss") * 1024,
+        elapsed,
+        stdout: text(&out.stdout),
+        stderr: stderr.to_string(),
+    }
 }

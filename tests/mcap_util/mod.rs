@@ -2,6 +2,7 @@
 //! the corruption tests and the MCAP property tests.
 #![allow(dead_code)]
 use std::collections::BTreeMap;
+use std::io::Read;
 use std::path::{Path, PathBuf};
 
 use levsim::ipc::messages::{ActuatorCommand, ControllerTelemetry, SensorSample};
@@ -110,4 +111,48 @@ pub fn chunks(bytes: &[u8]) -> Vec<ChunkAt> {
         at = body + len;
     }
     out
+}
+
+/// One MCAP record: opcode, length, body.
+fn record(out: &mut Vec<u8>, opcode: u8, body: &[u8]) {
+    out.push(opcode);
+    out.extend_from_slice(&(body.len() as u64).to_le_bytes());
+    out.extend_from_slice(body);
+}
+
+/// A length-prefixed MCAP string.
+fn string(out: &mut Vec<u8>, s: &str) {
+    out.extend_from_slice(&(s.len() as u32).to_le_bytes());
+    out.extend_from_slice(s.as_bytes());
+}
+
+/// A "zip bomb": a small, well-formed MCAP file whose one zstd chunk decompresses to
+/// `decompressed` zero bytes (and says so in its header). Returns the file's size.
+pub fn zstd_bomb(path: &Path, decompressed: u64) -> u64 {
+    let mut compressed = Vec::new();
+    zstd::stream::copy_encode(std::io::repeat(0).take(decompressed), &mut compressed, 19)
+        .expect("compress");
+    let mut f = b"\x89MCAP0\r\n".to_vec();
+    let mut header = Vec::new();
+    string(&mut header, "");
+    string(&mut header, "bomb");
+    record(&mut f, 0x01, &header);
+    let mut chunk = Vec::new();
+    chunk.extend_from_slice(&0u64.to_le_bytes());
+    chunk.extend_from_slice(&0u64.to_le_bytes());
+    chunk.extend_from_slice(&decompressed.to_le_bytes());
+    chunk.extend_from_slice(&0u32.to_le_bytes()); // no CRC
+    string(&mut chunk, "zstd");
+    chunk.extend_from_slice(&(compressed.len() as u64).to_le_bytes());
+    chunk.extend_from_slice(&compressed);
+    record(&mut f, 0x06, &chunk);
+    record(&mut f, 0x0F, &0u32.to_le_bytes());
+    let mut footer = Vec::new();
+    footer.extend_from_slice(&0u64.to_le_bytes());
+    footer.extend_from_slice(&0u64.to_le_bytes());
+    footer.extend_from_slice(&0u32.to_le_bytes());
+    record(&mut f, 0x02, &footer);
+    f.extend_from_slice(b"\x89MCAP0\r\n");
+    std::fs::write(path, &f).expect("write bomb");
+    f.len() as u64
 }

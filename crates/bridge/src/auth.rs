@@ -11,6 +11,9 @@ use std::path::Path;
 /// Tag length appended to an authenticated datagram (bytes).
 pub const TAG_LEN: usize = 16;
 
+/// Largest key file read (bytes): 64 digits and some whitespace, with room to spare.
+pub const MAX_KEY_FILE_BYTES: u64 = 4096;
+
 /// A 32-byte shared key.
 #[derive(Clone)]
 pub struct Key([u8; 32]);
@@ -38,9 +41,11 @@ impl Key {
     /// Reads a key file: 64 hexadecimal digits (whitespace around them ignored).
     pub fn load(path: &Path) -> Result<Self, KeyError> {
         let shown = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| KeyError::Read {
-            path: shown.clone(),
-            cause: e.to_string(),
+        let text = levsim_base::files::read_text(path, MAX_KEY_FILE_BYTES).map_err(|e| {
+            KeyError::Read {
+                path: shown.clone(),
+                cause: e.to_string(),
+            }
         })?;
         Self::parse_hex(text.trim()).map_err(|reason| KeyError::Format {
             path: shown,

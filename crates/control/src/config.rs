@@ -272,7 +272,8 @@ impl ControllerConfig {
         match path {
             None => Ok(Self::default()),
             Some(p) => {
-                let text = std::fs::read_to_string(p).map_err(|source| ConfigError::Read {
+                let text = levsim_base::files::read_text(p, levsim_base::files::MAX_CONFIG_BYTES)
+                    .map_err(|source| ConfigError::Read {
                     path: p.display().to_string(),
                     source,
                 })?;

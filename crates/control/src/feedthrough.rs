@@ -32,10 +32,11 @@ impl FirTaps {
     /// Load and check a taps file.
     pub fn load(path: &Path) -> Result<Self, TapsError> {
         let shown = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| TapsError::Read {
-            path: shown.clone(),
-            source,
-        })?;
+        let text = levsim_base::files::read_text(path, levsim_base::files::MAX_CONFIG_BYTES)
+            .map_err(|source| TapsError::Read {
+                path: shown.clone(),
+                source,
+            })?;
         let t: FirTaps = serde_json::from_str(&text).map_err(|source| TapsError::Parse {
             path: shown.clone(),
             source,

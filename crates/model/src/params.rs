@@ -226,10 +226,11 @@ impl Params {
 
     /// Read and validate a TOML file.
     pub fn from_file(path: &Path) -> Result<Self, ParamError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ParamError::Read {
-            path: path.display().to_string(),
-            source,
-        })?;
+        let text = levsim_base::files::read_text(path, levsim_base::files::MAX_CONFIG_BYTES)
+            .map_err(|source| ParamError::Read {
+                path: path.display().to_string(),
+                source,
+            })?;
         Self::from_toml_str(&text, &path.display().to_string())
     }
 

@@ -219,10 +219,11 @@ pub fn plot_recording(mcap: &Path, out: &Path) -> Result<PlotSummary, PlotError>
                 rec.total_messages()
             )
         };
-        let trunc = rec
-            .truncation_notice()
+        let trunc: String = [rec.truncation_notice(), rec.damage_notice()]
+            .into_iter()
+            .flatten()
             .map(|n| format!(" ({n})"))
-            .unwrap_or_default();
+            .collect();
         return Err(PlotError::NoData(format!(
             "{}: nothing to plot: {what}{trunc}",
             mcap.display()

@@ -6,7 +6,13 @@
 use std::borrow::Cow;
 use std::io::Read;
 
-use mcap::records::{ChunkHeader, Record};
+use mcap::records::{op, ChunkHeader, Record};
+
+/// Largest decompressed chunk read (bytes): 32 MiB, 32 times the 1 MiB chunks levsim's
+/// writer makes. A chunk declaring more is damaged, before anything is allocated, and one
+/// that decompresses to more than it declares is stopped one byte past its declaration, so
+/// a small file cannot make a reader allocate or work without bound (a "zip bomb").
+pub const MAX_CHUNK_BYTES: usize = 32 << 20;
 
 /// Bytes of an MCAP record's opcode (u8) and length (u64) prefix.
 const OPCODE_LEN: usize = 9;
@@ -32,6 +38,12 @@ pub(crate) enum ChunkError {
     Stray(usize),
     #[error("a record (opcode {opcode:#04x}) of {len} bytes overruns it")]
     Overrun { opcode: u8, len: u64 },
+    #[error(
+        "out of order: its first /zeta sequence {first} follows {prev} (a chunk moved or copied)"
+    )]
+    OutOfOrder { first: u32, prev: u32 },
+    #[error("a record of opcode {0:#04x}, which a chunk cannot hold")]
+    NotInAChunk(u8),
     #[error("bad record (opcode {opcode:#04x}): {source}")]
     BadRecord {
         opcode: u8,
@@ -40,9 +52,21 @@ pub(crate) enum ChunkError {
     },
 }
 
-/// The decompressed, CRC-checked records of one chunk.
+/// The decompressed, CRC-checked bytes of one chunk, every record of which was checked.
 pub(crate) struct OpenChunk<'a> {
-    pub records: Vec<Record<'a>>,
+    bytes: &'a [u8],
+}
+
+impl<'a> OpenChunk<'a> {
+    /// The chunk's records, in order (each was checked by [`parse`]).
+    pub fn records(&self) -> impl Iterator<Item = Record<'a>> + 'a {
+        let mut rest = self.bytes;
+        std::iter::from_fn(move || {
+            let (record, after) = next_record(rest).ok()??;
+            rest = after;
+            Some(record)
+        })
+    }
 }
 
 /// Decompresses `data` (the chunk's `records` field) into at most `limit` bytes and checks
@@ -98,27 +122,38 @@ fn read_bounded(r: impl Read, declared: usize) -> std::io::Result<Vec<u8>> {
     Ok(out)
 }
 
-/// Splits a chunk's bytes into records; every record must fit and parse.
-pub(crate) fn parse(bytes: &[u8]) -> Result<OpenChunk<'_>, ChunkError> {
-    let mut records = Vec::new();
-    let mut rest = bytes;
-    while !rest.is_empty() {
-        if rest.len() < OPCODE_LEN {
-            return Err(ChunkError::Stray(rest.len()));
-        }
-        let opcode = rest[0];
-        let mut len_le = [0u8; 8];
-        len_le.copy_from_slice(&rest[1..OPCODE_LEN]);
-        let len = u64::from_le_bytes(len_le);
-        let body_end = usize::try_from(len)
-            .ok()
-            .and_then(|l| l.checked_add(OPCODE_LEN))
-            .filter(|&e| e <= rest.len())
-            .ok_or(ChunkError::Overrun { opcode, len })?;
-        let record = mcap::parse_record(opcode, &rest[OPCODE_LEN..body_end])
-            .map_err(|source| ChunkError::BadRecord { opcode, source })?;
-        records.push(record);
-        rest = &rest[body_end..];
+/// The record at the start of `rest` and what follows it; `Ok(None)` at the end.
+fn next_record(rest: &[u8]) -> Result<Option<(Record<'_>, &[u8])>, ChunkError> {
+    if rest.is_empty() {
+        return Ok(None);
     }
-    Ok(OpenChunk { records })
+    if rest.len() < OPCODE_LEN {
+        return Err(ChunkError::Stray(rest.len()));
+    }
+    let opcode = rest[0];
+    let mut len_le = [0u8; 8];
+    len_le.copy_from_slice(&rest[1..OPCODE_LEN]);
+    let len = u64::from_le_bytes(len_le);
+    let body_end = usize::try_from(len)
+        .ok()
+        .and_then(|l| l.checked_add(OPCODE_LEN))
+        .filter(|&e| e <= rest.len())
+        .ok_or(ChunkError::Overrun { opcode, len })?;
+    // MCAP chunks hold schemas, channels and messages only
+    if ![op::SCHEMA, op::CHANNEL, op::MESSAGE].contains(&opcode) {
+        return Err(ChunkError::NotInAChunk(opcode));
+    }
+    let record = mcap::parse_record(opcode, &rest[OPCODE_LEN..body_end])
+        .map_err(|source| ChunkError::BadRecord { opcode, source })?;
+    Ok(Some((record, &rest[body_end..])))
+}
+
+/// Checks a chunk's bytes: every record must fit, parse and be one a chunk may hold. Nothing
+/// is kept but the bytes (so a chunk of many tiny records costs no memory beyond itself).
+pub(crate) fn parse(bytes: &[u8]) -> Result<OpenChunk<'_>, ChunkError> {
+    let mut rest = bytes;
+    while let Some((_, after)) = next_record(rest)? {
+        rest = after;
+    }
+    Ok(OpenChunk { bytes })
 }

@@ -16,8 +16,9 @@
 //!   `--meta`), metadata `levsim.end` at a clean end (counts, gaps, timing counts);
 //! - attachments with the plant and controller configuration given to the recorder.
 //!
-//! May use: levsim-rt. Feature `zero-copy`: the payloads derive iceoryx2's `ZeroCopySend` with their fixed type names (levsim-ipc turns it on); feature `clap`: [`Encoding`] as a command-line value.
+//! May use: levsim-base, levsim-rt. Feature `zero-copy`: the payloads derive iceoryx2's `ZeroCopySend` with their fixed type names (levsim-ipc turns it on); feature `clap`: [`Encoding`] as a command-line value.
 mod chunk;
+mod chunk_index;
 pub mod columns;
 pub mod decimator;
 pub mod info;
@@ -26,6 +27,7 @@ pub mod messages;
 pub mod plant_config;
 pub mod reader;
 mod scan;
+mod scanner;
 pub use scan::Damage;
 pub mod proto;
 pub mod schema;

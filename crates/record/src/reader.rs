@@ -77,6 +77,31 @@ impl Recording {
         damage_notice(&self.damaged)
     }
 
+    /// A damaged recording is refused (the one-line cause names the damage and the flag
+    /// that accepts it) unless `allow_damaged`; then the notice says what is used, e.g.
+    /// `using the intact 29515 of 31000 /zeta messages (skipped 1 damaged chunk …)`.
+    /// `Ok(None)` for an undamaged recording.
+    pub fn check_intact(&self, allow_damaged: bool) -> Result<Option<String>, String> {
+        let Some(notice) = self.damage_notice() else {
+            return Ok(None);
+        };
+        if !allow_damaged {
+            return Err(format!(
+                "damaged: {notice}; pass --allow-damaged to use what is intact"
+            ));
+        }
+        let lost: u64 = self
+            .damaged
+            .iter()
+            .filter_map(|d| d.lost.get(super::CH_ZETA))
+            .sum();
+        let got = self.zeta.len() as u64;
+        Ok(Some(format!(
+            "using the intact {got} of {} /zeta messages ({notice})",
+            got + lost
+        )))
+    }
+
     /// `"truncated: recovered N messages"` for a truncated file, else `None`.
     pub fn truncation_notice(&self) -> Option<String> {
         self.truncated

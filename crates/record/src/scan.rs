@@ -9,17 +9,25 @@
 //! [`ScanEnd::damaged`] with the messages it held (counted from the message index records the
 //! writer puts after each chunk), and the scan goes on with the next chunk. A record outside
 //! the chunks that does not parse (e.g. an attachment whose CRC fails; mcap checks it) is
-//! skipped and reported the same way (README, "Reliability").
+//! skipped and reported the same way. A finished file's summary is read first: its chunk
+//! index checks every chunk's place and lets the scan resume after a record whose framing
+//! broke ([`super::chunk_index`]; README, "Reliability").
+use std::collections::HashMap;
 use std::fs::File;
-use std::io::{ErrorKind, Read};
+use std::io::{ErrorKind, Read, Seek, SeekFrom};
 use std::path::Path;
 
-use mcap::records::Record;
 use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 
-use super::chunk;
+use super::chunk_index::ChunkIndex;
+use super::scanner::{Frame, Scanner};
 use super::topics::Topics;
 use super::RecordError;
+
+/// Bytes of the magic that starts an MCAP file.
+const MAGIC_LEN: u64 = 8;
+/// Bytes of a record's opcode (u8) and length (u64).
+pub(crate) const RECORD_PREFIX: u64 = 9;
 
 /// Largest single read from the file (bytes).
 pub(crate) const MAX_READ: usize = 1 << 20;
@@ -86,50 +94,68 @@ pub(crate) fn scan(
     f: impl FnMut(Item<'_>) -> Result<(), RecordError>,
 ) -> Result<ScanEnd, RecordError> {
     let shown = path.display().to_string();
-    let mut file = File::open(path).map_err(|e| RecordError::Io {
+    let mut file = levsim_base::files::open_regular(path).map_err(|e| RecordError::Io {
         path: shown.clone(),
         cause: format!("cannot open: {e}"),
     })?;
     // A corrupt length field must not make the reader allocate more than the file could
-    // hold: records are limited to the file size (at least 256 MiB, for decompressed chunks)
-    // and each read to 1 MiB (the read size is only a hint).
+    // hold: records are limited to the file size and each read to 1 MiB (the read size is
+    // only a hint); a chunk's decompressed size to [`chunk::MAX_CHUNK_BYTES`], checked before
+    // anything is allocated (docs/recording.md, "Limits").
     let file_len = file.metadata().map(|m| m.len()).unwrap_or(0);
     let limit = usize::try_from(file_len)
         .unwrap_or(usize::MAX)
-        .max(256 << 20);
-    let mut reader = LinearReader::new_with_options(
-        LinearReaderOptions::default()
-            .with_skip_end_magic(true)
-            .with_emit_chunks(true)
-            .with_record_length_limit(limit),
-    );
+        .max(MAX_READ);
+    let mut index = ChunkIndex::read(path, limit);
     let mut s = Scanner {
-        topics: Topics::new(path, limit),
-        limit,
+        topics: Topics::new(std::mem::take(&mut index.channels)),
+        index,
         f,
         records: 0,
         saw_data_end: false,
         end: ScanEnd::default(),
         lost_to: None,
+        at: MAGIC_LEN,
+        suspect_from: None,
+        delivered: HashMap::new(),
+        last_zeta: None,
+        skipped: Vec::new(),
     };
+    let mut reader = linear_reader(limit, false);
     while let Some(event) = reader.next_event() {
-        match event {
+        let cause = match event {
             Ok(LinearReadEvent::ReadRequest(n)) => {
                 let read = read_some(&mut file, reader.insert(n.min(MAX_READ)), &shown)?;
                 reader.notify_read(read);
+                continue;
             }
-            Ok(LinearReadEvent::Record { data, opcode }) => s.record(opcode, data)?,
+            Ok(LinearReadEvent::Record { data, opcode }) => {
+                let start = s.at;
+                s.at += RECORD_PREFIX + data.len() as u64;
+                match s.record(start, opcode, data)? {
+                    Frame::Sound | Frame::Suspect => continue,
+                    Frame::Broken(cause) => cause,
+                }
+            }
             Err(e) if s.records == 0 => {
                 return Err(RecordError::NotMcap {
                     path: shown,
                     cause: e.to_string(),
                 })
             }
-            Err(e) => {
-                s.end.cause = Some(e.to_string());
-                break;
-            }
-        }
+            Err(e) => e.to_string(),
+        };
+        // the framing is lost: resume at the next chunk the index lists, if there is one
+        let Some(next) = s.resume_point(&cause) else {
+            s.end.cause = Some(cause);
+            break;
+        };
+        file.seek(SeekFrom::Start(next))
+            .map_err(|e| RecordError::Io {
+                path: shown.clone(),
+                cause: e.to_string(),
+            })?;
+        reader = linear_reader(limit, true);
     }
     if s.records == 0 {
         return Err(RecordError::NotMcap {
@@ -137,12 +163,25 @@ pub(crate) fn scan(
             cause: "empty, no MCAP header".into(),
         });
     }
+    s.account_with_statistics();
     let mut end = s.end;
     end.truncated = !s.saw_data_end;
     if end.truncated && end.cause.is_none() {
         end.cause = Some("file ends before the data-end record".into());
     }
     Ok(end)
+}
+
+/// The reader: truncation tolerated, whole chunks handed over, records bounded by `limit`;
+/// `resumed`: it starts at a record, not at the file's magic.
+fn linear_reader(limit: usize, resumed: bool) -> LinearReader {
+    LinearReader::new_with_options(
+        LinearReaderOptions::default()
+            .with_skip_start_magic(resumed)
+            .with_skip_end_magic(true)
+            .with_emit_chunks(true)
+            .with_record_length_limit(limit),
+    )
 }
 
 /// Reads what the reader asked for into `buf` (retrying an interrupted read).
@@ -159,165 +198,4 @@ fn read_some(file: &mut File, buf: &mut [u8], shown: &str) -> Result<usize, Reco
             }
         }
     }
-}
-
-/// The scan's state between records.
-struct Scanner<'p, F> {
-    topics: Topics<'p>,
-    limit: usize,
-    f: F,
-    records: u64,
-    saw_data_end: bool,
-    end: ScanEnd,
-    /// The damaged chunk whose message index records may follow.
-    lost_to: Option<usize>,
-}
-
-impl<F: FnMut(Item<'_>) -> Result<(), RecordError>> Scanner<'_, F> {
-    /// One framed record: parsed and delivered, or counted as damaged.
-    fn record(&mut self, opcode: u8, data: &[u8]) -> Result<(), RecordError> {
-        self.records += 1;
-        let record = match mcap::parse_record(opcode, data) {
-            Ok(r) => r,
-            Err(e) => {
-                // The record is framed (its length was read), so the scan can go on after
-                // it; an attachment whose CRC fails lands here.
-                self.unparsable(opcode, e.to_string());
-                return Ok(());
-            }
-        };
-        if !matches!(record, Record::MessageIndex(_)) {
-            self.lost_to = None;
-        }
-        let Some(record) = channel_or_message(record, &mut self.topics, &mut self.f)? else {
-            return Ok(());
-        };
-        match record {
-            Record::Chunk { header, data } => self.chunk(&header, &data)?,
-            Record::MessageIndex(ix) => self.index_of_lost(&ix),
-            Record::Metadata(m) => (self.f)(Item::Metadata {
-                name: m.name,
-                map: m.metadata,
-            })?,
-            Record::Attachment { header, data, .. } => (self.f)(Item::Attachment {
-                name: header.name,
-                media_type: header.media_type,
-                data: &data,
-            })?,
-            Record::DataEnd(_) => self.saw_data_end = true,
-            // levsim writes none: a damaged opcode (a chunk whose opcode byte flipped would
-            // otherwise vanish without a word)
-            Record::Unknown { opcode, .. } => self.end.damaged.push(Damage {
-                what: format!("a record with the unknown opcode {opcode:#04x}"),
-                reason: "skipped".into(),
-                lost: Default::default(),
-            }),
-            _ => {}
-        }
-        Ok(())
-    }
-
-    /// A record that does not parse: counted as damaged; a chunk's message indexes that
-    /// follow count its lost messages.
-    fn unparsable(&mut self, opcode: u8, reason: String) {
-        self.lost_to = None;
-        let what = if opcode == mcap::records::op::ATTACHMENT {
-            "an attachment".to_string()
-        } else if opcode == mcap::records::op::CHUNK {
-            // its header does not parse: its message indexes still count
-            self.end.chunks += 1;
-            self.lost_to = Some(self.end.damaged.len());
-            format!("chunk {}", self.end.chunks)
-        } else {
-            format!("a record (opcode {opcode:#04x})")
-        };
-        self.end.damaged.push(Damage {
-            what,
-            reason,
-            lost: Default::default(),
-        });
-    }
-
-    /// A chunk: its messages delivered if it is sound, else counted as damaged.
-    fn chunk(
-        &mut self,
-        header: &mcap::records::ChunkHeader,
-        data: &[u8],
-    ) -> Result<(), RecordError> {
-        self.end.chunks += 1;
-        let what = format!(
-            "chunk {} (t {:.3}-{:.3} s)",
-            self.end.chunks,
-            header.message_start_time as f64 * 1e-9,
-            header.message_end_time as f64 * 1e-9
-        );
-        if let Err(reason) = read_chunk(header, data, self.limit, &mut self.topics, &mut self.f)? {
-            self.lost_to = Some(self.end.damaged.len());
-            self.end.damaged.push(Damage {
-                what,
-                reason: reason.to_string(),
-                lost: Default::default(),
-            });
-        }
-        Ok(())
-    }
-
-    /// A message index after a damaged chunk: the messages it lists were lost.
-    fn index_of_lost(&mut self, ix: &mcap::records::MessageIndex) {
-        if let Some(d) = self.lost_to.and_then(|i| self.end.damaged.get_mut(i)) {
-            let topic = self.topics.get(ix.channel_id).map_or_else(
-                || format!("channel {}", ix.channel_id),
-                |(t, _)| t.to_string(),
-            );
-            *d.lost.entry(topic).or_insert(0) += ix.records.len() as u64;
-        }
-    }
-}
-
-/// Checks one chunk and, if it is sound, delivers its messages. `Ok(Err(reason))`: the chunk
-/// is damaged and nothing of it was delivered; `Err`: `f` failed.
-fn read_chunk(
-    header: &mcap::records::ChunkHeader,
-    data: &[u8],
-    limit: usize,
-    topics: &mut Topics<'_>,
-    f: &mut impl FnMut(Item<'_>) -> Result<(), RecordError>,
-) -> Result<Result<(), chunk::ChunkError>, RecordError> {
-    let bytes = match chunk::decompress(header, data, limit) {
-        Ok(b) => b,
-        Err(reason) => return Ok(Err(reason)),
-    };
-    let open = match chunk::parse(&bytes) {
-        Ok(c) => c,
-        Err(reason) => return Ok(Err(reason)),
-    };
-    for record in open.records {
-        // nothing else is delivered from inside a chunk
-        let _ = channel_or_message(record, topics, f)?;
-    }
-    Ok(Ok(()))
-}
-
-/// A channel or a message, in a chunk or not: learns the channel's topic, or delivers the
-/// message under its topic. Any other record is handed back.
-fn channel_or_message<'r>(
-    record: Record<'r>,
-    topics: &mut Topics<'_>,
-    f: &mut impl FnMut(Item<'_>) -> Result<(), RecordError>,
-) -> Result<Option<Record<'r>>, RecordError> {
-    match record {
-        Record::Channel(ch) => topics.insert(ch.id, ch.topic, ch.message_encoding),
-        Record::Message { header, data } => {
-            let (topic, encoding) = topics.get(header.channel_id).unwrap_or(("?", ""));
-            f(Item::Message {
-                topic,
-                encoding,
-                sequence: header.sequence,
-                log_time: header.log_time,
-                data: &data,
-            })?;
-        }
-        other => return Ok(Some(other)),
-    }
-    Ok(None)
 }

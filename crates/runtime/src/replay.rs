@@ -483,7 +483,13 @@ pub fn drive_controller(
 #[derive(Debug, Clone, Default, serde::Serialize)]
 pub struct ResimReport {
     pub engine: String,
+    /// Samples compared (each stepped on its recorded command).
     pub samples: u64,
+    /// ζ samples in the recording.
+    pub recorded: u64,
+    /// Why the comparison stopped before the last recorded ζ, if it did (a gap in ζ, or a
+    /// sample without its command: a damaged or cut recording).
+    pub stopped: Option<String>,
     /// max |ζ_resimulated − ζ_recorded| (V).
     pub max_abs_diff_v: f64,
 }
@@ -528,13 +534,15 @@ pub fn resimulate(rec: &Recording) -> Result<ResimReport, LoopError> {
         engine: kind.name().into(),
         ..Default::default()
     };
+    rep.recorded = rec.zeta.len() as u64;
     for (next_seq, z) in (0u64..).zip(&rec.zeta) {
         if z.seq != next_seq {
-            return Err(LoopError::Invalid(format!(
-                "ζ seq {} follows {}: resimulation needs a gap-free recording",
+            rep.stopped = Some(format!(
+                "ζ seq {} follows {}: the comparison needs a gap-free recording",
                 z.seq,
                 next_seq.saturating_sub(1)
-            )));
+            ));
+            break;
         }
         let out = eng.output();
         let d = out
@@ -545,6 +553,10 @@ pub fn resimulate(rec: &Recording) -> Result<ResimReport, LoopError> {
             .fold(0.0, f64::max);
         rep.max_abs_diff_v = rep.max_abs_diff_v.max(d);
         let Some(u) = applied.get(&z.seq) else {
+            // the last sample (the end of the run) needs no command
+            if next_seq + 1 < rep.recorded {
+                rep.stopped = Some(format!("ζ seq {} has no recorded command", z.seq));
+            }
             break;
         };
         eng.step(u);
