@@ -301,6 +301,11 @@ fn closed_loop_over_udp(
     let plant = spawn("levsim-plant", &args);
     let mut ctrl_args = vec!["--instance", &inst, "--udp", &ctrl_s, "--json", "--quiet"];
     ctrl_args.extend(&key_args);
+    // a keyed link names its peer: the bridge
+    if key_file.is_some() {
+        assert!(link.is_none(), "a keyed run goes straight to the bridge");
+        ctrl_args.extend(["--udp-peer", &bind_s]);
+    }
     let ctrl = spawn("levsim-controller", &ctrl_args);
     let p = json(
         &wait_output(plant, Duration::from_secs(180)),
@@ -579,65 +584,7 @@ fn with_a_shared_key_the_loop_runs_and_untagged_or_mis_tagged_datagrams_are_drop
     assert_eq!(r.bridge["published"], 5000);
     assert_eq!(r.controller["answered"], 5000);
     assert_levitated(&r.recording, 5000, false);
-    // a bridge with a key drops a plain command, and one tagged with another key, even
-    // from its peer's address
-    let inst = instance("udp_keyed_rogue");
-    let ipc = Ipc::new(&inst, "test").unwrap();
-    let zeta = ipc.publisher::<Zeta>().unwrap();
-    let peer = UdpSocket::bind("127.0.0.1:0").unwrap();
-    peer.set_read_timeout(Some(Duration::from_secs(10)))
-        .unwrap();
-    let bind = free_port();
-    let (bind_s, peer_s) = (bind.to_string(), peer.local_addr().unwrap().to_string());
-    let bridge = spawn(
-        "levsim-bridge",
-        &[
-            "--instance",
-            &inst,
-            "--bind",
-            &bind_s,
-            "--peer",
-            &peer_s,
-            "--key-file",
-            key_s,
-            "--report",
-            "0",
-            "--json",
-        ],
-    );
-    assert!(zeta
-        .wait_for_subscribers(1, Duration::from_secs(20), || false)
-        .unwrap());
-    zeta.send(&SensorSample {
-        seq: 0,
-        t_ns: 0,
-        zeta: [0.0; 6],
-        flags: FLAG_END_OF_RUN,
-    })
-    .unwrap();
-    let mut buf = [0u8; 256];
-    let (n, _) = peer.recv_from(&mut buf).unwrap();
-    assert_eq!(n, 72 + 16, "ζ goes out tagged");
-    let good = levsim::bridge::auth::Key::parse_hex(&"3c".repeat(32)).unwrap();
-    let other = levsim::bridge::auth::Key::parse_hex(&"3d".repeat(32)).unwrap();
-    assert!(good.open(&buf[..n], 72).is_some(), "with the shared key");
-    let plain = command(0, [1.77; 4]);
-    let mut wrong = [0u8; 60];
-    other.seal(&plain, &mut wrong);
-    peer.send_to(&plain, bind).unwrap();
-    peer.send_to(&wrong, bind).unwrap();
-    std::thread::sleep(Duration::from_millis(200));
-    let mut right = [0u8; 60];
-    good.seal(&plain, &mut right);
-    peer.send_to(&right, bind).unwrap();
-    let s = json(
-        &wait_output(bridge, Duration::from_secs(10)),
-        "levsim-bridge",
-    );
-    println!("{s}");
-    assert_eq!(s["dropped"]["unauthenticated"], 2, "{s}");
-    assert_eq!(s["published"], 1);
-    assert_eq!(s["end_unanswered"], false);
+    // (the keyed bridge's refusals and replays: tests/trust.rs)
 }
 
 #[test]

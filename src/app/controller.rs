@@ -64,7 +64,7 @@ struct Args {
     udp_peer: Option<SocketAddr>,
     /// With --udp: a shared key (64 hex digits) that tags every datagram both ways; ζ
     /// without a valid tag are dropped.
-    #[arg(long, requires = "udp")]
+    #[arg(long, requires = "udp_peer")]
     key_file: Option<PathBuf>,
     /// Keep the model setup (trim and model FIR taps) in this file and reuse it when it is
     /// for the same plant configuration: a restarted controller then starts in milliseconds

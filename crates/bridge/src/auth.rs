@@ -86,6 +86,12 @@ impl Key {
         out[plain.len()..].copy_from_slice(&self.tag(plain));
     }
 
+    /// Writes the tag of `buf[..n]` into `buf[n..n + TAG_LEN]`.
+    pub fn seal_in_place(&self, buf: &mut [u8], n: usize) {
+        let t = self.tag(&buf[..n]);
+        buf[n..n + TAG_LEN].copy_from_slice(&t);
+    }
+
     /// The plain part of an authenticated datagram of `plain_len` bytes, if its tag checks.
     pub fn open<'a>(&self, datagram: &'a [u8], plain_len: usize) -> Option<&'a [u8]> {
         if datagram.len() != plain_len + TAG_LEN {

@@ -6,6 +6,7 @@ pub mod auth;
 pub mod datagram;
 pub mod relay;
 pub mod seq;
+pub mod session;
 pub mod udp_transport;
 
 /// A socket read that ended without data (read timeout or a signal): wait again.

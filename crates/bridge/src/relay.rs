@@ -12,6 +12,7 @@
 //! counted. In lockstep the outstanding ζ is re-sent (same seq) every `resend_ms` until it
 //! is answered, so a lost datagram or a peer that starts late only delays the run.
 use super::datagram::{CommandDatagram, DecodeError, SensorDatagram};
+use super::session::{self, BridgeSession, SessionIds};
 use hdrhistogram::Histogram;
 use levsim_ipc::services::{Ipc, IpcError, Zeta, U};
 use levsim_record::messages::{ActuatorCommand, FLAG_END_OF_RUN, FLAG_LOCKSTEP};
@@ -97,6 +98,8 @@ pub struct BridgeSummary {
     pub dropped_total: u64,
     /// UDP send or receive errors (e.g. ICMP port unreachable while no controller listens).
     pub socket_errors: u64,
+    /// With a key: hellos adopted (sessions started with a controller).
+    pub sessions: u64,
     /// The end-of-run ζ was forwarded (and, unless `end_unanswered`, answered).
     pub end_of_run: bool,
     pub end_unanswered: bool,
@@ -114,6 +117,10 @@ struct Shared {
     end_seq: Option<u64>,
     /// The end-of-run ζ was answered.
     end_answered: bool,
+    /// With a key: the session (super::session).
+    session: Option<BridgeSession>,
+    /// A hello was adopted since the last look: re-send the outstanding ζ in the new session.
+    adopted: bool,
 }
 
 impl Shared {
@@ -130,6 +137,12 @@ fn lock(m: &Mutex<Shared>) -> std::sync::MutexGuard<'_, Shared> {
     m.lock().unwrap_or_else(|e| e.into_inner())
 }
 
+fn nonce_error(e: std::io::Error) -> BridgeError {
+    BridgeError::Socket(format!(
+        "cannot draw a session nonce from /dev/urandom: {e}"
+    ))
+}
+
 /// The real-time setup of one bridge thread (the same as the plant's).
 fn realtime(opts: &BridgeOptions) -> levsim_rt::clock::RtReport {
     levsim_rt::clock::setup_realtime(levsim_rt::clock::RtRequest {
@@ -143,9 +156,9 @@ fn realtime(opts: &BridgeOptions) -> levsim_rt::clock::RtReport {
 pub fn report_line(s: &BridgeSummary) -> String {
     let d = &s.dropped;
     format!(
-        "forwarded {}, re-sent {}, published {}, dropped {} (size {}, magic {}, non-finite {}, stale {}, unknown seq {}, foreign source {}, unauthenticated {}), socket errors {}; UDP RTT p50 {:.1} µs p99 {:.1} µs max {:.1} µs",
+        "forwarded {}, re-sent {}, published {}, dropped {} (size {}, magic {}, non-finite {}, stale {}, unknown seq {}, foreign source {}, unauthenticated {}, stale session {}), socket errors {}; UDP RTT p50 {:.1} µs p99 {:.1} µs max {:.1} µs",
         s.forwarded, s.resent, s.published, s.dropped_total, d.wrong_size, d.wrong_magic, d.non_finite,
-        d.stale_seq, d.unknown_seq, d.foreign_source, d.unauthenticated, s.socket_errors, s.rtt_us.p50, s.rtt_us.p99, s.rtt_us.max
+        d.stale_seq, d.unknown_seq, d.foreign_source, d.unauthenticated, d.stale_session, s.socket_errors, s.rtt_us.p50, s.rtt_us.p99, s.rtt_us.max
     )
 }
 
@@ -180,6 +193,11 @@ pub fn run_bridge(opts: &BridgeOptions, stop: &AtomicBool) -> Result<BridgeSumma
         rtt: Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("valid histogram bounds"),
         end_seq: None,
         end_answered: false,
+        session: match opts.key {
+            Some(_) => Some(BridgeSession::new().map_err(nonce_error)?),
+            None => None,
+        },
+        adopted: false,
     });
     let quit = AtomicBool::new(false);
     std::thread::scope(|scope| -> Result<(), BridgeError> {
@@ -216,27 +234,35 @@ pub fn run_bridge(opts: &BridgeOptions, stop: &AtomicBool) -> Result<BridgeSumma
     Ok(s)
 }
 
-/// The ζ forwarded last, kept for lockstep re-sends.
+/// The ζ forwarded last, kept for lockstep re-sends (sealed again each time, so a re-send
+/// after a hello carries the new session).
 struct Outstanding {
-    seq: u64,
-    bytes: Wire,
+    sample: levsim_record::messages::SensorSample,
     sent_ns: u64,
 }
 
-/// A ζ datagram as sent: plain, or followed by its tag.
+/// Bytes of a tagged ζ datagram: plain, the session's nonces, tag.
+const SEALED_SENSOR_LEN: usize =
+    super::datagram::SENSOR_LEN + session::SESSION_LEN + super::auth::TAG_LEN;
+
+/// A ζ datagram as sent: plain, or followed by the session's nonces and its tag.
 #[derive(Clone, Copy)]
 struct Wire {
-    buf: [u8; super::datagram::SENSOR_LEN + super::auth::TAG_LEN],
+    buf: [u8; SEALED_SENSOR_LEN],
     len: usize,
 }
 
 impl Wire {
-    fn new(s: &levsim_record::messages::SensorSample, key: Option<&super::auth::Key>) -> Self {
+    fn new(
+        s: &levsim_record::messages::SensorSample,
+        key: Option<&super::auth::Key>,
+        ids: SessionIds,
+    ) -> Self {
         let plain = SensorDatagram::from(s).encode();
-        let mut buf = [0u8; super::datagram::SENSOR_LEN + super::auth::TAG_LEN];
+        let mut buf = [0u8; SEALED_SENSOR_LEN];
         let len = match key {
             Some(k) => {
-                k.seal(&plain, &mut buf);
+                session::seal(k, ids, &plain, &mut buf);
                 buf.len()
             }
             None => {
@@ -272,11 +298,15 @@ fn forward_samples(
         zeta.wait(wait)?;
         while let Some(s) = zeta.try_recv()? {
             seen_plant = true;
-            let bytes = Wire::new(&s, opts.key.as_ref());
             let now = now_ns();
-            {
+            let ids = {
                 let mut sh = lock(shared);
-                sh.tracker.forwarded(s.seq, now);
+                if sh.tracker.forwarded(s.seq, now) {
+                    // a new run: a new session (the controller says hello again)
+                    if let Some(session) = &mut sh.session {
+                        session.new_run().map_err(nonce_error)?;
+                    }
+                }
                 if s.seq == 0 || sh.end_answered {
                     // a (new) run starts
                     sh.end_seq = None;
@@ -289,23 +319,34 @@ fn forward_samples(
                     sh.sum.end_of_run = true;
                     end_at = Some(now);
                 }
-            }
+                sh.session.map(|x| x.ids).unwrap_or_default()
+            };
+            let bytes = Wire::new(&s, opts.key.as_ref(), ids);
             if socket.send_to(bytes.bytes(), opts.peer).is_err() {
                 lock(shared).sum.socket_errors += 1;
             }
             outstanding = (s.flags & FLAG_LOCKSTEP != 0).then_some(Outstanding {
-                seq: s.seq,
-                bytes,
+                sample: s,
                 sent_ns: now,
             });
         }
         let now = now_ns();
         if let Some(o) = &mut outstanding {
-            if lock(shared).tracker.answered(o.seq) {
+            let (answered, adopted, ids) = {
+                let mut sh = lock(shared);
+                let ids = sh.session.map(|x| x.ids).unwrap_or_default();
+                (
+                    sh.tracker.answered(o.sample.seq),
+                    std::mem::take(&mut sh.adopted),
+                    ids,
+                )
+            };
+            if answered {
                 outstanding = None;
-            } else if resend_ns > 0 && now.saturating_sub(o.sent_ns) >= resend_ns {
+            } else if adopted || (resend_ns > 0 && now.saturating_sub(o.sent_ns) >= resend_ns) {
                 o.sent_ns = now;
-                let failed = socket.send_to(o.bytes.bytes(), opts.peer).is_err();
+                let bytes = Wire::new(&o.sample, opts.key.as_ref(), ids);
+                let failed = socket.send_to(bytes.bytes(), opts.peer).is_err();
                 let mut sh = lock(shared);
                 sh.sum.resent += 1;
                 if failed {
@@ -393,12 +434,9 @@ fn receive_commands(
         let now = now_ns();
         let plain = match &opts.key {
             None => &buf[..n],
-            Some(k) => match k.open(&buf[..n], super::datagram::COMMAND_LEN) {
+            Some(k) => match open_in_session(k, &buf[..n], shared) {
                 Some(p) => p,
-                None => {
-                    lock(shared).sum.dropped.unauthenticated += 1;
-                    continue;
-                }
+                None => continue,
             },
         };
         let cmd = match CommandDatagram::decode(plain) {
@@ -434,4 +472,34 @@ fn receive_commands(
             Err(SeqRefusal::Unknown) => lock(shared).sum.dropped.unknown_seq += 1,
         }
     }
+}
+
+/// A tagged datagram from the peer (key `k`): a hello (adopted when it names the current
+/// session, else stale), or a command, whose plain bytes are returned if it belongs to the
+/// current session. Every refusal is counted.
+fn open_in_session<'a>(
+    k: &super::auth::Key,
+    d: &'a [u8],
+    shared: &Mutex<Shared>,
+) -> Option<&'a [u8]> {
+    let mut sh = lock(shared);
+    if let Some(h) = session::open_hello(k, d) {
+        let adopted = sh.session.as_mut().is_some_and(|x| x.hello(h));
+        if adopted {
+            sh.sum.sessions += 1;
+            sh.adopted = true;
+        } else {
+            sh.sum.dropped.stale_session += 1;
+        }
+        return None;
+    }
+    let Some((plain, ids)) = session::open(k, d, super::datagram::COMMAND_LEN) else {
+        sh.sum.dropped.unauthenticated += 1;
+        return None;
+    };
+    if !sh.session.is_some_and(|x| x.accepts(ids)) {
+        sh.sum.dropped.stale_session += 1;
+        return None;
+    }
+    Some(plain)
 }

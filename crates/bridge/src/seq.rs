@@ -19,6 +19,9 @@ pub struct Dropped {
     pub foreign_source: u64,
     /// With a key: no tag, or a tag that does not check.
     pub unauthenticated: u64,
+    /// With a key: authentic, but bound to another session (a command or hello recorded in
+    /// an earlier run, or sent before the controller's hello was adopted).
+    pub stale_session: u64,
 }
 
 impl Dropped {
@@ -30,6 +33,7 @@ impl Dropped {
             + self.unknown_seq
             + self.foreign_source
             + self.unauthenticated
+            + self.stale_session
     }
 }
 
@@ -51,9 +55,11 @@ pub struct ForwardLog {
 
 impl ForwardLog {
     /// Notes a forwarded ζ. A seq that does not increase means the plant started a new run:
-    /// the history is forgotten.
-    pub fn forwarded(&mut self, seq: u64, at_ns: u64) {
-        if self.last_forwarded.is_some_and(|l| seq <= l) {
+    /// the history is forgotten (and `true` returned; with a key, the bridge starts a new
+    /// session then, so the window never restarts within one).
+    pub fn forwarded(&mut self, seq: u64, at_ns: u64) -> bool {
+        let new_run = self.last_forwarded.is_some_and(|l| seq <= l);
+        if new_run {
             self.recent.clear();
             self.last_published = None;
         }
@@ -62,6 +68,7 @@ impl ForwardLog {
             self.recent.pop_front();
         }
         self.recent.push_back((seq, at_ns));
+        new_run
     }
 
     /// Whether a command answering `seq` was published already.

@@ -4,18 +4,22 @@
 //! the iceoryx2 ports.
 use super::auth::{Key, TAG_LEN};
 use super::datagram::{CommandDatagram, SensorDatagram, COMMAND_LEN, SENSOR_LEN};
+use super::session::{self, ControllerSession, ZetaVerdict, SESSION_LEN};
 use levsim_ipc::services::IpcError;
-use levsim_record::messages::{ActuatorCommand, SensorSample};
+use levsim_record::messages::{ActuatorCommand, SensorSample, FLAG_END_OF_RUN};
 use levsim_runtime::controller::{Arrival, CommandSink, Picked, SampleSource};
-use std::cell::Cell;
+use std::cell::{Cell, RefCell};
 use std::net::{SocketAddr, UdpSocket};
 use std::rc::Rc;
 use std::time::Duration;
 
 /// Receives ζ datagrams from one bridge only: the `--udp-peer` if given, otherwise the
 /// first valid sender, then only that one. Malformed datagrams and datagrams from any
-/// other source are skipped and counted (so a forged end-of-run flag from elsewhere is
-/// never obeyed, and no stranger's ζ reaches the filters).
+/// other source are skipped and counted. Without a key that is all: the network is trusted
+/// (whoever sends first is the bridge). With a key (which requires the peer), a ζ is used
+/// only if its tag checks and it belongs to the session of this controller's latest hello,
+/// with a seq that does not go back (super::session): a recorded ζ, end-of-run or new run
+/// replayed later is counted as `stale`, never obeyed.
 pub struct UdpSource {
     socket: UdpSocket,
     /// The bridge (the sink answers there).
@@ -25,7 +29,10 @@ pub struct UdpSource {
     /// Datagrams from a source other than the bridge, or (with a key) whose tag does not
     /// check.
     pub foreign: u64,
+    /// With a key: authentic ζ not of this controller's session, or with a lower seq.
+    pub stale: u64,
     key: Option<Key>,
+    session: Rc<RefCell<ControllerSession>>,
     timeout: Option<Duration>,
 }
 
@@ -35,6 +42,7 @@ pub struct UdpSink {
     sender: Rc<Cell<Option<SocketAddr>>>,
     peer: Option<SocketAddr>,
     key: Option<Key>,
+    session: Rc<RefCell<ControllerSession>>,
 }
 
 fn io_error(addr: &str, op: &'static str, e: std::io::Error) -> IpcError {
@@ -46,13 +54,23 @@ fn io_error(addr: &str, op: &'static str, e: std::io::Error) -> IpcError {
 }
 
 /// Binds `bind` and returns the two halves of the transport; with `key`, datagrams both
-/// ways carry a tag (super::auth) and untagged or badly tagged ζ are dropped.
+/// ways carry the session and a tag (super::session) and the peer must be given.
 pub fn udp_transport(
     bind: SocketAddr,
     peer: Option<SocketAddr>,
     key: Option<Key>,
 ) -> Result<(UdpSource, UdpSink), IpcError> {
     let name = bind.to_string();
+    if key.is_some() && peer.is_none() {
+        return Err(IpcError::Transfer {
+            service: format!("udp {name}"),
+            op: "configure",
+            cause:
+                "a key needs the bridge's address (--udp-peer): a keyed link has an explicit peer"
+                    .into(),
+        });
+    }
+    let session = Rc::new(RefCell::new(ControllerSession::default()));
     let socket = UdpSocket::bind(bind).map_err(|e| io_error(&name, "bind", e))?;
     let tx = socket
         .try_clone()
@@ -64,7 +82,9 @@ pub fn udp_transport(
             sender: sender.clone(),
             malformed: 0,
             foreign: 0,
+            stale: 0,
             key: key.clone(),
+            session: session.clone(),
             timeout: None,
         },
         UdpSink {
@@ -72,17 +92,62 @@ pub fn udp_transport(
             sender,
             peer,
             key,
+            session,
         },
     ))
 }
 
+/// What became of one datagram from the bridge.
+enum Taken {
+    Sample(SensorDatagram),
+    Skipped,
+}
+
 impl UdpSource {
-    /// The plain datagram: as received, or (with a key) if its tag checks.
-    fn plain<'a>(&self, d: &'a [u8]) -> Option<&'a [u8]> {
-        match &self.key {
-            None => Some(d),
-            Some(k) => k.open(d, SENSOR_LEN),
+    /// One datagram from the bridge's address: decoded, and (with a key) authenticated and
+    /// judged by the session; every refusal counted, a due hello sent.
+    fn take(&mut self, d: &[u8]) -> Result<Taken, IpcError> {
+        let Some(k) = self.key.clone() else {
+            return Ok(match SensorDatagram::decode(d) {
+                Ok(s) => Taken::Sample(s),
+                Err(_) => {
+                    self.malformed += 1;
+                    Taken::Skipped
+                }
+            });
+        };
+        let Some((plain, ids)) = session::open(&k, d, SENSOR_LEN) else {
+            self.foreign += 1;
+            return Ok(Taken::Skipped);
+        };
+        let Ok(s) = SensorDatagram::decode(plain) else {
+            self.malformed += 1;
+            return Ok(Taken::Skipped);
+        };
+        let mut drawn = Ok(0);
+        let verdict = self.session.borrow_mut().on_zeta(
+            ids,
+            s.seq,
+            s.flags & FLAG_END_OF_RUN != 0,
+            levsim_rt::clock::now_ns(),
+            || {
+                drawn = session::fresh_nonce();
+                *drawn.as_ref().unwrap_or(&0)
+            },
+        );
+        let drawn = drawn.map_err(|e| io_error(&self.describe(), "draw a session nonce", e))?;
+        match verdict {
+            ZetaVerdict::Accept | ZetaVerdict::AcceptNew => return Ok(Taken::Sample(s)),
+            ZetaVerdict::Stale | ZetaVerdict::Other { hello: None } => self.stale += 1,
+            ZetaVerdict::Other { hello: Some(h) } => {
+                self.stale += 1;
+                debug_assert_eq!(h.controller, drawn);
+                if let Some(peer) = self.sender.get() {
+                    let _ = self.socket.send_to(&session::hello(&k, h), peer);
+                }
+            }
         }
+        Ok(Taken::Skipped)
     }
 }
 
@@ -107,21 +172,17 @@ impl SampleSource for UdpSource {
                 Ok((_, from)) if self.sender.get().is_some_and(|b| b != from) => {
                     self.foreign += 1;
                 }
-                Ok((n, from)) => match self.plain(&buf[..n]).map(SensorDatagram::decode) {
-                    None => self.foreign += 1,
-                    Some(d) => match d {
-                        Ok(d) => {
-                            self.sender.set(Some(from));
-                            return Ok(Some(Picked {
-                                sample: SensorSample::from(&d),
-                                how: Arrival::Blocked,
-                                sleep_late_ns: None,
-                            }));
-                        }
-                        // skip it and keep waiting for a valid one
-                        Err(_) => self.malformed += 1,
-                    },
-                },
+                Ok((n, from)) => {
+                    // skip what is not usable and keep waiting for a valid one
+                    if let Taken::Sample(d) = self.take(&buf[..n])? {
+                        self.sender.set(Some(from));
+                        return Ok(Some(Picked {
+                            sample: SensorSample::from(&d),
+                            how: Arrival::Blocked,
+                            sleep_late_ns: None,
+                        }));
+                    }
+                }
                 Err(e) if super::is_receive_timeout(&e) => return Ok(None),
                 // e.g. ICMP port unreachable from an earlier send: not fatal
                 Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => return Ok(None),
@@ -133,6 +194,10 @@ impl SampleSource for UdpSource {
     fn dropped(&self) -> (u64, u64) {
         // (the trait's order: malformed, foreign)
         (self.malformed, self.foreign)
+    }
+
+    fn stale(&self) -> u64 {
+        self.stale
     }
 
     fn describe(&self) -> String {
@@ -149,10 +214,14 @@ impl CommandSink for UdpSink {
             return Ok(());
         };
         let plain = CommandDatagram::from(cmd).encode();
-        let mut sealed = [0u8; COMMAND_LEN + TAG_LEN];
+        let mut sealed = [0u8; COMMAND_LEN + SESSION_LEN + TAG_LEN];
         let bytes: &[u8] = match &self.key {
             Some(k) => {
-                k.seal(&plain, &mut sealed);
+                // (a command answers a ζ of the current session, so there is one)
+                let Some(ids) = self.session.borrow().ids() else {
+                    return Ok(());
+                };
+                session::seal(k, ids, &plain, &mut sealed);
                 &sealed
             }
             None => &plain,

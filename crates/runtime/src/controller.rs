@@ -58,6 +58,9 @@ pub struct ControllerSummary {
     /// UDP transport: malformed datagrams, and datagrams from a source other than the bridge.
     pub malformed: u64,
     pub foreign: u64,
+    /// Samples not used though authentic: with a UDP key, of another session or with a
+    /// lower seq (replays); over iceoryx2, from a publisher other than the plant's.
+    pub stale: u64,
     /// The adaptive wake-up at the end (iceoryx2 transport, real time).
     pub wake: Option<WakeReport>,
     /// What the real-time setup obtained.
@@ -93,6 +96,10 @@ pub trait SampleSource {
     /// Datagrams dropped so far: (malformed, from a foreign source); none for iceoryx2.
     fn dropped(&self) -> (u64, u64) {
         (0, 0)
+    }
+    /// Samples that were authentic but stale (a replay, another session), not used.
+    fn stale(&self) -> u64 {
+        0
     }
 }
 
@@ -359,6 +366,7 @@ pub fn serve(
     }
     sum.wake = (!lockstep_like).then(|| tuner.report());
     (sum.malformed, sum.foreign) = zeta.dropped();
+    sum.stale = zeta.stale();
     Ok(sum)
 }
 

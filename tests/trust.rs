@@ -1,0 +1,312 @@
+//! What levsim defends against (docs/security.md), each tried as an attacker or a careless
+//! user would: replayed datagrams on the keyed UDP link, processes that join the shared-memory
+//! services, inputs that would make a process hang, allocate or panic, and damage that would
+//! pass as success. Every test uses its own instance, ports and files.
+mod common;
+use common::*;
+use levsim::bridge::auth::Key;
+use levsim::bridge::datagram::{CommandDatagram, SensorDatagram, COMMAND_LEN, SENSOR_LEN};
+use levsim::bridge::session::{self, SessionIds, HELLO_LEN};
+use levsim::ipc::messages::{SensorSample, FLAG_END_OF_RUN, FLAG_LOCKSTEP};
+use levsim::ipc::services::{Ipc, Zeta};
+use std::net::{SocketAddr, UdpSocket};
+use std::time::Duration;
+
+/// A loopback address with a port that was free a moment ago.
+fn free_port() -> SocketAddr {
+    let s = UdpSocket::bind("127.0.0.1:0").unwrap();
+    s.local_addr().unwrap()
+}
+
+fn json(out: &std::process::Output, what: &str) -> serde_json::Value {
+    let stdout = text(&out.stdout);
+    let line = stdout.lines().rev().find(|l| l.starts_with('{'));
+    serde_json::from_str(
+        line.unwrap_or_else(|| panic!("{what}: no JSON line: {stdout} / {}", text(&out.stderr))),
+    )
+    .expect("JSON")
+}
+
+const KEY_HEX: &str = "3c3c3c3c3c3c3c3c3c3c3c3c3c3c3c3c3c3c3c3c3c3c3c3c3c3c3c3c3c3c3c3c";
+
+fn key_file(test: &str) -> TempFile {
+    let f = TempFile(temp_path(test, "key"));
+    std::fs::write(&f.0, format!("{KEY_HEX}\n")).unwrap();
+    f
+}
+
+fn key() -> Key {
+    Key::parse_hex(KEY_HEX).unwrap()
+}
+
+/// A tagged command datagram in session `ids`.
+fn sealed_command(seq: u64, ids: SessionIds) -> Vec<u8> {
+    let plain = CommandDatagram { seq, u: [1.77; 4] }.encode();
+    let mut out = vec![0u8; COMMAND_LEN + session::SESSION_LEN + 16];
+    session::seal(&key(), ids, &plain, &mut out);
+    out
+}
+
+/// A tagged ζ datagram in session `ids`.
+fn sealed_zeta(seq: u64, flags: u32, ids: SessionIds) -> Vec<u8> {
+    let plain = SensorDatagram {
+        seq,
+        t_ns: seq * 200_000,
+        zeta: [-0.2; 6],
+        flags,
+    }
+    .encode();
+    let mut out = vec![0u8; SENSOR_LEN + session::SESSION_LEN + 16];
+    session::seal(&key(), ids, &plain, &mut out);
+    out
+}
+
+/// The next tagged ζ from the bridge: its seq and session.
+fn recv_zeta(sock: &UdpSocket) -> (u64, SessionIds) {
+    let mut buf = [0u8; 256];
+    let (n, _) = sock
+        .recv_from(&mut buf)
+        .expect("a ζ datagram from the bridge");
+    assert_eq!(
+        n,
+        SENSOR_LEN + session::SESSION_LEN + 16,
+        "ζ goes out tagged with its session"
+    );
+    let (plain, ids) = session::open(&key(), &buf[..n], SENSOR_LEN).expect("tag checks");
+    (SensorDatagram::decode(plain).expect("valid").seq, ids)
+}
+
+/// One keyed bridge process on `bind`, sending to `peer`, fed by the test's ζ publisher.
+fn keyed_bridge(
+    inst: &str,
+    bind: SocketAddr,
+    peer: &UdpSocket,
+    key: &TempFile,
+) -> std::process::Child {
+    let (bind_s, peer_s) = (bind.to_string(), peer.local_addr().unwrap().to_string());
+    spawn(
+        "levsim-bridge",
+        &[
+            "--instance",
+            inst,
+            "--bind",
+            &bind_s,
+            "--peer",
+            &peer_s,
+            "--key-file",
+            key.0.to_str().unwrap(),
+            "--report",
+            "0",
+            "--json",
+        ],
+    )
+}
+
+fn zeta_sample(seq: u64, end: bool) -> SensorSample {
+    SensorSample {
+        seq,
+        t_ns: seq * 200_000,
+        zeta: [0.0; 6],
+        flags: FLAG_LOCKSTEP | if end { FLAG_END_OF_RUN } else { 0 },
+    }
+}
+
+#[test]
+fn a_keyed_bridge_publishes_only_commands_of_its_current_session() {
+    let key_f = key_file("keyed_bridge");
+    let inst = instance("keyed_bridge");
+    let ipc = Ipc::new(&inst, "test").unwrap();
+    let zeta = ipc.publisher::<Zeta>().unwrap();
+    let peer = UdpSocket::bind("127.0.0.1:0").unwrap();
+    peer.set_read_timeout(Some(Duration::from_secs(10)))
+        .unwrap();
+    let bind = free_port();
+    const N: u64 = 20;
+
+    // run 1: the peer says hello and answers every ζ; everything it sends is captured
+    let bridge = keyed_bridge(&inst, bind, &peer, &key_f);
+    assert!(zeta
+        .wait_for_subscribers(1, Duration::from_secs(20), || false)
+        .unwrap());
+    zeta.send(&zeta_sample(0, false)).unwrap();
+    let (seq, offered) = recv_zeta(&peer);
+    assert_eq!(
+        (seq, offered.controller),
+        (0, 0),
+        "no controller adopted yet"
+    );
+    let other = Key::parse_hex(&"3d".repeat(32)).unwrap();
+    let plain = CommandDatagram {
+        seq: 0,
+        u: [1.77; 4],
+    }
+    .encode();
+    let mut wrong = vec![0u8; plain.len() + 32];
+    session::seal(&other, offered, &plain, &mut wrong);
+    peer.send_to(&plain, bind).unwrap(); // untagged
+    peer.send_to(&wrong, bind).unwrap(); // another key
+    peer.send_to(&sealed_command(0, offered), bind).unwrap(); // before any hello
+    std::thread::sleep(Duration::from_millis(100));
+    let mine = SessionIds {
+        bridge: offered.bridge,
+        controller: 77,
+    };
+    let mut captured = vec![session::hello(&key(), mine).to_vec()];
+    peer.send_to(&captured[0], bind).unwrap();
+    for k in 0..=N {
+        if k > 0 {
+            zeta.send(&zeta_sample(k, k == N)).unwrap();
+        }
+        // (the outstanding ζ 0 is re-sent in the new session as soon as the hello is adopted)
+        let (seq, ids) = loop {
+            let got = recv_zeta(&peer);
+            if got.1 == mine && got.0 == k {
+                break got;
+            }
+        };
+        assert_eq!((seq, ids), (k, mine));
+        let c = sealed_command(k, mine);
+        peer.send_to(&c, bind).unwrap();
+        captured.push(c);
+    }
+    let s = json(
+        &wait_output(bridge, Duration::from_secs(10)),
+        "levsim-bridge",
+    );
+    println!("run 1: {s}");
+    assert_eq!(s["published"], N + 1, "{s}");
+    assert_eq!(s["sessions"], 1);
+    assert_eq!(s["dropped"]["unauthenticated"], 2, "{s}");
+    assert_eq!(s["dropped"]["stale_session"], 1, "{s}");
+
+    // run 2, a new bridge on the same addresses: the whole capture replayed after every ζ,
+    // from the peer's own address, publishes nothing and is counted
+    let bridge = keyed_bridge(&inst, bind, &peer, &key_f);
+    assert!(zeta
+        .wait_for_subscribers(1, Duration::from_secs(20), || false)
+        .unwrap());
+    for k in 0..=N {
+        zeta.send(&zeta_sample(k, k == N)).unwrap();
+        let (seq, ids) = recv_zeta(&peer);
+        assert_eq!(seq, k);
+        assert_ne!(ids.bridge, mine.bridge, "a new run has a new session");
+        for c in &captured {
+            peer.send_to(c, bind).unwrap();
+        }
+    }
+    let s = json(
+        &wait_output(bridge, Duration::from_secs(10)),
+        "levsim-bridge",
+    );
+    println!("run 2: {s}");
+    assert_eq!(s["published"], 0, "{s}");
+    assert_eq!(
+        s["dropped"]["stale_session"],
+        (N + 1) * captured.len() as u64,
+        "{s}"
+    );
+    assert_eq!(s["dropped"]["unauthenticated"], 0, "{s}");
+    assert_eq!(s["sessions"], 0);
+    assert_eq!(s["end_unanswered"], true);
+}
+
+#[test]
+fn a_keyed_udp_controller_ignores_replayed_samples_ends_and_new_runs() {
+    let key_f = key_file("keyed_ctrl");
+    let inst = instance("keyed_ctrl");
+    let bridge = UdpSocket::bind("127.0.0.1:0").unwrap();
+    bridge
+        .set_read_timeout(Some(Duration::from_millis(300)))
+        .unwrap();
+    let addr = free_port();
+    let (addr_s, bridge_s) = (addr.to_string(), bridge.local_addr().unwrap().to_string());
+    // without --udp-peer a key is refused: a keyed link names its peer
+    let out = bin("levsim-controller")
+        .args(["--instance", &inst, "--udp", &addr_s, "--key-file"])
+        .arg(&key_f.0)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        text(&out.stderr).contains("--udp-peer"),
+        "{}",
+        text(&out.stderr)
+    );
+    let ctrl = spawn(
+        "levsim-controller",
+        &[
+            "--instance",
+            &inst,
+            "--udp",
+            &addr_s,
+            "--udp-peer",
+            &bridge_s,
+            "--key-file",
+            key_f.0.to_str().unwrap(),
+            "--quiet",
+            "--json",
+        ],
+    );
+    let mut buf = [0u8; 256];
+    // the bridge's ζ, its hello answer, then ζ in the session until a command comes back
+    let open_session = |bn: u64| -> SessionIds {
+        let mut buf = [0u8; 256];
+        let offered = SessionIds {
+            bridge: bn,
+            controller: 0,
+        };
+        // (the controller may still be computing its setup: offer again until it answers)
+        wait_until("a hello", Duration::from_secs(60), || {
+            bridge.send_to(&sealed_zeta(0, 0, offered), addr).unwrap();
+            let (n, _) = bridge.recv_from(&mut buf).ok()?;
+            let h = session::open_hello(&key(), &buf[..n]).filter(|_| n == HELLO_LEN)?;
+            assert_eq!(h.bridge, bn, "the hello names the bridge's nonce");
+            Some(h)
+        })
+    };
+    let answer = |seq: u64, ids: SessionIds, buf: &mut [u8]| -> u64 {
+        bridge.send_to(&sealed_zeta(seq, 0, ids), addr).unwrap();
+        let (n, _) = bridge.recv_from(buf).expect("a command");
+        let (plain, got) = session::open(&key(), &buf[..n], COMMAND_LEN).expect("tagged");
+        assert_eq!(got, ids, "the command is bound to the session");
+        CommandDatagram::decode(plain).unwrap().seq
+    };
+    let s1 = open_session(1111);
+    let mut replay = Vec::new();
+    for k in 0..4 {
+        assert_eq!(answer(k, s1, &mut buf), k);
+        replay.push(sealed_zeta(k, 0, s1));
+    }
+    replay.push(sealed_zeta(4, FLAG_END_OF_RUN, s1)); // the end of that run
+                                                      // the bridge restarts (a new nonce); after a silence the controller says hello again
+    std::thread::sleep(Duration::from_millis(120));
+    let s2 = open_session(2222);
+    assert_ne!(s2.controller, s1.controller, "a fresh controller nonce");
+    assert_eq!(answer(0, s2, &mut buf), 0);
+    // the earlier session's samples, its end of run and its seq 0 are not obeyed
+    for d in &replay {
+        bridge.send_to(d, addr).unwrap();
+    }
+    assert_eq!(
+        answer(1, s2, &mut buf),
+        1,
+        "still in session 2, not reset, not ended"
+    );
+    // within session 2, a replayed lower seq is stale too
+    bridge.send_to(&sealed_zeta(0, 0, s2), addr).unwrap();
+    assert_eq!(answer(2, s2, &mut buf), 2);
+    bridge
+        .send_to(&sealed_zeta(3, FLAG_END_OF_RUN, s2), addr)
+        .unwrap();
+    let c = json(
+        &wait_output(ctrl, Duration::from_secs(20)),
+        "levsim-controller",
+    );
+    println!("controller: {c}");
+    assert_eq!(c["runs"], 2, "two sessions, no replayed new run: {c}");
+    assert_eq!(c["answered"], 8, "{c}");
+    assert!(
+        c["stale"].as_u64().unwrap() > replay.len() as u64,
+        "{c}"
+    );
+}
