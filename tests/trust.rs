@@ -305,8 +305,204 @@ fn a_keyed_udp_controller_ignores_replayed_samples_ends_and_new_runs() {
     println!("controller: {c}");
     assert_eq!(c["runs"], 2, "two sessions, no replayed new run: {c}");
     assert_eq!(c["answered"], 8, "{c}");
+    assert!(c["stale"].as_u64().unwrap() > replay.len() as u64, "{c}");
+}
+
+/// A foreign process's iceoryx2 node (signals left to the test).
+fn foreign_node() -> iceoryx2::prelude::Node<iceoryx2::prelude::ipc::Service> {
+    use iceoryx2::prelude::*;
+    NodeBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .expect("node")
+}
+
+/// Creates `levsim/<inst>/<topic>` first, with levsim's settings of `T` except `alter`.
+fn precreate<T: levsim::ipc::services::Topic>(
+    node: &iceoryx2::prelude::Node<iceoryx2::prelude::ipc::Service>,
+    inst: &str,
+    alter: impl Fn(&mut levsim::ipc::services::ServiceSettings),
+) -> impl std::any::Any
+where
+    T::Payload: 'static,
+{
+    use iceoryx2::prelude::*;
+    let mut s = T::settings();
+    alter(&mut s);
+    let name = levsim::ipc::services::service_name(inst, T::NAME);
+    node.service_builder(&ServiceName::new(&name).unwrap())
+        .publish_subscribe::<T::Payload>()
+        .subscriber_max_buffer_size(s.subscriber_max_buffer_size)
+        .history_size(s.history_size)
+        .max_publishers(s.max_publishers)
+        .max_subscribers(s.max_subscribers)
+        .max_nodes(s.max_nodes)
+        .enable_safe_overflow(true)
+        .create()
+        .expect("the foreign process creates the service first")
+}
+
+/// The one-line refusal of a levsim process started on a pre-created service.
+fn assert_refused(out: &std::process::Output, service: &str, differ: &str) {
+    let stderr = text(&out.stderr);
+    assert!(!out.status.success(), "{stderr}");
     assert!(
-        c["stale"].as_u64().unwrap() > replay.len() as u64,
-        "{c}"
+        stderr.contains(&format!(
+            "{service} was created by another process with other limits: {differ}"
+        )),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}
+
+#[test]
+fn services_created_first_with_other_limits_are_refused() {
+    use levsim::ipc::services::{Controller, Events, Status, Truth, Zeta, U};
+    let node = foreign_node();
+    let plant = |inst: &str| {
+        bin("levsim-plant")
+            .args([
+                "--instance",
+                inst,
+                "--lockstep",
+                "--duration",
+                "0.01",
+                "--quiet",
+            ])
+            .output()
+            .unwrap()
+    };
+    let controller = |inst: &str| {
+        bin("levsim-controller")
+            .args(["--instance", inst, "--quiet", "--watchdog", "1"])
+            .output()
+            .unwrap()
+    };
+    // u with room for two publishers: a second controller (or the foreign one) beside the real one
+    let inst = instance("precreated_u");
+    let _svc = precreate::<U>(&node, &inst, |s| s.max_publishers = 2);
+    let u = format!("levsim/{inst}/u");
+    assert_refused(&plant(&inst), &u, "max_publishers 2 (levsim: 1)");
+    assert_refused(&controller(&inst), &u, "max_publishers 2 (levsim: 1)");
+    // every other service of the plant, each with one limit changed
+    let cases: [(&str, Box<dyn Fn(&str) -> Box<dyn std::any::Any>>, &str); 5] = [
+        (
+            "zeta",
+            Box::new(|i| Box::new(precreate::<Zeta>(&node, i, |s| s.max_subscribers = 9))),
+            "max_subscribers 9 (levsim: 8)",
+        ),
+        (
+            "truth",
+            Box::new(|i| Box::new(precreate::<Truth>(&node, i, |s| s.history_size = 3))),
+            "history_size 3 (levsim: 0)",
+        ),
+        (
+            "status",
+            Box::new(|i| Box::new(precreate::<Status>(&node, i, |s| s.max_nodes = 21))),
+            "max_nodes 21 (levsim: 20)",
+        ),
+        (
+            "events",
+            Box::new(|i| {
+                Box::new(precreate::<Events>(&node, i, |s| {
+                    s.subscriber_max_buffer_size = 512
+                }))
+            }),
+            "subscriber_max_buffer_size 512 (levsim: 256)",
+        ),
+        (
+            "controller",
+            Box::new(|i| Box::new(precreate::<Controller>(&node, i, |s| s.max_publishers = 3))),
+            "max_publishers 3 (levsim: 2)",
+        ),
+    ];
+    for (topic, create, differ) in cases {
+        let inst = instance(&format!("precreated_{topic}"));
+        let _svc = create(&inst);
+        let service = format!("levsim/{inst}/{topic}");
+        let out = if topic == "controller" {
+            controller(&inst)
+        } else {
+            plant(&inst)
+        };
+        assert_refused(&out, &service, differ);
+    }
+}
+
+#[test]
+fn the_controller_takes_zeta_only_from_the_plants_publisher() {
+    use iceoryx2::prelude::*;
+    use levsim::ipc::services::Topic;
+    let inst = instance("foreign_zeta");
+    let plant = spawn(
+        "levsim-plant",
+        &[
+            "--instance",
+            &inst,
+            "--wait-controller",
+            "60",
+            "--duration",
+            "3",
+            "--json",
+            "--quiet",
+        ],
+    );
+    let ctrl = spawn(
+        "levsim-controller",
+        &["--instance", &inst, "--json", "--quiet"],
+    );
+    let mut status = StatusWatch::open(&inst);
+    let mut plant = Watched::new(plant, "levsim-plant");
+    status.wait_for(&mut plant.child, "levsim-plant", "the loop running", |s| {
+        s.tick > 500
+    });
+    // a foreign process joins zeta (the contract's second publisher slot) and sends 50 new
+    // runs and an end of run
+    let node = foreign_node();
+    let s = Zeta::settings();
+    let svc = node
+        .service_builder(&ServiceName::new(&format!("levsim/{inst}/zeta")).unwrap())
+        .publish_subscribe::<SensorSample>()
+        .subscriber_max_buffer_size(s.subscriber_max_buffer_size)
+        .history_size(s.history_size)
+        .max_publishers(s.max_publishers)
+        .max_subscribers(s.max_subscribers)
+        .max_nodes(s.max_nodes)
+        .enable_safe_overflow(true)
+        .open()
+        .expect("open zeta");
+    let rogue = svc
+        .publisher_builder()
+        .create()
+        .expect("a second ζ publisher");
+    for k in 0..51u64 {
+        let end = if k == 50 { FLAG_END_OF_RUN } else { 0 };
+        rogue
+            .send_copy(SensorSample {
+                seq: 0,
+                t_ns: 0,
+                zeta: [0.0; 6],
+                flags: end,
+            })
+            .expect("send");
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let p = json(&plant.finish(Duration::from_secs(120)), "levsim-plant");
+    let c = json(
+        &wait_output(ctrl, Duration::from_secs(30)),
+        "levsim-controller",
+    );
+    println!("plant: {p}\ncontroller: {c}");
+    assert_eq!(c["runs"], 1, "no foreign new run: {c}");
+    assert_eq!(
+        c["stale"], 51,
+        "every foreign sample refused and counted: {c}"
+    );
+    // (real time: the plant runs on while the rogue sends; misses are the machine's business)
+    assert_eq!(p["levitation_lost_at_s"], serde_json::Value::Null, "{p}");
+    assert_eq!(p["interrupted"], false, "{p}");
+    assert_eq!(
+        c["plant_interrupted"], false,
+        "the rogue's end of run not obeyed: {c}"
     );
 }

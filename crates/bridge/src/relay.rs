@@ -181,7 +181,7 @@ pub fn run_bridge(opts: &BridgeOptions, stop: &AtomicBool) -> Result<BridgeSumma
         .set_read_timeout(Some(Duration::from_millis(20)))
         .map_err(|e| BridgeError::Socket(e.to_string()))?;
     let ipc = Ipc::new(&opts.instance, "levsim-bridge")?;
-    let zeta = ipc.subscriber::<Zeta>()?;
+    let zeta = ipc.subscriber::<Zeta>()?.from_one_publisher(|s| s.seq == 0);
     let shared = Mutex::new(Shared {
         tracker: ForwardLog::default(),
         sum: BridgeSummary {

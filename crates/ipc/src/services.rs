@@ -38,6 +38,8 @@ pub enum IpcError {
     NodeList(String),
     #[error("cannot open service {service}: {cause}")]
     Service { service: String, cause: String },
+    #[error("{service} was created by another process with other limits: {differ}; refusing to use it (stop that process first)")]
+    ForeignService { service: String, differ: String },
     #[error("another controller is already connected to {service}; stop it first (only one publisher of u is allowed)")]
     ControllerAlreadyConnected { service: String },
     #[error("another plant is already running on {service}: {running}; stop it first or use another --instance (only one publisher of zeta is allowed)")]
@@ -161,6 +163,7 @@ impl Ipc {
                 service: name.clone(),
                 cause: with_hint(e.to_string()),
             })?;
+        check_limits(&name, factory.static_config(), &s)?;
         Ok((name, factory))
     }
 
@@ -242,9 +245,51 @@ impl Ipc {
             listener,
             factory,
             service,
+            only: None,
             _topic: PhantomData,
         })
     }
+}
+
+/// Refuses a service whose actual limits are not levsim's: iceoryx2 takes an opener's
+/// settings as minimums, so a process that created the service first with room for more
+/// publishers (a second controller on `u`) or subscribers, another history or buffer, would
+/// otherwise be joined silently.
+fn check_limits(
+    service: &str,
+    got: &iceoryx2::service::static_config::publish_subscribe::StaticConfig,
+    want: &ServiceSettings,
+) -> Result<(), IpcError> {
+    let pairs = [
+        ("max_publishers", got.max_publishers(), want.max_publishers),
+        (
+            "max_subscribers",
+            got.max_subscribers(),
+            want.max_subscribers,
+        ),
+        ("history_size", got.history_size(), want.history_size),
+        (
+            "subscriber_max_buffer_size",
+            got.subscriber_max_buffer_size(),
+            want.subscriber_max_buffer_size,
+        ),
+        ("max_nodes", got.max_nodes(), want.max_nodes),
+    ];
+    let mut differ: Vec<String> = pairs
+        .iter()
+        .filter(|(_, g, w)| g != w)
+        .map(|(name, g, w)| format!("{name} {g} (levsim: {w})"))
+        .collect();
+    if !got.has_safe_overflow() {
+        differ.push("no safe overflow (levsim: on)".into());
+    }
+    if differ.is_empty() {
+        return Ok(());
+    }
+    Err(IpcError::ForeignService {
+        service: service.into(),
+        differ: differ.join(", "),
+    })
 }
 
 /// Appends an explanation to the iceoryx2 open errors users actually meet.

@@ -104,6 +104,9 @@ pub trait SampleSource {
 }
 
 impl SampleSource for Sub<Zeta> {
+    fn stale(&self) -> u64 {
+        self.refused()
+    }
     fn next(
         &mut self,
         expect_ns: Option<u64>,
@@ -247,7 +250,8 @@ pub fn run_controller(
     // the command port first: whoever sees this ζ subscriber can count on its answers
     let mut u = ipc.publisher::<U>()?;
     let telemetry: Pub<Controller> = ipc.publisher::<Controller>()?;
-    let mut zeta = ipc.subscriber::<Zeta>()?;
+    // only the plant's ζ: a second publisher's samples are refused and counted (`stale`)
+    let mut zeta = ipc.subscriber::<Zeta>()?.from_one_publisher(|s| s.seq == 0);
     serve(opts, ctrl, &mut zeta, &mut u, Some(&telemetry), stop)
 }
 

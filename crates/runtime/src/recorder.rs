@@ -149,7 +149,7 @@ impl Subs {
         let events = ipc.subscriber::<Events>()?;
         let plant_config = ipc.subscriber::<PlantConfig>()?;
         Ok(Subs {
-            zeta: ipc.subscriber::<Zeta>()?,
+            zeta: ipc.subscriber::<Zeta>()?.from_one_publisher(|s| s.seq == 0),
             u,
             truth,
             controller,

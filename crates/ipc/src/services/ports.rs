@@ -89,13 +89,87 @@ pub struct Sub<T: Topic> {
     pub(super) listener: Listener<ipc::Service>,
     pub(super) factory: Factory<T>,
     pub(super) service: String,
+    pub(super) only: Option<OnePublisher<T::Payload>>,
     pub(super) _topic: PhantomData<T>,
 }
 
+/// A subscriber that takes samples from one publisher only (iceoryx2's publisher id, checked
+/// on every sample): the first it hears while that one is the only publisher, or whose sample
+/// starts a run; another publisher's samples are refused and counted, and a new publisher is
+/// taken only once the old one is gone and with a sample that starts a run.
+pub(super) struct OnePublisher<P> {
+    locked: std::cell::Cell<Option<iceoryx2::identifiers::UniquePublisherId>>,
+    refused: std::cell::Cell<u64>,
+    starts_run: fn(&P) -> bool,
+}
+
 impl<T: Topic> Sub<T> {
+    /// Takes samples from one publisher only (see [`OnePublisher`]); `starts_run`: whether a
+    /// sample is a publisher's new-run marker (ζ: seq 0).
+    pub fn from_one_publisher(mut self, starts_run: fn(&T::Payload) -> bool) -> Self {
+        self.only = Some(OnePublisher {
+            locked: std::cell::Cell::new(None),
+            refused: std::cell::Cell::new(0),
+            starts_run,
+        });
+        self
+    }
+
+    /// Samples refused because another publisher than the one taken sent them.
+    pub fn refused(&self) -> u64 {
+        self.only.as_ref().map_or(0, |o| o.refused.get())
+    }
+
+    /// Whether the publisher with `id` is still connected to the service.
+    fn connected(&self, id: iceoryx2::identifiers::UniquePublisherId) -> bool {
+        let mut found = false;
+        self.factory.dynamic_config().list_publishers(|d| {
+            found |= d.publisher_id == id;
+            CallbackProgression::Continue
+        });
+        found
+    }
+
+    /// Whether a sample from `from` may be used (see [`OnePublisher`]).
+    fn admits(&self, from: iceoryx2::identifiers::UniquePublisherId, p: &T::Payload) -> bool {
+        let Some(one) = &self.only else {
+            return true;
+        };
+        let take = match one.locked.get() {
+            Some(id) if id == from => return true,
+            Some(id) => !self.connected(id) && (one.starts_run)(p),
+            None => {
+                self.factory.dynamic_config().number_of_publishers() <= 1 || (one.starts_run)(p)
+            }
+        };
+        if take {
+            one.locked.set(Some(from));
+        } else {
+            one.refused.set(one.refused.get() + 1);
+        }
+        take
+    }
+
     /// The next queued sample, copied out, or `None` if the queue is empty.
     pub fn try_recv(&self) -> Result<Option<T::Payload>, IpcError> {
-        match self.subscriber.receive() {
+        loop {
+            match self.subscriber.receive() {
+                Ok(Some(sample)) if !self.admits(sample.header().publisher_id(), &sample) => {
+                    continue
+                }
+                other => return self.copied(other),
+            }
+        }
+    }
+
+    fn copied(
+        &self,
+        r: Result<
+            Option<iceoryx2::sample::Sample<ipc::Service, T::Payload, ()>>,
+            iceoryx2::port::ReceiveError,
+        >,
+    ) -> Result<Option<T::Payload>, IpcError> {
+        match r {
             Ok(Some(sample)) => Ok(Some(*sample)),
             Ok(None) => Ok(None),
             Err(e) => Err(IpcError::Transfer {
