@@ -355,6 +355,9 @@ fn assert_refused(out: &std::process::Output, service: &str, differ: &str) {
     assert!(!stderr.contains("panicked"), "{stderr}");
 }
 
+/// Pre-creates one service of an instance; the service lives as long as the box.
+type PreCreate<'a> = Box<dyn Fn(&str) -> Box<dyn std::any::Any> + 'a>;
+
 #[test]
 fn services_created_first_with_other_limits_are_refused() {
     use levsim::ipc::services::{Controller, Events, Status, Truth, Zeta, U};
@@ -385,7 +388,7 @@ fn services_created_first_with_other_limits_are_refused() {
     assert_refused(&plant(&inst), &u, "max_publishers 2 (levsim: 1)");
     assert_refused(&controller(&inst), &u, "max_publishers 2 (levsim: 1)");
     // every other service of the plant, each with one limit changed
-    let cases: [(&str, Box<dyn Fn(&str) -> Box<dyn std::any::Any>>, &str); 5] = [
+    let cases: [(&str, PreCreate, &str); 5] = [
         (
             "zeta",
             Box::new(|i| Box::new(precreate::<Zeta>(&node, i, |s| s.max_subscribers = 9))),
