@@ -509,3 +509,146 @@ fn the_controller_takes_zeta_only_from_the_plants_publisher() {
         "the rogue's end of run not obeyed: {c}"
     );
 }
+
+#[test]
+fn a_full_disk_is_named_when_a_recording_is_written() {
+    use levsim::record::writer::{RecordWriter, WriterOptions};
+    use std::collections::BTreeMap;
+    let full = std::fs::OpenOptions::new()
+        .write(true)
+        .open("/dev/full")
+        .expect("/dev/full");
+    let write = || -> Result<(), levsim::record::RecordError> {
+        let mut w = RecordWriter::new(
+            std::io::BufWriter::new(full),
+            "rec.mcap".into(),
+            &WriterOptions::default(),
+            &BTreeMap::new(),
+            &[],
+        )?;
+        for seq in 0..50_000 {
+            w.write_zeta(&SensorSample {
+                seq,
+                t_ns: seq * 200_000,
+                zeta: [seq as f64; 6],
+                flags: 0,
+            })?;
+        }
+        w.finish(BTreeMap::new()).map(|_| ())
+    };
+    let e = write()
+        .expect_err("nothing fits on a full disk")
+        .to_string();
+    assert!(e.starts_with("rec.mcap: "), "{e}");
+    assert!(
+        e.contains("the disk is full (No space left on device"),
+        "{e}"
+    );
+    assert_eq!(e.lines().count(), 1, "{e}");
+}
+
+#[test]
+fn fifos_devices_and_oversized_inputs_are_refused_at_once() {
+    let fifo = temp_path("fifo", "mcap");
+    let c = std::ffi::CString::new(fifo.to_str().unwrap()).unwrap();
+    // SAFETY: a valid NUL-terminated path
+    assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o600) }, 0);
+    let _fifo = TempFile(fifo.clone());
+    let f = fifo.to_str().unwrap();
+    let excitation = TempFile(temp_path("huge_excitation", "toml"));
+    std::fs::write(
+        &excitation.0,
+        "[excitation]\nenabled = true\nlines = 100000\nperiod_samples = 3000000\n",
+    )
+    .unwrap();
+    let long_array = TempFile(temp_path("long_array", "toml"));
+    std::fs::write(
+        &long_array.0,
+        "[realism.mismatch]\nu_gain = [0.0, 0.0, 0.0, 0.0, 5.0]\n",
+    )
+    .unwrap();
+    let wide = TempFile(temp_path("wide_uncertainty", "toml"));
+    std::fs::write(
+        &wide.0,
+        "[uncertainty]\ngap = { dist = \"uniform\", width = 1e308 }\n",
+    )
+    .unwrap();
+    let (ex, la, wi) = (
+        excitation.0.to_str().unwrap(),
+        long_array.0.to_str().unwrap(),
+        wide.0.to_str().unwrap(),
+    );
+    let inst = instance("refused_at_once");
+    let cases: [(&str, Vec<&str>, &str); 10] = [
+        ("levsim", vec!["info", f], "a FIFO, not a regular file"),
+        (
+            "levsim",
+            vec!["plot", "-o", "/tmp/x.png", f],
+            "a FIFO, not a regular file",
+        ),
+        (
+            "levsim-replay",
+            vec!["--resimulate", f],
+            "a FIFO, not a regular file",
+        ),
+        (
+            "levsim",
+            vec!["model", "--config", f],
+            "a FIFO, not a regular file",
+        ),
+        (
+            "levsim-bridge",
+            vec!["--instance", &inst, "--key-file", f],
+            "a FIFO, not a regular file",
+        ),
+        (
+            "levsim-bridge",
+            vec!["--instance", &inst, "--key-file", "/dev/zero"],
+            "a character device, not a regular file",
+        ),
+        (
+            "levsim-controller",
+            vec!["--instance", &inst, "--config", ex],
+            "300000000000 cosines",
+        ),
+        (
+            "levsim",
+            vec!["model", "--config", la],
+            "key realism.mismatch.u_gain: 5 entries, expected 4",
+        ),
+        (
+            "levsim",
+            vec!["model", "--config", wi],
+            "deviations up to 1e308 are too large",
+        ),
+        (
+            "levsim-plant",
+            vec!["--instance", &inst, "--cpu", "9999"],
+            "must be a CPU of this machine",
+        ),
+    ];
+    for (program, args, want) in cases {
+        let started = std::time::Instant::now();
+        let out = bin(program).args(&args).output().unwrap();
+        let took = started.elapsed();
+        let stderr = text(&out.stderr);
+        println!(
+            "{program} {args:?}: {:?} in {took:?}: {}",
+            out.status.code(),
+            stderr.trim()
+        );
+        assert!(!out.status.success(), "{program} {args:?}");
+        assert!(stderr.contains(want), "{program} {args:?}: {stderr}");
+        assert_eq!(
+            stderr.trim().lines().count(),
+            1,
+            "{program} {args:?}: one line: {stderr}"
+        );
+        assert!(!stderr.contains("panicked"), "{stderr}");
+        // (a bound on a hang, not a speed figure: each refusal is immediate)
+        assert!(
+            took < Duration::from_secs(20),
+            "{program} {args:?} took {took:?}"
+        );
+    }
+}

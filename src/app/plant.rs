@@ -70,7 +70,7 @@ struct Args {
     #[arg(long)]
     no_fifo: bool,
     /// Pin the plant to this CPU.
-    #[arg(long)]
+    #[arg(long, value_parser = levsim_cli::cpu_index)]
     cpu: Option<usize>,
     /// Print the end-of-run summary as JSON on stdout.
     #[arg(long)]

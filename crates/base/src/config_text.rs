@@ -16,8 +16,87 @@ pub fn describe(e: &toml::de::Error, text: &str) -> String {
     }
 }
 
+/// Parses `text` as `T` and refuses an array longer than the field it fills: serde fills a
+/// fixed-size array from the first entries and would ignore the rest (`u_gain` with 5
+/// entries, or junk after the sixth). The error names the key path and both lengths.
+pub fn from_toml_exact<T: serde::de::DeserializeOwned + serde::Serialize>(
+    text: &str,
+) -> Result<T, String> {
+    let parsed: T = toml::from_str(text).map_err(|e| describe(&e, text))?;
+    let (Ok(given), Ok(used)) = (
+        toml::from_str::<toml::Table>(text),
+        toml::Value::try_from(&parsed),
+    ) else {
+        return Ok(parsed);
+    };
+    match surplus(&toml::Value::Table(given), &used, "") {
+        Some(e) => Err(e),
+        None => Ok(parsed),
+    }
+}
+
+/// The first array of `given` longer than its counterpart in `used` (the value as parsed and
+/// written back), as `key K: N entries, expected M`.
+fn surplus(given: &toml::Value, used: &toml::Value, path: &str) -> Option<String> {
+    let at = |k: &str| {
+        if path.is_empty() {
+            k.to_string()
+        } else {
+            format!("{path}.{k}")
+        }
+    };
+    match (given, used) {
+        (toml::Value::Table(g), toml::Value::Table(u)) => g
+            .iter()
+            .find_map(|(k, gv)| u.get(k).and_then(|uv| surplus(gv, uv, &at(k)))),
+        (toml::Value::Array(g), toml::Value::Array(u)) if g.len() > u.len() => Some(format!(
+            "key {path}: {} entries, expected {}",
+            g.len(),
+            u.len()
+        )),
+        (toml::Value::Array(g), toml::Value::Array(u)) => g
+            .iter()
+            .zip(u)
+            .enumerate()
+            .find_map(|(i, (gv, uv))| surplus(gv, uv, &format!("{path}[{i}]"))),
+        _ => None,
+    }
+}
+
+/// A number as an error shows it: plainly when it is of everyday size, in exponent notation
+/// otherwise, so 1e308 is not 309 digits.
+#[derive(Debug, Clone, Copy)]
+pub struct Num(pub f64);
+
+impl std::fmt::Display for Num {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let a = self.0.abs();
+        if a == 0.0 || !a.is_finite() || (1e-4..1e15).contains(&a) {
+            write!(f, "{}", self.0)
+        } else {
+            write!(f, "{:e}", self.0)
+        }
+    }
+}
+
+/// Longest word an error quotes from a file (characters); longer ones are cut.
+const MAX_QUOTED: usize = 80;
+
+/// One line, each over-long word (a 50 MB string in a config) cut to [`MAX_QUOTED`]
+/// characters and said how long it was.
 fn one_line(s: &str) -> String {
-    s.split_whitespace().collect::<Vec<_>>().join(" ")
+    s.split_whitespace()
+        .map(|w| {
+            let n = w.chars().count();
+            if n <= MAX_QUOTED {
+                w.to_string()
+            } else {
+                let head: String = w.chars().take(MAX_QUOTED).collect();
+                format!("{head}… ({n} characters)")
+            }
+        })
+        .collect::<Vec<_>>()
+        .join(" ")
 }
 
 /// `table.key` for the byte offset `at`: the last `[table]` / `[[table]]` header before it
@@ -89,5 +168,61 @@ mod tests {
         let e = err("[disk\n");
         assert!(e.starts_with("line 1"), "{e}");
         assert_eq!(e.lines().count(), 1, "{e}");
+    }
+
+    #[derive(Debug, serde::Deserialize, serde::Serialize)]
+    #[serde(deny_unknown_fields, default)]
+    struct Fixed {
+        gain: [f64; 4],
+        faults: Vec<Gains>,
+    }
+    #[derive(Debug, Default, serde::Deserialize, serde::Serialize)]
+    struct Gains {
+        g: [f64; 2],
+    }
+    impl Default for Fixed {
+        fn default() -> Self {
+            Self {
+                gain: [0.0; 4],
+                faults: vec![],
+            }
+        }
+    }
+
+    #[test]
+    fn an_array_longer_than_its_field_is_refused_by_key() {
+        assert!(from_toml_exact::<Fixed>("gain = [1.0, 2.0, 3.0, 4.0]\n").is_ok());
+        assert_eq!(
+            from_toml_exact::<Fixed>("gain = [1.0, 2.0, 3.0, 4.0, 5.0]\n").unwrap_err(),
+            "key gain: 5 entries, expected 4"
+        );
+        assert_eq!(
+            from_toml_exact::<Fixed>("gain = [1.0, 2.0, 3.0, 4.0, \"junk\"]\n").unwrap_err(),
+            "key gain: 5 entries, expected 4"
+        );
+        let e = from_toml_exact::<Fixed>(
+            "[[faults]]\ng = [1.0, 2.0]\n[[faults]]\ng = [1.0, 2.0, 3.0]\n",
+        )
+        .unwrap_err();
+        assert_eq!(e, "key faults[1].g: 3 entries, expected 2");
+        // too short stays serde's own error, with its line
+        let e = from_toml_exact::<Fixed>("gain = [1.0]\n").unwrap_err();
+        assert!(e.starts_with("line 1, key gain"), "{e}");
+    }
+
+    #[test]
+    fn errors_quote_huge_values_briefly() {
+        assert_eq!(Num(1e308).to_string(), "1e308");
+        assert_eq!(Num(-2.5e-300).to_string(), "-2.5e-300");
+        assert_eq!(Num(0.02).to_string(), "0.02");
+        assert_eq!(Num(134e-6).to_string(), "0.000134");
+        let text = format!("[electrodes]\ngap_m = \"{}\"\n", "A".repeat(50_000_000));
+        let e = err(&text);
+        assert!(e.len() < 300, "{} bytes", e.len());
+        assert!(
+            e.contains("(50000003 characters)"),
+            "{}",
+            &e[..e.len().min(300)]
+        );
     }
 }

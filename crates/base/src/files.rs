@@ -27,6 +27,14 @@ fn kind_of(t: std::fs::FileType) -> &'static str {
     }
 }
 
+/// An I/O error as a user reads it: a full disk said in so many words (ENOSPC, EDQUOT).
+pub fn describe_io(e: &std::io::Error) -> String {
+    match e.kind() {
+        ErrorKind::StorageFull | ErrorKind::QuotaExceeded => format!("the disk is full ({e})"),
+        _ => e.to_string(),
+    }
+}
+
 /// Opens `path` for reading if it is a regular file. The open does not block (O_NONBLOCK,
 /// which a regular file ignores), so a FIFO with no writer is refused at once.
 pub fn open_regular(path: &Path) -> std::io::Result<File> {
@@ -64,6 +72,20 @@ mod tests {
 
     fn scratch(name: &str) -> std::path::PathBuf {
         std::env::temp_dir().join(format!("levsim-files-{name}-{}", std::process::id()))
+    }
+
+    #[test]
+    fn a_full_disk_is_named() {
+        use std::io::Write;
+        let mut full = std::fs::OpenOptions::new()
+            .write(true)
+            .open("/dev/full")
+            .unwrap();
+        let e = full.write_all(b"x").and_then(|_| full.flush()).unwrap_err();
+        assert!(
+            describe_io(&e).starts_with("the disk is full (No space left on device"),
+            "{e}"
+        );
     }
 
     #[test]

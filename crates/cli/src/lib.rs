@@ -67,6 +67,24 @@ pub fn u64_in(
     }
 }
 
+/// A CPU of this machine (`--cpu`): below the number of CPUs it has configured.
+pub fn cpu_index(s: &str) -> Result<usize, String> {
+    let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+    // the configured CPUs, which may exceed those this process may use
+    let configured = std::fs::read_to_string("/sys/devices/system/cpu/present")
+        .ok()
+        .and_then(|r| r.trim().rsplit(['-', ',']).next()?.parse::<usize>().ok())
+        .map_or(cpus, |last| last + 1)
+        .max(cpus);
+    match s.trim().parse::<usize>() {
+        Ok(c) if c < configured => Ok(c),
+        _ => Err(format!(
+            "must be a CPU of this machine: a whole number in [0, {}]",
+            configured - 1
+        )),
+    }
+}
+
 /// Checks that each `(flag, µs)` fits in one sample period `ts_s` (a deadline or a spin
 /// inside the period the plant ticks at).
 pub fn within_period(ts_s: f64, values: &[(&str, u64)]) -> Result<(), String> {

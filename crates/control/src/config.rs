@@ -249,10 +249,13 @@ impl Default for ControllerConfig {
 
 impl ControllerConfig {
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ConfigError> {
-        let c: ControllerConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
-            path: origin.into(),
-            message: levsim_base::config_text::describe(&e, text),
-        })?;
+        let c: ControllerConfig =
+            levsim_base::config_text::from_toml_exact(text).map_err(|message| {
+                ConfigError::Parse {
+                    path: origin.into(),
+                    message,
+                }
+            })?;
         c.validate()?;
         Ok(c)
     }

@@ -157,6 +157,9 @@ impl Default for Excitation {
 
 /// Longest period accepted (samples): 10 min at 5 kHz.
 const MAX_PERIOD_SAMPLES: usize = 3_000_000;
+/// Largest lines × period_samples of a multisine: the cosines its period costs at start-up
+/// (10⁸, about a second), so a valid file cannot keep a controller computing for minutes.
+const MAX_MULTISINE_WORK: u64 = 100_000_000;
 
 fn invalid(field: &str, reason: String) -> ConfigError {
     ConfigError::Invalid {
@@ -232,6 +235,17 @@ impl Excitation {
                 return Err(invalid(
                     "lines",
                     format!("{} must be in 1…100000", self.lines),
+                ));
+            }
+            // the multisine's period is built at start-up, one cosine per line and sample
+            let work = self.lines as u64 * self.period_samples as u64;
+            if self.signal == Signal::Multisine && work > MAX_MULTISINE_WORK {
+                return Err(invalid(
+                    "lines",
+                    format!(
+                        "{} lines × {} samples per period = {work} cosines to build the period, more than the {MAX_MULTISINE_WORK} allowed (about a second); use fewer lines or a shorter period",
+                        self.lines, self.period_samples
+                    ),
                 ));
             }
         }
@@ -606,5 +620,24 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("Nyquist"));
+        // within each bound, but minutes of cosines together: refused at load
+        let huge = Excitation {
+            enabled: true,
+            lines: 100_000,
+            period_samples: 3_000_000,
+            ..Excitation::default()
+        };
+        let e = huge.validate().unwrap_err().to_string();
+        assert!(
+            e.contains("excitation.lines") && e.contains("300000000000 cosines"),
+            "{e}"
+        );
+        let fine = Excitation {
+            enabled: true,
+            lines: 2000,
+            period_samples: 50_000,
+            ..Excitation::default()
+        };
+        assert!(fine.validate().is_ok());
     }
 }

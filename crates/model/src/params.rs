@@ -18,7 +18,7 @@ pub enum ParamError {
     Parse { path: String, message: String },
     #[error(transparent)]
     Uncertainty(#[from] super::uncertainty::UncertaintyError),
-    #[error("invalid parameter `{field}` = {value}: {reason}")]
+    #[error("invalid parameter `{field}` = {}: {reason}", levsim_base::config_text::Num(*value))]
     Invalid {
         field: &'static str,
         value: f64,
@@ -216,10 +216,13 @@ pub struct Params {
 impl Params {
     /// Parse a TOML text (every key optional, unknown keys rejected) and validate it.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ParamError> {
-        let params: Params = toml::from_str(text).map_err(|e| ParamError::Parse {
-            path: origin.to_string(),
-            message: levsim_base::config_text::describe(&e, text),
-        })?;
+        let params: Params =
+            levsim_base::config_text::from_toml_exact(text).map_err(|message| {
+                ParamError::Parse {
+                    path: origin.to_string(),
+                    message,
+                }
+            })?;
         params.validate()?;
         Ok(params)
     }

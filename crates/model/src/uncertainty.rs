@@ -27,7 +27,7 @@ pub enum DistKind {
 /// Why an `[uncertainty]` entry cannot be used (one line naming the entry).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum UncertaintyError {
-    #[error("[uncertainty] {name}: {what} = {value} must be finite and ≥ 0")]
+    #[error("[uncertainty] {name}: {what} = {} must be finite and ≥ 0", levsim_base::config_text::Num(*value))]
     OutOfRange {
         name: String,
         what: &'static str,
@@ -40,6 +40,12 @@ pub enum UncertaintyError {
         PARAMETERS.map(|p| p.0).join(", ")
     )]
     UnknownParameter { name: String },
+    #[error("[uncertainty] {name}: deviations up to {} are too large: {why}", levsim_base::config_text::Num(*limit))]
+    TooWide {
+        name: String,
+        limit: f64,
+        why: &'static str,
+    },
 }
 
 /// One parameter's distribution of deviations.
@@ -99,6 +105,26 @@ impl Dist {
         }?;
         if !PARAMETERS.iter().any(|p| p.0 == name) {
             return Err(UncertaintyError::UnknownParameter { name: name.into() });
+        }
+        // a relative deviation of 100 % or more would zero or flip the parameter's sign
+        let (max, why) = if name == "demod_phase" {
+            (
+                std::f64::consts::PI,
+                "a phase deviation must stay within ±π rad",
+            )
+        } else {
+            (
+                1.0,
+                "a relative deviation must stay below 100 % (value · (1 + δ) keeps its sign)",
+            )
+        };
+        let limit = self.limit();
+        if limit >= max && !(name == "demod_phase" && limit == max) {
+            return Err(UncertaintyError::TooWide {
+                name: name.into(),
+                limit,
+                why,
+            });
         }
         Ok(())
     }
@@ -334,5 +360,24 @@ mod tests {
             no_sigma.check("gap").unwrap_err().to_string(),
             "[uncertainty] gap: sigma is missing"
         );
+        // inside "finite", but a relative deviation of 100 % or more flips the sign
+        let e = Dist::uniform(1e308).check("gap").unwrap_err().to_string();
+        assert_eq!(
+            e,
+            "[uncertainty] gap: deviations up to 1e308 are too large: a relative deviation must stay below 100 % (value · (1 + δ) keeps its sign)"
+        );
+        assert!(Dist::uniform(0.99).check("gap").is_ok());
+        let wide_normal = Dist {
+            dist: DistKind::Normal,
+            width: None,
+            sigma: Some(0.4),
+            bound: None,
+        };
+        assert!(wide_normal.check("gap").is_err(), "3σ = 1.2");
+        assert!(
+            Dist::uniform(3.0).check("demod_phase").is_ok(),
+            "absolute, rad"
+        );
+        assert!(Dist::uniform(4.0).check("demod_phase").is_err());
     }
 }

@@ -154,19 +154,28 @@ pub fn gap_checked(topic: &str) -> bool {
     matches!(topic, CH_ZETA | CH_U | CH_TRUTH | CH_CONTROLLER)
 }
 
+/// The cause of an MCAP error, the I/O error itself for a write that failed (a full disk
+/// named as such).
+fn mcap_cause(e: &mcap::McapError) -> String {
+    match e {
+        mcap::McapError::Io(io) => format!("writing: {}", levsim_base::files::describe_io(io)),
+        other => other.to_string(),
+    }
+}
+
 /// A recording failure, one line, naming the file.
 #[derive(Debug, thiserror::Error)]
 pub enum RecordError {
     #[error("{path}: {cause}")]
     Io { path: String, cause: String },
-    #[error("{path}: MCAP error: {source}")]
+    #[error("{path}: MCAP error: {}", mcap_cause(source))]
     Mcap {
         path: String,
         #[source]
         source: mcap::McapError,
     },
     /// Writing a message on `topic` failed.
-    #[error("{path}: MCAP error: {topic}: {source}")]
+    #[error("{path}: MCAP error: {topic}: {}", mcap_cause(source))]
     Write {
         path: String,
         topic: &'static str,

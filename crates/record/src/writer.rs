@@ -462,7 +462,7 @@ impl<W: Write + Seek> RecordWriter<W> {
         let mut inner = self.mcap.into_inner();
         inner.flush().map_err(|e| RecordError::Io {
             path: self.path.clone(),
-            cause: e.to_string(),
+            cause: levsim_base::files::describe_io(&e),
         })?;
         Ok(summary)
     }
