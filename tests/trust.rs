@@ -360,7 +360,7 @@ type PreCreate<'a> = Box<dyn Fn(&str) -> Box<dyn std::any::Any> + 'a>;
 
 #[test]
 fn services_created_first_with_other_limits_are_refused() {
-    use levsim::ipc::services::{Controller, Events, Status, Truth, Zeta, U};
+    use levsim::ipc::services::{Controller, Events, PlantConfig, Status, Truth, Zeta, U};
     let node = foreign_node();
     let plant = |inst: &str| {
         bin("levsim-plant")
@@ -388,7 +388,7 @@ fn services_created_first_with_other_limits_are_refused() {
     assert_refused(&plant(&inst), &u, "max_publishers 2 (levsim: 1)");
     assert_refused(&controller(&inst), &u, "max_publishers 2 (levsim: 1)");
     // every other service of the plant, each with one limit changed
-    let cases: [(&str, PreCreate, &str); 5] = [
+    let cases: [(&str, PreCreate, &str); 6] = [
         (
             "zeta",
             Box::new(|i| Box::new(precreate::<Zeta>(&node, i, |s| s.max_subscribers = 9))),
@@ -417,6 +417,11 @@ fn services_created_first_with_other_limits_are_refused() {
             "controller",
             Box::new(|i| Box::new(precreate::<Controller>(&node, i, |s| s.max_publishers = 3))),
             "max_publishers 3 (levsim: 2)",
+        ),
+        (
+            "plant_config",
+            Box::new(|i| Box::new(precreate::<PlantConfig>(&node, i, |s| s.history_size = 2))),
+            "history_size 2 (levsim: 1)",
         ),
     ];
     for (topic, create, differ) in cases {
