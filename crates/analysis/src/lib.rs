@@ -362,6 +362,7 @@ pub mod interlacing;
 pub mod margins;
 pub mod margins_report;
 pub mod mismatch;
+mod nan_json;
 pub mod plant_id;
 pub mod plant_id_compare;
 pub mod plant_id_report;

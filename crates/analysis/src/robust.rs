@@ -60,6 +60,7 @@ pub struct GridCell {
     pub k_tilt: f64,
     pub stable: u64,
     pub evaluated: u64,
+    #[serde(deserialize_with = "crate::nan_json::array")]
     pub stable_fraction_wilson95: [f64; 2],
 }
 
@@ -99,15 +100,21 @@ pub struct SampleResult {
     /// Why the sample was not evaluated (validation failed, the trim did not converge, …).
     pub rejected: Option<String>,
     pub stable: bool,
+    #[serde(deserialize_with = "crate::nan_json::f64")]
     pub spectral_radius: f64,
     /// Multi-loop input disk margin (0 when unstable), and where it is attained (Hz).
+    #[serde(deserialize_with = "crate::nan_json::f64")]
     pub disk_margin: f64,
+    #[serde(deserialize_with = "crate::nan_json::f64")]
     pub disk_margin_hz: f64,
     /// Loop-at-a-time input disk margins (u_z, u_φ, u_θ).
+    #[serde(deserialize_with = "crate::nan_json::vec")]
     pub channel_disk_margins: Vec<f64>,
     /// Real parts of the open-loop plant's unstable poles (rad/s, continuous equivalent).
+    #[serde(deserialize_with = "crate::nan_json::vec")]
     pub unstable_poles_rad_s: Vec<f64>,
     /// The carrier-level check of this sample: (spectral radius, disk margin).
+    #[serde(deserialize_with = "crate::nan_json::opt_array")]
     pub carrier_check: Option<[f64; 2]>,
     /// Stability at each point of the gain plane, K_z-major (with a gain grid).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
@@ -120,6 +127,7 @@ pub struct Sensitivity {
     /// `name` or `name[channel]`.
     pub parameter: String,
     /// Spearman rank correlation of the deviation with the disk margin.
+    #[serde(deserialize_with = "crate::nan_json::f64")]
     pub rank_correlation: f64,
     /// One at a time: the margin with this parameter at −limit and at +limit (all
     /// channels), the others nominal; `None` where that plant fails validation.
@@ -132,12 +140,16 @@ pub struct Summary {
     pub evaluated: u64,
     pub rejected: u64,
     pub stable: u64,
+    #[serde(deserialize_with = "crate::nan_json::f64")]
     pub stable_fraction: f64,
     /// Wilson 95 % interval of the stable fraction.
+    #[serde(deserialize_with = "crate::nan_json::array")]
     pub stable_fraction_wilson95: [f64; 2],
     /// Quantiles of the multi-loop input disk margin over the evaluated samples (unstable
     /// ones count as 0): p1, p5, p25, p50, p75, p95, p99.
+    #[serde(deserialize_with = "crate::nan_json::array")]
     pub disk_margin_quantiles: [f64; 7],
+    #[serde(deserialize_with = "crate::nan_json::f64")]
     pub nominal_disk_margin: f64,
     /// The samples with the smallest margins (index order among equals).
     pub worst: Vec<SampleResult>,
@@ -145,7 +157,9 @@ pub struct Summary {
     pub sensitivity: Vec<Sensitivity>,
     /// Carrier-level checks: count, largest |Δ spectral radius|, largest |Δ disk margin|.
     pub carrier_checks: u64,
+    #[serde(deserialize_with = "crate::nan_json::f64")]
     pub carrier_max_radius_diff: f64,
+    #[serde(deserialize_with = "crate::nan_json::f64")]
     pub carrier_max_margin_diff: f64,
     /// The stable fraction over the gain plane (with a gain grid), K_z-major.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
@@ -388,6 +402,35 @@ fn summarize(shared: &Shared, cfg: &StudyConfig, samples: &[SampleResult]) -> Su
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_summary_without_numbers_reads_back() {
+        // every sample rejected: no quantiles, no fraction (NaN, written as null)
+        let s = Summary {
+            evaluated: 0,
+            rejected: 4,
+            stable: 0,
+            stable_fraction: f64::NAN,
+            stable_fraction_wilson95: [f64::NAN; 2],
+            disk_margin_quantiles: [f64::NAN; 7],
+            nominal_disk_margin: 0.4,
+            worst: vec![],
+            sensitivity: vec![],
+            carrier_checks: 0,
+            carrier_max_radius_diff: f64::NAN,
+            carrier_max_margin_diff: 0.0,
+            gain_grid: vec![],
+        };
+        let text = serde_json::to_string(&s).unwrap();
+        assert!(
+            text.contains("\"disk_margin_quantiles\":[null,null"),
+            "{text}"
+        );
+        let back: Summary = serde_json::from_str(&text).unwrap();
+        assert!(back.disk_margin_quantiles.iter().all(|q| q.is_nan()));
+        assert!(back.stable_fraction.is_nan() && back.carrier_max_radius_diff.is_nan());
+        assert_eq!(back.nominal_disk_margin, 0.4);
+    }
 
     #[test]
     fn shards_parse_and_refuse_nonsense() {
