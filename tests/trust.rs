@@ -317,12 +317,17 @@ fn foreign_node() -> iceoryx2::prelude::Node<iceoryx2::prelude::ipc::Service> {
         .expect("node")
 }
 
-/// Creates `levsim/<inst>/<topic>` first, with levsim's settings of `T` except `alter`.
-fn precreate<T: levsim::ipc::services::Topic>(
+/// The service of topic `T` as a foreign process opens it (or creates it first): levsim's
+/// settings except `alter`.
+fn foreign_service<T: levsim::ipc::services::Topic>(
     node: &iceoryx2::prelude::Node<iceoryx2::prelude::ipc::Service>,
     inst: &str,
     alter: impl Fn(&mut levsim::ipc::services::ServiceSettings),
-) -> impl std::any::Any
+) -> iceoryx2::service::port_factory::publish_subscribe::PortFactory<
+    iceoryx2::prelude::ipc::Service,
+    T::Payload,
+    (),
+>
 where
     T::Payload: 'static,
 {
@@ -338,8 +343,8 @@ where
         .max_subscribers(s.max_subscribers)
         .max_nodes(s.max_nodes)
         .enable_safe_overflow(true)
-        .create()
-        .expect("the foreign process creates the service first")
+        .open_or_create()
+        .expect("the foreign process's service")
 }
 
 /// The one-line refusal of a levsim process started on a pre-created service.
@@ -354,9 +359,6 @@ fn assert_refused(out: &std::process::Output, service: &str, differ: &str) {
     );
     assert!(!stderr.contains("panicked"), "{stderr}");
 }
-
-/// Pre-creates one service of an instance; the service lives as long as the box.
-type PreCreate<'a> = Box<dyn Fn(&str) -> Box<dyn std::any::Any> + 'a>;
 
 #[test]
 fn services_created_first_with_other_limits_are_refused() {
@@ -383,64 +385,50 @@ fn services_created_first_with_other_limits_are_refused() {
     };
     // u with room for two publishers: a second controller (or the foreign one) beside the real one
     let inst = instance("precreated_u");
-    let _svc = precreate::<U>(&node, &inst, |s| s.max_publishers = 2);
+    let _svc = foreign_service::<U>(&node, &inst, |s| s.max_publishers = 2);
     let u = format!("levsim/{inst}/u");
     assert_refused(&plant(&inst), &u, "max_publishers 2 (levsim: 1)");
     assert_refused(&controller(&inst), &u, "max_publishers 2 (levsim: 1)");
-    // every other service of the plant, each with one limit changed
-    let cases: [(&str, PreCreate, &str); 6] = [
-        (
-            "zeta",
-            Box::new(|i| Box::new(precreate::<Zeta>(&node, i, |s| s.max_subscribers = 9))),
-            "max_subscribers 9 (levsim: 8)",
-        ),
-        (
-            "truth",
-            Box::new(|i| Box::new(precreate::<Truth>(&node, i, |s| s.history_size = 3))),
-            "history_size 3 (levsim: 0)",
-        ),
-        (
-            "status",
-            Box::new(|i| Box::new(precreate::<Status>(&node, i, |s| s.max_nodes = 21))),
-            "max_nodes 21 (levsim: 20)",
-        ),
-        (
-            "events",
-            Box::new(|i| {
-                Box::new(precreate::<Events>(&node, i, |s| {
-                    s.subscriber_max_buffer_size = 512
-                }))
-            }),
-            "subscriber_max_buffer_size 512 (levsim: 256)",
-        ),
-        (
-            "controller",
-            Box::new(|i| Box::new(precreate::<Controller>(&node, i, |s| s.max_publishers = 3))),
-            "max_publishers 3 (levsim: 2)",
-        ),
-        (
-            "plant_config",
-            Box::new(|i| Box::new(precreate::<PlantConfig>(&node, i, |s| s.history_size = 2))),
-            "history_size 2 (levsim: 1)",
-        ),
-    ];
-    for (topic, create, differ) in cases {
-        let inst = instance(&format!("precreated_{topic}"));
-        let _svc = create(&inst);
-        let service = format!("levsim/{inst}/{topic}");
-        let out = if topic == "controller" {
-            controller(&inst)
-        } else {
-            plant(&inst)
-        };
-        assert_refused(&out, &service, differ);
+    // every other service of the plant (and the controller's telemetry), one limit changed
+    macro_rules! refused {
+        ($topic:ty, $alter:expr, $differ:literal) => {{
+            let name = <$topic as levsim::ipc::services::Topic>::NAME;
+            let inst = instance(&format!("precreated_{name}"));
+            let _svc = foreign_service::<$topic>(&node, &inst, $alter);
+            let out = if name == "controller" {
+                controller(&inst)
+            } else {
+                plant(&inst)
+            };
+            assert_refused(&out, &format!("levsim/{inst}/{name}"), $differ);
+        }};
     }
+    refused!(
+        Zeta,
+        |s| s.max_subscribers = 9,
+        "max_subscribers 9 (levsim: 8)"
+    );
+    refused!(Truth, |s| s.history_size = 3, "history_size 3 (levsim: 0)");
+    refused!(Status, |s| s.max_nodes = 21, "max_nodes 21 (levsim: 20)");
+    refused!(
+        Events,
+        |s| s.subscriber_max_buffer_size = 512,
+        "subscriber_max_buffer_size 512 (levsim: 256)"
+    );
+    refused!(
+        Controller,
+        |s| s.max_publishers = 3,
+        "max_publishers 3 (levsim: 2)"
+    );
+    refused!(
+        PlantConfig,
+        |s| s.history_size = 2,
+        "history_size 2 (levsim: 1)"
+    );
 }
 
 #[test]
 fn the_controller_takes_zeta_only_from_the_plants_publisher() {
-    use iceoryx2::prelude::*;
-    use levsim::ipc::services::Topic;
     let inst = instance("foreign_zeta");
     let plant = spawn(
         "levsim-plant",
@@ -467,18 +455,7 @@ fn the_controller_takes_zeta_only_from_the_plants_publisher() {
     // a foreign process joins zeta (the contract's second publisher slot) and sends 50 new
     // runs and an end of run
     let node = foreign_node();
-    let s = Zeta::settings();
-    let svc = node
-        .service_builder(&ServiceName::new(&format!("levsim/{inst}/zeta")).unwrap())
-        .publish_subscribe::<SensorSample>()
-        .subscriber_max_buffer_size(s.subscriber_max_buffer_size)
-        .history_size(s.history_size)
-        .max_publishers(s.max_publishers)
-        .max_subscribers(s.max_subscribers)
-        .max_nodes(s.max_nodes)
-        .enable_safe_overflow(true)
-        .open()
-        .expect("open zeta");
+    let svc = foreign_service::<Zeta>(&node, &inst, |_| {});
     let rogue = svc
         .publisher_builder()
         .create()
