@@ -5,6 +5,7 @@
 pub mod auth;
 pub mod datagram;
 pub mod relay;
+mod relay_commands;
 pub mod seq;
 pub mod session;
 pub mod udp_transport;

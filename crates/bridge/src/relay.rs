@@ -11,11 +11,11 @@
 //! Only datagrams from the peer (address and port) are accepted; others are dropped and
 //! counted. In lockstep the outstanding ζ is re-sent (same seq) every `resend_ms` until it
 //! is answered, so a lost datagram or a peer that starts late only delays the run.
-use super::datagram::{CommandDatagram, DecodeError, SensorDatagram};
+use super::datagram::SensorDatagram;
 use super::session::{self, BridgeSession, SessionIds};
 use hdrhistogram::Histogram;
-use levsim_ipc::services::{Ipc, IpcError, Zeta, U};
-use levsim_record::messages::{ActuatorCommand, FLAG_END_OF_RUN, FLAG_LOCKSTEP};
+use levsim_ipc::services::{Ipc, IpcError, Zeta};
+use levsim_record::messages::{FLAG_END_OF_RUN, FLAG_LOCKSTEP};
 use levsim_rt::clock::now_ns;
 use levsim_rt::latency::Percentiles;
 use std::net::{SocketAddr, UdpSocket};
@@ -109,18 +109,18 @@ pub struct BridgeSummary {
 }
 
 /// What both threads share.
-struct Shared {
-    tracker: ForwardLog,
-    sum: BridgeSummary,
-    rtt: Histogram<u64>,
+pub(super) struct Shared {
+    pub(super) tracker: ForwardLog,
+    pub(super) sum: BridgeSummary,
+    pub(super) rtt: Histogram<u64>,
     /// seq of the end-of-run ζ forwarded, not yet answered.
-    end_seq: Option<u64>,
+    pub(super) end_seq: Option<u64>,
     /// The end-of-run ζ was answered.
-    end_answered: bool,
+    pub(super) end_answered: bool,
     /// With a key: the session (super::session).
-    session: Option<BridgeSession>,
+    pub(super) session: Option<BridgeSession>,
     /// A hello was adopted since the last look: re-send the outstanding ζ in the new session.
-    adopted: bool,
+    pub(super) adopted: bool,
 }
 
 impl Shared {
@@ -133,7 +133,7 @@ impl Shared {
     }
 }
 
-fn lock(m: &Mutex<Shared>) -> std::sync::MutexGuard<'_, Shared> {
+pub(super) fn lock(m: &Mutex<Shared>) -> std::sync::MutexGuard<'_, Shared> {
     m.lock().unwrap_or_else(|e| e.into_inner())
 }
 
@@ -144,7 +144,7 @@ fn nonce_error(e: std::io::Error) -> BridgeError {
 }
 
 /// The real-time setup of one bridge thread (the same as the plant's).
-fn realtime(opts: &BridgeOptions) -> levsim_rt::clock::RtReport {
+pub(super) fn realtime(opts: &BridgeOptions) -> levsim_rt::clock::RtReport {
     levsim_rt::clock::setup_realtime(levsim_rt::clock::RtRequest {
         fifo_priority: opts.fifo_priority,
         cpu: None,
@@ -202,7 +202,9 @@ pub fn run_bridge(opts: &BridgeOptions, stop: &AtomicBool) -> Result<BridgeSumma
     let quit = AtomicBool::new(false);
     std::thread::scope(|scope| -> Result<(), BridgeError> {
         let (ready_tx, ready_rx) = std::sync::mpsc::channel::<Result<(), IpcError>>();
-        let rx = scope.spawn(|| receive_commands(opts, &rx_socket, &shared, &quit, ready_tx));
+        let rx = scope.spawn(|| {
+            super::relay_commands::receive_commands(opts, &rx_socket, &shared, &quit, ready_tx)
+        });
         let started = ready_rx
             .recv()
             .unwrap_or_else(|_| Err(IpcError::NodeList("the socket thread ended".into())));
@@ -277,6 +279,71 @@ impl Wire {
     }
 }
 
+/// Notes the ζ about to be forwarded: a new run (a new session with a key), the end of the
+/// run (`end_at`, when it was forwarded). Returns the session nonces to seal it with.
+fn note_forwarded(
+    shared: &Mutex<Shared>,
+    s: &levsim_record::messages::SensorSample,
+    now: u64,
+    end_at: &mut Option<u64>,
+) -> Result<SessionIds, BridgeError> {
+    let mut sh = lock(shared);
+    if sh.tracker.forwarded(s.seq, now) {
+        // a new run: a new session (the controller says hello again)
+        if let Some(session) = &mut sh.session {
+            session.new_run().map_err(nonce_error)?;
+        }
+    }
+    if s.seq == 0 || sh.end_answered {
+        // a (new) run starts
+        sh.end_seq = None;
+        sh.end_answered = false;
+        *end_at = None;
+    }
+    sh.sum.forwarded += 1;
+    if s.flags & FLAG_END_OF_RUN != 0 {
+        sh.end_seq = Some(s.seq);
+        sh.sum.end_of_run = true;
+        *end_at = Some(now);
+    }
+    Ok(sh.session.map(|x| x.ids).unwrap_or_default())
+}
+
+/// Lockstep: re-sends the outstanding ζ (sealed in the current session) when it is due or a
+/// hello was just adopted. Returns whether it has been answered (nothing more to re-send).
+fn resend_if_due(
+    opts: &BridgeOptions,
+    socket: &UdpSocket,
+    shared: &Mutex<Shared>,
+    o: &mut Outstanding,
+    now: u64,
+) -> bool {
+    let resend_ns = opts.resend_ms.saturating_mul(1_000_000);
+    let (answered, adopted, ids) = {
+        let mut sh = lock(shared);
+        let ids = sh.session.map(|x| x.ids).unwrap_or_default();
+        (
+            sh.tracker.answered(o.sample.seq),
+            std::mem::take(&mut sh.adopted),
+            ids,
+        )
+    };
+    if answered {
+        return true;
+    }
+    if adopted || (resend_ns > 0 && now.saturating_sub(o.sent_ns) >= resend_ns) {
+        o.sent_ns = now;
+        let bytes = Wire::new(&o.sample, opts.key.as_ref(), ids);
+        let failed = socket.send_to(bytes.bytes(), opts.peer).is_err();
+        let mut sh = lock(shared);
+        sh.sum.resent += 1;
+        if failed {
+            sh.sum.socket_errors += 1;
+        }
+    }
+    false
+}
+
 /// Main thread: block on the `zeta` event, forward every sample to the peer; in lockstep,
 /// re-send the last one while it is unanswered.
 fn forward_samples(
@@ -288,7 +355,6 @@ fn forward_samples(
     say: &dyn Fn(String),
 ) -> Result<(), BridgeError> {
     let report_ns = (opts.report_s * 1e9) as u64;
-    let resend_ns = opts.resend_ms.saturating_mul(1_000_000);
     let mut next_report = now_ns().saturating_add(report_ns);
     let mut end_at: Option<u64> = None;
     let mut outstanding: Option<Outstanding> = None;
@@ -299,28 +365,7 @@ fn forward_samples(
         while let Some(s) = zeta.try_recv()? {
             seen_plant = true;
             let now = now_ns();
-            let ids = {
-                let mut sh = lock(shared);
-                if sh.tracker.forwarded(s.seq, now) {
-                    // a new run: a new session (the controller says hello again)
-                    if let Some(session) = &mut sh.session {
-                        session.new_run().map_err(nonce_error)?;
-                    }
-                }
-                if s.seq == 0 || sh.end_answered {
-                    // a (new) run starts
-                    sh.end_seq = None;
-                    sh.end_answered = false;
-                    end_at = None;
-                }
-                sh.sum.forwarded += 1;
-                if s.flags & FLAG_END_OF_RUN != 0 {
-                    sh.end_seq = Some(s.seq);
-                    sh.sum.end_of_run = true;
-                    end_at = Some(now);
-                }
-                sh.session.map(|x| x.ids).unwrap_or_default()
-            };
+            let ids = note_forwarded(shared, &s, now, &mut end_at)?;
             let bytes = Wire::new(&s, opts.key.as_ref(), ids);
             if socket.send_to(bytes.bytes(), opts.peer).is_err() {
                 lock(shared).sum.socket_errors += 1;
@@ -332,26 +377,8 @@ fn forward_samples(
         }
         let now = now_ns();
         if let Some(o) = &mut outstanding {
-            let (answered, adopted, ids) = {
-                let mut sh = lock(shared);
-                let ids = sh.session.map(|x| x.ids).unwrap_or_default();
-                (
-                    sh.tracker.answered(o.sample.seq),
-                    std::mem::take(&mut sh.adopted),
-                    ids,
-                )
-            };
-            if answered {
+            if resend_if_due(opts, socket, shared, o, now) {
                 outstanding = None;
-            } else if adopted || (resend_ns > 0 && now.saturating_sub(o.sent_ns) >= resend_ns) {
-                o.sent_ns = now;
-                let bytes = Wire::new(&o.sample, opts.key.as_ref(), ids);
-                let failed = socket.send_to(bytes.bytes(), opts.peer).is_err();
-                let mut sh = lock(shared);
-                sh.sum.resent += 1;
-                if failed {
-                    sh.sum.socket_errors += 1;
-                }
             }
         }
         if let Some(t) = end_at {
@@ -388,118 +415,4 @@ fn forward_samples(
         }
     }
     Ok(())
-}
-
-/// Socket thread: own the `u` publisher, receive, check, publish.
-fn receive_commands(
-    opts: &BridgeOptions,
-    socket: &UdpSocket,
-    shared: &Mutex<Shared>,
-    quit: &AtomicBool,
-    ready: std::sync::mpsc::Sender<Result<(), IpcError>>,
-) {
-    let ports = Ipc::new(&opts.instance, "levsim-bridge-u").and_then(|ipc| {
-        let u = ipc.publisher::<U>()?;
-        Ok((ipc, u))
-    });
-    let rt = realtime(opts);
-    lock(shared)
-        .sum
-        .realtime
-        .push(format!("socket thread: {rt}"));
-    let (_ipc, u) = match ports {
-        Ok(p) => {
-            let _ = ready.send(Ok(()));
-            p
-        }
-        Err(e) => {
-            let _ = ready.send(Err(e));
-            return;
-        }
-    };
-    let mut buf = [0u8; 2048];
-    while !quit.load(Ordering::Relaxed) {
-        let n = match socket.recv_from(&mut buf) {
-            Ok((n, from)) if from == opts.peer => n,
-            Ok(_) => {
-                lock(shared).sum.dropped.foreign_source += 1;
-                continue;
-            }
-            Err(e) if super::is_receive_timeout(&e) => continue,
-            Err(_) => {
-                lock(shared).sum.socket_errors += 1;
-                continue;
-            }
-        };
-        let now = now_ns();
-        let plain = match &opts.key {
-            None => &buf[..n],
-            Some(k) => match open_in_session(k, &buf[..n], shared) {
-                Some(p) => p,
-                None => continue,
-            },
-        };
-        let cmd = match CommandDatagram::decode(plain) {
-            Ok(c) => c,
-            Err(e) => {
-                let mut sh = lock(shared);
-                let d = &mut sh.sum.dropped;
-                match e {
-                    DecodeError::WrongSize { .. } => d.wrong_size += 1,
-                    DecodeError::WrongMagic { .. } => d.wrong_magic += 1,
-                    DecodeError::NonFinite { .. } => d.non_finite += 1,
-                }
-                continue;
-            }
-        };
-        let accepted = lock(shared).tracker.accept(cmd.seq);
-        match accepted {
-            Ok(sent) => {
-                // the send happens outside the lock
-                let ok = u.send(&ActuatorCommand::from(&cmd)).is_ok();
-                let mut sh = lock(shared);
-                let _ = sh.rtt.record(now.saturating_sub(sent).max(1));
-                if ok {
-                    sh.sum.published += 1;
-                } else {
-                    sh.sum.socket_errors += 1;
-                }
-                if sh.end_seq == Some(cmd.seq) {
-                    sh.end_answered = true;
-                }
-            }
-            Err(SeqRefusal::Stale) => lock(shared).sum.dropped.stale_seq += 1,
-            Err(SeqRefusal::Unknown) => lock(shared).sum.dropped.unknown_seq += 1,
-        }
-    }
-}
-
-/// A tagged datagram from the peer (key `k`): a hello (adopted when it names the current
-/// session, else stale), or a command, whose plain bytes are returned if it belongs to the
-/// current session. Every refusal is counted.
-fn open_in_session<'a>(
-    k: &super::auth::Key,
-    d: &'a [u8],
-    shared: &Mutex<Shared>,
-) -> Option<&'a [u8]> {
-    let mut sh = lock(shared);
-    if let Some(h) = session::open_hello(k, d) {
-        let adopted = sh.session.as_mut().is_some_and(|x| x.hello(h));
-        if adopted {
-            sh.sum.sessions += 1;
-            sh.adopted = true;
-        } else {
-            sh.sum.dropped.stale_session += 1;
-        }
-        return None;
-    }
-    let Some((plain, ids)) = session::open(k, d, super::datagram::COMMAND_LEN) else {
-        sh.sum.dropped.unauthenticated += 1;
-        return None;
-    };
-    if !sh.session.is_some_and(|x| x.accepts(ids)) {
-        sh.sum.dropped.stale_session += 1;
-        return None;
-    }
-    Some(plain)
 }
