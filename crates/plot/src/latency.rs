@@ -5,11 +5,10 @@ use plotters::prelude::*;
 
 use super::csv::{csv_path, write_columns};
 use super::style::{self, colour};
-use super::timeseries::{time_panel, trace, Trace};
+use super::timeseries::{time_panel, trace, Panel, Trace};
 use super::PlotError;
 use levsim_record::messages::{PlantStatus, FLAG_END_OF_RUN};
 use levsim_record::reader::Recording;
-use plotters::coord::Shift;
 
 /// `OUT.png` → `OUT_latency.png`.
 pub fn latency_path(png: &Path) -> PathBuf {
@@ -78,7 +77,18 @@ pub(super) fn plot_latency(rec: &Recording, title: &str, png: &Path) -> Result<(
     } else {
         style::range(t.iter().copied(), 0.0)
     };
-    rtt_panel(&left, &caption, t_range, &traces)?;
+    // a latency is never negative: the axis starts at 0 and reaches past the deadline
+    let panel = Panel {
+        empty_note: "no /status windows (e.g. an in-process run)",
+        y_from: Some(0.0),
+        title_px: 18,
+        reference: Some((
+            DEADLINE_US,
+            format!("command deadline {DEADLINE_US:.0} µs (default)"),
+        )),
+        ..Panel::new(&caption, "rtt (µs)", t_range, &traces)
+    };
+    time_panel(&left, &panel)?;
 
     // Histogram of the reported p99 values.
     let p99 = &series[1].1;
@@ -120,66 +130,6 @@ pub(super) fn plot_latency(rec: &Recording, title: &str, png: &Path) -> Result<(
             }),
     )?;
     root.present()?;
-    Ok(())
-}
-
-/// The percentile traces from 0 µs up, with the command deadline dashed across.
-fn rtt_panel(
-    area: &DrawingArea<BitMapBackend<'_>, Shift>,
-    caption: &str,
-    t_range: (f64, f64),
-    traces: &[Trace],
-) -> Result<(), PlotError> {
-    if traces.iter().all(|t| t.pts.is_empty()) {
-        return time_panel(
-            area,
-            caption,
-            "rtt (µs)",
-            t_range,
-            traces,
-            &[],
-            "no /status windows (e.g. an in-process run)",
-        );
-    }
-    // a latency is never negative: the axis starts at 0 and reaches past the deadline
-    let top = style::range(traces.iter().flat_map(|t| t.pts.iter().map(|p| p.1)), 0.08).1;
-    let hi = top.max(1.1 * DEADLINE_US);
-    let mut chart = ChartBuilder::on(area)
-        .caption(caption, style::text(18))
-        .margin(8)
-        .x_label_area_size(42)
-        .y_label_area_size(75)
-        .build_cartesian_2d(t_range.0..t_range.1, 0.0..hi)?;
-    chart
-        .configure_mesh()
-        .x_desc("time (s)")
-        .y_desc("rtt (µs)")
-        .label_style(style::tick())
-        .axis_desc_style(style::axis())
-        .light_line_style(RGBColor(235, 235, 235))
-        .draw()?;
-    for t in traces {
-        let col = t.colour;
-        chart
-            .draw_series(LineSeries::new(
-                t.pts.iter().map(|&(x, y)| (x, y.clamp(0.0, hi))),
-                col.stroke_width(2),
-            ))?
-            .label(t.name.clone())
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(3)));
-    }
-    let deadline = [(t_range.0, DEADLINE_US), (t_range.1, DEADLINE_US)];
-    chart
-        .draw_series(DashedLineSeries::new(deadline, 8, 6, BLACK.stroke_width(2)))?
-        .label(format!("command deadline {DEADLINE_US:.0} µs (default)"))
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(2)));
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .label_font(style::text(14))
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()?;
     Ok(())
 }
 

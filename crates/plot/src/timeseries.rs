@@ -135,18 +135,66 @@ pub(super) fn trace(name: &str, t: &[f64], y: Vec<f64>, colour: RGBColor) -> Tra
     }
 }
 
+/// One panel of traces over time: what it shows and how its y axis is set.
+pub(super) struct Panel<'a> {
+    pub(super) title: &'a str,
+    pub(super) y_desc: &'a str,
+    pub(super) t_range: (f64, f64),
+    pub(super) traces: &'a [Trace],
+    pub(super) pulses: &'a [Pulse],
+    /// Said in the panel when no trace has a point.
+    pub(super) empty_note: &'a str,
+    /// The y axis starts here (a latency is never negative); else it fits the data.
+    pub(super) y_from: Option<f64>,
+    /// A dashed horizontal reference line and its legend, kept inside the axis.
+    pub(super) reference: Option<(f64, String)>,
+    /// The title's font size (px): smaller for a long title.
+    pub(super) title_px: u32,
+}
+
+impl<'a> Panel<'a> {
+    /// A panel whose y axis fits its data, with no reference line.
+    pub(super) fn new(
+        title: &'a str,
+        y_desc: &'a str,
+        t_range: (f64, f64),
+        traces: &'a [Trace],
+    ) -> Self {
+        Self {
+            title,
+            y_desc,
+            t_range,
+            traces,
+            pulses: &[],
+            empty_note: "",
+            y_from: None,
+            reference: None,
+            title_px: 20,
+        }
+    }
+
+    /// The y axis: the data's range (8 % margin), or from `y_from` up past the reference.
+    fn y_range(&self) -> (f64, f64) {
+        let ys = || self.traces.iter().flat_map(|t| t.pts.iter().map(|p| p.1));
+        let (lo, hi) = style::range(ys(), 0.08);
+        match self.y_from {
+            None => (lo, hi),
+            Some(from) => {
+                let reach = self.reference.as_ref().map_or(hi, |(r, _)| hi.max(1.1 * r));
+                (from, reach.max(from + 1.0))
+            }
+        }
+    }
+}
+
 pub(super) fn time_panel(
     area: &DrawingArea<BitMapBackend<'_>, Shift>,
-    title: &str,
-    y_desc: &str,
-    t_range: (f64, f64),
-    traces: &[Trace],
-    pulses: &[Pulse],
-    empty_note: &str,
+    p: &Panel<'_>,
 ) -> Result<(), PlotError> {
-    let (lo, hi) = style::range(traces.iter().flat_map(|t| t.pts.iter().map(|p| p.1)), 0.08);
+    let (t_range, traces) = (p.t_range, p.traces);
+    let (lo, hi) = p.y_range();
     let mut chart = ChartBuilder::on(area)
-        .caption(title, style::text(20))
+        .caption(p.title, style::text(p.title_px))
         .margin(8)
         .x_label_area_size(42)
         .y_label_area_size(75)
@@ -154,23 +202,23 @@ pub(super) fn time_panel(
     chart
         .configure_mesh()
         .x_desc("time (s)")
-        .y_desc(y_desc)
+        .y_desc(p.y_desc)
         .label_style(style::tick())
         .axis_desc_style(style::axis())
         .light_line_style(RGBColor(235, 235, 235))
         .draw()?;
     let min_w = 0.004 * (t_range.1 - t_range.0);
-    for p in pulses {
-        let col = PULSE_COLOURS[p.channel];
-        let t1 = p.t1.max(p.t0 + min_w);
+    for pulse in p.pulses {
+        let col = PULSE_COLOURS[pulse.channel];
+        let t1 = pulse.t1.max(pulse.t0 + min_w);
         chart.draw_series(std::iter::once(Rectangle::new(
-            [(p.t0, lo), (t1, hi)],
+            [(pulse.t0, lo), (t1, hi)],
             col.mix(0.25).filled(),
         )))?;
     }
     if traces.iter().all(|t| t.pts.is_empty()) {
         chart.draw_series(std::iter::once(Text::new(
-            empty_note.to_string(),
+            p.empty_note.to_string(),
             (t_range.0 + 0.1 * (t_range.1 - t_range.0), 0.5 * (lo + hi)),
             style::text(18),
         )))?;
@@ -187,7 +235,14 @@ pub(super) fn time_panel(
             .label(t.name.clone())
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(3)));
     }
-    if traces.len() > 1 {
+    if let Some((r, label)) = &p.reference {
+        let line = [(t_range.0, *r), (t_range.1, *r)];
+        chart
+            .draw_series(DashedLineSeries::new(line, 8, 6, BLACK.stroke_width(2)))?
+            .label(label.clone())
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(2)));
+    }
+    if traces.len() > 1 || p.reference.is_some() {
         chart
             .configure_series_labels()
             .position(SeriesLabelPosition::UpperLeft)
@@ -344,27 +399,22 @@ fn plot_motion(
     let cols = body.split_evenly((3, 2));
     for (k, (unit, traces)) in left.iter().enumerate() {
         let name = &traces[0].name;
-        time_panel(
-            &cols[2 * k],
-            name,
-            unit,
-            t_range,
-            traces,
+        let panel = Panel {
             pulses,
-            "no /controller messages in this recording",
-        )?;
+            empty_note: "no /controller messages in this recording",
+            ..Panel::new(name, unit, t_range, traces)
+        };
+        time_panel(&cols[2 * k], &panel)?;
     }
     for (k, (unit, traces)) in right.iter().enumerate() {
         let names: Vec<&str> = traces.iter().map(|t| t.name.as_str()).collect();
-        time_panel(
-            &cols[2 * k + 1],
-            &names.join(", "),
-            unit,
-            t_range,
-            traces,
+        let title = names.join(", ");
+        let panel = Panel {
             pulses,
-            "no /truth messages in this recording",
-        )?;
+            empty_note: "no /truth messages in this recording",
+            ..Panel::new(&title, unit, t_range, traces)
+        };
+        time_panel(&cols[2 * k + 1], &panel)?;
     }
     root.present()?;
     Ok(())
