@@ -430,11 +430,15 @@ fn services_created_first_with_other_limits_are_refused() {
 #[test]
 fn the_controller_takes_zeta_only_from_the_plants_publisher() {
     let inst = instance("foreign_zeta");
+    let rec_file = TempFile(temp_path("foreign_zeta", "mcap"));
+    let recorder = spawn_recorder(&inst, &rec_file.0);
     let plant = spawn(
         "levsim-plant",
         &[
             "--instance",
             &inst,
+            "--min-subscribers",
+            "2",
             "--wait-controller",
             "60",
             "--duration",
@@ -489,6 +493,18 @@ fn the_controller_takes_zeta_only_from_the_plants_publisher() {
     assert_eq!(
         c["plant_interrupted"], false,
         "the rogue's end of run not obeyed: {c}"
+    );
+    // the recorder too: only the plant's ζ recorded, the rogue's counted
+    let rec = finish_recording(recorder, &rec_file.0);
+    assert!(
+        rec.zeta.windows(2).all(|w| w[1].seq == w[0].seq + 1),
+        "the plant's ζ only"
+    );
+    assert_eq!(
+        rec.metadata["levsim.end"]
+            .get("foreign_zeta_refused")
+            .map(String::as_str),
+        Some("51")
     );
 }
 

@@ -228,6 +228,12 @@ pub fn main(argv: Vec<String>) -> ExitCode {
                 );
             }
             println!("  total gaps: {}", report.summary.total_gaps());
+            if report.foreign_zeta > 0 {
+                println!(
+                    "  refused {} ζ from a publisher other than the plant (not recorded)",
+                    report.foreign_zeta
+                );
+            }
             if let Some(v) = &report.verdict {
                 print!("levsim-recorder: {v}");
             }

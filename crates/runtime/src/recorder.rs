@@ -126,6 +126,8 @@ pub struct RecorderReport {
     pub wall: Duration,
     /// The run's verdict, from the plant's last status (`None`: no status was recorded).
     pub verdict: Option<Verdict>,
+    /// ζ refused because a publisher other than the plant's sent them (not recorded).
+    pub foreign_zeta: u64,
 }
 
 struct Subs {
@@ -448,6 +450,10 @@ pub fn run(
     if let Some(v) = &verdict {
         end_meta.extend(verdict_meta(v));
     }
+    let foreign_zeta = subs.zeta.refused();
+    if foreign_zeta > 0 {
+        end_meta.insert("foreign_zeta_refused".into(), foreign_zeta.to_string());
+    }
     let summary = match w.file {
         Some(f) => f.finish(end_meta)?,
         None => WriteSummary::default(),
@@ -457,5 +463,6 @@ pub fn run(
         stop_reason: reason,
         wall: started.elapsed(),
         verdict,
+        foreign_zeta,
     })
 }
