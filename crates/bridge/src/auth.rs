@@ -1,11 +1,11 @@
 //! Optional shared-key authentication of the UDP datagrams (docs/writing-your-own-controller.md,
 //! "Authenticated datagrams"), for rigs on a shared network.
 //!
-//! With a key, every datagram is the plain one followed by a 16-byte tag: the first 16
-//! bytes of the keyed BLAKE3 hash of the plain bytes (a MAC: only a holder of the 32-byte
-//! key can make one). A receiver with a key accepts only datagrams of the extended length
-//! whose tag checks; without a key, only the plain layout. The seq is covered by the tag,
-//! and the bridge refuses stale seqs, so a recorded command cannot be replayed.
+//! The key and its tag: the first 16 bytes of the keyed BLAKE3 hash of the bytes before it
+//! (a MAC: only a holder of the 32-byte key can make one). A receiver with a key accepts only
+//! datagrams of the extended length whose tag checks; without a key, only the plain layout.
+//! A tag proves who made a datagram, not when: freshness comes from the session nonces the
+//! tag also covers (super::session).
 use std::path::Path;
 
 /// Tag length appended to an authenticated datagram (bytes).
