@@ -266,7 +266,11 @@ fn a_keyed_udp_controller_ignores_replayed_samples_ends_and_new_runs() {
     };
     let answer = |seq: u64, ids: SessionIds, buf: &mut [u8]| -> u64 {
         bridge.send_to(&sealed_zeta(seq, 0, ids), addr).unwrap();
-        let (n, _) = bridge.recv_from(buf).expect("a command");
+        // (a loaded machine may take a while; nothing else is sent meanwhile)
+        // (a hello offered for a replayed earlier session, were one sent, is not the answer)
+        let (n, _) = wait_until("a command", Duration::from_secs(30), || {
+            bridge.recv_from(buf).ok().filter(|(n, _)| *n != HELLO_LEN)
+        });
         let (plain, got) = session::open(&key(), &buf[..n], COMMAND_LEN).expect("tagged");
         assert_eq!(got, ids, "the command is bound to the session");
         CommandDatagram::decode(plain).unwrap().seq
@@ -437,12 +441,12 @@ fn the_controller_takes_zeta_only_from_the_plants_publisher() {
         &[
             "--instance",
             &inst,
+            "--lockstep",
+            "--wait-recorder",
             "--min-subscribers",
             "2",
-            "--wait-controller",
-            "60",
             "--duration",
-            "3",
+            "10",
             "--json",
             "--quiet",
         ],
@@ -487,7 +491,7 @@ fn the_controller_takes_zeta_only_from_the_plants_publisher() {
         c["stale"], 51,
         "every foreign sample refused and counted: {c}"
     );
-    // (real time: the plant runs on while the rogue sends; misses are the machine's business)
+    assert_eq!(p["counters"]["missed_commands"], 0, "{p}");
     assert_eq!(p["levitation_lost_at_s"], serde_json::Value::Null, "{p}");
     assert_eq!(p["interrupted"], false, "{p}");
     assert_eq!(
