@@ -13,12 +13,6 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-/// A loopback address with a port that was free a moment ago.
-fn free_port() -> SocketAddr {
-    let s = UdpSocket::bind("127.0.0.1:0").unwrap();
-    s.local_addr().unwrap()
-}
-
 fn json(out: &std::process::Output, what: &str) -> serde_json::Value {
     assert!(
         out.status.success(),
@@ -84,7 +78,7 @@ fn the_bridge_drops_and_counts_malformed_datagrams_and_keeps_forwarding() {
     let ctl = UdpSocket::bind("127.0.0.1:0").unwrap();
     ctl.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
     let peer = ctl.local_addr().unwrap();
-    let bind = free_port();
+    let bind = free_udp_addr();
     let bridge = spawn(
         "levsim-bridge",
         &[
@@ -272,7 +266,7 @@ fn closed_loop_over_udp(
 ) -> UdpRun {
     let inst = instance(test);
     let rec_file = TempFile(temp_path(test, "mcap"));
-    let (bind, ctrl_addr) = (free_port(), free_port());
+    let (bind, ctrl_addr) = (free_udp_addr(), free_udp_addr());
     let link = drop_seq.map(|k| LossyLink::new(bind, ctrl_addr, k));
     let peer = link.as_ref().map_or(ctrl_addr, |l| l.addr);
     let (bind_s, peer_s, ctrl_s) = (bind.to_string(), peer.to_string(), ctrl_addr.to_string());
@@ -497,7 +491,7 @@ fn the_bridge_is_refused_when_a_controller_is_already_connected() {
 /// A `levsim-controller --udp` on a free port, its address, and a socket that plays its
 /// bridge.
 fn udp_controller(test: &str, extra: &[&str]) -> (Child, SocketAddr, UdpSocket) {
-    let addr = free_port();
+    let addr = free_udp_addr();
     let addr_s = addr.to_string();
     let inst = instance(test);
     let mut args = vec!["--instance", &inst, "--udp", &addr_s, "--quiet"];
@@ -640,7 +634,7 @@ fn the_bridge_exits_1_when_the_plant_goes_away_before_the_end_of_the_run() {
     let ctl = UdpSocket::bind("127.0.0.1:0").unwrap();
     ctl.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
     let peer = ctl.local_addr().unwrap().to_string();
-    let bind = free_port().to_string();
+    let bind = free_udp_addr().to_string();
     let bridge = spawn(
         "levsim-bridge",
         &[

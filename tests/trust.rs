@@ -12,12 +12,6 @@ use levsim::ipc::services::{Ipc, Zeta};
 use std::net::{SocketAddr, UdpSocket};
 use std::time::Duration;
 
-/// A loopback address with a port that was free a moment ago.
-fn free_port() -> SocketAddr {
-    let s = UdpSocket::bind("127.0.0.1:0").unwrap();
-    s.local_addr().unwrap()
-}
-
 fn json(out: &std::process::Output, what: &str) -> serde_json::Value {
     let stdout = text(&out.stdout);
     let line = stdout.lines().rev().find(|l| l.starts_with('{'));
@@ -120,7 +114,7 @@ fn a_keyed_bridge_publishes_only_commands_of_its_current_session() {
     let peer = UdpSocket::bind("127.0.0.1:0").unwrap();
     peer.set_read_timeout(Some(Duration::from_secs(10)))
         .unwrap();
-    let bind = free_port();
+    let bind = free_udp_addr();
     const N: u64 = 20;
 
     // run 1: the peer says hello and answers every ζ; everything it sends is captured
@@ -218,7 +212,7 @@ fn a_keyed_udp_controller_ignores_replayed_samples_ends_and_new_runs() {
     bridge
         .set_read_timeout(Some(Duration::from_millis(300)))
         .unwrap();
-    let addr = free_port();
+    let addr = free_udp_addr();
     let (addr_s, bridge_s) = (addr.to_string(), bridge.local_addr().unwrap().to_string());
     // without --udp-peer a key is refused: a keyed link names its peer
     let out = bin("levsim-controller")

@@ -404,3 +404,10 @@ sys.stderr.write('\\nrc=%d maxrss_kb=%d\\n' % (r.returncode, resource.getrusage(
         stderr: stderr.to_string(),
     }
 }
+
+/// A loopback UDP address with a port that was free a moment ago.
+#[allow(dead_code)]
+pub fn free_udp_addr() -> std::net::SocketAddr {
+    let s = std::net::UdpSocket::bind("127.0.0.1:0").expect("bind");
+    s.local_addr().expect("local address")
+}

@@ -80,12 +80,6 @@ impl Key {
         t
     }
 
-    /// `plain` followed by its tag, into `out` (whose length must be `plain.len() + TAG_LEN`).
-    pub fn seal(&self, plain: &[u8], out: &mut [u8]) {
-        out[..plain.len()].copy_from_slice(plain);
-        out[plain.len()..].copy_from_slice(&self.tag(plain));
-    }
-
     /// Writes the tag of `buf[..n]` into `buf[n..n + TAG_LEN]`.
     pub fn seal_in_place(&self, buf: &mut [u8], n: usize) {
         let t = self.tag(&buf[..n]);
@@ -115,7 +109,8 @@ mod tests {
         let other = Key::parse_hex(&"f0".repeat(32)).unwrap();
         let plain = [7u8; 44];
         let mut sealed = [0u8; 44 + TAG_LEN];
-        k.seal(&plain, &mut sealed);
+        sealed[..44].copy_from_slice(&plain);
+        k.seal_in_place(&mut sealed, 44);
         assert_eq!(k.open(&sealed, 44), Some(&plain[..]));
         assert_eq!(other.open(&sealed, 44), None, "another key");
         assert_eq!(k.open(&plain, 44), None, "no tag");
