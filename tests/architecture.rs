@@ -13,7 +13,7 @@ const LAYERS: &[&[&str]] = &[
     &["levsim-engine", "levsim-cli"],
     &["levsim-control", "levsim-faults", "levsim-record"],
     &["levsim-analysis", "levsim-sim", "levsim-ipc"],
-    &["levsim-view", "levsim-plot"],
+    &["levsim-view", "levsim-plot", "levsim-codegen"],
     &["levsim-runtime", "levsim-python"],
     &["levsim-bridge", "levsim-launcher"],
     &["levsim"],

@@ -30,9 +30,9 @@ pub fn discretize_loops(loops: &Loops, ts: f64) -> [DiscreteSs; 3] {
     [&loops.g_z, &loops.g_phi, &loops.g_theta].map(|g| g.tustin_cascade(ts))
 }
 
-/// e = E v (5 → 3): e_z = −v_z, e_φ = −v_φ − G_x C v_x, e_θ = −v_θ − G_y C v_y.
-fn error_map(loops: &Loops, ts: f64) -> DiscreteSs {
-    let lat = loops.lateral.tustin_cascade(ts);
+/// e = E v (5 → 3): e_z = −v_z, e_φ = −v_φ − G_x C v_x, e_θ = −v_θ − G_y C v_y, with C the
+/// lateral compensator `lat` (one SISO system, used for x and for y).
+fn error_map(lat: &DiscreteSs, g_x: f64, g_y: f64) -> DiscreteSs {
     let m = lat.a.nrows();
     let mut a = DMatrix::zeros(2 * m, 2 * m);
     let mut b = DMatrix::zeros(2 * m, 5);
@@ -40,10 +40,10 @@ fn error_map(loops: &Loops, ts: f64) -> DiscreteSs {
     #[rustfmt::skip]
     let d = DMatrix::from_row_slice(3, 5, &[
         -1.0, 0.0, 0.0, 0.0, 0.0,
-        0.0, -1.0, 0.0, -loops.g_x * lat.d[(0, 0)], 0.0,
-        0.0, 0.0, -1.0, 0.0, -loops.g_y * lat.d[(0, 0)],
+        0.0, -1.0, 0.0, -g_x * lat.d[(0, 0)], 0.0,
+        0.0, 0.0, -1.0, 0.0, -g_y * lat.d[(0, 0)],
     ]);
-    for (j, g) in [loops.g_x, loops.g_y].into_iter().enumerate() {
+    for (j, g) in [g_x, g_y].into_iter().enumerate() {
         let off = j * m;
         a.view_mut((off, off), (m, m)).copy_from(&lat.a);
         b.view_mut((off, 3 + j), (m, 1)).copy_from(&lat.b);
@@ -58,7 +58,18 @@ impl MimoController {
     /// G_z, G_φ, G_θ on e: the error map (C's states for x, then for y) in series with the
     /// block-diagonal loops.
     pub fn new(loops: &Loops, ts: f64) -> Self {
-        let g = discretize_loops(loops, ts);
+        Self::from_sections(
+            &discretize_loops(loops, ts),
+            &loops.lateral.tustin_cascade(ts),
+            loops.g_x,
+            loops.g_y,
+        )
+    }
+
+    /// [`Self::new`] from the loops already discrete: G_z, G_φ, G_θ, the lateral compensator
+    /// C and the lateral gains (a realization's own coefficients, as generated code rounds
+    /// them).
+    pub fn from_sections(g: &[DiscreteSs; 3], lateral: &DiscreteSs, g_x: f64, g_y: f64) -> Self {
         let n: usize = g.iter().map(|s| s.a.nrows()).sum();
         let mut a = DMatrix::zeros(n, n);
         let mut b = DMatrix::zeros(n, 3);
@@ -73,7 +84,7 @@ impl MimoController {
             d[(i, i)] = s.d[(0, 0)];
             off += k;
         }
-        let k = error_map(loops, ts).then(&DiscreteSs::new(a, b, c, d));
+        let k = error_map(lateral, g_x, g_y).then(&DiscreteSs::new(a, b, c, d));
         Self {
             a: k.a,
             b: k.b,

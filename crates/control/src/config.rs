@@ -144,7 +144,8 @@ impl Disturbance {
     }
 }
 
-pub(crate) fn channel_index(name: &str) -> Option<usize> {
+/// The index in [d_z, d_φ, d_θ] of a pulse channel name.
+pub fn channel_index(name: &str) -> Option<usize> {
     match name {
         "z" => Some(0),
         "phi" => Some(1),
