@@ -194,6 +194,8 @@ impl<R: Real> ChainExec<R> {
     }
 }
 
+// one per controller, built once: the variants' sizes do not matter
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone)]
 enum LawExec<R> {
     Loops {

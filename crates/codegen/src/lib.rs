@@ -2,6 +2,7 @@
 //! (docs/deploying.md): its realizations and word lengths (`realization`, `real`), what
 //! the code computes (`plan`), the same arithmetic in Rust (`exec`), the C source
 //! (`emit_c`) and the word-length analysis (`check`).
+pub mod emit_c;
 pub mod exec;
 pub mod plan;
 pub mod real;

@@ -99,6 +99,8 @@ pub enum Chain {
 }
 
 /// The law realized: the reference loops of Fig. 8, or a `[state_space]` law.
+// one per controller, built once: the variants' sizes do not matter
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
 pub enum Law {
     Loops {
