@@ -38,6 +38,10 @@ enum Command {
     Tune(super::tune::TuneArgs),
     /// Controller files as state-space laws: `levsim controller export`.
     Controller(super::design::ControllerArgs),
+    /// A controller file as freestanding C99 for a DSP board (f32 or f64, a realization the
+    /// word-length analysis chooses), with a hosted UDP peer and a bare-metal Cortex-M4F
+    /// harness; `--check` prints the word-length analysis.
+    Codegen(super::codegen::CodegenArgs),
 }
 
 /// `levsim ARGS…`: the hidden process subcommands, or one of the subcommands above.
@@ -71,6 +75,7 @@ pub fn main(argv: Vec<String>) {
         Command::Robust(a) => super::robust::run(a),
         Command::Controller(a) => super::design::run(a),
         Command::Tune(a) => super::tune::run(a),
+        Command::Codegen(a) => super::codegen::run(a),
     };
     if let Err(e) = result {
         eprintln!("levsim: {}", one_line(&e));

@@ -339,11 +339,9 @@ fn channel_margins(
     }
 }
 
-fn side_margins(lm: &LoopModel<'_>, side: Side, skew: f64, omegas: &[f64]) -> SideMargins {
+/// The multi-loop disk margin at `side`: 1/sup μ(S + shift·I) over the grid, refined.
+pub fn multi_loop(lm: &LoopModel<'_>, side: Side, skew: f64, omegas: &[f64]) -> MultiLoop {
     let n = lm.names(side).len();
-    let channels = (0..n)
-        .map(|j| channel_margins(lm, side, j, skew, omegas))
-        .collect();
     let shift = (skew - 1.0) / 2.0;
     let mu = |w: f64| -> f64 {
         match lm.at(w).sensitivity(side) {
@@ -354,6 +352,21 @@ fn side_margins(lm: &LoopModel<'_>, side: Side, skew: f64, omegas: &[f64]) -> Si
     let (w, peak) = sup(&mu, omegas);
     let alpha = 1.0 / peak;
     let (range, phase) = disk_variations(alpha, skew);
+    MultiLoop {
+        disk_margin: alpha,
+        disk_margin_hz: w * HZ,
+        disk_gain_range: range,
+        disk_phase_deg: phase,
+        exact: n <= 3,
+    }
+}
+
+fn side_margins(lm: &LoopModel<'_>, side: Side, skew: f64, omegas: &[f64]) -> SideMargins {
+    let n = lm.names(side).len();
+    let channels = (0..n)
+        .map(|j| channel_margins(lm, side, j, skew, omegas))
+        .collect();
+    let multi_loop = multi_loop(lm, side, skew, omegas);
     let mut sigma = SigmaCurves {
         freq_hz: Vec::new(),
         s_max: Vec::new(),
@@ -375,13 +388,7 @@ fn side_margins(lm: &LoopModel<'_>, side: Side, skew: f64, omegas: &[f64]) -> Si
     SideMargins {
         side,
         channels,
-        multi_loop: MultiLoop {
-            disk_margin: alpha,
-            disk_margin_hz: w * HZ,
-            disk_gain_range: range,
-            disk_phase_deg: phase,
-            exact: n <= 3,
-        },
+        multi_loop,
         sigma,
     }
 }

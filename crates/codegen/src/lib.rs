@@ -2,8 +2,11 @@
 //! (docs/deploying.md): its realizations and word lengths (`realization`, `real`), what
 //! the code computes (`plan`), the same arithmetic in Rust (`exec`), the C source
 //! (`emit_c`) and the word-length analysis (`check`).
+pub mod check;
+pub mod check_report;
 pub mod emit_c;
 pub mod exec;
+pub mod harness;
 pub mod plan;
 pub mod real;
 pub mod realization;
