@@ -10,6 +10,7 @@ pub use levsim_analysis as analysis;
 pub use levsim_base::{config_text, numerics, rng};
 pub use levsim_bridge as bridge;
 pub use levsim_cli as cli;
+pub use levsim_codegen as codegen;
 pub use levsim_control as control;
 pub use levsim_engine as engine;
 pub use levsim_faults as faults;

@@ -102,7 +102,7 @@ pub fn run(args: &CodegenArgs) -> Result<()> {
         }
         c.default_realization
     } else if args.realization.is_none() {
-        check::choose(&check::roundings(&lp, &reference, &plans, cancels))
+        check::default_realization(&lp, &reference, &plans, cancels)
     } else {
         None
     };

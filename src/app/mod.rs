@@ -20,6 +20,7 @@ pub mod recording;
 pub mod replay;
 pub mod robust;
 pub mod run;
+pub mod serial;
 pub mod tune;
 
 /// Print to stdout; a closed pipe (e.g. `| head`) ends the output quietly.

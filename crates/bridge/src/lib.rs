@@ -7,6 +7,8 @@ pub mod datagram;
 pub mod relay;
 mod relay_commands;
 pub mod seq;
+pub mod serial_frames;
+pub mod serial_link;
 pub mod session;
 pub mod udp_transport;
 

@@ -148,10 +148,18 @@ struct Reference {
     margins: [f64; 2],
 }
 
+/// Points of the check's frequency grid: a quarter of `levsim margins`' (the maxima are
+/// refined by golden section all the same), as the check computes margins for up to 13 laws.
+pub const CHECK_GRID_POINTS: usize = 300;
+
 /// The multi-loop disk margins [input, output] (balanced disks, `levsim margins`' grid).
 fn multi_loop_margins(lp: &LoopPlant, k: &MimoController) -> [f64; 2] {
     let lm = LoopModel::new(&lp.plant, &lp.ft, k);
-    let omegas = Grid::default().omegas(lp.plant.ts);
+    let grid = Grid {
+        points: CHECK_GRID_POINTS,
+        ..Grid::default()
+    };
+    let omegas = grid.omegas(lp.plant.ts);
     [Side::Input, Side::Output].map(|side| multi_loop(&lm, side, 0.0, &omegas).disk_margin)
 }
 
@@ -194,7 +202,7 @@ pub struct Experiment<'a> {
 
 /// One flight: the pulse experiment with the executor in `R`; the commands are returned for
 /// the comparison with f64.
-fn fly<R: Real>(e: &Experiment, plan: &Plan) -> Result<(Flight, Vec<[f64; 4]>), String> {
+pub fn fly<R: Real>(e: &Experiment, plan: &Plan) -> Result<(Flight, Vec<[f64; 4]>), String> {
     let mut sim =
         PlantSim::new(e.params, e.engine, &Initial::default(), None).map_err(|x| x.to_string())?;
     let ticks = (e.duration_s / sim.ts_s()).round() as u64;
@@ -237,10 +245,15 @@ fn fly<R: Real>(e: &Experiment, plan: &Plan) -> Result<(Flight, Vec<[f64; 4]>), 
     Ok((flight, commands))
 }
 
+/// A peak below this (m or rad, 0.01 µm or µrad) is an axis the run did not excite.
+pub const EXCITED_PEAK: f64 = 1e-8;
+
 /// The f32 flight compared with the f64 flight of the same realization.
 fn compare(f32_flight: &mut Flight, f64_flight: &Flight, u32s: &[[f64; 4]], u64s: &[[f64; 4]]) {
+    // (an axis no pulse of the run excited peaks at rounding noise: not compared)
     f32_flight.peak_change = Some(
         (0..5)
+            .filter(|&i| f64_flight.peaks[i] > EXCITED_PEAK)
             .map(|i| (f32_flight.peaks[i] / f64_flight.peaks[i] - 1.0).abs())
             .fold(0.0, f64::max),
     );
@@ -256,6 +269,33 @@ fn compare(f32_flight: &mut Flight, f64_flight: &Flight, u32s: &[[f64; 4]], u64s
 /// The plans of a controller in every candidate realization (f64 coefficients).
 pub type Plans = Vec<Plan>;
 
+impl Reference {
+    fn new(lp: &LoopPlant, reference_plan: &Plan, cancels: bool) -> Self {
+        let k = reference_plan.law.to_mimo(cancels);
+        Self {
+            law_poles: eigenvalues(&k.a),
+            loop_poles: closed_loop_poles(&lp.plant, &lp.ft, &k),
+            margins: multi_loop_margins(lp, &k),
+        }
+    }
+}
+
+/// The default realization alone: the f32 rows of the plans in order, up to the first that
+/// passes (what `levsim codegen` computes without `--realization`).
+pub fn default_realization(
+    lp: &LoopPlant,
+    reference_plan: &Plan,
+    plans: &[Plan],
+    cancels: bool,
+) -> Option<Realization> {
+    let reference = Reference::new(lp, reference_plan, cancels);
+    plans
+        .iter()
+        .map(|plan| rounding(lp, plan, Precision::F32, &reference, cancels))
+        .find(|r| choose(std::slice::from_ref(r)).is_some())
+        .map(|r| r.realization)
+}
+
 /// Rounding rows for every plan and precision, against the f64 `ss` law.
 pub fn roundings(
     lp: &LoopPlant,
@@ -263,12 +303,7 @@ pub fn roundings(
     plans: &[Plan],
     cancels: bool,
 ) -> Vec<Rounding> {
-    let k = reference_plan.law.to_mimo(cancels);
-    let reference = Reference {
-        law_poles: eigenvalues(&k.a),
-        loop_poles: closed_loop_poles(&lp.plant, &lp.ft, &k),
-        margins: multi_loop_margins(lp, &k),
-    };
+    let reference = Reference::new(lp, reference_plan, cancels);
     let jobs: Vec<(&Plan, Precision)> = plans
         .iter()
         .flat_map(|plan| [Precision::F64, Precision::F32, Precision::Q31].map(|p| (plan, p)))

@@ -1,0 +1,375 @@
+//! Generated C in the loop (docs/deploying.md): `levsim codegen` writes the controller, the
+//! host's gcc builds the hosted UDP peer, and the plant flies the pulse experiment in
+//! lockstep through `levsim-bridge` with the generated code as the "DSP board": in f64 it
+//! matches the Rust controller, in f32 it is the executor's prediction bit for bit, the
+//! direct form loses the disk as the analysis says, and in real time every tick is
+//! accounted for. The bare-metal PIL run is in tests/pil.rs.
+mod common;
+
+use common::*;
+use levsim::codegen::check::{fly, Experiment};
+use levsim::codegen::plan::Plan;
+use levsim::codegen::realization::Realization;
+use levsim::control::config::ControllerConfig;
+use levsim::engine::EngineKind;
+use levsim::model::{params::Params, system::CoupledSystem};
+use levsim::sim::in_process::{controller_setup, default_controller};
+use levsim::sim::plant_sim::PlantSim;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Duration;
+
+/// `levsim codegen ARGS -o DIR`, then `make -C DIR host`; the directory.
+pub fn generate(test: &str, args: &[&str], target: &str) -> PathBuf {
+    let dir = temp_path(test, "c");
+    let _ = std::fs::remove_dir_all(&dir);
+    let out = bin("levsim")
+        .arg("codegen")
+        .args(args)
+        .arg("-o")
+        .arg(&dir)
+        .output()
+        .expect("levsim codegen runs");
+    assert!(
+        out.status.success(),
+        "levsim codegen: {}",
+        text(&out.stderr)
+    );
+    let out = Command::new("make")
+        .arg("-C")
+        .arg(&dir)
+        .arg(target)
+        .output()
+        .expect("make runs");
+    assert!(
+        out.status.success(),
+        "make {target}: {}{}",
+        text(&out.stdout),
+        text(&out.stderr)
+    );
+    dir
+}
+
+struct Flown {
+    plant: serde_json::Value,
+    peer: serde_json::Value,
+    recording: levsim::record::reader::Recording,
+}
+
+fn json_of(out: &std::process::Output, what: &str) -> serde_json::Value {
+    let s = text(&out.stdout);
+    let line = s
+        .lines()
+        .rev()
+        .find(|l| l.starts_with('{'))
+        .unwrap_or_else(|| panic!("{what} printed no JSON: {s}\n{}", text(&out.stderr)));
+    serde_json::from_str(line).expect("JSON summary")
+}
+
+/// Plant ⇄ bridge ⇄ UDP ⇄ the generated controller's hosted peer, recorded.
+fn fly_hosted(test: &str, dir: &Path, plant_args: &[&str]) -> Flown {
+    let inst = instance(test);
+    let rec_file = TempFile(temp_path(test, "mcap"));
+    let (bind, peer) = (free_udp_addr(), free_udp_addr());
+    let (bind_s, peer_s) = (bind.to_string(), peer.to_string());
+    let recorder = spawn_recorder(&inst, &rec_file.0);
+    let bridge = spawn(
+        "levsim-bridge",
+        &[
+            "--instance",
+            &inst,
+            "--bind",
+            &bind_s,
+            "--peer",
+            &peer_s,
+            "--json",
+            "--quiet",
+        ],
+    );
+    let mut args = vec![
+        "--instance",
+        &inst,
+        "--json",
+        "--quiet",
+        "--min-subscribers",
+        "2",
+    ];
+    args.extend_from_slice(plant_args);
+    let plant = spawn("levsim-plant", &args);
+    let board = Command::new(dir.join("levsim_udp_peer"))
+        .args(["--bind", &peer_s, "--peer", &bind_s, "--json"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("the hosted peer starts");
+    let p = json_of(
+        &wait_output(plant, Duration::from_secs(300)),
+        "levsim-plant",
+    );
+    let b = wait_output(bridge, Duration::from_secs(20));
+    let peer = json_of(
+        &wait_output(board, Duration::from_secs(20)),
+        "levsim_udp_peer",
+    );
+    let recording = finish_recording(recorder, &rec_file.0);
+    println!("plant: {p}\nbridge: {}\npeer: {peer}", text(&b.stdout));
+    assert_every_tick_accounted(&p);
+    Flown {
+        plant: p,
+        peer,
+        recording,
+    }
+}
+
+/// The commands the plant applied, by tick.
+fn commands(r: &levsim::record::reader::Recording, ticks: usize) -> Vec<[f64; 4]> {
+    let mut u = vec![[f64::NAN; 4]; ticks];
+    for c in &r.u {
+        if (c.seq as usize) < ticks {
+            u[c.seq as usize] = c.u;
+        }
+    }
+    u
+}
+
+/// The Rust reference controller on the lockstep plant in this process (bit for bit the
+/// lockstep run of levsim-controller).
+fn rust_commands(engine: EngineKind, ticks: u64) -> Vec<[f64; 4]> {
+    let params = Params::default();
+    let sys = CoupledSystem::new(&params).unwrap();
+    let mut ctrl = default_controller(&sys, &ControllerConfig::default()).unwrap();
+    let mut sim = PlantSim::new(&params, engine, &Default::default(), None).unwrap();
+    (0..ticks)
+        .map(|_| {
+            let s = sim.sample().unwrap();
+            let (u, _) = ctrl.step(s.seq, &s.zeta);
+            sim.step(u).unwrap();
+            u
+        })
+        .collect()
+}
+
+pub fn plan(r: Realization) -> Plan {
+    let sys = CoupledSystem::new(&Params::default()).unwrap();
+    let cfg = ControllerConfig::default();
+    let (trim, taps) = controller_setup(&sys, cfg.feedthrough.model_taps);
+    Plan::new(&cfg, &trim, &taps, r).unwrap()
+}
+
+fn max_abs(v: &[[f64; 4]]) -> f64 {
+    v.iter().flatten().fold(0.0f64, |m, x| m.max(x.abs()))
+}
+
+#[test]
+fn the_generated_f64_controller_flies_as_the_rust_controller() {
+    let _serial = serial();
+    let dir = generate(
+        "cg_f64",
+        &["--precision", "f64", "--realization", "delta"],
+        "host",
+    );
+    let r = fly_hosted("cg_f64", &dir, &["--lockstep", "--duration", "6"]);
+    assert_eq!(r.plant["counters"]["answered_commands"], 30_000);
+    assert_eq!(r.plant["levitation_lost_at_s"], serde_json::Value::Null);
+    assert_eq!(r.peer["precision"], "f64");
+    assert_eq!(r.peer["answered"], 30_000, "stepped once per tick");
+    let got = commands(&r.recording, 30_000);
+    let want = rust_commands(EngineKind::Sampled, 30_000);
+    let dev = got
+        .iter()
+        .flatten()
+        .zip(want.iter().flatten())
+        .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+    let rel = dev / max_abs(&want);
+    println!("generated f64 (delta) against the Rust controller: max |Δu| {dev:.3e} V, {rel:.3e} relative");
+    assert!(rel <= 1e-12, "relative deviation {rel:e}");
+}
+
+#[test]
+fn the_generated_f32_controller_flies_the_carrier_engine_as_predicted() {
+    let _serial = serial();
+    let dir = generate(
+        "cg_f32",
+        &["--precision", "f32", "--realization", "delta"],
+        "host",
+    );
+    let r = fly_hosted(
+        "cg_f32",
+        &dir,
+        &["--lockstep", "--duration", "6", "--engine", "carrier"],
+    );
+    assert_eq!(r.plant["levitation_lost_at_s"], serde_json::Value::Null);
+    assert_eq!(r.plant["touched"], false);
+    assert_eq!(r.peer["precision"], "f32");
+    let got = commands(&r.recording, 30_000);
+    let params = Params::default();
+    let e = Experiment {
+        params: &params,
+        engine: EngineKind::Carrier,
+        duration_s: 6.0,
+    };
+    let p = plan(Realization::Delta);
+    let (f32_flight, predicted) = fly::<f32>(&e, &p).unwrap();
+    let (f64_flight, _) = fly::<f64>(&e, &p).unwrap();
+    // the board computed what the executor predicted, to the bit
+    let differing = got
+        .iter()
+        .zip(&predicted)
+        .filter(|(a, b)| a.map(f64::to_bits) != b.map(f64::to_bits))
+        .count();
+    assert_eq!(
+        differing, 0,
+        "ticks whose f32 command differs from the prediction"
+    );
+    let mut peaks = [0.0f64; 5];
+    for t in &r.recording.truth {
+        for (p, i) in peaks.iter_mut().zip([2, 4, 3, 0, 1]) {
+            *p = p.max(t.q[i].abs());
+        }
+    }
+    assert_eq!(
+        peaks, f32_flight.peaks,
+        "the recorded peaks are the predicted ones"
+    );
+    let change = (0..5)
+        .map(|i| (peaks[i] / f64_flight.peaks[i] - 1.0).abs())
+        .fold(0.0, f64::max);
+    println!(
+        "f32 delta on the carrier engine: peaks {:?} (f64 {:?}), largest change {change:.2e}",
+        peaks, f64_flight.peaks
+    );
+    assert!(change < 0.01, "peaks within 1 % of f64: {change}");
+}
+
+#[test]
+fn the_direct_form_in_f32_loses_the_disk_as_the_analysis_says() {
+    let _serial = serial();
+    let dir = generate(
+        "cg_direct",
+        &["--precision", "f32", "--realization", "direct"],
+        "host",
+    );
+    // (a second later its states overflow and it answers NaN, which the bridge drops: the
+    // run ends before)
+    let r = fly_hosted("cg_direct", &dir, &["--lockstep", "--duration", "1"]);
+    let lost = r.plant["levitation_lost_at_s"].as_f64();
+    println!("direct f32: levitation lost at {lost:?} s");
+    assert!(lost.is_some_and(|t| t < 1.0), "{}", r.plant);
+    let params = Params::default();
+    let e = Experiment {
+        params: &params,
+        engine: EngineKind::Sampled,
+        duration_s: 1.0,
+    };
+    let (predicted, _) = fly::<f32>(&e, &plan(Realization::Direct)).unwrap();
+    assert_eq!(
+        predicted.lost_at_s, lost,
+        "lost when the executor predicted"
+    );
+}
+
+#[test]
+fn the_hosted_peer_in_real_time_accounts_for_every_tick() {
+    let _serial = serial();
+    let dir = generate("cg_rt", &["--realization", "delta"], "host");
+    let r = fly_hosted("cg_rt", &dir, &["--duration", "3"]);
+    let c = &r.plant["counters"];
+    println!(
+        "hosted f32 in real time: answered {}, missed {}, late {}; turnaround p50 {} µs p99 {} µs",
+        c["answered_commands"],
+        c["missed_commands"],
+        c["late_commands"],
+        r.plant["rtt_us"]["p50"],
+        r.plant["rtt_us"]["p99"]
+    );
+    assert_eq!(c["ticks"], 15_000);
+    // how many make the deadline is a property of the machine; what holds anywhere: every
+    // tick accounted (asserted by fly_hosted) and the disk levitated under the hold policy
+    assert_eq!(r.plant["levitation_lost_at_s"], serde_json::Value::Null);
+    let answered = r.peer["answered"].as_u64().unwrap();
+    assert!(answered <= 15_000 && answered > 0, "{}", r.peer);
+}
+
+#[test]
+fn the_word_length_analysis_chooses_a_realization_that_keeps_f32_margins() {
+    let _serial = serial();
+    let out = bin("levsim")
+        .args(["codegen", "--check", "--json", "--duration", "1"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let c: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let row = |r: &str, p: &str| {
+        c["rounding"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|x| x["realization"] == r && x["precision"] == p)
+            .unwrap_or_else(|| panic!("{r} {p}"))
+            .clone()
+    };
+    let chosen = c["default_realization"].as_str().unwrap();
+    let f = row(chosen, "f32");
+    assert!(f["margin_change"].as_f64().unwrap() <= 0.01, "{f}");
+    assert!(f["closed_loop_radius"].as_f64().unwrap() < 1.0);
+    // the direct form's f32 closed loop is unstable, its coefficients rounded
+    let d = row("direct", "f32");
+    assert!(d["closed_loop_radius"].as_f64().unwrap() > 1.0, "{d}");
+    assert!(d["input_margin"].is_null());
+    // every f64 realization implements the same law
+    for r in ["sos", "delta", "ss"] {
+        let x = row(r, "f64");
+        assert!(x["margin_change"].as_f64().unwrap() < 1e-6, "{x}");
+    }
+    println!("default realization {chosen}: {f}");
+}
+
+#[test]
+fn what_cannot_be_generated_is_one_line_and_writes_nothing() {
+    let dir = temp_path("cg_refused", "c");
+    let _ = std::fs::remove_dir_all(&dir);
+    let cfg = TempFile(temp_path("cg_refused", "toml"));
+    std::fs::write(&cfg.0, "[liftoff]\nenabled = true\n").unwrap();
+    let lqg = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/controller-lqg.toml");
+    let lqg = lqg.to_str().unwrap();
+    let cfg_s = cfg.0.to_str().unwrap();
+    let dir_s = dir.to_str().unwrap();
+    for (args, want) in [
+        (
+            vec![
+                "codegen",
+                "--controller-config",
+                cfg_s,
+                "--realization",
+                "sos",
+                "-o",
+                dir_s,
+            ],
+            "liftoff.enabled",
+        ),
+        (
+            vec![
+                "codegen",
+                "--controller-config",
+                lqg,
+                "--realization",
+                "sos",
+                "-o",
+                dir_s,
+            ],
+            "`ss` or `delta`",
+        ),
+        (vec!["codegen"], "nothing to do"),
+        (
+            vec!["codegen", "--realization", "biquad", "-o", dir_s],
+            "unknown realization",
+        ),
+    ] {
+        let out = bin("levsim").args(&args).output().unwrap();
+        let err = text(&out.stderr);
+        assert!(!out.status.success(), "{args:?}");
+        assert!(err.contains(want), "{args:?}: {err}");
+        assert_eq!(err.trim().lines().count(), 1, "one line: {err}");
+        assert!(!dir.exists(), "nothing written for {args:?}");
+    }
+}
