@@ -4,8 +4,10 @@
 //! matches the Rust controller, in f32 it is the executor's prediction bit for bit, the
 //! direct form loses the disk as the analysis says, and in real time every tick is
 //! accounted for. The bare-metal PIL run is in tests/pil.rs.
+mod codegen_util;
 mod common;
 
+use codegen_util::*;
 use common::*;
 use levsim::codegen::check::{fly, Experiment};
 use levsim::codegen::plan::Plan;
@@ -19,51 +21,10 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
 
-/// `levsim codegen ARGS -o DIR`, then `make -C DIR host`; the directory.
-pub fn generate(test: &str, args: &[&str], target: &str) -> PathBuf {
-    let dir = temp_path(test, "c");
-    let _ = std::fs::remove_dir_all(&dir);
-    let out = bin("levsim")
-        .arg("codegen")
-        .args(args)
-        .arg("-o")
-        .arg(&dir)
-        .output()
-        .expect("levsim codegen runs");
-    assert!(
-        out.status.success(),
-        "levsim codegen: {}",
-        text(&out.stderr)
-    );
-    let out = Command::new("make")
-        .arg("-C")
-        .arg(&dir)
-        .arg(target)
-        .output()
-        .expect("make runs");
-    assert!(
-        out.status.success(),
-        "make {target}: {}{}",
-        text(&out.stdout),
-        text(&out.stderr)
-    );
-    dir
-}
-
 struct Flown {
     plant: serde_json::Value,
     peer: serde_json::Value,
     recording: levsim::record::reader::Recording,
-}
-
-fn json_of(out: &std::process::Output, what: &str) -> serde_json::Value {
-    let s = text(&out.stdout);
-    let line = s
-        .lines()
-        .rev()
-        .find(|l| l.starts_with('{'))
-        .unwrap_or_else(|| panic!("{what} printed no JSON: {s}\n{}", text(&out.stderr)));
-    serde_json::from_str(line).expect("JSON summary")
 }
 
 /// Plant ⇄ bridge ⇄ UDP ⇄ the generated controller's hosted peer, recorded.
@@ -121,17 +82,6 @@ fn fly_hosted(test: &str, dir: &Path, plant_args: &[&str]) -> Flown {
     }
 }
 
-/// The commands the plant applied, by tick.
-fn commands(r: &levsim::record::reader::Recording, ticks: usize) -> Vec<[f64; 4]> {
-    let mut u = vec![[f64::NAN; 4]; ticks];
-    for c in &r.u {
-        if (c.seq as usize) < ticks {
-            u[c.seq as usize] = c.u;
-        }
-    }
-    u
-}
-
 /// The Rust reference controller on the lockstep plant in this process (bit for bit the
 /// lockstep run of levsim-controller).
 fn rust_commands(engine: EngineKind, ticks: u64) -> Vec<[f64; 4]> {
@@ -147,13 +97,6 @@ fn rust_commands(engine: EngineKind, ticks: u64) -> Vec<[f64; 4]> {
             u
         })
         .collect()
-}
-
-pub fn plan(r: Realization) -> Plan {
-    let sys = CoupledSystem::new(&Params::default()).unwrap();
-    let cfg = ControllerConfig::default();
-    let (trim, taps) = controller_setup(&sys, cfg.feedthrough.model_taps);
-    Plan::new(&cfg, &trim, &taps, r).unwrap()
 }
 
 fn max_abs(v: &[[f64; 4]]) -> f64 {

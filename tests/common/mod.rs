@@ -35,6 +35,7 @@ pub fn bin_path(name: &str) -> PathBuf {
         "levsim-recorder" => env!("CARGO_BIN_EXE_levsim-recorder"),
         "levsim-replay" => env!("CARGO_BIN_EXE_levsim-replay"),
         "levsim-bridge" => env!("CARGO_BIN_EXE_levsim-bridge"),
+        "levsim-serial" => env!("CARGO_BIN_EXE_levsim-serial"),
         other => panic!("unknown binary {other}"),
     })
 }

@@ -4,10 +4,17 @@
  *
  * Receives SensorDatagrams (72 bytes) from levsim-bridge, answers each with a
  * CommandDatagram (44 bytes) computed by levsim_controller_step, from the same
- * socket. Exits 0 ~200 ms after answering the end-of-run ζ (flags bit 5),
- * meanwhile answering re-sends of that seq. Wire format: little-endian, packed.
- * Build: cc -std=c99 -D_POSIX_C_SOURCE=200809L -O2 levsim_udp_peer.c levsim_controller.c
+ * socket. Takes ζ only from --peer, else from the first valid sender ("foreign"
+ * otherwise); wrong size/magic or non-finite ζ are "malformed". Exits 0 200 ms
+ * after answering the end-of-run ζ (flags bit 5), meanwhile answering re-sends of
+ * that seq (other ζ are then ignored), and on SIGINT/SIGTERM; 1 on bind failure or
+ * no ζ within 30 s; 2 on bad arguments. --json: the counters as one JSON line on
+ * stdout at exit; else a summary on stderr unless --quiet.
+ * Wire format: little-endian, packed. Build: see Makefile (make host).
  */
+#ifndef _POSIX_C_SOURCE
+#define _POSIX_C_SOURCE 200809L
+#endif
 #include <errno.h>
 #include <math.h>
 #include <netdb.h>

@@ -5,9 +5,14 @@
 
 /// (path in the output directory, contents).
 pub const FILES: &[(&str, &str)] = &[
+    ("README.md", include_str!("../c/README.md")),
     ("Makefile", include_str!("../c/Makefile")),
     ("levsim_udp_peer.c", include_str!("../c/levsim_udp_peer.c")),
     ("pil/startup.c", include_str!("../c/pil/startup.c")),
     ("pil/levsim_pil.c", include_str!("../c/pil/levsim_pil.c")),
     ("pil/mps2_an386.ld", include_str!("../c/pil/mps2_an386.ld")),
+    (
+        "pil/fake_bridge.py",
+        include_str!("../c/pil/fake_bridge.py"),
+    ),
 ];

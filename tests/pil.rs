@@ -1,0 +1,187 @@
+//! Processor in the loop (docs/deploying.md): the generated f32 controller cross-compiled
+//! for a Cortex-M4F (arm-none-eabi-gcc) runs on QEMU's MPS2-AN386 board and answers each ζ
+//! over the emulated UART (serial protocol v1 through `levsim-serial`); in lockstep on the
+//! carrier engine it flies the pulse experiment with the same commands, bit for bit, as the
+//! hosted f32 build (the executor's prediction, which tests/codegen.rs shows the hosted build
+//! computes), and it reports its instructions per step from QEMU's `-icount`.
+mod codegen_util;
+mod common;
+
+use codegen_util::*;
+use common::*;
+use levsim::codegen::check::{fly, Experiment};
+use levsim::codegen::realization::Realization;
+use levsim::engine::EngineKind;
+use levsim::model::params::Params;
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+/// `-icount shift=6`: one instruction is 64 ns of virtual time, so a 25 MHz SysTick tick is
+/// 0.625 instructions (exact counts).
+const ICOUNT_SHIFT: &str = "6";
+
+fn have(tool: &str) -> bool {
+    Command::new(tool)
+        .arg("--version")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success())
+}
+
+fn free_tcp_port() -> u16 {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").expect("a free port");
+    l.local_addr().unwrap().port()
+}
+
+/// Kills QEMU when the test ends, however it ends.
+struct Qemu(std::process::Child);
+
+impl Drop for Qemu {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+#[test]
+fn the_generated_controller_on_an_emulated_cortex_m4f_flies_as_the_hosted_build() {
+    let _serial = serial();
+    if !["arm-none-eabi-gcc", "qemu-system-arm", "make"]
+        .iter()
+        .all(|t| have(t))
+    {
+        return oracle_missing(
+            "arm-none-eabi-gcc, qemu-system-arm and make",
+            "apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm make",
+        );
+    }
+    let dir = generate(
+        "pil",
+        &["--precision", "f32", "--realization", "delta"],
+        "pil",
+    );
+    let port = free_tcp_port();
+    let line = format!("127.0.0.1:{port}");
+    let qemu = Qemu(
+        Command::new("qemu-system-arm")
+            .args([
+                "-M",
+                "mps2-an386",
+                "-nographic",
+                "-monitor",
+                "none",
+                "-kernel",
+            ])
+            .arg(dir.join("pil/pil.elf"))
+            .args([
+                "-icount",
+                &format!("shift={ICOUNT_SHIFT},align=off,sleep=on"),
+            ])
+            .args([
+                "-serial",
+                &format!("tcp:{line},server=on,wait=on,nodelay=on"),
+            ])
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("qemu-system-arm starts"),
+    );
+    let inst = instance("pil");
+    let rec_file = TempFile(temp_path("pil", "mcap"));
+    let (bind, peer) = (free_udp_addr(), free_udp_addr());
+    let (bind_s, peer_s) = (bind.to_string(), peer.to_string());
+    let link = spawn(
+        "levsim-serial",
+        &[
+            "--bind",
+            &peer_s,
+            "--bridge",
+            &bind_s,
+            "--line",
+            &line,
+            "--icount-shift",
+            ICOUNT_SHIFT,
+            "--json",
+        ],
+    );
+    let recorder = spawn_recorder(&inst, &rec_file.0);
+    let bridge = spawn(
+        "levsim-bridge",
+        &[
+            "--instance",
+            &inst,
+            "--bind",
+            &bind_s,
+            "--peer",
+            &peer_s,
+            "--json",
+            "--quiet",
+        ],
+    );
+    let plant = spawn(
+        "levsim-plant",
+        &[
+            "--instance",
+            &inst,
+            "--json",
+            "--quiet",
+            "--min-subscribers",
+            "2",
+            "--lockstep",
+            "--duration",
+            "6",
+            "--engine",
+            "carrier",
+        ],
+    );
+    // ~500 round trips a second through QEMU's UART: a minute idle, several loaded
+    let p = json_of(
+        &wait_output(plant, Duration::from_secs(900)),
+        "levsim-plant",
+    );
+    let b = wait_output(bridge, Duration::from_secs(30));
+    let l_out = wait_output(link, Duration::from_secs(30));
+    let l = json_of(&l_out, "levsim-serial");
+    drop(qemu);
+    let recording = finish_recording(recorder, &rec_file.0);
+    println!(
+        "plant: {p}\nbridge: {}\nlink: {l}\n{}",
+        text(&b.stdout),
+        text(&l_out.stderr)
+    );
+    assert_every_tick_accounted(&p);
+    assert_eq!(p["levitation_lost_at_s"], serde_json::Value::Null);
+    assert_eq!(p["touched"], false);
+    assert_eq!(l["end_of_run"], true);
+    assert_eq!(l["bad_frames"], 0, "no frame from the board refused");
+    let report = &l["reports"][0];
+    assert_eq!(report["steps"], 30_000, "the board stepped once per tick");
+    assert_eq!(report["bad_frames"], 0, "no frame refused on the board");
+    let ipc = &report["instructions_per_step"];
+    let mean = ipc["mean"].as_f64().expect("instructions per step");
+    println!(
+        "Cortex-M4F (QEMU mps2-an386, -icount shift={ICOUNT_SHIFT}): {mean:.1} instructions per step (min {}, max {})",
+        ipc["min"], ipc["max"]
+    );
+    assert!(mean > 100.0, "a step of the whole controller: {mean}");
+    // the same commands, to the bit, as the f32 prediction the hosted build computes
+    let params = Params::default();
+    let e = Experiment {
+        params: &params,
+        engine: EngineKind::Carrier,
+        duration_s: 6.0,
+    };
+    let (_, predicted) = fly::<f32>(&e, &plan(Realization::Delta)).unwrap();
+    let got = commands(&recording, 30_000);
+    let differing = got
+        .iter()
+        .zip(&predicted)
+        .filter(|(a, b)| a.map(f64::to_bits) != b.map(f64::to_bits))
+        .count();
+    assert_eq!(
+        differing, 0,
+        "ticks whose command differs from the hosted f32 build"
+    );
+}
