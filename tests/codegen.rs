@@ -10,14 +10,13 @@ mod common;
 use codegen_util::*;
 use common::*;
 use levsim::codegen::check::{fly, Experiment};
-use levsim::codegen::plan::Plan;
 use levsim::codegen::realization::Realization;
 use levsim::control::config::ControllerConfig;
 use levsim::engine::EngineKind;
 use levsim::model::{params::Params, system::CoupledSystem};
-use levsim::sim::in_process::{controller_setup, default_controller};
+use levsim::sim::in_process::default_controller;
 use levsim::sim::plant_sim::PlantSim;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 use std::time::Duration;
 
