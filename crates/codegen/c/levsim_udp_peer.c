@@ -1,6 +1,6 @@
 /* levsim_udp_peer: the generated controller as a hosted "DSP board" on UDP.
  *
- *   levsim_udp_peer --bind HOST:PORT [--peer HOST:PORT] [--json] [--quiet]
+ *   levsim_udp_peer --bind HOST:PORT [--peer HOST:PORT] [--fifo PRIO | --no-fifo] [--json] [--quiet]
  *
  * Receives SensorDatagrams (72 bytes) from levsim-bridge, answers each with a
  * CommandDatagram (44 bytes) computed by levsim_controller_step, from the same
@@ -10,7 +10,8 @@
  * that seq (other ζ are then ignored), and on SIGINT/SIGTERM; 1 on bind failure or
  * no ζ within 30 s; 2 on bad arguments. --json: the counters as one JSON line on
  * stdout at exit; else a summary on stderr unless --quiet.
- * Wire format: little-endian, packed. Build: see Makefile (make host).
+ * Real time as levsim's own processes: SCHED_FIFO 50 (--fifo PRIO) and mlockall, best
+ * effort, said on stderr. Wire format: little-endian, packed. Build: see Makefile (make host).
  */
 #ifndef _POSIX_C_SOURCE
 #define _POSIX_C_SOURCE 200809L
@@ -20,10 +21,12 @@
 #include <netdb.h>
 #include <netinet/in.h>
 #include <poll.h>
+#include <sched.h>
 #include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/mman.h>
 #include <sys/socket.h>
 #include <time.h>
 #include <unistd.h>
@@ -140,8 +143,27 @@ static int finish(int code)
 static int usage(const char *why)
 {
     fprintf(stderr, "levsim_udp_peer: %s (usage: levsim_udp_peer --bind HOST:PORT "
-            "[--peer HOST:PORT] [--json] [--quiet])\n", why);
+            "[--peer HOST:PORT] [--fifo PRIO | --no-fifo] [--json] [--quiet])\n", why);
     return 2;
+}
+
+/* SCHED_FIFO at prio and locked memory, best effort; what it got, for the log. */
+static const char *realtime(int prio)
+{
+    struct sched_param sp;
+    int fifo, locked;
+    if (prio <= 0)
+        return "SCHED_FIFO not asked";
+    memset(&sp, 0, sizeof sp);
+    sp.sched_priority = prio;
+    fifo = sched_setscheduler(0, SCHED_FIFO, &sp) == 0;
+    locked = mlockall(MCL_CURRENT | MCL_FUTURE) == 0;
+    if (fifo && locked)
+        return "SCHED_FIFO yes, mlockall yes";
+    if (fifo)
+        return "SCHED_FIFO yes, mlockall no";
+    return locked ? "SCHED_FIFO no (not permitted), mlockall yes"
+                  : "SCHED_FIFO no (not permitted), mlockall no";
 }
 
 int main(int argc, char **argv)
@@ -150,7 +172,8 @@ int main(int argc, char **argv)
     struct sockaddr_storage bind_a, peer_a, from;
     socklen_t bind_l = 0, peer_l = 0, from_l;
     const char *bind_s = NULL, *peer_s = NULL;
-    int have_peer = 0, sock, i;
+    int have_peer = 0, sock, i, fifo = 50;
+    const char *rt;
     int got_first = 0;              /* a valid ζ arrived */
     int ended = 0;                  /* answered the end-of-run ζ */
     uint64_t end_seq = 0;
@@ -161,6 +184,11 @@ int main(int argc, char **argv)
     for (i = 1; i < argc; i++) {
         if (!strcmp(argv[i], "--bind") && i + 1 < argc) bind_s = argv[++i];
         else if (!strcmp(argv[i], "--peer") && i + 1 < argc) peer_s = argv[++i];
+        else if (!strcmp(argv[i], "--fifo") && i + 1 < argc) {
+            fifo = atoi(argv[++i]);
+            if (fifo < 1 || fifo > 99) return usage("--fifo takes a priority in 1..99");
+        }
+        else if (!strcmp(argv[i], "--no-fifo")) fifo = 0;
         else if (!strcmp(argv[i], "--json")) opt_json = 1;
         else if (!strcmp(argv[i], "--quiet")) opt_quiet = 1;
         else return usage("bad argument");
@@ -187,9 +215,10 @@ int main(int argc, char **argv)
     sigaction(SIGTERM, &sa, NULL);
 
     levsim_controller_init(&ctl);
+    rt = realtime(fifo);
     if (!opt_quiet)
-        fprintf(stderr, "levsim_udp_peer: listening on %s (%s)\n", bind_s,
-                LEVSIM_REAL_IS_FLOAT ? "f32" : "f64");
+        fprintf(stderr, "levsim_udp_peer: listening on %s (%s; %s)\n", bind_s,
+                LEVSIM_REAL_IS_FLOAT ? "f32" : "f64", rt);
     deadline = now_ms() + FIRST_ZETA_TIMEOUT_MS;
 
     /* Receive loop: one datagram per iteration. */
