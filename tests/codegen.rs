@@ -28,56 +28,29 @@ struct Flown {
 
 /// Plant ⇄ bridge ⇄ UDP ⇄ the generated controller's hosted peer, recorded.
 fn fly_hosted(test: &str, dir: &Path, plant_args: &[&str]) -> Flown {
-    let inst = instance(test);
-    let rec_file = TempFile(temp_path(test, "mcap"));
-    let (bind, peer) = (free_udp_addr(), free_udp_addr());
-    let (bind_s, peer_s) = (bind.to_string(), peer.to_string());
-    let recorder = spawn_recorder(&inst, &rec_file.0);
-    let bridge = spawn(
-        "levsim-bridge",
-        &[
-            "--instance",
-            &inst,
-            "--bind",
-            &bind_s,
-            "--peer",
-            &peer_s,
-            "--json",
-            "--quiet",
-        ],
-    );
-    let mut args = vec![
-        "--instance",
-        &inst,
-        "--json",
-        "--quiet",
-        "--min-subscribers",
-        "2",
-    ];
-    args.extend_from_slice(plant_args);
-    let plant = spawn("levsim-plant", &args);
+    let run = BridgedPlant::start(test, plant_args);
     let board = Command::new(dir.join("levsim_udp_peer"))
-        .args(["--bind", &peer_s, "--peer", &bind_s, "--json"])
+        .args([
+            "--bind",
+            &run.peer.to_string(),
+            "--peer",
+            &run.bind.to_string(),
+            "--json",
+        ])
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
         .expect("the hosted peer starts");
-    let p = json_of(
-        &wait_output(plant, Duration::from_secs(300)),
-        "levsim-plant",
-    );
-    let b = wait_output(bridge, Duration::from_secs(20));
+    let landed = run.land(Duration::from_secs(300));
     let peer = json_of(
         &wait_output(board, Duration::from_secs(20)),
         "levsim_udp_peer",
     );
-    let recording = finish_recording(recorder, &rec_file.0);
-    println!("plant: {p}\nbridge: {}\npeer: {peer}", text(&b.stdout));
-    assert_every_tick_accounted(&p);
+    println!("peer: {peer}");
     Flown {
-        plant: p,
+        plant: landed.plant,
         peer,
-        recording,
+        recording: landed.recording,
     }
 }
 

@@ -88,17 +88,17 @@ fn the_generated_controller_on_an_emulated_cortex_m4f_flies_as_the_hosted_build(
             .spawn()
             .expect("qemu-system-arm starts"),
     );
-    let inst = instance("pil");
-    let rec_file = TempFile(temp_path("pil", "mcap"));
-    let (bind, peer) = (free_udp_addr(), free_udp_addr());
-    let (bind_s, peer_s) = (bind.to_string(), peer.to_string());
+    let run = BridgedPlant::start(
+        "pil",
+        &["--lockstep", "--duration", "6", "--engine", "carrier"],
+    );
     let link = spawn(
         "levsim-serial",
         &[
             "--bind",
-            &peer_s,
+            &run.peer.to_string(),
             "--bridge",
-            &bind_s,
+            &run.bind.to_string(),
             "--line",
             &line,
             "--icount-shift",
@@ -106,52 +106,13 @@ fn the_generated_controller_on_an_emulated_cortex_m4f_flies_as_the_hosted_build(
             "--json",
         ],
     );
-    let recorder = spawn_recorder(&inst, &rec_file.0);
-    let bridge = spawn(
-        "levsim-bridge",
-        &[
-            "--instance",
-            &inst,
-            "--bind",
-            &bind_s,
-            "--peer",
-            &peer_s,
-            "--json",
-            "--quiet",
-        ],
-    );
-    let plant = spawn(
-        "levsim-plant",
-        &[
-            "--instance",
-            &inst,
-            "--json",
-            "--quiet",
-            "--min-subscribers",
-            "2",
-            "--lockstep",
-            "--duration",
-            "6",
-            "--engine",
-            "carrier",
-        ],
-    );
-    // ~500 round trips a second through QEMU's UART: a minute idle, several loaded
-    let p = json_of(
-        &wait_output(plant, Duration::from_secs(900)),
-        "levsim-plant",
-    );
-    let b = wait_output(bridge, Duration::from_secs(30));
+    // ~440 round trips a second through QEMU's UART: a minute idle, several loaded
+    let landed = run.land(Duration::from_secs(900));
     let l_out = wait_output(link, Duration::from_secs(30));
     let l = json_of(&l_out, "levsim-serial");
     drop(qemu);
-    let recording = finish_recording(recorder, &rec_file.0);
-    println!(
-        "plant: {p}\nbridge: {}\nlink: {l}\n{}",
-        text(&b.stdout),
-        text(&l_out.stderr)
-    );
-    assert_every_tick_accounted(&p);
+    println!("link: {l}\n{}", text(&l_out.stderr));
+    let (p, recording) = (landed.plant, landed.recording);
     assert_eq!(p["levitation_lost_at_s"], serde_json::Value::Null);
     assert_eq!(p["touched"], false);
     assert_eq!(l["end_of_run"], true);

@@ -68,3 +68,78 @@ pub fn plan(r: Realization) -> Plan {
     let (trim, taps) = controller_setup(&sys, cfg.feedthrough.model_taps);
     Plan::new(&cfg, &trim, &taps, r).unwrap()
 }
+
+/// A recorded plant behind `levsim-bridge`, waiting for a board on `peer` (the bridge sends ζ
+/// there and takes commands from there only).
+pub struct BridgedPlant {
+    pub bind: std::net::SocketAddr,
+    pub peer: std::net::SocketAddr,
+    recorder: std::process::Child,
+    bridge: std::process::Child,
+    plant: std::process::Child,
+    rec_file: TempFile,
+}
+
+/// What the run left: the plant's summary, the bridge's output and the recording.
+pub struct Landed {
+    pub plant: serde_json::Value,
+    pub bridge: std::process::Output,
+    pub recording: levsim::record::reader::Recording,
+}
+
+impl BridgedPlant {
+    /// Recorder, bridge and plant (`levsim-plant PLANT_ARGS`) on a fresh instance.
+    pub fn start(test: &str, plant_args: &[&str]) -> Self {
+        let inst = instance(test);
+        let rec_file = TempFile(temp_path(test, "mcap"));
+        let (bind, peer) = (free_udp_addr(), free_udp_addr());
+        let (bind_s, peer_s) = (bind.to_string(), peer.to_string());
+        let recorder = spawn_recorder(&inst, &rec_file.0);
+        let bridge = spawn(
+            "levsim-bridge",
+            &[
+                "--instance",
+                &inst,
+                "--bind",
+                &bind_s,
+                "--peer",
+                &peer_s,
+                "--json",
+                "--quiet",
+            ],
+        );
+        let mut args = vec![
+            "--instance",
+            &inst,
+            "--json",
+            "--quiet",
+            "--min-subscribers",
+            "2",
+        ];
+        args.extend_from_slice(plant_args);
+        let plant = spawn("levsim-plant", &args);
+        Self {
+            bind,
+            peer,
+            recorder,
+            bridge,
+            plant,
+            rec_file,
+        }
+    }
+
+    /// Waits for the plant (up to `timeout`), the bridge and the recording; every tick
+    /// accounted for.
+    pub fn land(self, timeout: std::time::Duration) -> Landed {
+        let plant = json_of(&wait_output(self.plant, timeout), "levsim-plant");
+        let bridge = wait_output(self.bridge, std::time::Duration::from_secs(30));
+        let recording = finish_recording(self.recorder, &self.rec_file.0);
+        println!("plant: {plant}\nbridge: {}", text(&bridge.stdout));
+        assert_every_tick_accounted(&plant);
+        Landed {
+            plant,
+            bridge,
+            recording,
+        }
+    }
+}

@@ -6,9 +6,10 @@ use levsim_control::decoupling::{M, N};
 use levsim_control::state_space::{InputSpace, OutputSpace};
 use nalgebra::DMatrix;
 
+use super::forms::Df2t;
 use super::plan::{Plan, Pulse};
 use super::real::Real;
-use super::realization::{Chain, Df2t, Law, MimoForm};
+use super::realization::{Chain, Law, MimoForm};
 
 fn flat<R: Real>(m: &DMatrix<f64>) -> Vec<R> {
     // row-major, as the C arrays are written
