@@ -288,3 +288,34 @@ fn what_cannot_be_generated_is_one_line_and_writes_nothing() {
         assert!(!dir.exists(), "nothing written for {args:?}");
     }
 }
+
+#[test]
+fn a_serial_line_that_is_not_there_is_one_line() {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let line = format!("127.0.0.1:{port}");
+    let (bind, bridge) = (free_udp_addr().to_string(), free_udp_addr().to_string());
+    let out = bin("levsim-serial")
+        .args([
+            "--bind",
+            &bind,
+            "--bridge",
+            &bridge,
+            "--line",
+            &line,
+            "--connect-timeout",
+            "0.3",
+        ])
+        .output()
+        .unwrap();
+    let err = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains(&format!("cannot connect to the serial line at {line}")),
+        "{err}"
+    );
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+}

@@ -195,3 +195,16 @@ fn a_state_space_law_in_c_is_the_executor_bit_for_bit() {
     let cfg = ControllerConfig::load(Some(&root)).unwrap();
     check(&cfg, "lqg", &[Realization::Ss, Realization::Delta]);
 }
+
+/// A lateral compensator with states (`levsim tune --lateral`): its x and y copies keep
+/// their own states in the C as in the executor.
+#[test]
+fn a_lateral_compensator_in_c_is_the_executor_bit_for_bit() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/controller-tuned.toml");
+    let cfg = ControllerConfig::load(Some(&root)).unwrap();
+    assert!(
+        !cfg.loops.lateral.factors.is_empty(),
+        "a compensator with states"
+    );
+    check(&cfg, "tuned", &Realization::ALL);
+}
