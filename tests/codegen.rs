@@ -319,3 +319,48 @@ fn a_serial_line_that_is_not_there_is_one_line() {
     );
     assert_eq!(err.trim().lines().count(), 1, "{err}");
 }
+
+/// The hosted peer against `fake_bridge.py --udp` (the harness's own driver): a malformed and
+/// a foreign datagram counted, a late answer's ζ re-sent and answered again.
+#[test]
+fn the_hosted_peer_counts_malformed_and_foreign_datagrams() {
+    let dir = generate("cg_udp_driver", &["--realization", "delta"], "host");
+    let port = free_udp_addr().port().to_string();
+    let mut peer = Command::new(dir.join("levsim_udp_peer"))
+        .args([
+            "--bind",
+            &format!("127.0.0.1:{port}"),
+            "--json",
+            "--no-fifo",
+        ])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("the hosted peer starts");
+    // the driver's first datagram is the malformed one: wait until the peer has bound
+    let mut listening = String::new();
+    use std::io::BufRead;
+    std::io::BufReader::new(peer.stderr.take().expect("stderr"))
+        .read_line(&mut listening)
+        .unwrap();
+    assert!(listening.contains("listening on"), "{listening}");
+    let out = Command::new("python3")
+        .arg(dir.join("pil/fake_bridge.py"))
+        .args(["--udp", "--port", &port, "-n", "300"])
+        .output()
+        .expect("python3 runs");
+    // SIGTERM: the peer prints its counts and exits 0
+    signal(&peer, libc::SIGTERM);
+    let counts = json_of(
+        &wait_output(peer, Duration::from_secs(10)),
+        "levsim_udp_peer",
+    );
+    println!("{}{}\npeer: {counts}", text(&out.stdout), text(&out.stderr));
+    assert!(
+        out.status.success(),
+        "fake_bridge.py --udp against the hosted peer failed"
+    );
+    assert_eq!(counts["malformed"], 1, "{counts}");
+    assert_eq!(counts["foreign"], 1, "{counts}");
+    assert_eq!(counts["answered"], 300, "stepped once per seq: {counts}");
+}

@@ -146,3 +146,36 @@ fn the_generated_controller_on_an_emulated_cortex_m4f_flies_as_the_hosted_build(
         "ticks whose command differs from the hosted f32 build"
     );
 }
+
+/// The board's receiver against `pil/fake_bridge.py` (the harness's own protocol driver):
+/// bytes before the first frame, a sync with an unknown type, a CRC-valid frame with a NaN ζ
+/// (never answered), a corrupted frame (counted, skipped, then sent intact), f32 and f64 ζ
+/// frames mixed, a re-sent seq answered with the same u, two runs back to back, and each
+/// run's report checked against a model of the receiver.
+#[test]
+fn the_boards_receiver_skips_garbage_counts_bad_frames_and_answers_re_sends() {
+    let _serial = serial();
+    if !["arm-none-eabi-gcc", "qemu-system-arm", "make", "python3"]
+        .iter()
+        .all(|t| have(t))
+    {
+        return oracle_missing(
+            "arm-none-eabi-gcc, qemu-system-arm, make and python3",
+            "apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm make",
+        );
+    }
+    let dir = generate("pil_frames", &["--realization", "delta"], "pil");
+    let port = free_tcp_port().to_string();
+    let out = Command::new("python3")
+        .arg(dir.join("pil/fake_bridge.py"))
+        .arg("--spawn-uart")
+        .arg(dir.join("pil/pil.elf"))
+        .args(["--port", &port, "-n", "300", "--runs", "2", "--zeta", "mix"])
+        .output()
+        .expect("python3 runs");
+    println!("{}{}", text(&out.stdout), text(&out.stderr));
+    assert!(
+        out.status.success(),
+        "fake_bridge.py against the firmware failed"
+    );
+}
