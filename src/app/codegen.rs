@@ -39,9 +39,10 @@ pub struct CodegenArgs {
     /// margins) and the pulse experiment flown in f64 and f32.
     #[arg(long)]
     check: bool,
-    /// With --check: the engine and length of the flights.
+    /// With --check: the engine of the flights.
     #[arg(long, value_enum, default_value = "sampled")]
     engine: EngineKind,
+    /// With --check: the length of the flights (s; the pulse experiment is 6 s).
     #[arg(long, default_value_t = 6.0, value_parser = levsim_cli::f64_in(0.0, false, 600.0, "duration"))]
     duration: f64,
     /// With --check: one JSON object instead of the table.
