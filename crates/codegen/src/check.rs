@@ -54,9 +54,35 @@ pub struct Flight {
     pub peak_change: Option<f64>,
     /// Largest |command − f64 command| over the run, relative to the largest |command| (V/V).
     pub command_deviation: Option<f64>,
-    /// Ranges for a fixed-point design: the largest |law state| and |v| (V).
-    pub max_state: f64,
-    pub max_v: f64,
+    /// Ranges for a fixed-point design.
+    pub ranges: Ranges,
+}
+
+/// The largest magnitudes over a flight: of each block's states, and of the signals (V).
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct Ranges {
+    pub states: Vec<(String, f64)>,
+    /// ζ as sampled (offsets included), ζ − ζ_trim − ft, v = M(…), u − ū.
+    pub zeta_v: f64,
+    pub cleaned_v: f64,
+    pub decoupled_v: f64,
+    pub command_v: f64,
+}
+
+impl Ranges {
+    fn take<R: Real>(&mut self, zeta: &[f64; 6], exec: &Exec<R>) {
+        for (name, m) in exec.state_magnitudes() {
+            match self.states.iter_mut().find(|(n, _)| n == name) {
+                Some((_, v)) => *v = v.max(m),
+                None => self.states.push((name.to_string(), m)),
+            }
+        }
+        let [d, v, u] = exec.signal_magnitudes();
+        self.zeta_v = zeta.iter().fold(self.zeta_v, |m, z| m.max(z.abs()));
+        self.cleaned_v = self.cleaned_v.max(d);
+        self.decoupled_v = self.decoupled_v.max(v);
+        self.command_v = self.command_v.max(u);
+    }
 }
 
 /// The whole analysis.
@@ -208,7 +234,7 @@ pub fn fly<R: Real>(e: &Experiment, plan: &Plan) -> Result<(Flight, Vec<[f64; 4]
     let ticks = (e.duration_s / sim.ts_s()).round() as u64;
     let mut exec = Exec::<R>::new(plan);
     let mut peaks = [0.0f64; 5];
-    let (mut max_state, mut max_v) = (0.0f64, 0.0f64);
+    let mut ranges = Ranges::default();
     let mut lost_at_s = None;
     let mut commands = Vec::with_capacity(ticks as usize);
     for _ in 0..ticks {
@@ -219,8 +245,7 @@ pub fn fly<R: Real>(e: &Experiment, plan: &Plan) -> Result<(Flight, Vec<[f64; 4]
         let (u, _) = exec.answer(s.seq, &s.zeta.map(R::from_f64));
         let u = u.map(R::to_f64);
         commands.push(u);
-        max_state = max_state.max(exec.max_state());
-        max_v = max_v.max(s.zeta.iter().fold(0.0f64, |m, z| m.max(z.abs())));
+        ranges.take(&s.zeta, &exec);
         let truth = sim.step(u).map_err(|x| x.to_string())?;
         // q = [x, y, z, θ, φ]; peaks in the order z, φ, θ, x, y
         for (p, i) in peaks.iter_mut().zip([2, 4, 3, 0, 1]) {
@@ -239,8 +264,7 @@ pub fn fly<R: Real>(e: &Experiment, plan: &Plan) -> Result<(Flight, Vec<[f64; 4]
         peaks,
         peak_change: None,
         command_deviation: None,
-        max_state,
-        max_v,
+        ranges,
     };
     Ok((flight, commands))
 }

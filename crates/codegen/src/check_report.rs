@@ -74,12 +74,21 @@ pub fn table(c: &Check) -> String {
     }
     let _ = writeln!(s);
     for f in c.flights.iter().filter(|f| f.precision == Precision::F64) {
+        let r = &f.ranges;
+        let states: Vec<String> = r
+            .states
+            .iter()
+            .map(|(n, v)| format!("{n} {v:.2e}"))
+            .collect();
         let _ = writeln!(
             s,
-            "ranges ({}, f64 flight): largest |law state| {:.3e}, largest |ζ| {:.3e} V",
+            "ranges ({}, f64 flight): states {}; |ζ| {:.3e}, |ζ − ζ_trim − ft| {:.3e}, |v| {:.3e}, |u − ū| {:.3e} V",
             f.realization.name(),
-            f.max_state,
-            f.max_v
+            states.join(", "),
+            r.zeta_v,
+            r.cleaned_v,
+            r.decoupled_v,
+            r.command_v
         );
     }
     let _ = match c.default_realization {

@@ -227,6 +227,8 @@ pub struct Exec<R> {
     limit: R,
     law: LawExec<R>,
     last: Option<(u64, [R; 4])>,
+    /// The last step's ζ − ζ_trim − ft, v and u − ū (for the ranges of a fixed-point design).
+    signals: ([R; 6], [R; 5], [R; 4]),
 }
 
 /// How a sample was answered (the return value of the C `levsim_controller_step`).
@@ -280,6 +282,7 @@ impl<R: Real> Exec<R> {
             limit: r(p.dac_limit_v),
             law,
             last: None,
+            signals: ([R::ZERO; 6], [R::ZERO; 5], [R::ZERO; 4]),
         }
     }
 
@@ -314,18 +317,26 @@ impl<R: Real> Exec<R> {
         (u, how)
     }
 
-    /// The largest |state| of the law now.
-    pub fn max_state(&self) -> f64 {
+    /// The largest |state| of each block of the law now, named: the loops G_z, G_φ, G_θ and
+    /// the lateral compensator's x and y copies, or the state-space law K.
+    pub fn state_magnitudes(&self) -> Vec<(&'static str, f64)> {
         match &self.law {
-            LawExec::Loops { g, lateral, .. } => g
-                .iter()
-                .chain(lateral.iter())
-                .map(ChainExec::max_state)
-                .fold(0.0, f64::max),
+            LawExec::Loops { g, lateral, .. } => {
+                ["g_z", "g_phi", "g_theta", "lateral_x", "lateral_y"]
+                    .into_iter()
+                    .zip(g.iter().chain(lateral.iter()).map(ChainExec::max_state))
+                    .collect()
+            }
             LawExec::StateSpace { k, .. } => {
-                k.x.iter().fold(0.0f64, |m, x| m.max(x.to_f64().abs()))
+                vec![("k", k.x.iter().fold(0.0f64, |m, x| m.max(x.to_f64().abs())))]
             }
         }
+    }
+
+    /// The largest |entry| of the last step's signals: [ζ − ζ_trim − ft, v, u − ū] (V).
+    pub fn signal_magnitudes(&self) -> [f64; 3] {
+        let m = |v: &[R]| v.iter().fold(0.0f64, |m, x| m.max(x.to_f64().abs()));
+        [m(&self.signals.0), m(&self.signals.1), m(&self.signals.2)]
     }
 
     /// ft = Σ_i H_i (u[k−i] − ū): per tap and row the 4 products summed lane by lane, the
@@ -419,7 +430,9 @@ impl<R: Real> Exec<R> {
             }
         });
         // the canceller is driven by what the DAC applies
-        self.push(cmd.map(|c| c - self.u_bar));
+        let applied = cmd.map(|c| c - self.u_bar);
+        self.signals = (d, v, applied);
+        self.push(applied);
         cmd
     }
 }
