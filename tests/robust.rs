@@ -6,7 +6,27 @@ use common::*;
 use levsim::control::config::ControllerConfig;
 
 fn robust(args: &[&str], out: &std::path::Path) -> serde_json::Value {
-    let o = bin("levsim")
+    robust_with_env(args, &[], out)
+}
+
+/// `levsim robust ARGS -o OUT` with the scheduler variables `env` (and no inherited ones).
+fn robust_with_env(
+    args: &[&str],
+    env: &[(&str, &str)],
+    out: &std::path::Path,
+) -> serde_json::Value {
+    let mut cmd = bin("levsim");
+    for v in [
+        "SLURM_ARRAY_TASK_ID",
+        "SLURM_ARRAY_TASK_MIN",
+        "SLURM_ARRAY_TASK_STEP",
+        "SLURM_ARRAY_TASK_COUNT",
+        "JOB_COMPLETION_INDEX",
+    ] {
+        cmd.env_remove(v);
+    }
+    let o = cmd
+        .envs(env.iter().copied())
         .arg("robust")
         .args(args)
         .arg("-o")
@@ -51,13 +71,26 @@ fn shards_merge_to_exactly_the_result_of_one_run() {
     assert!(s["carrier_max_radius_diff"].as_f64().unwrap() < 1e-6, "{s}");
     assert!(s["carrier_max_margin_diff"].as_f64().unwrap() < 1e-3, "{s}");
     assert_eq!(s["gain_grid"].as_array().unwrap().len(), 2);
+    // shard 1 given, shard 2 as task 1 of a Slurm array 0-2, shard 3 as index 2 of a
+    // Kubernetes Indexed Job of 3 completions
+    let slurm = [
+        ("SLURM_ARRAY_TASK_ID", "1"),
+        ("SLURM_ARRAY_TASK_MIN", "0"),
+        ("SLURM_ARRAY_TASK_COUNT", "3"),
+    ];
+    let k8s = [("JOB_COMPLETION_INDEX", "2")];
     let parts: Vec<TempFile> = (1..=3)
         .map(|k| {
             let p = TempFile(temp_path(&format!("robust_part{k}"), "json"));
-            let shard = format!("{k}/3");
+            let (shard, env): (&str, &[(&str, &str)]) = match k {
+                1 => ("1/3", &[]),
+                2 => ("auto", &slurm),
+                _ => ("auto/3", &k8s),
+            };
             let mut args: Vec<&str> = study.to_vec();
-            args.extend(["--shard", &shard]);
-            let v = robust(&args, &p.0);
+            args.extend(["--shard", shard]);
+            let v = robust_with_env(&args, env, &p.0);
+            assert_eq!(v["shard"]["k"], k, "{shard} with {env:?}");
             assert!(v["summary"].is_null(), "a shard has no summary");
             assert_eq!(v["samples"].as_array().unwrap().len(), 4);
             p

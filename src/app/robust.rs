@@ -22,9 +22,11 @@ pub struct RobustArgs {
     /// Controller configuration (TOML).
     #[arg(long)]
     controller_config: Option<PathBuf>,
-    /// Evaluate only share K of N (1-based), e.g. `--shard 3/8`.
-    #[arg(long, value_name = "K/N")]
-    shard: Option<levsim_analysis::robust::Shard>,
+    /// Evaluate only share K of N (1-based), e.g. `--shard 3/8`; `auto`: the task of a Slurm
+    /// job array (SLURM_ARRAY_TASK_*), `auto/N`: of a Kubernetes Indexed Job of N completions
+    /// (JOB_COMPLETION_INDEX).
+    #[arg(long, value_name = "K/N|auto|auto/N")]
+    shard: Option<levsim_analysis::robust::ShardSpec>,
     /// Frequency points of the margin sweep.
     #[arg(long, default_value_t = 300, value_parser = clap::value_parser!(u64).range(20..=100_000))]
     points: u64,
@@ -130,11 +132,16 @@ pub fn run(args: &RobustArgs) -> Result<()> {
             .build_global()
             .context("cannot start the worker threads")?;
     }
-    let todo = args.shard.map_or(args.samples, |s| {
+    let shard = args
+        .shard
+        .map(|s| s.resolve(&|name| std::env::var(name).ok()))
+        .transpose()
+        .map_err(anyhow::Error::msg)?;
+    let todo = shard.map_or(args.samples, |s| {
         (0..args.samples).filter(|i| i % s.n == s.k - 1).count() as u64
     });
     let bar = indicatif::ProgressBar::new(todo);
-    let r = robust::run(&params, &ctrl, &cfg, args.shard, &|| bar.inc(1))?;
+    let r = robust::run(&params, &ctrl, &cfg, shard, &|| bar.inc(1))?;
     bar.finish_and_clear();
     write_json(output, &r)?;
     emit(&levsim_analysis::robust_report::summary(&r));

@@ -92,6 +92,76 @@ impl std::str::FromStr for Shard {
     }
 }
 
+/// A `--shard` value: K/N given, or `auto` (`auto/N`): the index (and count) of the job-array
+/// task the scheduler started this process as.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ShardSpec {
+    Given(Shard),
+    Auto { count: Option<u64> },
+}
+
+impl std::str::FromStr for ShardSpec {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s.trim().strip_prefix("auto") {
+            Some("") => Ok(ShardSpec::Auto { count: None }),
+            Some(rest) => {
+                let n = rest
+                    .strip_prefix('/')
+                    .and_then(|n| n.trim().parse::<u64>().ok())
+                    .filter(|&n| n > 0)
+                    .ok_or_else(|| format!("--shard: expected auto or auto/N, got {s:?}"))?;
+                Ok(ShardSpec::Auto { count: Some(n) })
+            }
+            None => s.parse().map(ShardSpec::Given),
+        }
+    }
+}
+
+impl ShardSpec {
+    /// The shard, reading the scheduler's variables through `var` for `auto`: a Slurm job
+    /// array's SLURM_ARRAY_TASK_ID, _MIN, _STEP and _COUNT (so `--array=0-63`, `1-64` and
+    /// `0-252:4` all give 1…64 of 64), or a Kubernetes Indexed Job's JOB_COMPLETION_INDEX
+    /// (0-based) with the count given as `auto/N`. `N` given with Slurm must match its count.
+    pub fn resolve(self, var: &dyn Fn(&str) -> Option<String>) -> Result<Shard, String> {
+        let count = match self {
+            ShardSpec::Given(s) => return Ok(s),
+            ShardSpec::Auto { count } => count,
+        };
+        let num = |name: &str| -> Result<Option<u64>, String> {
+            var(name)
+                .map(|v| {
+                    v.trim()
+                        .parse::<u64>()
+                        .map_err(|_| format!("--shard auto: {name} = {v:?} is not a number"))
+                })
+                .transpose()
+        };
+        let (k, n) = if let Some(id) = num("SLURM_ARRAY_TASK_ID")? {
+            let min = num("SLURM_ARRAY_TASK_MIN")?.unwrap_or(0);
+            let step = num("SLURM_ARRAY_TASK_STEP")?.unwrap_or(1).max(1);
+            let n = num("SLURM_ARRAY_TASK_COUNT")?.ok_or(
+                "--shard auto: SLURM_ARRAY_TASK_ID is set but SLURM_ARRAY_TASK_COUNT is not",
+            )?;
+            if id < min || (id - min) % step != 0 {
+                return Err(format!("--shard auto: SLURM_ARRAY_TASK_ID {id} is not on the array's grid (min {min}, step {step})"));
+            }
+            if let Some(c) = count.filter(|&c| c != n) {
+                return Err(format!("--shard auto/{c}: the Slurm array has {n} tasks"));
+            }
+            ((id - min) / step + 1, n)
+        } else if let Some(index) = num("JOB_COMPLETION_INDEX")? {
+            let n = count.ok_or(
+                "--shard auto: JOB_COMPLETION_INDEX needs the job's completions as auto/N",
+            )?;
+            (index + 1, n)
+        } else {
+            return Err("--shard auto: neither SLURM_ARRAY_TASK_ID (a Slurm job array) nor JOB_COMPLETION_INDEX (a Kubernetes Indexed Job) is set".into());
+        };
+        format!("{k}/{n}").parse()
+    }
+}
+
 /// One sample's outcome.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct SampleResult {
@@ -402,6 +472,58 @@ fn summarize(shared: &Shared, cfg: &StudyConfig, samples: &[SampleResult]) -> Su
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn shard_auto_reads_slurm_and_kubernetes_indices() {
+        let env = |pairs: &'static [(&'static str, &'static str)]| {
+            move |name: &str| {
+                pairs
+                    .iter()
+                    .find(|(k, _)| *k == name)
+                    .map(|(_, v)| v.to_string())
+            }
+        };
+        let auto: ShardSpec = "auto".parse().unwrap();
+        let shard = |k, n| Ok(Shard { k, n });
+        // --array=0-63 and --array=1-64: the same 64 shards
+        let zero = env(&[
+            ("SLURM_ARRAY_TASK_ID", "0"),
+            ("SLURM_ARRAY_TASK_MIN", "0"),
+            ("SLURM_ARRAY_TASK_COUNT", "64"),
+        ]);
+        assert_eq!(auto.resolve(&zero), shard(1, 64));
+        let one = env(&[
+            ("SLURM_ARRAY_TASK_ID", "64"),
+            ("SLURM_ARRAY_TASK_MIN", "1"),
+            ("SLURM_ARRAY_TASK_COUNT", "64"),
+        ]);
+        assert_eq!(auto.resolve(&one), shard(64, 64));
+        let stepped = env(&[
+            ("SLURM_ARRAY_TASK_ID", "8"),
+            ("SLURM_ARRAY_TASK_MIN", "0"),
+            ("SLURM_ARRAY_TASK_STEP", "4"),
+            ("SLURM_ARRAY_TASK_COUNT", "4"),
+        ]);
+        assert_eq!(auto.resolve(&stepped), shard(3, 4));
+        let k8s = env(&[("JOB_COMPLETION_INDEX", "9")]);
+        assert_eq!(
+            "auto/10".parse::<ShardSpec>().unwrap().resolve(&k8s),
+            shard(10, 10)
+        );
+        // what cannot be resolved says why
+        let err = |spec: &str, e: &dyn Fn(&str) -> Option<String>| {
+            spec.parse::<ShardSpec>().unwrap().resolve(e).unwrap_err()
+        };
+        assert!(err("auto", &k8s).contains("auto/N"));
+        assert!(err("auto", &env(&[])).contains("neither"));
+        assert!(err("auto/32", &zero).contains("64 tasks"));
+        assert!(err("auto/5", &k8s).contains("1 ≤ K ≤ N"), "index 9 of 5");
+        assert!("auto/0".parse::<ShardSpec>().is_err());
+        assert_eq!(
+            "3/8".parse::<ShardSpec>().unwrap().resolve(&zero),
+            shard(3, 8)
+        );
+    }
 
     #[test]
     fn a_summary_without_numbers_reads_back() {
