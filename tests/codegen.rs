@@ -9,7 +9,7 @@ mod common;
 
 use codegen_util::*;
 use common::*;
-use levsim::codegen::check::{fly, Experiment};
+use levsim::codegen::check::{fly, Experiment, PEAK_AXES};
 use levsim::codegen::realization::Realization;
 use levsim::control::config::ControllerConfig;
 use levsim::engine::EngineKind;
@@ -127,18 +127,14 @@ fn the_generated_f32_controller_flies_the_carrier_engine_as_predicted() {
     let (f32_flight, predicted) = fly::<f32>(&e, &p).unwrap();
     let (f64_flight, _) = fly::<f64>(&e, &p).unwrap();
     // the board computed what the executor predicted, to the bit
-    let differing = got
-        .iter()
-        .zip(&predicted)
-        .filter(|(a, b)| a.map(f64::to_bits) != b.map(f64::to_bits))
-        .count();
+    let differing = differing_ticks(&got, &predicted);
     assert_eq!(
         differing, 0,
         "ticks whose f32 command differs from the prediction"
     );
     let mut peaks = [0.0f64; 5];
     for t in &r.recording.truth {
-        for (p, i) in peaks.iter_mut().zip([2, 4, 3, 0, 1]) {
+        for (p, i) in peaks.iter_mut().zip(PEAK_AXES) {
             *p = p.max(t.q[i].abs());
         }
     }

@@ -136,11 +136,7 @@ fn the_generated_controller_on_an_emulated_cortex_m4f_flies_as_the_hosted_build(
     };
     let (_, predicted) = fly::<f32>(&e, &plan(Realization::Delta)).unwrap();
     let got = commands(&recording, 30_000);
-    let differing = got
-        .iter()
-        .zip(&predicted)
-        .filter(|(a, b)| a.map(f64::to_bits) != b.map(f64::to_bits))
-        .count();
+    let differing = differing_ticks(&got, &predicted);
     assert_eq!(
         differing, 0,
         "ticks whose command differs from the hosted f32 build"

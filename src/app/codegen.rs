@@ -82,30 +82,30 @@ pub fn run(args: &CodegenArgs) -> Result<()> {
             trim.ts
         );
     }
-    let lp = LoopPlant::new(&sys);
+    // the sampled loop plant only for the analysis (the check, or choosing the default)
+    let lp = (args.check || args.realization.is_none()).then(|| LoopPlant::new(&sys));
     let plans = check::candidates(cfg.state_space.is_some())
         .into_iter()
         .map(|r| Plan::new(&cfg, &trim, &taps, r))
         .collect::<Result<Vec<_>, _>>()?;
     let reference = Plan::new(&cfg, &trim, &taps, Realization::Ss)?;
     let cancels = cfg.feedthrough.enabled;
-    let chosen = if args.check {
+    let chosen = if let (true, Some(lp)) = (args.check, &lp) {
         let e = Experiment {
             params: &params,
             engine: args.engine,
             duration_s: args.duration,
         };
-        let c = check::check(&lp, &e, &reference, &plans, cancels).map_err(anyhow::Error::msg)?;
+        let c = check::check(lp, &e, &reference, &plans, cancels).map_err(anyhow::Error::msg)?;
         if args.json {
             emit(&format!("{}\n", serde_json::to_string_pretty(&c)?));
         } else {
             emit(&levsim_codegen::check_report::table(&c));
         }
         c.default_realization
-    } else if args.realization.is_none() {
-        check::default_realization(&lp, &reference, &plans, cancels)
     } else {
-        None
+        lp.as_ref()
+            .and_then(|lp| check::default_realization(lp, &reference, &plans, cancels))
     };
     let Some(dir) = &args.output else {
         return Ok(());

@@ -62,6 +62,14 @@ pub fn commands(r: &levsim::record::reader::Recording, ticks: usize) -> Vec<[f64
     u
 }
 
+/// Ticks whose command differs, in any bit, from the prediction.
+pub fn differing_ticks(got: &[[f64; 4]], predicted: &[[f64; 4]]) -> usize {
+    got.iter()
+        .zip(predicted)
+        .filter(|(a, b)| a.map(f64::to_bits) != b.map(f64::to_bits))
+        .count()
+}
+
 pub fn plan(r: Realization) -> Plan {
     let sys = CoupledSystem::new(&Params::default()).unwrap();
     let cfg = ControllerConfig::default();

@@ -40,6 +40,9 @@ pub struct Rounding {
     pub margin_change: Option<f64>,
 }
 
+/// Where in q = [x, y, z, θ, φ] the peaks z, φ, θ, x, y are.
+pub const PEAK_AXES: [usize; 5] = [2, 4, 3, 0, 1];
+
 /// The pulse experiment with the executor in one precision.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct Flight {
@@ -247,8 +250,7 @@ pub fn fly<R: Real>(e: &Experiment, plan: &Plan) -> Result<(Flight, Vec<[f64; 4]
         commands.push(u);
         ranges.take(&s.zeta, &exec);
         let truth = sim.step(u).map_err(|x| x.to_string())?;
-        // q = [x, y, z, θ, φ]; peaks in the order z, φ, θ, x, y
-        for (p, i) in peaks.iter_mut().zip([2, 4, 3, 0, 1]) {
+        for (p, i) in peaks.iter_mut().zip(PEAK_AXES) {
             *p = p.max(truth.q[i].abs());
         }
     }
