@@ -47,6 +47,17 @@ pub struct IdentifyArgs {
     /// Compare with the model (of --config, else of the recording's plant configuration).
     #[arg(long)]
     pub compare_model: bool,
+    #[command(flatten)]
+    pub id: ClosedLoopArgs,
+    /// Write the figures (Fig. 5 and Fig. 7 analogues, poles) to DIR.
+    #[arg(long, value_name = "DIR")]
+    pub plots: Option<PathBuf>,
+}
+
+/// How a closed-loop identification is made (`levsim identify --closed-loop`, `levsim
+/// calibrate --recording`).
+#[derive(clap::Args)]
+pub struct ClosedLoopArgs {
     /// The frozen-disk FIR (`levsim identify -o fir.json`) to remove the feedthrough.
     #[arg(long, value_name = "FIR.json")]
     pub feedthrough: Option<PathBuf>,
@@ -60,9 +71,6 @@ pub struct IdentifyArgs {
     /// Largest model order tried.
     #[arg(long, default_value_t = 20, value_parser = levsim_cli::u64_in(1, 60, "model order"))]
     pub max_order: u64,
-    /// Write the figures (Fig. 5 and Fig. 7 analogues, poles) to DIR.
-    #[arg(long, value_name = "DIR")]
-    pub plots: Option<PathBuf>,
 }
 
 /// Runs `levsim identify`.
@@ -110,8 +118,16 @@ fn frozen_disk(a: &IdentifyArgs) -> Result<()> {
     Ok(())
 }
 
-fn closed_loop(a: &IdentifyArgs) -> Result<()> {
-    let excitation = match &a.excitation {
+/// Reads `paths` (refusing damaged recordings unless `allow_damaged`) and identifies the
+/// plant from them; returns the identification and the recordings' names.
+pub(crate) fn identify_recordings(
+    paths: &[PathBuf],
+    o: &ClosedLoopArgs,
+    allow_damaged: bool,
+    config: Option<&std::path::Path>,
+    compare_model: bool,
+) -> Result<(levsim_analysis::closed_loop_id::ClosedLoopId, Vec<String>)> {
+    let excitation = match &o.excitation {
         Some(p) => {
             let cfg = ControllerConfig::load(Some(p))?;
             if !cfg.excitation.enabled {
@@ -122,13 +138,13 @@ fn closed_loop(a: &IdentifyArgs) -> Result<()> {
         None => None,
     };
     let mut recordings = Vec::new();
-    for path in &a.closed_loop {
+    for path in paths {
         let rec =
             read_recording(path).with_context(|| format!("cannot read {}", path.display()))?;
         if let Some(n) = rec.truncation_notice() {
             eprintln!("{}: {n}", path.display());
         }
-        match rec.check_intact(a.allow_damaged) {
+        match rec.check_intact(allow_damaged) {
             Ok(Some(n)) => eprintln!("{}: {n}", path.display()),
             Ok(None) => {}
             Err(e) => bail!("{}: {e}", path.display()),
@@ -136,21 +152,32 @@ fn closed_loop(a: &IdentifyArgs) -> Result<()> {
         recordings.push((path.display().to_string(), rec));
     }
     let req = ClosedLoopRequest {
-        params: match &a.config {
+        params: match config {
             Some(p) => Some(Params::load(Some(p))?),
             None => None,
         },
         excitation,
-        feedthrough: match &a.feedthrough {
+        feedthrough: match &o.feedthrough {
             Some(p) => Some(FirTaps::load(p)?),
             None => None,
         },
-        fit_max_hz: a.fit_max_hz,
-        max_order: a.max_order as usize,
-        compare_model: a.compare_model,
+        fit_max_hz: o.fit_max_hz,
+        max_order: o.max_order as usize,
+        compare_model,
     };
     let r = identify_closed_loop(&recordings, &req)?;
-    let out = r.report(recordings.iter().map(|(name, _)| name.clone()).collect());
+    Ok((r, recordings.into_iter().map(|(name, _)| name).collect()))
+}
+
+fn closed_loop(a: &IdentifyArgs) -> Result<()> {
+    let (r, names) = identify_recordings(
+        &a.closed_loop,
+        &a.id,
+        a.allow_damaged,
+        a.config.as_deref(),
+        a.compare_model,
+    )?;
+    let out = r.report(names);
     let path = a.output.clone().unwrap_or_else(|| PathBuf::from("id.json"));
     std::fs::write(&path, serde_json::to_vec_pretty(&out)?)
         .with_context(|| format!("cannot write {}", path.display()))?;

@@ -1,5 +1,5 @@
-//! `levsim`: the umbrella command (run, model, margins, robust, identify, plot, info, bench),
-//! a dispatcher over the subcommands' modules.
+//! `levsim`: the umbrella command (run, model, margins, robust, identify, calibrate, plot,
+//! info, bench), a dispatcher over the subcommands' modules.
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
@@ -21,6 +21,10 @@ enum Command {
     Model(super::model::ModelArgs),
     /// Identify the feedthrough FIR H_fwd (disk frozen, PRBS excitation, least squares).
     Identify(super::identify::IdentifyArgs),
+    /// Fit named physical parameters of the plant to a closed-loop identification (or to
+    /// recordings, identified first): a calibrated plant TOML with σ, correlations and the
+    /// parameters the data cannot separate.
+    Calibrate(super::calibrate::CalibrateArgs),
     /// Summarise a recording.
     Info(super::recording::InfoArgs),
     /// Measure the real-time budget: turnaround, lateness, engines, lockstep, recorder.
@@ -68,6 +72,7 @@ pub fn main(argv: Vec<String>) {
         Command::Run(a) => super::run::run(a),
         Command::Model(a) => super::model::model(a),
         Command::Identify(a) => super::identify::run(a),
+        Command::Calibrate(a) => super::calibrate::run(a),
         Command::Info(a) => super::recording::info(a),
         Command::Bench(a) => super::bench::bench(a),
         Command::Plot(a) => super::recording::plot(a),

@@ -7,6 +7,7 @@
 //! and `levsim-replay` ([`replay`]), so every binary is a thin `main`.
 pub mod bench;
 pub mod bridge;
+pub mod calibrate;
 pub mod codegen;
 pub mod controller;
 pub mod design;

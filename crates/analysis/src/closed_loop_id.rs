@@ -191,6 +191,8 @@ impl Default for ClosedLoopRequest {
 /// taken, the identified plant, and (when asked) the model and the comparison with it.
 pub struct ClosedLoopId {
     pub point: Point,
+    /// The engine the (first) recording was made with: its formulation is the model's.
+    pub engine: EngineKind,
     pub samples: Vec<SampleAccounting>,
     pub id: PlantId,
     pub fit_max_hz: f64,
@@ -204,6 +206,7 @@ pub struct ClosedLoopId {
 pub struct ClosedLoopReport<'a> {
     pub recordings: Vec<String>,
     pub point: Point,
+    pub engine: &'static str,
     pub samples: &'a [SampleAccounting],
     #[serde(flatten)]
     pub id: IdReport<'a>,
@@ -216,6 +219,7 @@ impl ClosedLoopId {
         ClosedLoopReport {
             recordings,
             point: self.point,
+            engine: self.engine.name(),
             samples: &self.samples,
             id: IdReport::new(&self.id),
             comparison: self.comparison.as_ref(),
@@ -260,8 +264,9 @@ pub fn identify_closed_loop(
         ..IdOptions::default()
     };
     let id = identify_plant(est, &opts);
+    let engine = recorded_engine(first);
     let model = match (&params, req.compare_model) {
-        (Some(p), true) => Some(ModelRef::new(p, recorded_engine(first))?),
+        (Some(p), true) => Some(ModelRef::new(p, engine)?),
         (None, true) => return Err(ClosedLoopIdError::NoPlantConfig),
         _ => None,
     };
@@ -270,6 +275,7 @@ pub fn identify_closed_loop(
         .map(|m| compare(&id, &m.plant, &m.ft, &m.sys));
     Ok(ClosedLoopId {
         point,
+        engine,
         samples,
         id,
         fit_max_hz: opts.fit_max_hz,

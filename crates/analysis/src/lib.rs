@@ -352,6 +352,11 @@ pub fn analyse(
     Analysis { plant, ft, report }
 }
 
+pub mod calibrate;
+pub mod calibrate_data;
+pub mod calibrate_model;
+pub mod calibrate_report;
+pub mod calibrate_stats;
 pub mod closed_loop_id;
 pub mod disk;
 pub mod fd_subspace;

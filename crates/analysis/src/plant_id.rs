@@ -16,7 +16,7 @@ use std::f64::consts::PI;
 type C64 = Complex<f64>;
 
 /// The coordinates of the plant input the experiment identifies.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum InputBasis {
     /// u1…u4 (excitation at the DAC): P is 6×4.

@@ -5,6 +5,7 @@
 //!
 //! May use: levsim-base, levsim-model, levsim-control, levsim-analysis, levsim-record. The only crate with plotters.
 pub mod bode;
+pub mod calibrate;
 pub mod csv;
 pub mod eigen;
 pub mod identify;
