@@ -124,7 +124,7 @@ pub struct Calibration<'a> {
 }
 
 /// Relative step of the forward differences, in fit coordinates.
-const FD_STEP: f64 = 1e-6;
+const FD_STEP: f64 = 1e-5;
 /// A residual that rejects a step into invalid parameters (its norm exceeds any real one).
 const REJECTED: f64 = 1e150;
 

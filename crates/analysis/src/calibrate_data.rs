@@ -106,7 +106,24 @@ fn select(
     if t.freq_hz.len() < 2 {
         return Err(DataError::TooFew(t.freq_hz.len(), max_hz));
     }
+    for (g, s) in t.g.iter().zip(t.sigma.iter_mut()) {
+        floor_sigma(g, s);
+    }
     Ok(t)
+}
+
+/// The resolution of a line, relative to its largest element. The σ of a noise-free
+/// identification is round-off (1e-16 and below): weighted by it, the model's own numerical
+/// error (trim, Magnus linearization) would dominate the residuals and the finite-difference
+/// Jacobian (docs/calibration.md, "Weights").
+pub const SIGMA_FLOOR_REL: f64 = 1e-4;
+
+/// σ ← √(σ² + (SIGMA_FLOOR_REL · max|g|)²) for every element with a σ.
+fn floor_sigma(g: &DMatrix<C64>, s: &mut DMatrix<f64>) {
+    let floor = SIGMA_FLOOR_REL * g.iter().map(|v| v.norm()).fold(0.0, f64::max);
+    for v in s.iter_mut().filter(|v| v.is_finite() && **v >= 0.0) {
+        *v = v.hypot(floor);
+    }
 }
 
 fn empty(basis: InputBasis, response: Response, engine: EngineKind) -> Target {

@@ -5,6 +5,7 @@ use crate::calibrate::{fit, Calibration, FitError};
 use crate::calibrate_model::RigModel;
 use crate::calibrate_stats::{stats, Combination, FitStats, CORRELATED, WEAK_SIGMA_UNITS};
 use crate::labelled_eigenvalues;
+use crate::plant_id_report::{mat, MatOut};
 use levsim_model::params::Params;
 use nalgebra::{Complex, DMatrix};
 use serde::Serialize;
@@ -74,9 +75,14 @@ pub struct CalibrationReport<'a> {
     pub unstable_rad_s_calibrated: &'a [f64],
     pub evaluations: usize,
     pub termination: &'a str,
+    /// The identified response (with σ, floored) and the two models' at the fitted lines.
+    pub identified: Vec<MatOut>,
+    pub model_start: Vec<MatOut>,
+    pub model_calibrated: Vec<MatOut>,
     /// The thresholds of the identifiability analysis.
     pub weak_sigma_units: f64,
     pub correlated_above: f64,
+    pub sigma_floor_rel: f64,
 }
 
 impl Outcome {
@@ -95,7 +101,16 @@ impl Outcome {
             unstable_rad_s_calibrated: &self.unstable_calibrated,
             evaluations: self.evaluations,
             termination: &self.termination,
+            identified: t
+                .g
+                .iter()
+                .zip(&t.sigma)
+                .map(|(g, s)| mat(g, Some(s)))
+                .collect(),
+            model_start: self.start_model.iter().map(|g| mat(g, None)).collect(),
+            model_calibrated: self.calibrated_model.iter().map(|g| mat(g, None)).collect(),
             weak_sigma_units: WEAK_SIGMA_UNITS,
+            sigma_floor_rel: crate::calibrate_data::SIGMA_FLOOR_REL,
             correlated_above: CORRELATED,
         }
     }

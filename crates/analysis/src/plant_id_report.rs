@@ -22,7 +22,7 @@ fn rows<T: Copy>(m: &DMatrix<T>, f: impl Fn(T) -> f64) -> Vec<Vec<f64>> {
         .collect()
 }
 
-fn mat(g: &DMatrix<C64>, s: Option<&DMatrix<f64>>) -> MatOut {
+pub fn mat(g: &DMatrix<C64>, s: Option<&DMatrix<f64>>) -> MatOut {
     MatOut {
         re: rows(g, |c| c.re),
         im: rows(g, |c| c.im),
