@@ -189,7 +189,7 @@ fn pairs(keys: &[String], cov: &DMatrix<f64>, corr: &[Vec<f64>]) -> Vec<Pair> {
     for i in 0..n {
         for j in i + 1..n {
             let rho = corr[i][j];
-            if !(rho.abs() > CORRELATED) {
+            if rho.is_nan() || rho.abs() <= CORRELATED {
                 continue;
             }
             let sub = nalgebra::Matrix2::new(cov[(i, i)], cov[(i, j)], cov[(j, i)], cov[(j, j)]);
