@@ -166,6 +166,7 @@ fn a_noise_free_rig_is_recovered_to_a_tenth_of_a_percent() {
     let plant = "[electrodes]\ngap_m = 138.02e-6\ndamping_tilt_n_m_s = 0.05\n\n[transformers]\nr_control_ohm = 125.0\n";
     let rig = record("cal_clean", "sampled", plant, 2);
     let toml = TempFile(temp_path("cal_clean_out", "toml"));
+    let plots = temp_path("cal_clean_plots", "d");
     let fit = "electrodes.gap_m,electrodes.damping_tilt_n_m_s,transformers.r_control_ohm";
     let r = calibrate(&[
         os("--recording"),
@@ -174,7 +175,18 @@ fn a_noise_free_rig_is_recovered_to_a_tenth_of_a_percent() {
         os(fit),
         os("-o"),
         toml.0.as_os_str(),
+        os("--plots"),
+        plots.as_os_str(),
     ]);
+    // one figure per decoupled input, with its data
+    for input in ["u_z", "u_phi", "u_theta"] {
+        for ext in ["png", "csv"] {
+            let f = plots.join(format!("calibration-{input}.{ext}"));
+            let len = std::fs::metadata(&f).map_or(0, |m| m.len());
+            assert!(len > 1000, "{}: {len} bytes", f.display());
+        }
+    }
+    let _ = std::fs::remove_dir_all(&plots);
     for (key, t) in truth {
         let (v, _, _) = param(&r, key);
         assert!((v - t).abs() <= 1e-3 * t, "{key} = {v}, rig's {t}");

@@ -143,9 +143,9 @@ fn plots(cal: &Calibration, o: &Outcome, dir: &Path) -> Result<()> {
     } else {
         &["ζ1", "ζ2", "ζ3", "ζ4", "ζ5", "ζ6"]
     };
-    let inputs: &[&str] = match (decoupled, t.basis) {
-        (false, InputBasis::Dac) => &["u1", "u2", "u3", "u4"],
-        _ => &["u_z", "u_phi", "u_theta"],
+    let inputs: &[(&str, &str)] = match (decoupled, t.basis) {
+        (false, InputBasis::Dac) => &[("u1", "u1"), ("u2", "u2"), ("u3", "u3"), ("u4", "u4")],
+        _ => &[("u_z", "u_z"), ("u_φ", "u_phi"), ("u_θ", "u_theta")],
     };
     if t.g.first().map(|g| (g.nrows(), g.ncols())) != Some((outputs.len(), inputs.len())) {
         bail!(

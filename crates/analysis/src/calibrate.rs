@@ -13,7 +13,9 @@ use nalgebra::{DMatrix, DVector, Dyn, Owned};
 use rayon::prelude::*;
 
 /// A parameter's fit coordinate x (0 at the start value) and its physical value p(x): the
-/// map keeps p inside the range [`Params::validate`] allows.
+/// map keeps a positive parameter positive and a bounded one inside its interval (the ranges
+/// [`Params::validate`] allows); a step past a positive parameter's upper sanity bound is
+/// refused by the validation, and the solver rejects it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Coordinate {
     /// p = p₀ eˣ (positive parameters): x is the relative change, ln(p/p₀).
@@ -323,4 +325,50 @@ pub fn fit(cal: &Calibration, patience: usize) -> Result<Solution, FitError> {
         evaluations: report.number_of_evaluations,
         termination,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Each coordinate starts at p₀, its slope is dp/dx, and no x takes a positive parameter
+    /// to zero or a bounded one out of its interval.
+    #[test]
+    fn coordinates_start_at_the_value_and_keep_it_in_range() {
+        let cases = [
+            (134e-6, Some(Range::Positive { hi: 1.0 })),
+            (0.997, Some(Range::Coupling)),
+            (0.01, Some(Range::Bounded { hi: 0.5 })),
+            (0.0, Some(Range::Open { hi: 0.5 })),
+            (-3.0, None),
+        ];
+        for (p0, range) in cases {
+            let c = Coordinate::new(p0, range);
+            assert!(
+                (c.value(0.0) - p0).abs() <= 1e-12 * p0.abs().max(1.0),
+                "{c:?}"
+            );
+            for x in [-0.3, 0.0, 0.2] {
+                let h = 1e-6;
+                let fd = (c.value(x + h) - c.value(x - h)) / (2.0 * h);
+                assert!(
+                    (fd - c.slope(x)).abs() <= 1e-6 * fd.abs().max(1e-12),
+                    "{c:?} at {x}"
+                );
+            }
+            if let Some(r) = range {
+                let (lo, hi) = match r {
+                    Range::Positive { .. } => (f64::MIN_POSITIVE, f64::INFINITY),
+                    _ => r.interval(),
+                };
+                for x in [-30.0, -5.0, 5.0, 30.0] {
+                    let v = c.value(x);
+                    assert!(
+                        v >= lo && v <= hi,
+                        "{c:?}: p({x}) = {v} outside [{lo}, {hi}]"
+                    );
+                }
+            }
+        }
+    }
 }

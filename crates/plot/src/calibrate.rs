@@ -1,6 +1,6 @@
 //! Figures of `levsim calibrate`: per input, the identified response's magnitudes (points
 //! ± 2σ) over the start model (thin) and the calibrated model (thick), one figure per input
-//! column, the entries that carry the response.
+//! column, of the entries measured above their noise.
 use std::path::{Path, PathBuf};
 
 use nalgebra::{Complex, DMatrix};
@@ -20,18 +20,22 @@ pub struct CalibrationLines<'a> {
     pub grid_hz: &'a [f64],
     pub start: &'a [DMatrix<C64>],
     pub calibrated: &'a [DMatrix<C64>],
-    /// Names of the outputs (rows) and inputs (columns).
+    /// Names of the outputs (rows), and of the inputs (columns) as labels and in file names.
     pub outputs: &'a [&'a str],
-    pub inputs: &'a [&'a str],
+    pub inputs: &'a [(&'a str, &'a str)],
 }
 
-/// The rows of column `c` whose largest identified magnitude is at least 1e-3 of the
-/// column's.
+/// Whether the identified element stands out of its noise (|ĝ| ≥ 2σ).
+fn measured(l: &CalibrationLines, k: usize, r: usize, c: usize) -> bool {
+    l.g[k][(r, c)].norm() >= 2.0 * l.sigma[k][(r, c)]
+}
+
+/// The rows of column `c` measured above their noise at a quarter of the lines or more: the
+/// entries that carry the response (the others are noise around a near-zero model).
 fn carrying_rows(l: &CalibrationLines, c: usize) -> Vec<usize> {
     let rows = l.g.first().map_or(0, |g| g.nrows());
-    let peak = |r: usize| l.g.iter().map(|g| g[(r, c)].norm()).fold(0.0, f64::max);
-    let top = (0..rows).map(peak).fold(0.0, f64::max);
-    (0..rows).filter(|&r| peak(r) >= 1e-3 * top).collect()
+    let above = |r: usize| (0..l.g.len()).filter(|&k| measured(l, k, r, c)).count();
+    (0..rows).filter(|&r| 4 * above(r) >= l.g.len()).collect()
 }
 
 fn column_chart(l: &CalibrationLines, c: usize, png: &Path) -> Result<(), PlotError> {
@@ -39,7 +43,7 @@ fn column_chart(l: &CalibrationLines, c: usize, png: &Path) -> Result<(), PlotEr
     let mut header = vec!["f_hz".to_string()];
     let mut cols: Vec<Vec<f64>> = vec![l.freq_hz.to_vec()];
     for &r in &rows {
-        let name = format!("{}/{}", l.outputs[r], l.inputs[c]);
+        let name = format!("{}/{}", l.outputs[r], l.inputs[c].0);
         header.push(format!("{name} |V/V|"));
         header.push(format!("{name} sigma"));
         cols.push(l.g.iter().map(|g| g[(r, c)].norm()).collect());
@@ -65,7 +69,7 @@ fn column_chart(l: &CalibrationLines, c: usize, png: &Path) -> Result<(), PlotEr
         .caption(
             format!(
                 "Calibration, input {}: identified ± 2σ, start model (thin), calibrated (thick)",
-                l.inputs[c]
+                l.inputs[c].0
             ),
             style::title(),
         )
@@ -85,7 +89,7 @@ fn column_chart(l: &CalibrationLines, c: usize, png: &Path) -> Result<(), PlotEr
         .draw()?;
     for (i, &r) in rows.iter().enumerate() {
         let col = colour(i);
-        let name = format!("{}/{}", l.outputs[r], l.inputs[c]);
+        let name = format!("{}/{}", l.outputs[r], l.inputs[c].0);
         let clip = |v: f64| v.max(lo);
         chart.draw_series(LineSeries::new(
             l.grid_hz
@@ -104,7 +108,9 @@ fn column_chart(l: &CalibrationLines, c: usize, png: &Path) -> Result<(), PlotEr
             ))?
             .label(name)
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], col.stroke_width(3)));
+        // the points below 2σ are noise: not drawn (the CSV has every line)
         let pts: Vec<(f64, f64, f64)> = (0..l.freq_hz.len())
+            .filter(|&k| measured(l, k, r, c))
             .map(|k| (l.freq_hz[k], l.g[k][(r, c)].norm(), l.sigma[k][(r, c)]))
             .collect();
         chart.draw_series(pts.iter().filter(|p| p.2.is_finite()).map(|&(x, m, s)| {
@@ -130,8 +136,8 @@ pub fn figures(l: &CalibrationLines, dir: &Path) -> Result<Vec<PathBuf>, PlotErr
         cause: e.to_string(),
     })?;
     let mut out = vec![];
-    for (c, input) in l.inputs.iter().enumerate() {
-        let png = dir.join(format!("calibration-{input}.png"));
+    for (c, (_, file)) in l.inputs.iter().enumerate() {
+        let png = dir.join(format!("calibration-{file}.png"));
         column_chart(l, c, &png)?;
         out.push(png);
     }
