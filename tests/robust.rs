@@ -339,3 +339,80 @@ fn the_tuning_set_can_be_a_studys_worst_samples() {
     assert_eq!(err.trim().lines().count(), 1, "{err}");
     assert!(err.contains("is not a `levsim robust` result"), "{err}");
 }
+
+/// `--time-domain`: each sample's pulse experiment in process on the carrier engine. With
+/// the printed tilt gain (K_tilt = 1, unstable in the linear study) every sample loses
+/// levitation; with the reference gains (stable) every sample keeps it, with finite peaks
+/// and no touchdown. Shards merge to exactly the whole run, time-domain outcomes included.
+#[test]
+fn the_time_domain_study_agrees_with_the_linear_verdict() {
+    let _s = serial();
+    let out = TempFile(temp_path("robust_td_k1", "json"));
+    let k1 = robust(
+        &[
+            "--samples",
+            "2",
+            "--validate-every",
+            "0",
+            "--time-domain",
+            "--controller-config",
+            "configs/controller-ktilt1.toml",
+        ],
+        &out.0,
+    );
+    for s in k1["samples"].as_array().unwrap() {
+        assert_eq!(s["stable"], false, "{s}");
+        let t = &s["time_domain"];
+        assert!(t["lost_at_s"].as_f64().unwrap() < 6.0, "{t}");
+        assert_eq!(t["agrees_with_linear"], true, "{t}");
+    }
+    assert_eq!(k1["summary"]["time_domain"]["lost"], 2);
+    let whole = TempFile(temp_path("robust_td_ref", "json"));
+    let r = robust(
+        &["--samples", "3", "--validate-every", "0", "--time-domain"],
+        &whole.0,
+    );
+    for s in r["samples"].as_array().unwrap() {
+        assert_eq!(s["stable"], true, "{s}");
+        let t = &s["time_domain"];
+        assert!(t["lost_at_s"].is_null() && t["touchdown"] == false, "{t}");
+        let z = t["peak_z_m"].as_f64().unwrap();
+        // the 0.2 V pulses move the disk by a fraction of a micrometre, far inside the gap
+        assert!(z > 1e-8 && z < 13.4e-6, "peak z {z}");
+        assert_eq!(t["agrees_with_linear"], true, "{t}");
+    }
+    let summary = &r["summary"]["time_domain"];
+    assert_eq!(summary["held"], 3, "{summary}");
+    assert!(summary["disagree"].as_array().unwrap().is_empty());
+    // two shards, merged: the same samples and summary as the whole run
+    let parts: Vec<TempFile> = (1..=2)
+        .map(|k| {
+            let p = TempFile(temp_path(&format!("robust_td_part{k}"), "json"));
+            robust(
+                &[
+                    "--samples",
+                    "3",
+                    "--validate-every",
+                    "0",
+                    "--time-domain",
+                    "--shard",
+                    &format!("{k}/2"),
+                ],
+                &p.0,
+            );
+            p
+        })
+        .collect();
+    let merged = TempFile(temp_path("robust_td_merged", "json"));
+    let o = bin("levsim")
+        .args(["robust", "merge"])
+        .args(parts.iter().map(|p| &p.0))
+        .arg("-o")
+        .arg(&merged.0)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let m: serde_json::Value = serde_json::from_slice(&std::fs::read(&merged.0).unwrap()).unwrap();
+    assert_eq!(m["samples"], r["samples"]);
+    assert_eq!(m["summary"]["time_domain"], r["summary"]["time_domain"]);
+}

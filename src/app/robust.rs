@@ -1,6 +1,7 @@
 //! `levsim robust` and `levsim robust merge`: arguments, the progress bar and the result
 //! file (the study is `analysis::robust`).
 use anyhow::{Context, Result};
+use levsim_engine::EngineKind;
 use std::path::PathBuf;
 
 use super::emit;
@@ -40,6 +41,17 @@ pub struct RobustArgs {
     /// K_tilt values of the gain plane (with --kz), e.g. `--ktilt 1,2,5,10`.
     #[arg(long, value_delimiter = ',', requires = "kz", value_parser = levsim_cli::f64_in(0.0, true, 1e6, "gain"))]
     ktilt: Vec<f64>,
+    /// Also run each sample's pulse experiment in the time domain, in process and in
+    /// lockstep on a nonlinear engine: peaks, touchdown, loss of levitation and the
+    /// agreement with the linear verdict.
+    #[arg(long)]
+    time_domain: bool,
+    /// --time-domain: the engine (averaged or carrier).
+    #[arg(long, value_enum, default_value = "carrier", requires = "time_domain", value_parser = nonlinear_engine)]
+    engine: EngineKind,
+    /// --time-domain: length of the experiment (s).
+    #[arg(long, default_value_t = 6.0, requires = "time_domain", value_parser = levsim_cli::f64_in(0.0, false, 3600.0, "number of seconds"))]
+    duration: f64,
     /// Worker threads (default: every core).
     #[arg(long)]
     threads: Option<usize>,
@@ -125,6 +137,12 @@ pub fn run(args: &RobustArgs) -> Result<()> {
             k_z: args.kz.clone(),
             k_tilt: args.ktilt.clone(),
         }),
+        time_domain: args
+            .time_domain
+            .then_some(levsim_analysis::robust_time::TimeDomain {
+                engine: args.engine,
+                duration_s: args.duration,
+            }),
     };
     if let Some(n) = args.threads {
         rayon::ThreadPoolBuilder::new()
@@ -149,6 +167,16 @@ pub fn run(args: &RobustArgs) -> Result<()> {
         robust_figures(&r, args.plots.as_deref())?;
     }
     Ok(())
+}
+
+/// The nonlinear engines (the sampled one is the linear study's model).
+fn nonlinear_engine(s: &str) -> Result<EngineKind, String> {
+    match EngineKind::from_name(s) {
+        Some(k @ (EngineKind::Averaged | EngineKind::Carrier)) => Ok(k),
+        _ => Err(format!(
+            "`{s}` is not one of averaged, carrier (the nonlinear engines)"
+        )),
+    }
 }
 
 /// Writes `v` to `path` through a temporary file: a failed run leaves no half file.

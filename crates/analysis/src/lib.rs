@@ -375,6 +375,7 @@ pub mod report;
 pub mod robust;
 pub mod robust_report;
 pub mod robust_sample;
+pub mod robust_time;
 pub mod statistics;
 pub mod tune;
 pub mod tune_objective;

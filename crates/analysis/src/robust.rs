@@ -16,11 +16,13 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::robust_sample::Shared;
+use super::robust_time::{TimeDomain, TimeResult, TimeShared, TimeSummary};
 use super::statistics::{quantile, spearman, wilson95};
 use levsim_base::rng::mix;
 use levsim_base::rng::Rng;
 use levsim_control::config::ControllerConfig;
 use levsim_model::params::Params;
+use levsim_model::system::CoupledSystem;
 use levsim_model::uncertainty::{self, Dist, Draws};
 
 /// What a study evaluates.
@@ -44,6 +46,9 @@ pub struct StudyConfig {
     /// Also the stability of every sample over a plane of (K_z, K_tilt).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub gain_grid: Option<GainGrid>,
+    /// Also the pulse experiment of every sample in the time domain.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub time_domain: Option<TimeDomain>,
 }
 
 /// The gains of the (K_z, K_tilt) plane: K_z is G_z's gain, K_tilt those of G_φ and G_θ.
@@ -189,6 +194,9 @@ pub struct SampleResult {
     /// Stability at each point of the gain plane, K_z-major (with a gain grid).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub grid_stable: Vec<bool>,
+    /// The time-domain outcome (with `--time-domain`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub time_domain: Option<TimeResult>,
 }
 
 /// A parameter's influence on the margin.
@@ -234,6 +242,9 @@ pub struct Summary {
     /// The stable fraction over the gain plane (with a gain grid), K_z-major.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub gain_grid: Vec<GridCell>,
+    /// The time-domain outcomes together (with `--time-domain`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub time_domain: Option<TimeSummary>,
 }
 
 /// The output file of a run, a shard or a merge.
@@ -279,6 +290,10 @@ pub fn run(
     progress: &(dyn Fn() + Sync),
 ) -> Result<StudyResult, StudyError> {
     let shared = Shared::new(base, ctrl, cfg)?;
+    let time = match &cfg.time_domain {
+        Some(td) => Some(TimeShared::new(*td, &CoupledSystem::new(base)?, ctrl)),
+        None => None,
+    };
     let indices: Vec<u64> = (0..cfg.samples)
         .filter(|i| shard.is_none_or(|s| i % s.n == s.k - 1))
         .collect();
@@ -287,7 +302,13 @@ pub fn run(
         .map(|&i| {
             let draws = uncertainty::draw(&cfg.uncertainty, &mut Rng::new(mix(cfg.seed, i)));
             let check = cfg.validate_every > 0 && i % cfg.validate_every == 0;
-            let r = shared.evaluate(i, draws, check);
+            let mut r = shared.evaluate(i, draws, check);
+            if let (Some(t), None) = (&time, &r.rejected) {
+                match t.run(&uncertainty::apply(base, &r.draws), r.stable) {
+                    Ok(td) => r.time_domain = Some(td),
+                    Err(e) => r.rejected = Some(format!("time domain: {e}")),
+                }
+            }
             progress();
             r
         })
@@ -446,8 +467,16 @@ fn summarize(shared: &Shared, cfg: &StudyConfig, samples: &[SampleResult]) -> Su
             }
         }
     }
+    let time: Vec<(u64, &TimeResult)> = ev
+        .iter()
+        .filter_map(|s| s.time_domain.as_ref().map(|t| (s.index, t)))
+        .collect();
     Summary {
         gain_grid,
+        time_domain: cfg
+            .time_domain
+            .as_ref()
+            .map(|td| super::robust_time::summarize(td, &time)),
         evaluated: n,
         rejected: samples.len() as u64 - n,
         stable,
@@ -542,6 +571,7 @@ mod tests {
             carrier_max_radius_diff: f64::NAN,
             carrier_max_margin_diff: 0.0,
             gain_grid: vec![],
+            time_domain: None,
         };
         let text = serde_json::to_string(&s).unwrap();
         assert!(

@@ -85,5 +85,40 @@ pub fn summary(r: &StudyResult) -> String {
             s.carrier_checks, s.carrier_max_radius_diff, s.carrier_max_margin_diff
         );
     }
+    if let Some(t) = &s.time_domain {
+        let peaks = if t.held > 0 {
+            format!(
+                "; held: peak |z| p50 {:.3} µm p99 {:.3} µm max {:.3} µm, peak tilt p50 {:.3} µrad max {:.3} µrad",
+                1e6 * t.peak_z_m[0],
+                1e6 * t.peak_z_m[2],
+                1e6 * t.peak_z_m[3],
+                1e6 * t.peak_tilt_rad[0],
+                1e6 * t.peak_tilt_rad[3]
+            )
+        } else {
+            String::new()
+        };
+        let _ = writeln!(
+            w,
+            "time domain ({} engine, {} s pulse experiment, in process): levitation held on {} of {}, lost on {}, touched down on {}{peaks}",
+            t.engine.name(),
+            t.duration_s,
+            t.held,
+            t.evaluated,
+            t.lost,
+            t.touched_down,
+        );
+        let _ = writeln!(
+            w,
+            "  agreement with the linear verdict: {} of {}{}",
+            t.evaluated - t.disagree.len() as u64,
+            t.evaluated,
+            if t.disagree.is_empty() {
+                String::new()
+            } else {
+                format!("; disagree: samples {:?}", t.disagree)
+            }
+        );
+    }
     w
 }

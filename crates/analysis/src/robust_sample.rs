@@ -178,6 +178,7 @@ impl Shared {
             unstable_poles_rad_s: Vec::new(),
             carrier_check: None,
             grid_stable: Vec::new(),
+            time_domain: None,
         };
         let SamplePlant { sys, gain, plant } = match sample_plant(&self.base, &r.draws) {
             Ok(s) => s,
