@@ -9,10 +9,10 @@ use serde::{Deserialize, Serialize};
 use levsim_control::config::ControllerConfig;
 use levsim_control::controller::{Controller, PlantTrim};
 use levsim_control::feedthrough::FirTaps;
+use levsim_control::setup::controller_setup;
 use levsim_engine::levitation::LevitationMonitor;
 use levsim_engine::{EngineKind, Initial};
 use levsim_model::geometry::Geometry;
-use levsim_model::linearize::{carrier_sampled, markov_parameters};
 use levsim_model::params::Params;
 use levsim_model::system::CoupledSystem;
 
@@ -52,18 +52,7 @@ pub struct TimeShared {
 impl TimeShared {
     /// The controller of `ctrl` set up on the nominal system `nominal`.
     pub fn new(td: TimeDomain, nominal: &CoupledSystem, ctrl: &ControllerConfig) -> Self {
-        let steps = nominal.params.numerics.magnus_steps_per_carrier as usize;
-        let ft = carrier_sampled(nominal, steps, true);
-        let taps = FirTaps::from_matrices(
-            nominal.ts,
-            &markov_parameters(&ft, ctrl.feedthrough.model_taps),
-            "model P_ft (Markov parameters)",
-        );
-        let trim = PlantTrim {
-            u_bar_v: nominal.setup.u_bar_v,
-            zeta_trim_v: nominal.setup.zeta_trim_v,
-            ts: nominal.ts,
-        };
+        let (trim, taps) = controller_setup(nominal, ctrl.feedthrough.model_taps);
         TimeShared {
             td,
             ctrl: ctrl.clone(),

@@ -10,5 +10,6 @@ pub mod excitation;
 pub mod export;
 pub mod feedthrough;
 pub mod lti;
+pub mod setup;
 pub mod state_space;
 pub mod validate;

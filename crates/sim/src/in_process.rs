@@ -1,32 +1,12 @@
 //! Plant and controller in one process, in lockstep: the deterministic reference for the
 //! IPC runs and the in-process batch benchmark.
 use levsim_control::config::ControllerConfig;
-use levsim_control::controller::{Controller, PlantTrim};
-use levsim_control::feedthrough::FirTaps;
+use levsim_control::controller::Controller;
 use levsim_control::state_space::StateSpaceError;
 use levsim_engine::{Engine, PlantOutput};
-use levsim_model::linearize::carrier_sampled;
-use levsim_model::linearize::markov_parameters;
 use levsim_model::system::CoupledSystem;
 
-/// The trim and the model's feedthrough taps for a controller.
-pub fn controller_setup(sys: &CoupledSystem, n_taps: usize) -> (PlantTrim, FirTaps) {
-    let steps = sys.params.numerics.magnus_steps_per_carrier as usize;
-    let ft = carrier_sampled(sys, steps, true);
-    let taps = FirTaps::from_matrices(
-        sys.ts,
-        &markov_parameters(&ft, n_taps),
-        "model P_ft (Markov parameters)",
-    );
-    (
-        PlantTrim {
-            u_bar_v: sys.setup.u_bar_v,
-            zeta_trim_v: sys.setup.zeta_trim_v,
-            ts: sys.ts,
-        },
-        taps,
-    )
-}
+pub use levsim_control::setup::controller_setup;
 
 /// One recorded tick of an in-process run.
 #[derive(Debug, Clone, Copy)]
