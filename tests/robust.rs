@@ -415,4 +415,54 @@ fn the_time_domain_study_agrees_with_the_linear_verdict() {
     let m: serde_json::Value = serde_json::from_slice(&std::fs::read(&merged.0).unwrap()).unwrap();
     assert_eq!(m["samples"], r["samples"]);
     assert_eq!(m["summary"]["time_domain"], r["summary"]["time_domain"]);
+    // the averaged engine: the same verdict, peaks of the same size as the carrier engine's
+    let av = TempFile(temp_path("robust_td_averaged", "json"));
+    let a = robust(
+        &[
+            "--samples",
+            "1",
+            "--validate-every",
+            "0",
+            "--time-domain",
+            "--engine",
+            "averaged",
+        ],
+        &av.0,
+    );
+    let (ta, tc) = (
+        &a["samples"][0]["time_domain"],
+        &r["samples"][0]["time_domain"],
+    );
+    assert!(
+        ta["lost_at_s"].is_null() && ta["agrees_with_linear"] == true,
+        "{ta}"
+    );
+    let (za, zc) = (
+        ta["peak_z_m"].as_f64().unwrap(),
+        tc["peak_z_m"].as_f64().unwrap(),
+    );
+    assert!(
+        (za - zc).abs() <= 0.1 * zc,
+        "peak z: averaged {za}, carrier {zc}"
+    );
+    // the sampled engine is the linear study's own model: refused, one line
+    let o = bin("levsim")
+        .args([
+            "robust",
+            "--samples",
+            "1",
+            "--time-domain",
+            "--engine",
+            "sampled",
+            "-o",
+        ])
+        .arg(&av.0)
+        .output()
+        .unwrap();
+    let err = text(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("nonlinear engines"),
+        "{err}"
+    );
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
 }
