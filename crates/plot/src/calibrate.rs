@@ -7,6 +7,7 @@ use nalgebra::{Complex, DMatrix};
 use plotters::prelude::*;
 
 use super::csv::{csv_path, write_columns};
+use super::identify::magnitude_axes;
 use super::style::{self, colour};
 use super::PlotError;
 
@@ -65,28 +66,11 @@ fn column_chart(l: &CalibrationLines, c: usize, png: &Path) -> Result<(), PlotEr
     style::init_fonts();
     let root = BitMapBackend::new(png, style::SIZE).into_drawing_area();
     root.fill(&WHITE)?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(
-            format!(
-                "Calibration, input {}: identified ± 2σ, start model (thin), calibrated (thick)",
-                l.inputs[c].0
-            ),
-            style::title(),
-        )
-        .margin(16)
-        .x_label_area_size(50)
-        .y_label_area_size(80)
-        .build_cartesian_2d((f_lo..f_hi).log_scale(), (lo..hi).log_scale())?;
-    chart
-        .configure_mesh()
-        .x_desc("frequency (Hz)")
-        .y_desc("|·| (V/V)")
-        .x_label_formatter(&style::hz_label)
-        .y_label_formatter(&style::pow10_label)
-        .label_style(style::tick())
-        .axis_desc_style(style::axis())
-        .light_line_style(RGBColor(235, 235, 235))
-        .draw()?;
+    let title = format!(
+        "Calibration, input {}: identified ± 2σ, start model (thin), calibrated (thick)",
+        l.inputs[c].0
+    );
+    let mut chart = magnitude_axes(&root, &title, (f_lo, f_hi), (lo, hi))?;
     for (i, &r) in rows.iter().enumerate() {
         let col = colour(i);
         let name = format!("{}/{}", l.outputs[r], l.inputs[c].0);

@@ -72,22 +72,7 @@ fn magnitude_chart(
     style::init_fonts();
     let root = BitMapBackend::new(png, style::SIZE).into_drawing_area();
     root.fill(&WHITE)?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, style::title())
-        .margin(16)
-        .x_label_area_size(50)
-        .y_label_area_size(80)
-        .build_cartesian_2d((f_lo..f_hi).log_scale(), (lo..hi).log_scale())?;
-    chart
-        .configure_mesh()
-        .x_desc("frequency (Hz)")
-        .y_desc("|·| (V/V)")
-        .x_label_formatter(&style::hz_label)
-        .y_label_formatter(&style::pow10_label)
-        .label_style(style::tick())
-        .axis_desc_style(style::axis())
-        .light_line_style(RGBColor(235, 235, 235))
-        .draw()?;
+    let mut chart = magnitude_axes(&root, title, (f_lo, f_hi), (lo, hi))?;
     for (i, &(r, c, name)) in entries.iter().enumerate() {
         let col = colour(i);
         if let Some(l) = lines.get(i) {
@@ -257,4 +242,34 @@ pub fn figures(
     let poles = dir.join("identified-poles.png");
     poles_chart(&poles, id, model.map(|m| m.poles.as_slice()).unwrap_or(&[]))?;
     Ok(vec![fig5, fig7, poles])
+}
+
+/// A log–log chart over frequency.
+pub(crate) type LogLogChart<'a, 'b> =
+    ChartContext<'a, BitMapBackend<'b>, Cartesian2d<LogCoord<f64>, LogCoord<f64>>>;
+
+/// Log–log axes of a magnitude (V/V) over frequency (Hz) chart, titled `title`.
+pub(crate) fn magnitude_axes<'a, 'b>(
+    root: &'a DrawingArea<BitMapBackend<'b>, plotters::coord::Shift>,
+    title: &str,
+    (f_lo, f_hi): (f64, f64),
+    (lo, hi): (f64, f64),
+) -> Result<LogLogChart<'a, 'b>, PlotError> {
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, style::title())
+        .margin(16)
+        .x_label_area_size(50)
+        .y_label_area_size(80)
+        .build_cartesian_2d((f_lo..f_hi).log_scale(), (lo..hi).log_scale())?;
+    chart
+        .configure_mesh()
+        .x_desc("frequency (Hz)")
+        .y_desc("|·| (V/V)")
+        .x_label_formatter(&style::hz_label)
+        .y_label_formatter(&style::pow10_label)
+        .label_style(style::tick())
+        .axis_desc_style(style::axis())
+        .light_line_style(RGBColor(235, 235, 235))
+        .draw()?;
+    Ok(chart)
 }
