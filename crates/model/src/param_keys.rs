@@ -27,6 +27,8 @@ pub enum KeyError {
         index: usize,
         len: usize,
     },
+    #[error("`{0}` follows from [layout]: vary a layout key (docs/design-space.md)")]
+    Derived(String),
     #[error("the parameters cannot be written as TOML: {0}")]
     Serialize(String),
 }
@@ -127,12 +129,17 @@ impl ParamKey {
         let v = self.lookup_mut(&mut t)?;
         as_continuous(v, self)?;
         *v = toml::Value::Float(value);
-        let p: Params = t.try_into().map_err(|e: toml::de::Error| {
+        let mut p: Params = t.try_into().map_err(|e: toml::de::Error| {
             SetError::Param(ParamError::Parse {
                 path: self.to_string(),
                 message: e.to_string(),
             })
         })?;
+        let key = self.to_string();
+        if p.layout.is_some() && super::layout::DERIVED_KEYS.contains(&key.as_str()) {
+            return Err(KeyError::Derived(key).into());
+        }
+        p.apply_layout()?;
         p.validate()?;
         Ok(p)
     }

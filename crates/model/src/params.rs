@@ -71,6 +71,9 @@ pub struct Electrodes {
     pub damping_z_n_s_m: f64,
     /// Squeeze-film damping of θ and φ, c_θ = c_φ (N·m·s).
     pub damping_tilt_n_m_s: f64,
+    /// Largest electrode voltage amplitude a design accepts (V): what `levsim model`'s
+    /// design checks hold the trim against (breakdown across the gap); the engines ignore it.
+    pub voltage_limit_v: f64,
 }
 
 impl Default for Electrodes {
@@ -84,6 +87,7 @@ impl Default for Electrodes {
             lateral_overlap_m: 1.5e-3,
             damping_z_n_s_m: 353.36,
             damping_tilt_n_m_s: 0.042844,
+            voltage_limit_v: 1000.0,
         }
     }
 }
@@ -198,6 +202,10 @@ impl Default for Numerics {
 pub struct Params {
     pub disk: Disk,
     pub electrodes: Electrodes,
+    /// The electrodes as shapes (`[layout]`); when given, the electrode constants follow
+    /// from it (docs/design-space.md).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub layout: Option<super::layout::Layout>,
     pub transformers: Transformers,
     pub signal_chain: SignalChain,
     pub numerics: Numerics,
@@ -216,13 +224,15 @@ pub struct Params {
 impl Params {
     /// Parse a TOML text (every key optional, unknown keys rejected) and validate it.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ParamError> {
-        let params: Params =
+        let mut params: Params =
             levsim_base::config_text::from_toml_exact(text).map_err(|message| {
                 ParamError::Parse {
                     path: origin.to_string(),
                     message,
                 }
             })?;
+        params.check_layout_conflicts()?;
+        params.apply_layout()?;
         params.validate()?;
         Ok(params)
     }
@@ -296,6 +306,73 @@ mod tests {
         assert!((p.eps_lateral_f_m() - 1.00175e-11).abs() < 1e-15);
         assert!((p.ts_s() - 200e-6).abs() < 1e-15);
         p.validate().unwrap();
+    }
+
+    #[test]
+    fn mass_and_inertia_match_integration_over_the_disk() {
+        // ρ∫dV and ρ∫(Y² + Z²)dV over the cylinder, by quadrature over the disk face (a
+        // full-circle sector) and through the thickness
+        let p = Params::default();
+        let (r, t, rho) = (p.disk.radius_m, p.disk.thickness_m, p.disk.density_kg_m3);
+        let face = crate::sector::Sector {
+            inner_m: 0.0,
+            outer_m: r,
+            half_span_rad: std::f64::consts::PI,
+            direction_rad: 0.0,
+        };
+        let through: f64 = crate::quadrature::gauss_legendre(8)
+            .iter()
+            .map(|&(u, w)| w * (u * t / 2.0).powi(2) * t / 2.0)
+            .sum();
+        let area = crate::quadrature::integrate(&face, |_, _| 1.0);
+        let mass = rho * t * area;
+        let j_xy = rho * (t * crate::quadrature::integrate(&face, |_, y| y * y) + area * through);
+        let j_z = rho * t * crate::quadrature::integrate(&face, |x, y| x * x + y * y);
+        assert!((p.mass_kg() / mass - 1.0).abs() < 1e-12);
+        assert!((p.j_xy_kg_m2() / j_xy - 1.0).abs() < 1e-12);
+        assert!((p.j_z_kg_m2() / j_z - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_layout_sets_the_electrode_constants_and_refuses_contradictions() {
+        let text = std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../configs/plant-paper-layout.toml"
+        ))
+        .unwrap();
+        let p = Params::from_toml_str(&text, "paper-layout").unwrap();
+        let d = Electrodes::default();
+        assert!((p.electrodes.c_null_f / d.c_null_f - 1.0).abs() < 1e-12);
+        assert!((p.electrodes.r0_m / d.r0_m - 1.0).abs() < 1e-12);
+        // the effective file levsim writes reads back
+        let again = Params::from_toml_str(&toml::to_string(&p).unwrap(), "round").unwrap();
+        assert_eq!(again, p);
+        // a gap change moves C0 and the dampings with it
+        let q =
+            Params::from_toml_str(&format!("{text}\n[electrodes]\ngap_m = 67e-6\n"), "x").unwrap();
+        assert!((q.electrodes.c_null_f / d.c_null_f - 2.0).abs() < 1e-12);
+        assert!((q.electrodes.damping_z_n_s_m / d.damping_z_n_s_m - 8.0).abs() < 1e-9);
+        let e = Params::from_toml_str(&format!("{text}\n[electrodes]\nr0_m = 0.02\n"), "x")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("electrodes.r0_m") && e.contains("[layout]"),
+            "{e}"
+        );
+        let e = Params::from_toml_str(
+            &text.replace("outer_radius_r = 0.92", "outer_radius_r = 0.1"),
+            "x",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("layout.primary.inner_radius_r"), "{e}");
+        let k = crate::param_keys::ParamKey::parse("electrodes.damping_z_n_s_m").unwrap();
+        let e = k.set_in(&p, 300.0).unwrap_err().to_string();
+        assert!(e.contains("follows from [layout]"), "{e}");
+        let k = crate::param_keys::ParamKey::parse("layout.damping_z_factor").unwrap();
+        let f = p.layout.as_ref().unwrap().damping_z_factor;
+        let r = k.set_in(&p, 2.0 * f).unwrap();
+        assert!((r.electrodes.damping_z_n_s_m / d.damping_z_n_s_m - 2.0).abs() < 1e-12);
     }
 
     #[test]

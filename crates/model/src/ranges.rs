@@ -194,6 +194,11 @@ pub const FIELDS: &[Field] = &[
         Range::Positive { hi: 1e9 },
     ),
     field(
+        "electrodes.voltage_limit_v",
+        |p| p.electrodes.voltage_limit_v,
+        Range::Positive { hi: 1e6 },
+    ),
+    field(
         "transformers.l_half_h",
         |p| p.transformers.l_half_h,
         Range::Positive { hi: 1e3 },
@@ -298,6 +303,15 @@ pub fn range_of(key: &str) -> Option<Range> {
             Some(Range::Bounded { hi: 1.0 })
         }
         "contact.friction" => Some(Range::Bounded { hi: 1e3 }),
+        "layout.primary.outer_radius_r" => Some(Range::Positive { hi: 1.0 }),
+        "layout.primary.inner_radius_r" => Some(Range::Bounded { hi: 1.0 }),
+        "layout.primary.span_deg" | "layout.lateral.span_deg" => Some(Range::Positive { hi: 90.0 }),
+        "layout.lateral.overlap_r" => Some(Range::Positive { hi: 0.5 }),
+        "layout.fringe_factor"
+        | "layout.lever_arm_factor"
+        | "layout.damping_z_factor"
+        | "layout.damping_tilt_factor" => Some(Range::Positive { hi: 100.0 }),
+        "layout.gas_viscosity_pa_s" => Some(Range::Positive { hi: 1.0 }),
         _ => key
             .strip_prefix("realism.mismatch.")
             .and_then(|a| mismatch_range(a.split('[').next().unwrap_or(a))),
