@@ -36,15 +36,19 @@ pub fn model(args: &ModelArgs) -> Result<()> {
     let k = crate::control::closed_loop::MimoController::from_config(&ctrl, sys.ts)?;
     let loops = ctrl.state_space.is_none().then_some(&ctrl.loops);
     let a = analysis::analyse(&sys, &k, loops, !args.no_gain_intervals);
+    let design = analysis::design::checks(&sys, &a, &k, ctrl.disturbance.width_s);
     if let Some(path) = &args.export {
         let doc = report::export(&a, &sys, &k);
         std::fs::write(path, serde_json::to_vec(&doc)?)
             .with_context(|| format!("cannot write {}", path.display()))?;
     }
     if args.json {
-        emit(&format!("{}\n", serde_json::to_string_pretty(&a.report)?));
+        let mut doc = serde_json::to_value(&a.report)?;
+        doc["design"] = serde_json::to_value(&design)?;
+        emit(&format!("{}\n", serde_json::to_string_pretty(&doc)?));
     } else {
         emit(&report::summary(&a.report));
+        emit(&analysis::design_report::summary(&design));
         if let Some(path) = &args.export {
             emit(&format!(
                 "\nexported the sampled model to {}\n",

@@ -152,7 +152,7 @@ pub fn kinematic_response(plant: &SampledModel, omega: f64) -> DMatrix<Complex<f
 }
 
 /// Scale factors from the kinematic responses versus the decoupled plant at `freq_hz`.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, PartialEq)]
 pub struct ScaleFactors {
     pub z_um_per_v: f64,
     pub theta_mrad_per_v: f64,
@@ -358,6 +358,8 @@ pub mod calibrate_model;
 pub mod calibrate_report;
 pub mod calibrate_stats;
 pub mod closed_loop_id;
+pub mod design;
+pub mod design_report;
 pub mod disk;
 pub mod fd_subspace;
 pub mod feedthrough_id;

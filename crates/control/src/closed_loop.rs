@@ -170,6 +170,24 @@ pub fn closed_loop_matrix(
     ft: &SampledModel,
     k: &MimoController,
 ) -> DMatrix<f64> {
+    closed_loop_parts(plant, ft, k).a
+}
+
+/// The closed loop on x = [δ, δ_f, x_k]: x[k+1] = A x[k] + G d[k], where d (4) is a
+/// disturbance added to the applied DAC input, and that input's deviation from ū,
+/// u − ū = H_u x + d.
+pub struct ClosedLoopParts {
+    pub a: DMatrix<f64>,
+    pub g: DMatrix<f64>,
+    pub h_u: DMatrix<f64>,
+}
+
+/// The closed loop's matrices (see [`ClosedLoopParts`]).
+pub fn closed_loop_parts(
+    plant: &SampledModel,
+    ft: &SampledModel,
+    k: &MimoController,
+) -> ClosedLoopParts {
     let (np, nf, nk) = (plant.n(), ft.n(), k.a.nrows());
     let m = k.input.map();
     let nm = k.output.map();
@@ -199,7 +217,7 @@ pub fn closed_loop_matrix(
         let mut v = a.view_mut((np + nf, 0), (nk, n));
         v += &k.b * &hv;
     }
-    a
+    ClosedLoopParts { a, g, h_u: hu }
 }
 
 /// The closed-loop spectral radius (scaled plant states for conditioning).
