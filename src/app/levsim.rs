@@ -40,6 +40,9 @@ enum Command {
     /// Fixed-structure robust tuning of the reference loops: the worst multi-loop disk
     /// margins over the nominal plant and draws of the uncertainty, by CMA-ES.
     Tune(super::tune::TuneArgs),
+    /// The design space: a grid or list of designs over plant TOML keys and layout files,
+    /// each checked and its reference gains retuned; `levsim explore merge` joins shards.
+    Explore(super::explore::ExploreArgs),
     /// Controller files as state-space laws: `levsim controller export`.
     Controller(super::design::ControllerArgs),
     /// A controller file as freestanding C99 for a DSP board (f32 or f64, a realization the
@@ -71,6 +74,7 @@ pub fn main(argv: Vec<String>) {
     let result = match &cli.command {
         Command::Run(a) => super::run::run(a),
         Command::Model(a) => super::model::model(a),
+        Command::Explore(a) => super::explore::run(a),
         Command::Identify(a) => super::identify::run(a),
         Command::Calibrate(a) => super::calibrate::run(a),
         Command::Info(a) => super::recording::info(a),

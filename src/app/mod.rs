@@ -11,6 +11,7 @@ pub mod calibrate;
 pub mod codegen;
 pub mod controller;
 pub mod design;
+pub mod explore;
 pub mod identify;
 pub mod levsim;
 pub mod margins;

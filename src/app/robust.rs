@@ -180,7 +180,7 @@ fn nonlinear_engine(s: &str) -> Result<EngineKind, String> {
 }
 
 /// Writes `v` to `path` through a temporary file: a failed run leaves no half file.
-fn write_json<T: serde::Serialize>(path: &std::path::Path, v: &T) -> Result<()> {
+pub(crate) fn write_json<T: serde::Serialize>(path: &std::path::Path, v: &T) -> Result<()> {
     let tmp = path.with_extension("json.partial");
     std::fs::write(&tmp, serde_json::to_vec_pretty(v)?)
         .with_context(|| format!("cannot write {}", tmp.display()))?;

@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 
 use super::margins::{self, Grid};
 use super::{Analysis, ScaleFactors};
-use levsim_control::closed_loop::{closed_loop_parts, MimoController};
+use levsim_control::closed_loop::{closed_loop_parts, closed_loop_radius, MimoController};
 use levsim_model::layout::Layout;
 use levsim_model::setup::charges;
 use levsim_model::system::CoupledSystem;
@@ -62,7 +62,10 @@ pub struct DesignChecks {
     /// With a layout: the primary electrodes' spread about their centroid along the bisector,
     /// (∫x'² dA/A − r_c²)/r_c², which the point-electrode model of eq. (1) leaves out.
     pub tilt_spread: Option<f64>,
-    /// Loop-at-a-time disk margins of the controller (input side) and the multi-loop one.
+    /// The closed loop's spectral radius with the controller (below 1: stable).
+    pub spectral_radius: f64,
+    /// Loop-at-a-time disk margins of the controller (input side) and the multi-loop one
+    /// (0: the loop is unstable).
     pub disk_margins: Vec<f64>,
     pub multi_loop_disk_margin: f64,
     pub warnings: Vec<String>,
@@ -89,12 +92,13 @@ pub fn checks(
     let authority = authority(sys);
     let common: f64 = authority.force_per_volt_n.iter().flatten().sum();
     let dac = p.realism.dac.range_v;
-    let margins = margins::margins(&a.plant, &a.ft, k, 0.0, check_grid());
+    let rho = closed_loop_radius(&a.plant, &a.ft, k);
+    let margins = (rho < 1.0).then(|| margins::margins(&a.plant, &a.ft, k, 0.0, check_grid()));
     let crossover_hz = margins
-        .input
-        .channels
-        .first()
+        .as_ref()
+        .and_then(|m| m.input.channels.first())
         .and_then(|c| c.phase_margin_hz);
+
     let z_pole = r
         .unstable_labels
         .iter()
@@ -121,18 +125,18 @@ pub fn checks(
         scale_factors: r.scale_factors.clone(),
         feedthrough_dc: r.feedthrough_dc[0][0],
         authority,
-        pulse: pulse_limit(sys, a, k, pulse_width_s),
+        pulse: (rho < 1.0)
+            .then(|| pulse_limit(sys, a, k, pulse_width_s))
+            .flatten(),
         crossover_hz,
         squeeze_number: 12.0 * viscosity * omega * radius * radius
             / (AMBIENT_PRESSURE_PA * gap * gap),
         tilt_spread: p.layout.as_ref().map(|l: &Layout| l.tilt_spread(radius)),
-        disk_margins: margins
-            .input
-            .channels
-            .iter()
-            .map(|c| c.disk_margin)
-            .collect(),
-        multi_loop_disk_margin: margins.input.multi_loop.disk_margin,
+        spectral_radius: rho,
+        disk_margins: margins.as_ref().map_or(vec![0.0; 3], |m| {
+            m.input.channels.iter().map(|c| c.disk_margin).collect()
+        }),
+        multi_loop_disk_margin: margins.map_or(0.0, |m| m.input.multi_loop.disk_margin),
         warnings: Vec::new(),
     };
     c.warnings = warnings(&c);
@@ -202,17 +206,14 @@ pub struct PulseLimit {
 /// Duration the pulse response is followed after the pulse (s).
 const PULSE_FOLLOW_S: f64 = 1.5;
 
-/// The linear closed loop's response to a unit pulse of `width_s` on u_z (`None`: the loop
-/// is unstable).
+/// The linear closed loop's response to a unit pulse of `width_s` on u_z (the loop must be
+/// stable; `None` without a z state).
 pub fn pulse_limit(
     sys: &CoupledSystem,
     a: &Analysis,
     k: &MimoController,
     width_s: f64,
 ) -> Option<PulseLimit> {
-    if a.report.closed_loop_spectral_radius >= 1.0 {
-        return None;
-    }
     let parts = closed_loop_parts(&a.plant, &a.ft, k);
     let z = a.plant.labels.iter().position(|l| l == "z")?;
     let n_z = nalgebra::DVector::from_element(4, 1.0);

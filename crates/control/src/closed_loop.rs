@@ -242,7 +242,8 @@ pub enum GainKind {
     Lateral,
 }
 
-fn with_gain(loops: &Loops, kind: GainKind, value: f64) -> Loops {
+/// `loops` with one gain set to `value` (the tilt gain on both tilt loops, the lateral as G_x = −G_y).
+pub fn with_gain(loops: &Loops, kind: GainKind, value: f64) -> Loops {
     let mut l = loops.clone();
     match kind {
         GainKind::Vertical => l.g_z.gain = value,

@@ -207,7 +207,7 @@ impl Layout {
             ("layout.damping_z_factor", self.damping_z_factor),
             ("layout.damping_tilt_factor", self.damping_tilt_factor),
         ] {
-            positive(field, v, 100.0)?;
+            positive(field, v, 1e4)?;
         }
         positive("layout.gas_viscosity_pa_s", self.gas_viscosity_pa_s, 1.0)
     }

@@ -310,7 +310,7 @@ pub fn range_of(key: &str) -> Option<Range> {
         "layout.fringe_factor"
         | "layout.lever_arm_factor"
         | "layout.damping_z_factor"
-        | "layout.damping_tilt_factor" => Some(Range::Positive { hi: 100.0 }),
+        | "layout.damping_tilt_factor" => Some(Range::Positive { hi: 1e4 }),
         "layout.gas_viscosity_pa_s" => Some(Range::Positive { hi: 1.0 }),
         _ => key
             .strip_prefix("realism.mismatch.")

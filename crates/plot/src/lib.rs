@@ -8,6 +8,7 @@ pub mod bode;
 pub mod calibrate;
 pub mod csv;
 pub mod eigen;
+pub mod explore;
 pub mod identify;
 mod latency;
 pub mod margins;
