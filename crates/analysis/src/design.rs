@@ -57,7 +57,8 @@ pub struct DesignChecks {
     pub pulse: Option<PulseLimit>,
     /// Gain crossover of the vertical loop (Hz), if the loop has one.
     pub crossover_hz: Option<f64>,
-    /// Squeeze number σ = 12 μ ω R²/(p_a h²) at that crossover (at the z pole without one).
+    /// Squeeze number σ = 12 μ ω R²/(p_a h²) at that crossover (at the fastest unstable pole
+    /// without one).
     pub squeeze_number: f64,
     /// With a layout: the primary electrodes' spread about their centroid along the bisector,
     /// (∫x'² dA/A − r_c²)/r_c², which the point-electrode model of eq. (1) leaves out.
@@ -99,19 +100,14 @@ pub fn checks(
         .and_then(|m| m.input.channels.first())
         .and_then(|c| c.phase_margin_hz);
 
-    let z_pole = r
-        .unstable_labels
-        .iter()
-        .zip(&r.unstable_rad_s)
-        .find(|(l, _)| l.as_str() == "z")
-        .map(|(_, &v)| v);
-    let omega = crossover_hz.map_or(z_pole.unwrap_or(0.0), |f| 2.0 * std::f64::consts::PI * f);
+    let fastest = r.unstable_rad_s.iter().copied().fold(0.0, f64::max);
+    // without a crossover, the fastest unstable pole is the loop's time scale
+    let omega = crossover_hz.map_or(fastest, |f| 2.0 * std::f64::consts::PI * f);
     let viscosity = p
         .layout
         .as_ref()
         .map_or(DEFAULT_VISCOSITY_PA_S, |l| l.gas_viscosity_pa_s);
     let (radius, gap) = (p.disk.radius_m, p.electrodes.gap_m);
-    let fastest = r.unstable_rad_s.iter().copied().fold(0.0, f64::max);
     let mut c = DesignChecks {
         u_bar_v: r.u_bar_v,
         dac_range_v: dac,

@@ -55,9 +55,10 @@ pub fn summary(c: &DesignChecks) -> String {
         w,
         "  squeeze number     {:.2e} at {} (incompressible film below {})",
         c.squeeze_number,
-        c.crossover_hz.map_or("the z pole".to_string(), |f| format!(
-            "the z crossover {f:.2} Hz"
-        )),
+        c.crossover_hz
+            .map_or("the fastest unstable pole".to_string(), |f| format!(
+                "the z crossover {f:.2} Hz"
+            )),
         super::design::SQUEEZE_LIMIT
     );
     let _ = writeln!(

@@ -11,7 +11,7 @@ use super::explore_retune::{scale_frequency, Poles, RetuneRule, Retuned};
 use super::robust::Shard;
 use levsim_control::closed_loop::{with_gain, GainKind, MimoController};
 use levsim_control::config::ControllerConfig;
-use levsim_model::param_keys::ParamKey;
+use levsim_model::param_keys::{set_all, ParamKey};
 use levsim_model::params::Params;
 use levsim_model::system::CoupledSystem;
 
@@ -203,14 +203,14 @@ impl ExploreConfig {
             }
         }
         let text = toml::to_string(&tree).map_err(|e| e.to_string())?;
-        let mut p = Params::from_toml_str(&text, "the design").map_err(|e| e.to_string())?;
+        let p = Params::from_toml_str(&text, "the design").map_err(|e| e.to_string())?;
+        let mut keys = Vec::new();
         for (axis, v) in self.axes.iter().zip(values) {
             if let AxisValue::Number(x) = v {
-                let key = ParamKey::parse(&axis.key).map_err(|e| e.to_string())?;
-                p = key.set_in(&p, *x).map_err(|e| e.to_string())?;
+                keys.push((ParamKey::parse(&axis.key).map_err(|e| e.to_string())?, *x));
             }
         }
-        Ok(p)
+        set_all(&p, &keys).map_err(|e| e.to_string())
     }
 }
 

@@ -5,7 +5,8 @@
 //! gain is put at the multiple of its lower stability edge that the controller has on the base
 //! design. The lower edge is where the loop gain just overcomes the unstable pole, so the rule
 //! keeps the base design's low-side gain margin; a gain that would land past its upper edge
-//! goes to the log-centre of its interval instead.
+//! goes to the log-centre of its interval instead. When no gains hold the frequency-scaled
+//! compensators, the rule tries the compensators as they are.
 use serde::{Deserialize, Serialize};
 
 use levsim_control::closed_loop::{
@@ -123,6 +124,18 @@ impl RetuneRule {
         poles: &Poles,
     ) -> Option<Retuned> {
         let [alpha_z, alpha_tilt] = self.alphas(poles);
+        self.retune_scaled(plant, ft, loops, [alpha_z, alpha_tilt])
+            .or_else(|| self.retune_scaled(plant, ft, loops, [1.0, 1.0]))
+    }
+
+    /// The gain rule on `loops` with its compensators scaled by [α_z, α_tilt].
+    fn retune_scaled(
+        &self,
+        plant: &SampledModel,
+        ft: &SampledModel,
+        loops: &Loops,
+        [alpha_z, alpha_tilt]: [f64; 2],
+    ) -> Option<Retuned> {
         let scaled = Loops {
             g_z: scale_frequency(&loops.g_z, alpha_z),
             g_phi: scale_frequency(&loops.g_phi, alpha_tilt),

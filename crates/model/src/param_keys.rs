@@ -125,24 +125,34 @@ impl ParamKey {
 
     /// `params` with this parameter set to `value`, validated.
     pub fn set_in(&self, params: &Params, value: f64) -> Result<Params, SetError> {
-        let mut t = tree(params)?;
-        let v = self.lookup_mut(&mut t)?;
-        as_continuous(v, self)?;
-        *v = toml::Value::Float(value);
-        let mut p: Params = t.try_into().map_err(|e: toml::de::Error| {
-            SetError::Param(ParamError::Parse {
-                path: self.to_string(),
-                message: e.to_string(),
-            })
-        })?;
-        let key = self.to_string();
+        set_all(params, &[(self.clone(), value)])
+    }
+}
+
+/// `params` with every key set to its value, then validated once (so keys that must agree,
+/// such as the gap and the contact clearance, can move together).
+pub fn set_all(params: &Params, values: &[(ParamKey, f64)]) -> Result<Params, SetError> {
+    let mut t = tree(params)?;
+    for (key, value) in values {
+        let v = key.lookup_mut(&mut t)?;
+        as_continuous(v, key)?;
+        *v = toml::Value::Float(*value);
+    }
+    let mut p: Params = t.try_into().map_err(|e: toml::de::Error| {
+        SetError::Param(ParamError::Parse {
+            path: values.first().map_or(String::new(), |(k, _)| k.to_string()),
+            message: e.to_string(),
+        })
+    })?;
+    for (key, _) in values {
+        let key = key.to_string();
         if p.layout.is_some() && super::layout::DERIVED_KEYS.contains(&key.as_str()) {
             return Err(KeyError::Derived(key).into());
         }
-        p.apply_layout()?;
-        p.validate()?;
-        Ok(p)
     }
+    p.apply_layout()?;
+    p.validate()?;
+    Ok(p)
 }
 
 /// Why a parameter could not be set.
