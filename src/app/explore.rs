@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use super::emit;
-use super::robust::write_json;
+use super::robust::{read_parts, start_workers, write_json};
 use levsim_analysis::explore::{self, ExploreConfig, ExploreResult};
 
 #[derive(clap::Args)]
@@ -84,14 +84,7 @@ pub fn run(args: &ExploreArgs) -> Result<()> {
         plots,
     }) = &args.merge
     {
-        let mut v: Vec<ExploreResult> = Vec::new();
-        for p in parts {
-            let text = std::fs::read(p).with_context(|| format!("cannot read {}", p.display()))?;
-            v.push(
-                serde_json::from_slice(&text)
-                    .with_context(|| format!("{} is not a levsim explore result", p.display()))?,
-            );
-        }
+        let v: Vec<ExploreResult> = read_parts(parts, "levsim explore")?;
         return finish(&explore::merge(v)?, output, plots.as_deref());
     }
     let output = args
@@ -126,17 +119,7 @@ pub fn run(args: &ExploreArgs) -> Result<()> {
         overlays,
         rule: explore::base_rule(&base, &ctrl)?,
     };
-    if let Some(n) = args.threads {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(n.max(1))
-            .build_global()
-            .context("cannot start the worker threads")?;
-    }
-    let shard = args
-        .shard
-        .map(|s| s.resolve(&|name| std::env::var(name).ok()))
-        .transpose()
-        .map_err(anyhow::Error::msg)?;
+    let shard = start_workers(args.threads, args.shard)?;
     let n = cfg.count()?;
     let todo = shard.map_or(n, |s| (0..n).filter(|i| i % s.n == s.k - 1).count() as u64);
     let bar = indicatif::ProgressBar::new(todo);

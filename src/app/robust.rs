@@ -92,7 +92,7 @@ fn robust_figures(
 
 /// Runs `levsim robust` (or its `merge`).
 pub fn run(args: &RobustArgs) -> Result<()> {
-    use levsim_analysis::robust::{self, StudyConfig, StudyResult};
+    use levsim_analysis::robust::{self, StudyConfig};
     use levsim_model::{params::Params, uncertainty};
     if let Some(RobustCommand::Merge {
         parts,
@@ -100,15 +100,7 @@ pub fn run(args: &RobustArgs) -> Result<()> {
         plots,
     }) = &args.merge
     {
-        let mut v: Vec<StudyResult> = Vec::new();
-        for p in parts {
-            let text = std::fs::read(p).with_context(|| format!("cannot read {}", p.display()))?;
-            v.push(
-                serde_json::from_slice(&text)
-                    .with_context(|| format!("{} is not a levsim robust result", p.display()))?,
-            );
-        }
-        let r = robust::merge(v)?;
+        let r = robust::merge(read_parts(parts, "levsim robust")?)?;
         write_json(output, &r)?;
         emit(&levsim_analysis::robust_report::summary(&r));
         return robust_figures(&r, plots.as_deref());
@@ -144,17 +136,7 @@ pub fn run(args: &RobustArgs) -> Result<()> {
                 duration_s: args.duration,
             }),
     };
-    if let Some(n) = args.threads {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(n.max(1))
-            .build_global()
-            .context("cannot start the worker threads")?;
-    }
-    let shard = args
-        .shard
-        .map(|s| s.resolve(&|name| std::env::var(name).ok()))
-        .transpose()
-        .map_err(anyhow::Error::msg)?;
+    let shard = start_workers(args.threads, args.shard)?;
     let todo = shard.map_or(args.samples, |s| {
         (0..args.samples).filter(|i| i % s.n == s.k - 1).count() as u64
     });
@@ -177,6 +159,39 @@ fn nonlinear_engine(s: &str) -> Result<EngineKind, String> {
             "`{s}` is not one of averaged, carrier (the nonlinear engines)"
         )),
     }
+}
+
+/// The shards' result files of one study or sweep (`what` names the command in errors).
+pub(crate) fn read_parts<T: serde::de::DeserializeOwned>(
+    parts: &[PathBuf],
+    what: &str,
+) -> Result<Vec<T>> {
+    parts
+        .iter()
+        .map(|p| {
+            let text = std::fs::read(p).with_context(|| format!("cannot read {}", p.display()))?;
+            serde_json::from_slice(&text)
+                .with_context(|| format!("{} is not a {what} result", p.display()))
+        })
+        .collect()
+}
+
+/// Starts `threads` workers (every core by default) and resolves the shard (`auto` from the
+/// scheduler's environment).
+pub(crate) fn start_workers(
+    threads: Option<usize>,
+    shard: Option<levsim_analysis::robust::ShardSpec>,
+) -> Result<Option<levsim_analysis::robust::Shard>> {
+    if let Some(n) = threads {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n.max(1))
+            .build_global()
+            .context("cannot start the worker threads")?;
+    }
+    shard
+        .map(|s| s.resolve(&|name| std::env::var(name).ok()))
+        .transpose()
+        .map_err(anyhow::Error::msg)
 }
 
 /// Writes `v` to `path` through a temporary file: a failed run leaves no half file.
