@@ -76,7 +76,8 @@ class Model:
         return self._export
 
     def analysis(self) -> Dict[str, Any]:
-        """``levsim model --json``: eigenvalues, trim, scale factors, gain intervals, …"""
+        """``levsim model --json``: eigenvalues, trim, scale factors, gain intervals, the design
+        checks (``design``), …"""
         return json.loads(self._report)
 
     def to_control(self) -> Dict[str, Any]:

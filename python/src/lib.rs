@@ -104,7 +104,10 @@ fn model_json(
         let loops = ctrl.state_space.is_none().then_some(&ctrl.loops);
         let a = levsim_analysis::analyse(&sys, &k, loops, true);
         let export = levsim_analysis::report::export(&a, &sys, &k);
-        let report = serde_json::to_string(&a.report).map_err(|e| e.to_string())?;
+        let checks = levsim_analysis::design::checks(&sys, &a, &k, ctrl.disturbance.width_s);
+        let report = levsim_analysis::design_report::model_document(&a.report, &checks)
+            .map_err(|e| e.to_string())?
+            .to_string();
         let export = serde_json::to_string(&export).map_err(|e| e.to_string())?;
         Ok::<_, String>((report, export))
     })

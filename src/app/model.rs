@@ -43,8 +43,7 @@ pub fn model(args: &ModelArgs) -> Result<()> {
             .with_context(|| format!("cannot write {}", path.display()))?;
     }
     if args.json {
-        let mut doc = serde_json::to_value(&a.report)?;
-        doc["design"] = serde_json::to_value(&design)?;
+        let doc = analysis::design_report::model_document(&a.report, &design)?;
         emit(&format!("{}\n", serde_json::to_string_pretty(&doc)?));
     } else {
         emit(&report::summary(&a.report));

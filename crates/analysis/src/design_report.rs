@@ -2,6 +2,16 @@
 use super::design::DesignChecks;
 use std::fmt::Write;
 
+/// `levsim model --json`'s document: the model report with the design checks as `design`.
+pub fn model_document(
+    report: &super::ModelReport,
+    checks: &DesignChecks,
+) -> serde_json::Result<serde_json::Value> {
+    let mut doc = serde_json::to_value(report)?;
+    doc["design"] = serde_json::to_value(checks)?;
+    Ok(doc)
+}
+
 /// The "design checks" section of the summary.
 pub fn summary(c: &DesignChecks) -> String {
     let mut w = String::new();
