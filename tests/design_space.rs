@@ -249,12 +249,17 @@ fn shards_merge_to_the_whole_sweep_and_bad_sweeps_are_refused() {
     let mut parts: Vec<PathBuf> = Vec::new();
     for k in 1..=2 {
         let p = common::temp_path(&format!("explore-shard{k}"), "json");
-        let shard = format!("{k}/2");
-        let o = common::bin("levsim")
-            .args(["explore", sweep[0], sweep[1], "--shard", &shard, "-o"])
-            .arg(&p)
-            .output()
-            .unwrap();
+        // shard 1 given, shard 2 as task 2 of a Slurm job array 1-2
+        let mut cmd = common::bin("levsim");
+        if k == 1 {
+            cmd.args(["explore", sweep[0], sweep[1], "--shard", "1/2", "-o"]);
+        } else {
+            cmd.args(["explore", sweep[0], sweep[1], "--shard", "auto", "-o"])
+                .env("SLURM_ARRAY_TASK_ID", "2")
+                .env("SLURM_ARRAY_TASK_MIN", "1")
+                .env("SLURM_ARRAY_TASK_COUNT", "2");
+        }
+        let o = cmd.arg(&p).output().unwrap();
         assert!(o.status.success(), "{}", common::text(&o.stderr));
         parts.push(p);
     }
