@@ -5,6 +5,7 @@ use common::*;
 
 #[test]
 fn bench_completes_and_prints_every_figure() {
+    let _serial = serial();
     let inst = instance("bench");
     let out = bin("levsim")
         .args([
@@ -87,4 +88,65 @@ fn bench_completes_and_prints_every_figure() {
         2500,
         "every tick answered or missed"
     );
+}
+
+#[test]
+fn idle_polling_is_measured_against_the_plain_sleeper_or_refused_in_one_line() {
+    let _serial = serial();
+    let inst = instance("bench_idle_poll");
+    let out = bin("levsim")
+        .args([
+            "bench",
+            "--instance",
+            &inst,
+            "--ticks",
+            "2500",
+            "--lockstep-ticks",
+            "500",
+        ])
+        .args(["--engine-steps", "100", "--idle-poll", "--json"])
+        .output()
+        .unwrap();
+    let writable = std::fs::OpenOptions::new()
+        .write(true)
+        .open("/dev/cpu_dma_latency")
+        .is_ok();
+    if !writable {
+        // without root the mode is refused, naming the device and the cause
+        let err = text(&out.stderr);
+        assert!(!out.status.success(), "{err}");
+        assert!(err.contains("/dev/cpu_dma_latency"), "{err}");
+        assert_eq!(
+            err.trim().lines().last().map(|l| l.contains("cannot hold")),
+            Some(true)
+        );
+        return;
+    }
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let ip = &r["idle_poll"];
+    for s in ["plain_sleeper", "held_sleeper"] {
+        assert_eq!(ip[s]["ticks"], 2500, "{s}");
+        assert!(ip[s]["lateness_us"]["p99"]
+            .as_f64()
+            .is_some_and(|v| v >= 0.0));
+    }
+    assert!(ip["p99_ratio"].as_f64().is_some_and(|v| v > 0.0));
+    let run = &ip["held_run"];
+    assert_eq!(run["strategy"], "default-idle-poll");
+    assert_eq!(
+        run["answered"].as_u64().unwrap() + run["missed"].as_u64().unwrap(),
+        2500,
+        "every tick answered or missed"
+    );
+    // with cpuidle, the held CPUs spend at least as much of their time polling
+    if let (Some(plain), Some(held)) = (
+        ip["plain_poll_share"].as_f64(),
+        ip["held_poll_share"].as_f64(),
+    ) {
+        assert!(
+            (0.0..=1.01).contains(&held) && held + 0.01 >= plain,
+            "{plain} → {held}"
+        );
+    }
 }

@@ -26,6 +26,10 @@ pub struct BenchArgs {
     /// own stalls, the floor under the missed commands.
     #[arg(long)]
     baseline: bool,
+    /// Also time the bare sleeper with idle polling held (`/dev/cpu_dma_latency` at 0 µs, as
+    /// cyclictest does; needs root) against the plain one, and the default run held.
+    #[arg(long)]
+    idle_poll: bool,
     #[arg(long)]
     json: bool,
 }
@@ -43,6 +47,7 @@ pub fn bench(a: &BenchArgs) -> Result<()> {
         with_load: a.with_load,
         strategies: a.strategies,
         baseline: a.baseline,
+        idle_poll: a.idle_poll,
     };
     let quiet = a.json;
     let rep = run(&opts, &|m| {

@@ -72,6 +72,11 @@ struct Args {
     /// Pin the plant to this CPU.
     #[arg(long, value_parser = levsim_cli::cpu_index)]
     cpu: Option<usize>,
+    /// Hold /dev/cpu_dma_latency at 0 µs for the run (as cyclictest does; needs root): idle
+    /// CPUs poll instead of halting, which shortens the wake-ups on a VM and burns every
+    /// idle cycle (docs/performance.md, "Idle polling").
+    #[arg(long)]
+    idle_poll: bool,
     /// Print the end-of-run summary as JSON on stdout.
     #[arg(long)]
     json: bool,
@@ -131,6 +136,13 @@ pub fn main(argv: Vec<String>) {
             mlockall: true,
         },
         quiet: a.quiet,
+    };
+    let _idle_poll = match a.idle_poll.then(levsim_rt::idle_poll::IdlePoll::hold) {
+        Some(Err(e)) => {
+            eprintln!("levsim-plant: error: {e}");
+            std::process::exit(2);
+        }
+        held => held.and_then(Result::ok),
     };
     match run_plant(&opts, &params, &stop) {
         Ok(sum) => {

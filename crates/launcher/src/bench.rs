@@ -15,7 +15,9 @@ use serde::Serialize;
 use std::collections::BTreeMap;
 use std::time::Instant;
 
+mod idle_poll;
 mod realtime;
+pub use idle_poll::IdlePollFigures;
 pub use realtime::*;
 
 /// What to measure.
@@ -34,6 +36,8 @@ pub struct BenchOptions {
     pub strategies: bool,
     /// Also time a bare periodic sleeper (no IPC, no engine) for as many ticks.
     pub baseline: bool,
+    /// Also the sleeper and the default run with idle polling held (`/dev/cpu_dma_latency`).
+    pub idle_poll: bool,
 }
 
 #[derive(Debug, Clone, Default, Serialize)]
@@ -75,6 +79,9 @@ pub struct BenchReport {
     /// deadline in as many ticks (at least 1): ≤ 1 means levsim adds no misses of its own.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub misses_over_baseline: Option<f64>,
+    /// The sleeper plain and with idle polling held, and the default run held.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub idle_poll: Option<IdlePollFigures>,
 }
 
 /// Mean cost of one engine step (after 100 warm-up steps).
@@ -211,6 +218,17 @@ pub fn run(opts: &BenchOptions, progress: &dyn Fn(&str)) -> Result<BenchReport, 
             Some((rep.missed + rep.overruns) as f64 / b.later_than_deadline.max(1) as f64);
         rep.baseline = Some(b);
     }
+    if opts.idle_poll {
+        progress(&format!(
+            "bare sleeper plain and with idle polling held ({}), {} ticks each, and the default run held",
+            levsim_rt::idle_poll::DEVICE,
+            opts.ticks
+        ));
+        rep.idle_poll = Some(idle_poll::measure(
+            opts,
+            levsim_runtime::plant_types::DEFAULT_DEADLINE_US,
+        )?);
+    }
     progress("engine step costs");
     for kind in [
         EngineKind::Sampled,
@@ -303,6 +321,19 @@ impl std::fmt::Display for BenchReport {
                 b.deadline_us,
                 b.later_than_period,
                 b.steal_ms.map_or("-".to_string(), |s| format!("{s:.0}"))
+            )?;
+        }
+        if let Some(ip) = &self.idle_poll {
+            let share =
+                |s: Option<f64>| s.map_or("-".to_string(), |v| format!("{:.0} %", 100.0 * v));
+            let (p, h, r) = (&ip.plain_sleeper, &ip.held_sleeper, &ip.held_run);
+            writeln!(
+                f,
+                "idle polling: sleeper lateness p50 {:.1} → {:.1} µs, p99 {:.1} → {:.1} µs (×{:.1} at p99), {} → {} later than the deadline; CPU time polling idle {} → {}; the default run held: missed {}, overruns {}, turnaround p99 {:.1} µs",
+                p.lateness_us.p50, h.lateness_us.p50, p.lateness_us.p99, h.lateness_us.p99, ip.p99_ratio,
+                p.later_than_deadline, h.later_than_deadline,
+                share(ip.plain_poll_share), share(ip.held_poll_share),
+                r.missed, r.overruns, r.turnaround_us.p99
             )?;
         }
         if let Some(r) = self.misses_over_baseline {

@@ -2,5 +2,6 @@
 //! SCHED_FIFO and CPU-affinity requests ([`clock`]), the adaptive wake-up margin ([`wake`])
 //! and latency histograms ([`latency`]). It uses no other levsim crate.
 pub mod clock;
+pub mod idle_poll;
 pub mod latency;
 pub mod wake;
