@@ -189,8 +189,9 @@ impl RetuneRule {
     }
 }
 
-/// G(s/α): every pole and zero moved by α, the DC gain kept. A factor n(s)/d(s) (highest
-/// power first) becomes α^deg d · n(s/α) / (α^deg d · d(s/α)).
+/// G with its first-order factors taken to s/α: their poles and zeros moved by α, their DC
+/// gains kept (n(s)/d(s), highest power first, becomes α·n(s/α) / (α·d(s/α))). Factors of
+/// higher order (the tilt notch at the lateral mode) stay as they are.
 pub fn scale_frequency(tf: &TransferFunction, alpha: f64) -> TransferFunction {
     let scale = |poly: &[f64], top: usize| -> Vec<f64> {
         let deg = poly.len() - 1;
@@ -246,17 +247,27 @@ mod tests {
     use levsim_control::config::tilt_compensator;
 
     #[test]
-    fn frequency_scaling_moves_poles_and_keeps_the_dc_gain() {
+    fn frequency_scaling_moves_the_first_order_factors_and_keeps_the_notch() {
         let g = tilt_compensator(5.0);
         let h = scale_frequency(&g, 3.0);
+        assert_eq!(h.gain, g.gain);
+        let eval = |p: &[f64], s: f64| p.iter().fold(0.0, |acc, c| acc * s + c);
+        let mut scaled = 0;
         for (a, b) in g.factors.iter().zip(&h.factors) {
-            // value at s0 of the original equals the scaled one's at 3·s0 (real s0)
-            let eval = |p: &[f64], s: f64| p.iter().fold(0.0, |acc, c| acc * s + c);
+            if a.den.len() != 2 {
+                // the second-order notch at the lateral mode stays where it is
+                assert_eq!(a, b);
+                continue;
+            }
+            scaled += 1;
+            // a first-order factor's value at s0 is the scaled one's at 3·s0 (DC kept)
             for s0 in [0.0, 0.7, 5.0] {
                 let ga = eval(&a.num, s0) / eval(&a.den, s0);
                 let gb = eval(&b.num, 3.0 * s0) / eval(&b.den, 3.0 * s0);
                 assert!((ga - gb).abs() < 1e-12 * ga.abs().max(1.0), "{ga} vs {gb}");
             }
         }
+        // the roll-off and the lead
+        assert_eq!(scaled, 2);
     }
 }
