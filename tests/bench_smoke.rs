@@ -3,26 +3,36 @@
 mod common;
 use common::*;
 
-#[test]
-fn bench_completes_and_prints_every_figure() {
-    let _serial = serial();
-    let inst = instance("bench");
-    let out = bin("levsim")
+/// `levsim bench` on a unique instance with `ticks` real-time ticks, `lockstep` lockstep
+/// ticks and `steps` engine steps, and `extra` options, printing JSON.
+fn bench(
+    test: &str,
+    ticks: &str,
+    lockstep: &str,
+    steps: &str,
+    extra: &[&str],
+) -> std::process::Output {
+    let inst = instance(test);
+    bin("levsim")
         .args([
             "bench",
             "--instance",
             &inst,
             "--ticks",
-            "2500",
+            ticks,
             "--lockstep-ticks",
-            "2500",
-            "--engine-steps",
-            "200",
-            "--baseline",
-            "--json",
+            lockstep,
         ])
+        .args(["--engine-steps", steps, "--json"])
+        .args(extra)
         .output()
-        .unwrap();
+        .unwrap()
+}
+
+#[test]
+fn bench_completes_and_prints_every_figure() {
+    let _serial = serial();
+    let out = bench("bench", "2500", "2500", "200", &["--baseline"]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     println!("{}", serde_json::to_string_pretty(&r).unwrap());
@@ -93,20 +103,7 @@ fn bench_completes_and_prints_every_figure() {
 #[test]
 fn idle_polling_is_measured_against_the_plain_sleeper_or_refused_in_one_line() {
     let _serial = serial();
-    let inst = instance("bench_idle_poll");
-    let out = bin("levsim")
-        .args([
-            "bench",
-            "--instance",
-            &inst,
-            "--ticks",
-            "2500",
-            "--lockstep-ticks",
-            "500",
-        ])
-        .args(["--engine-steps", "100", "--idle-poll", "--json"])
-        .output()
-        .unwrap();
+    let out = bench("bench_idle_poll", "2500", "500", "100", &["--idle-poll"]);
     let writable = std::fs::OpenOptions::new()
         .write(true)
         .open("/dev/cpu_dma_latency")
