@@ -5,8 +5,9 @@
 //! and carrier-periodic: ż = A(t) z + B u_c + f_src(t). Its transition over each of the N
 //! sub-steps of a carrier period — and its exact response to the held command, to the
 //! source current, and to a unit elastance change acting on the trim orbit — is computed
-//! once with 4th-order Magnus steps and stored as one sparse matrix per sub-step. Per
-//! sub-step the engine then applies
+//! once with 4th-order Magnus steps and stored per sub-step in the panels of `kernel`
+//! (16 rows each, only the columns nonzero there, AVX when the CPU has it, summed in one
+//! fixed order so every machine gets the same bits). Per sub-step the engine then applies
 //!
 //!   z⁺ = Φ_j z + Γ_j u_c + c_j + W_j ΔS(q) + Ψ_j r,
 //!
@@ -15,6 +16,7 @@
 //! predictor–corrector). The disk mechanics is integrated alongside with velocity Verlet
 //! from the instantaneous charge forces.
 use super::contact::ContactModel;
+use super::kernel::PanelMatrix;
 use super::{Engine, EngineKind, Initial, PlantOutput};
 use levsim_base::numerics::{magnus4_nodes, magnus4_step, scaled_jacobian};
 use levsim_model::electrical::{GroupCircuit, Vec5};
@@ -30,58 +32,14 @@ const ONE: usize = NZ + NU;
 const DS0: usize = ONE + 1;
 const R0: usize = DS0 + NS;
 
-/// One sub-step's operator in compressed-row form, in scaled units.
-#[derive(Debug, Clone, Default)]
-struct SparseStep {
-    row_start: Vec<u32>,
-    col: Vec<u16>,
-    val: Vec<f64>,
-}
-
-impl SparseStep {
-    fn from_dense(m: &DMatrix<f64>, rel_tol: f64) -> Self {
-        let mut s = SparseStep {
-            row_start: vec![0],
-            ..Default::default()
-        };
-        for r in 0..m.nrows() {
-            let row_max = (0..m.ncols()).map(|c| m[(r, c)].abs()).fold(0.0, f64::max);
-            for c in 0..m.ncols() {
-                let v = m[(r, c)];
-                if v != 0.0 && v.abs() > rel_tol * row_max {
-                    s.col.push(c as u16);
-                    s.val.push(v);
-                }
-            }
-            s.row_start.push(s.col.len() as u32);
-        }
-        s
-    }
-
-    /// out = M x (or out += M x when `accumulate`).
-    fn apply(&self, x: &[f64], out: &mut [f64], accumulate: bool) {
-        for (r, o) in out.iter_mut().enumerate() {
-            let (a, b) = (self.row_start[r] as usize, self.row_start[r + 1] as usize);
-            let mut acc = if accumulate { *o } else { 0.0 };
-            for k in a..b {
-                acc += self.val[k] * x[self.col[k] as usize];
-            }
-            *o = acc;
-        }
-    }
-
-    fn nnz(&self) -> usize {
-        self.val.len()
-    }
-}
-
 /// The precomputed operators of one carrier period.
 #[derive(Debug, Clone)]
 pub struct CarrierOperators {
-    /// Columns [z, u_c, 1, ΔS] of each sub-step.
-    steps: Vec<SparseStep>,
-    /// Columns of the remainder forcing r (Ψ_j), indexed from 0.
-    remainder: Vec<SparseStep>,
+    /// The fast rows of each sub-step's transition over all augmented columns
+    /// [z, u_c, 1, ΔS, r]: [Φ_j | Γ_j | c_j | W_j | Ψ_j], in panels (`kernel`).
+    steps: Vec<PanelMatrix>,
+    /// The remainder columns Ψ_j alone, for the corrector.
+    remainder: Vec<PanelMatrix>,
     /// Scale of each augmented coordinate (physical = scaled × scale).
     scale: Vec<f64>,
     /// Trim orbit charges per sub-step boundary: [group][charge x1..x3] (C).
@@ -92,6 +50,20 @@ pub struct CarrierOperators {
     /// the fixed point of the one-period map, anti-alias ripple included.
     orbit_z0: Vec<f64>,
     pub sub_steps: usize,
+}
+
+/// `m` with the entries below 10⁻¹⁵ of their row's largest set to zero: the rounding
+/// residue of the Magnus products, which would otherwise widen every panel of the product.
+fn without_negligible(mut m: DMatrix<f64>) -> DMatrix<f64> {
+    for r in 0..m.nrows() {
+        let row_max = m.row(r).iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        for v in m.row_mut(r).iter_mut() {
+            if v.abs() <= 1e-15 * row_max {
+                *v = 0.0;
+            }
+        }
+    }
+    m
 }
 
 /// The augmented derivative at q = 0: linear in [z, u_c, 1, ΔS, r].
@@ -161,15 +133,12 @@ impl CarrierOperators {
                 let t = t0 + m as f64 * hm;
                 theta = magnus4_step(&jac(t + c1 * hm), &jac(t + c2 * hm), hm) * theta;
             }
-            steps.push(SparseStep::from_dense(
-                &theta.view((0, 0), (NZ, R0)).into_owned(),
-                1e-15,
+            let fast_rows = without_negligible(theta.view((0, 0), (NZ, NA)).into_owned());
+            steps.push(PanelMatrix::from_dense(&fast_rows));
+            remainder.push(PanelMatrix::from_dense(
+                &fast_rows.view((0, R0), (NZ, NR)).into_owned(),
             ));
             period_map = &theta * period_map;
-            remainder.push(SparseStep::from_dense(
-                &theta.view((0, R0), (NZ, NR)).into_owned(),
-                1e-15,
-            ));
         }
         let orbit = sys.orbit_state(period);
         orbit_x.push(std::array::from_fn(|g| {
@@ -198,12 +167,12 @@ impl CarrierOperators {
         }
     }
 
-    /// Non-zeros per sub-step (mean).
-    pub fn mean_nnz(&self) -> f64 {
+    /// Multiply-adds of one sub-step's products (mean): the transition and the corrector.
+    pub fn mean_multiply_adds(&self) -> f64 {
         self.steps
             .iter()
             .chain(&self.remainder)
-            .map(|s| s.nnz())
+            .map(|s| s.multiply_adds())
             .sum::<usize>() as f64
             / self.steps.len() as f64
     }
@@ -216,6 +185,8 @@ pub struct CarrierEngine {
     /// Augmented vector in scaled units: [z, u_c, 1, ΔS, r].
     aug: Vec<f64>,
     next: Vec<f64>,
+    /// Ψ_j times the corrector's remainder change (scaled).
+    correction: [f64; NZ],
     r_start: [f64; NR],
     r_end: [f64; NR],
     r_mean: [f64; NR],
@@ -256,6 +227,7 @@ impl CarrierEngine {
             sys: sys.clone(),
             next: aug.clone(),
             aug,
+            correction: [0.0; NZ],
             r_start: [0.0; NR],
             r_end: [0.0; NR],
             r_mean: [0.0; NR],
@@ -344,14 +316,17 @@ impl CarrierEngine {
         let (op, psi) = (&self.ops.steps[j], &self.ops.remainder[j]);
         let mut r_start = self.r_start;
         self.remainder(&self.aug, &ds, &self.ops.orbit_x[j], &mut r_start);
-        op.apply(&self.aug, &mut self.next[..NZ], false);
-        psi.apply(&r_start, &mut self.next[..NZ], true);
+        self.aug[R0..].copy_from_slice(&r_start);
+        op.mul_into(&self.aug, &mut self.next[..NZ]);
         let mut r_end = self.r_end;
         self.remainder(&self.next, &ds, &self.ops.orbit_x[j + 1], &mut r_end);
         for i in 0..NR {
             self.r_mean[i] = 0.5 * (r_end[i] - r_start[i]);
         }
-        psi.apply(&self.r_mean, &mut self.next[..NZ], true);
+        psi.mul_into(&self.r_mean, &mut self.correction);
+        for (z, c) in self.next[..NZ].iter_mut().zip(&self.correction) {
+            *z += c;
+        }
         std::mem::swap(&mut self.aug, &mut self.next);
         self.aug[NZ..].copy_from_slice(&self.next[NZ..]);
         // the disk: squeeze-film damping (stiff: h·c_z/m ≈ 0.36) by the trapezoidal rule,
@@ -395,9 +370,9 @@ impl CarrierEngine {
         self.v = [0.0; 5];
     }
 
-    /// Mean non-zeros per sub-step operator.
-    pub fn mean_nnz(&self) -> f64 {
-        self.ops.mean_nnz()
+    /// Mean multiply-adds per sub-step.
+    pub fn mean_multiply_adds(&self) -> f64 {
+        self.ops.mean_multiply_adds()
     }
 }
 

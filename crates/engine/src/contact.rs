@@ -17,6 +17,8 @@ pub struct ContactModel {
     /// |local height| ≤ limit = h − clearance.
     pub limit_m: f64,
     points: Vec<(f64, f64)>,
+    /// The largest |x| or |y| of any point (m).
+    reach_m: f64,
     inv_mass: [f64; 5],
 }
 
@@ -30,11 +32,15 @@ impl ContactModel {
             points.push((r * a.cos(), r * a.sin()));
         }
         let m = &sys.mech;
+        let reach_m = points
+            .iter()
+            .fold(0.0f64, |a, &(px, py)| a.max(px.abs()).max(py.abs()));
         Self {
             cfg,
             geo: sys.geo,
             limit_m: sys.geo.gap_m - cfg.clearance_m,
             points,
+            reach_m,
             inv_mass: [
                 1.0 / m.mass_kg,
                 1.0 / m.mass_kg,
@@ -50,12 +56,25 @@ impl ContactModel {
         -self.limit_m
     }
 
+    /// Every point's |height| is below the limit by more than `tol`, from a bound on all of
+    /// them at once: then no constraint acts and `enforce` has nothing to do. False for a
+    /// non-finite q, which the full check handles.
+    fn clear_of_both_plates(&self, q: &[f64; 5], tol: f64) -> bool {
+        let bound_m = q[Z].abs()
+            + (self.reach_m + q[X].abs()) * q[PHI].abs()
+            + (self.reach_m + q[Y].abs()) * q[THETA].abs();
+        bound_m < self.limit_m - tol
+    }
+
     /// Enforce the constraints on (q, q̇); returns whether the disk touches a plate.
     pub fn enforce(&self, q: &mut [f64; 5], v: &mut [f64; 5]) -> bool {
         if !self.cfg.enabled {
             return false;
         }
         let tol = 1e-12;
+        if self.clear_of_both_plates(q, tol) {
+            return false;
+        }
         let mut touching = false;
         let mut normal_impulse = 0.0;
         // A deep violation (a disk started or pushed through a plate) first moves out along
@@ -152,6 +171,29 @@ mod tests {
         assert!(c.enforce(&mut q, &mut v));
         let rim = sys.geo.local_height_m(&q, sys.geo.radius_m, 0.0);
         assert!(rim >= -c.limit_m - 1e-12 && rim.is_finite(), "{rim}");
+        // the bound of the fast path is sound: when it says clear, every point is
+        let limit = c.limit_m;
+        let mut clear = 0;
+        for k in 0..2000 {
+            let f = |a: f64| ((k as f64 * a).sin() * 1e4).fract();
+            let q = [
+                f(1.1) * 1e-3,
+                f(1.7) * 1e-3,
+                f(2.3) * limit,
+                f(2.9) * limit / sys.geo.radius_m,
+                f(3.7) * limit / sys.geo.radius_m,
+            ];
+            if c.clear_of_both_plates(&q, 1e-12) {
+                clear += 1;
+                for &(px, py) in &c.points {
+                    assert!(sys.geo.local_height_m(&q, px, py).abs() < limit - 1e-12);
+                }
+            }
+        }
+        assert!(
+            clear > 100 && clear < 1900,
+            "{clear} of 2000 clear: both cases tried"
+        );
         // free flight is untouched
         let mut q = [0.0; 5];
         let mut v = [0.0, 0.0, 1.0, 0.0, 0.0];
