@@ -79,6 +79,9 @@ pub struct Relinearizations {
     pub held_ticks: u64,
 }
 
+// Unboxed on purpose: the tick hands the old integrator back to be freed, and boxing it
+// there would allocate on the tick.
+#[allow(clippy::large_enum_variant)]
 enum Job {
     Build([f64; 5]),
     Free(Etdrk4),

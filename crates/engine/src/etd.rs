@@ -2,22 +2,24 @@
 //! part: ṡ = L s + N(t, s). L holds the constant electrical dynamics at q = 0 (the stiff
 //! modes near −1.3e7 s⁻¹), integrated exactly; N (carrier sources, modulation, the
 //! q-dependent elastance change, forces, mechanics, filters) is treated explicitly.
+use super::kernel::PanelMatrix;
 use nalgebra::DMatrix;
 
 /// The full right-hand side f(t, s) → ṡ.
 pub type Rhs<'a> = dyn FnMut(f64, &[f64], &mut [f64]) + 'a;
 
-/// φ-function weights of one stiff block for step h.
+/// φ-function weights of one stiff block for step h, side by side as each stage applies
+/// them to its inputs stacked the same way, in panels (`kernel`).
 #[derive(Debug, Clone)]
 struct Block {
     offset: usize,
-    l: DMatrix<f64>,
-    e: DMatrix<f64>,
-    e2: DMatrix<f64>,
-    q: DMatrix<f64>,
-    f1: DMatrix<f64>,
-    f2: DMatrix<f64>,
-    f3: DMatrix<f64>,
+    size: usize,
+    /// L, for N = f − L s.
+    l: PanelMatrix,
+    /// [E2 | Q]: a half step, applied to [u; N].
+    half: PanelMatrix,
+    /// [E | f1 | 2 f2 | f3]: the full step, applied to [u; Nu; Na + Nb; Nc].
+    full: PanelMatrix,
 }
 
 /// [φ0, φ1, φ2, φ3](A) from one augmented exponential.
@@ -48,29 +50,35 @@ pub struct Etdrk4 {
     b: Vec<f64>,
     c: Vec<f64>,
     u0: Vec<f64>,
+    /// A block's stage inputs stacked, and its L s.
+    stacked: Vec<f64>,
+    block_out: Vec<f64>,
 }
 
 impl Etdrk4 {
     /// `blocks`: (offset, L_block) pairs; states outside every block have L = 0.
     pub fn new(n: usize, h: f64, blocks: &[(usize, DMatrix<f64>)]) -> Self {
-        let blocks = blocks
+        let blocks: Vec<Block> = blocks
             .iter()
             .map(|(offset, l)| {
                 let [e, p1, p2, p3] = phi_functions(&(l * h));
                 let [e2, q1, _, _] = phi_functions(&(l * (h / 2.0)));
+                let (f1, f2, f3) = (
+                    (&p1 - &p2 * 3.0 + &p3 * 4.0) * h,
+                    // 2 f2: it multiplies N_a + N_b
+                    (&p2 - &p3 * 2.0) * (2.0 * h),
+                    (&p3 * 4.0 - &p2) * h,
+                );
                 Block {
                     offset: *offset,
-                    l: l.clone(),
-                    e,
-                    e2,
-                    q: q1 * (h / 2.0),
-                    f1: (&p1 - &p2 * 3.0 + &p3 * 4.0) * h,
-                    // 2 f2: it multiplies N_a + N_b
-                    f2: (&p2 - &p3 * 2.0) * (2.0 * h),
-                    f3: (&p3 * 4.0 - &p2) * h,
+                    size: l.nrows(),
+                    l: PanelMatrix::from_dense(l),
+                    half: PanelMatrix::from_dense(&side_by_side(&[&e2, &(q1 * (h / 2.0))])),
+                    full: PanelMatrix::from_dense(&side_by_side(&[&e, &f1, &f2, &f3])),
                 }
             })
             .collect();
+        let widest = blocks.iter().map(|b| b.size).max().unwrap_or(0);
         let z = vec![0.0; n];
         Self {
             h,
@@ -84,6 +92,9 @@ impl Etdrk4 {
             b: z.clone(),
             c: z.clone(),
             u0: z,
+            // sized once: an integrator swapped in on the tick must not allocate there
+            stacked: Vec::with_capacity(4 * widest),
+            block_out: vec![0.0; widest],
         }
     }
 
@@ -92,18 +103,18 @@ impl Etdrk4 {
     }
 
     /// N(t, s) = f(t, s) − L s, written into `out`.
-    fn nonlinear(&self, f: &mut Rhs<'_>, t: f64, s: &[f64], out: &mut [f64]) {
+    fn nonlinear(&mut self, f: &mut Rhs<'_>, t: f64, s: &[f64], out: &mut [f64]) {
         f(t, s, out);
-        for b in &self.blocks {
-            let (k, o) = (b.l.nrows(), b.offset);
-            // N = f − L s over the block (column-major gemv, in place)
-            let mut ob = nalgebra::DVectorViewMut::from_slice(&mut out[o..o + k], k);
-            ob.gemv(
-                -1.0,
-                &b.l,
-                &nalgebra::DVectorView::from_slice(&s[o..o + k], k),
-                1.0,
-            );
+        let Self {
+            blocks, block_out, ..
+        } = self;
+        for b in blocks.iter() {
+            let (k, o) = (b.size, b.offset);
+            let ls_b = &mut block_out[..k];
+            b.l.mul_into(&s[o..o + k], ls_b);
+            for (n, ls) in out[o..o + k].iter_mut().zip(ls_b.iter()) {
+                *n -= ls;
+            }
         }
     }
 
@@ -120,14 +131,14 @@ impl Etdrk4 {
         let mut c = std::mem::take(&mut self.c);
         self.nonlinear(f, t, s, &mut nu);
         // a = E2 u + Q Nu
-        self.combine(&mut a, s, &[(&nu, Weight::Q)], Weight::E2, h / 2.0, &[1.0]);
+        self.combine(&mut a, s, &[&nu], Stage::Half, h / 2.0, &[1.0]);
         self.nonlinear(f, t + h / 2.0, &a, &mut na);
-        self.combine(&mut b, s, &[(&na, Weight::Q)], Weight::E2, h / 2.0, &[1.0]);
+        self.combine(&mut b, s, &[&na], Stage::Half, h / 2.0, &[1.0]);
         self.nonlinear(f, t + h / 2.0, &b, &mut nb);
         for i in 0..n {
             nc[i] = 2.0 * nb[i] - nu[i];
         }
-        self.combine(&mut c, &a, &[(&nc, Weight::Q)], Weight::E2, h / 2.0, &[1.0]);
+        self.combine(&mut c, &a, &[&nc], Stage::Half, h / 2.0, &[1.0]);
         self.nonlinear(f, t + h, &c, &mut nc);
         // u_{n+1} = E u + f1 Nu + 2 f2 (Na + Nb) + f3 Nc
         for i in 0..n {
@@ -138,8 +149,8 @@ impl Etdrk4 {
         self.combine(
             s,
             &u0,
-            &[(&nu, Weight::F1), (&na, Weight::F2), (&nc, Weight::F3)],
-            Weight::E,
+            &[&nu, &na, &nc],
+            Stage::Full,
             h,
             &[1.0 / 6.0, 1.0 / 3.0, 1.0 / 6.0],
         );
@@ -156,57 +167,61 @@ impl Etdrk4 {
     /// out = W_lin u + Σ W_k N_k, with blocks using their matrices and the other states
     /// the scalar limits (W_lin = 1, W_k = scalar_k · hs).
     fn combine(
-        &self,
+        &mut self,
         out: &mut [f64],
         u: &[f64],
-        terms: &[(&Vec<f64>, Weight)],
-        lin: Weight,
+        terms: &[&[f64]],
+        stage: Stage,
         hs: f64,
         scalar: &[f64],
     ) {
         for i in 0..self.n {
             let mut v = u[i];
-            for (k, (nk, _)) in terms.iter().enumerate() {
+            for (k, nk) in terms.iter().enumerate() {
                 v += scalar[k.min(scalar.len() - 1)] * hs * nk[i];
             }
             out[i] = v;
         }
-        for blk in &self.blocks {
-            let k = blk.l.nrows();
-            let o = blk.offset;
-            // column-major products (gemv) over the block, in place
-            let mut ob = nalgebra::DVectorViewMut::from_slice(&mut out[o..o + k], k);
-            let ub = nalgebra::DVectorView::from_slice(&u[o..o + k], k);
-            ob.gemv(1.0, lin.of(blk), &ub, 0.0);
-            for (nk, w) in terms {
-                let nb = nalgebra::DVectorView::from_slice(&nk[o..o + k], k);
-                ob.gemv(1.0, w.of(blk), &nb, 1.0);
+        let Self {
+            blocks, stacked, ..
+        } = self;
+        for blk in blocks.iter() {
+            let (k, o) = (blk.size, blk.offset);
+            // the block's inputs stacked as its weights are: [u; N_1; …]
+            stacked.clear();
+            stacked.extend_from_slice(&u[o..o + k]);
+            for nk in terms {
+                stacked.extend_from_slice(&nk[o..o + k]);
             }
+            let weights = match stage {
+                Stage::Half => &blk.half,
+                Stage::Full => &blk.full,
+            };
+            weights.mul_into(stacked, &mut out[o..o + k]);
         }
     }
 }
 
+/// Which weights a combination applies.
 #[derive(Clone, Copy)]
-enum Weight {
-    E,
-    E2,
-    Q,
-    F1,
-    F2,
-    F3,
+enum Stage {
+    /// [E2 | Q]: a, b and c.
+    Half,
+    /// [E | f1 | 2 f2 | f3]: the step's result.
+    Full,
 }
 
-impl Weight {
-    fn of(self, b: &Block) -> &DMatrix<f64> {
-        match self {
-            Weight::E => &b.e,
-            Weight::E2 => &b.e2,
-            Weight::Q => &b.q,
-            Weight::F1 => &b.f1,
-            Weight::F2 => &b.f2,
-            Weight::F3 => &b.f3,
-        }
+/// The matrices of `parts` (same row count) side by side.
+fn side_by_side(parts: &[&DMatrix<f64>]) -> DMatrix<f64> {
+    let rows = parts[0].nrows();
+    let cols = parts.iter().map(|p| p.ncols()).sum();
+    let mut m = DMatrix::zeros(rows, cols);
+    let mut c0 = 0;
+    for p in parts {
+        m.view_mut((0, c0), (rows, p.ncols())).copy_from(*p);
+        c0 += p.ncols();
     }
+    m
 }
 
 #[cfg(test)]
