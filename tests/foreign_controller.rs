@@ -283,15 +283,7 @@ fn closed_loop_over_udp(
     ];
     bridge_args.extend(&key_args);
     let bridge = spawn("levsim-bridge", &bridge_args);
-    let mut args = vec![
-        "--instance",
-        &inst,
-        "--json",
-        "--quiet",
-        "--min-subscribers",
-        "2",
-    ];
-    args.extend_from_slice(plant_args);
+    let args = plant_cli(&inst, "2", plant_args);
     let plant = spawn("levsim-plant", &args);
     let mut ctrl_args = vec!["--instance", &inst, "--udp", &ctrl_s, "--json", "--quiet"];
     ctrl_args.extend(&key_args);

@@ -364,18 +364,10 @@ fn across(hosts: &Hosts, test: &str, transport: Transport, plant_args: &[&str]) 
             (b, vec!["--udp".to_string(), ctrl.to_string()], relay)
         }
     };
-    let mut args = vec![
-        "--instance",
-        &inst,
-        "--json",
-        "--quiet",
-        "--min-subscribers",
-        if record { "2" } else { "1" },
-        // a Zenoh handshake datagram the relay loses costs Zenoh's 10 s open timeout
-        "--liveness-timeout",
-        "60",
-    ];
-    args.extend_from_slice(plant_args);
+    // a Zenoh handshake datagram the relay loses costs Zenoh's 10 s open timeout
+    let mut extra = vec!["--liveness-timeout", "60"];
+    extra.extend_from_slice(plant_args);
+    let args = plant_cli(&inst, if record { "2" } else { "1" }, &extra);
     let plant = hosts.spawn(ns, "levsim-plant", &args);
     let mut c_args = vec!["--instance", &inst, "--json", "--quiet"];
     c_args.extend(ctrl_args.iter().map(String::as_str));
@@ -426,15 +418,7 @@ fn local(hosts: &Hosts, test: &str, plant_args: &[&str]) -> Recording {
     let rec = TempFile(temp_path(test, "mcap"));
     let ns = &hosts.plant;
     let recorder = hosts.recorder(ns, &inst, &rec.0);
-    let mut args = vec![
-        "--instance",
-        &inst,
-        "--json",
-        "--quiet",
-        "--min-subscribers",
-        "2",
-    ];
-    args.extend_from_slice(plant_args);
+    let args = plant_cli(&inst, "2", plant_args);
     let plant = hosts.spawn(ns, "levsim-plant", &args);
     let ctrl = hosts.spawn(ns, "levsim-controller", &["--instance", &inst, "--quiet"]);
     summary_json(

@@ -50,15 +50,7 @@ fn zenoh_run(test: &str, plant_args: &[&str], ends: &Ends) -> ZenohRun {
     let mut b_args = vec!["--instance", &inst, "--json", "--report", "0"];
     b_args.extend(&ends.bridge);
     let bridge = spawn("levsim-zenoh", &b_args);
-    let mut args = vec![
-        "--instance",
-        &inst,
-        "--json",
-        "--quiet",
-        "--min-subscribers",
-        "2",
-    ];
-    args.extend_from_slice(plant_args);
+    let args = plant_cli(&inst, "2", plant_args);
     let plant = spawn("levsim-plant", &args);
     let mut c_args = vec!["--instance", &inst, "--json", "--quiet"];
     c_args.extend(&ends.controller);

@@ -116,15 +116,7 @@ impl BridgedPlant {
                 "--quiet",
             ],
         );
-        let mut args = vec![
-            "--instance",
-            &inst,
-            "--json",
-            "--quiet",
-            "--min-subscribers",
-            "2",
-        ];
-        args.extend_from_slice(plant_args);
+        let args = plant_cli(&inst, "2", plant_args);
         let plant = spawn("levsim-plant", &args);
         Self {
             bind,

@@ -17,6 +17,21 @@ pub fn instance(test: &str) -> String {
     format!("t{}_{}", std::process::id(), test)
 }
 
+/// The arguments of a `levsim-plant` on instance `inst` that prints its JSON summary and
+/// waits for `min_subscribers` ζ subscribers, followed by `extra`.
+pub fn plant_cli<'a>(inst: &'a str, min_subscribers: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
+    let mut args = vec![
+        "--instance",
+        inst,
+        "--json",
+        "--quiet",
+        "--min-subscribers",
+        min_subscribers,
+    ];
+    args.extend_from_slice(extra);
+    args
+}
+
 /// A path in the system temp dir unique to this test.
 pub fn temp_path(test: &str, ext: &str) -> PathBuf {
     std::env::temp_dir().join(format!("levsim-test-{}-{test}.{ext}", std::process::id()))
